@@ -1,0 +1,38 @@
+# sdfrecon — the two commands: `make run` (set up + main job) and `make test` (set up + tests).
+PY := .venv/bin/python
+SETUP_STAMP := .venv/.installed
+
+.PHONY: setup run test bench bench-trace bench-service serve clean help
+
+help:
+	@echo "make run          set up and render the default scene (torus) into runs/"
+	@echo "make test         set up and run the test suite"
+	@echo "make bench        all benchmarks (tables + JSON in benchmarks/results/)"
+	@echo "make bench-trace  sphere-tracing benchmark: accelerated vs brute force"
+	@echo "make serve        results service on http://127.0.0.1:8000/ (PORT=..., RUNS=...)"
+	@echo "make bench-service  load benchmark of the results service (500 runs, 2000 requests)"
+
+setup:
+	@bash scripts/setup.sh
+
+run: setup
+	$(PY) -m sdfrecon task=render scene=torus
+
+test: setup
+	$(PY) -m pytest -q -p no:cacheprovider
+
+bench: bench-trace bench-service
+
+bench-trace: setup
+	$(PY) benchmarks/bench_trace.py --out benchmarks/results/trace.json
+
+RUNS ?= runs
+PORT ?= 8000
+serve: setup
+	$(PY) -m service --runs $(RUNS) --host 127.0.0.1 --port $(PORT)
+
+bench-service: setup
+	$(PY) benchmarks/bench_service.py --out benchmarks/results/service.json
+
+clean:
+	rm -rf runs/render runs/sweeps runs/failed .pytest_cache

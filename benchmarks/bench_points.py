@@ -1,0 +1,105 @@
+"""Benchmark of fitting a neural SDF to points: error against wall time, two recipes, one run.
+
+On the bunny (train on [::2], score on the held-out half) and the cow (points sampled on the
+mesh, scored against the mesh), for the assignment's recipe (``+experiment=points_assignment``)
+and the project's default recipe (``task=fit_points``), training is paused at 10, 30, 60 and
+120 s of training time (evaluation excluded) to extract a 256³ mesh and score it: held-out
+point-to-mesh distance, Chamfer-L1, F-score at 1% of the diagonal, connected components.
+
+    python benchmarks/bench_points.py --out benchmarks/results/points.json    (make bench-points)
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from hydra import compose, initialize_config_dir  # noqa: E402
+
+from sdfrecon.config import register_resolvers  # noqa: E402
+from sdfrecon.runs import atomic_write_json  # noqa: E402
+from sdfrecon.tasks.fit_points import build_fitter, _plain  # noqa: E402
+from sdfrecon.train import seed_everything  # noqa: E402
+
+RECIPES = {"assignment": ["+experiment=points_assignment"], "default": ["task=fit_points"]}
+DATASETS = {"bunny": ["dataset=bunny"], "cow": ["dataset=mesh"]}
+TARGETS = {  # the issue's targets on this machine
+    "bunny": "held-out distance ≤ 0.15% of the diagonal and 1 component within 30 s",
+    "cow": "F-score at 1% ≥ 0.95 within 60 s",
+}
+
+
+def compose_cfg(overrides: list[str]):
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        return compose(config_name="config", overrides=overrides)
+
+
+def run_case(overrides: list[str], marks: list[float], resolution: int) -> list[dict]:
+    cfg = compose_cfg(overrides)
+    seed_everything(int(cfg.seed))
+    fitter = build_fitter(cfg, torch.device("cpu"))
+    mesh_cfg, metrics_cfg = _plain(cfg.task.mesh), _plain(cfg.task.metrics)
+    t0 = time.perf_counter()
+    fitter.pretrain_sphere()
+    fitter.train_seconds += time.perf_counter() - t0
+    rows = []
+    for mark in marks:
+        while fitter.train_seconds < mark:
+            t0 = time.perf_counter()
+            fitter.step()
+            fitter.train_seconds += time.perf_counter() - t0
+        _, m = fitter.evaluate(resolution, mesh_cfg, metrics_cfg)
+        row = {"seconds": mark, "steps": fitter.step_count, **{k: m.get(k) for k in (
+            "held_out_distance_frac", "chamfer_l1_frac", "fscore", "components", "mesh_error",
+            "normal_consistency", "mesh_seconds")}}
+        rows.append(row)
+        print(f"    {mark:5.0f}s  steps {fitter.step_count:5d}  held-out {100 * (row['held_out_distance_frac'] or float('nan')):.3f}%"
+              f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%  F {row['fscore'] or float('nan'):.4f}"
+              f"  comps {row['components']}", file=sys.stderr, flush=True)
+    return rows
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/points.json"))
+    ap.add_argument("--marks", default="10,30,60,120", help="training seconds at which to evaluate")
+    ap.add_argument("--datasets", default="bunny,cow")
+    ap.add_argument("--recipes", default="assignment,default")
+    ap.add_argument("--resolution", type=int, default=256)
+    ap.add_argument("--extra", default="", help="extra Hydra overrides for the default recipe, comma-free, ';'-separated")
+    args = ap.parse_args()
+    marks = [float(x) for x in args.marks.split(",")]
+    results = []
+    for ds in args.datasets.split(","):
+        for rc in args.recipes.split(","):
+            ov = DATASETS[ds] + RECIPES[rc] + ([e for e in args.extra.split(";") if e] if rc == "default" else [])
+            print(f"  {ds} / {rc}: {' '.join(ov)}", file=sys.stderr, flush=True)
+            results.append({"dataset": ds, "recipe": rc, "overrides": ov, "evals": run_case(ov, marks, args.resolution)})
+    print("\nNeural SDF from points: error against training time (256³ marching cubes; distances as % of the bbox diagonal)")
+    hdr = ("dataset", "recipe", "train s", "steps", "held-out %", "Chamfer-L1 %", "F@1%", "components")
+    print(" | ".join(f"{h:>12}" for h in hdr))
+    for r in results:
+        for e in r["evals"]:
+            print(" | ".join([f"{r['dataset']:>12}", f"{r['recipe']:>12}", f"{e['seconds']:12.0f}", f"{e['steps']:12d}",
+                              f"{100 * (e['held_out_distance_frac'] or float('nan')):12.3f}",
+                              f"{100 * (e['chamfer_l1_frac'] or float('nan')):12.3f}",
+                              f"{(e['fscore'] or float('nan')):12.4f}", f"{e['components'] or float('nan'):12.0f}"]))
+    print("targets:", "; ".join(f"{k}: {v}" for k, v in TARGETS.items()))
+    meta = {"benchmark": "points", "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "python": platform.python_version(),
+            "torch": torch.__version__, "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
+            "processor": platform.processor(), "targets": TARGETS}
+    atomic_write_json(args.out, {"meta": meta, "results": results})
+    print(f"\nwrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,7 @@
+# Points on an analytic scene's surface (scene=torus|complex), its exact SDF as ground truth.
+name: ${scene.name}
+kind: scene
+n_points: 5000
+n_held_out: 5000
+use_normals: true
+up: [0.0, 0.0, 1.0]

@@ -1,0 +1,13 @@
+# Sphere tracing of the scene's SDF (sdfrecon/render/sphere_tracing.py).
+name: sphere_tracer
+eps: 1.0e-5           # convergence threshold |d| < eps (world units)
+max_iters: 128        # SDF evaluations per ray at most
+compaction: true      # evaluate only the rays still marching
+culling: true         # evaluate only the primitives that can be nearest (culling grid)
+cull_grid: 32         # culling grid resolution per axis
+normals: autograd     # autograd (exact gradient) | central (differences)
+shading: lambert      # lambert | rainbow | normals
+ambient: 0.25
+light_dir: null       # direction towards the light in world coordinates; null = headlight
+background: [1.0, 1.0, 1.0]
+color: true           # false: geometry only (depth, mask), no normals or shading

@@ -1,0 +1,61 @@
+# @package _global_
+# Fit a neural SDF to a point cloud (surface + eikonal losses), then mesh it by marching cubes.
+#   python -m sdfrecon task=fit_points dataset=bunny
+#   python -m sdfrecon task=fit_points dataset=mesh dataset.path=../shared/data/cow.obj
+#   python -m sdfrecon +experiment=points_assignment        # the assignment's recipe
+defaults:
+  - override /dataset: bunny
+  - override /model/sdf: geometric
+
+task:
+  name: fit_points
+  subject: ${dataset.name}
+  box_fill: 0.8               # the input's largest half-extent maps to 0.8 in the network's [-1, 1]³
+
+  train:
+    steps: 3000
+    max_seconds: null         # stop after this much training time (evaluation excluded)
+    batch_points: 5000        # surface points per step (capped at the training set's size)
+    n_uniform: 2048           # eikonal / off-surface samples, uniform in the box
+    n_near: 2048              # eikonal samples near the surface points
+    near_sigma: 0.01          # std of the near-surface offsets (normalised units)
+    eikonal_on_surface: true  # eikonal term on the surface points too
+    lr: 5.0e-4
+    weight_decay: 0.0
+    schedule: cosine          # constant | cosine | exponential | step
+    min_lr_factor: 0.1
+    gamma: 0.1
+    step_size: 1000
+    warmup_steps: 0
+    weights:
+      surface: 1.0
+      eikonal: 0.1
+      off_surface: 0.0        # the assignment's exp(-100|f|) on uniform samples (it uses 0.1)
+      normal: 0.0             # 1 - cos(grad f, n) where the data has normals
+    off_surface_scale: 100.0
+    pretrain_sphere_steps: 0  # fit the SDF of a sphere first (the assignment's initialisation)
+    pretrain_radius: 0.5
+    max_nan_steps: 20         # steps with NaN/Inf loss are skipped; abort after this many
+    checkpoint_every: 500     # steps; the last checkpoint is always kept as checkpoint.pt
+
+  eval:
+    every_steps: 1000         # mesh + metrics logged to metrics.jsonl (0: never during training)
+    at_seconds: []            # also evaluate when training time passes these marks
+    resolution: 128
+    n_samples: 20000
+
+  mesh:
+    resolution: 256
+    box: 1.0                  # half-size of the marching-cubes box in normalised units
+    block: 8
+    skip_factor: 1.5
+    largest_component: false
+
+  metrics:
+    tau_frac: 0.01            # F-score threshold as a fraction of the ground truth's diagonal
+    n_samples: 50000
+
+  gif:
+    frames: 24
+    size: 256
+    fps: 12

@@ -1,0 +1,236 @@
+"""Pinhole cameras, look-at and orbit poses, the NeRF/Blender convention, and ray generation.
+
+Conventions. Camera-to-world matrices (``c2w``, 4×4) are stored in the OpenCV convention: the
+camera's +x points right in the image, +y down and +z forward (the viewing direction). The
+NeRF/Blender (OpenGL) convention used by ``transforms_*.json`` has +x right, +y up and the camera
+looking down −z; :func:`blender_to_opencv` and :func:`opencv_to_blender` convert between the two
+(they flip the camera's y and z axes and are their own inverse). Pixel (u, v) has its centre at
+(u + 0.5, v + 0.5); u grows to the right, v downwards.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import torch
+from torch import Tensor
+
+from sdfrecon.errors import ConfigError
+
+_FLIP_YZ = torch.diag(torch.tensor([1.0, -1.0, -1.0, 1.0], dtype=torch.float64))
+_AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+
+
+def blender_to_opencv(c2w: Tensor) -> Tensor:
+    """Return the OpenCV-convention camera-to-world matrix of a Blender/NeRF one (…×4×4)."""
+    return c2w @ _FLIP_YZ.to(c2w)
+
+
+def opencv_to_blender(c2w: Tensor) -> Tensor:
+    """Return the Blender/NeRF-convention camera-to-world matrix of an OpenCV one (…×4×4)."""
+    return c2w @ _FLIP_YZ.to(c2w)
+
+
+def axis_vector(up: str | Sequence[float]) -> Tensor:
+    """Return a unit float64 3-vector for an axis name (``x``, ``y``, ``z``, ``-z`` …) or a vector."""
+    if isinstance(up, str):
+        sign = -1.0 if up.startswith("-") else 1.0
+        key = up.lstrip("+-").lower()
+        if key not in _AXES:
+            raise ConfigError("camera.up", f"unknown axis {up!r}; expected x, y, z (optionally signed)")
+        v = torch.tensor(_AXES[key], dtype=torch.float64) * sign
+    else:
+        v = torch.as_tensor(list(up), dtype=torch.float64)
+        if v.shape != (3,) or not torch.isfinite(v).all() or v.norm() == 0:
+            raise ConfigError("camera.up", f"expected a non-zero 3-vector, got {list(up)!r}")
+    return v / v.norm()
+
+
+def look_at(eye: Sequence[float] | Tensor, target: Sequence[float] | Tensor = (0.0, 0.0, 0.0),
+            up: str | Sequence[float] = "z") -> Tensor:
+    """Return the OpenCV camera-to-world matrix (4×4, float64) of a camera at ``eye`` looking at
+    ``target``, with the image's up direction as close to ``up`` as possible."""
+    eye_t = torch.as_tensor(eye, dtype=torch.float64).reshape(3)
+    target_t = torch.as_tensor(target, dtype=torch.float64).reshape(3)
+    up_t = axis_vector(up) if isinstance(up, str) else axis_vector(list(map(float, up)))
+    forward = target_t - eye_t
+    if forward.norm() < 1e-12:
+        raise ConfigError("camera", "eye and target coincide")
+    forward = forward / forward.norm()
+    right = torch.linalg.cross(forward, up_t)
+    if right.norm() < 1e-9:  # looking along the up axis: pick any perpendicular right vector
+        helper = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+        if abs(float(forward @ helper)) > 0.9:
+            helper = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+        right = torch.linalg.cross(forward, helper)
+    right = right / right.norm()
+    down = torch.linalg.cross(forward, right)
+    c2w = torch.eye(4, dtype=torch.float64)
+    c2w[:3, 0], c2w[:3, 1], c2w[:3, 2], c2w[:3, 3] = right, down, forward, eye_t
+    return c2w
+
+
+def orbit_poses(n_views: int, radius: float, elevation_deg: float = 30.0, up: str = "z",
+                target: Sequence[float] = (0.0, 0.0, 0.0), start_azimuth_deg: float = 0.0) -> Tensor:
+    """Return ``n_views`` OpenCV camera-to-world matrices (n×4×4, float64) evenly spaced in azimuth
+    on a ring of ``radius`` around ``target``, raised by ``elevation_deg`` towards ``up``."""
+    if int(n_views) < 1:
+        raise ConfigError("camera.n_views", f"must be at least 1, got {n_views}")
+    if not radius > 0:
+        raise ConfigError("camera.radius", f"must be positive, got {radius}")
+    up_v = axis_vector(up)
+    # an orthonormal frame (a, b, up_v) for the ring's plane
+    helper = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    if abs(float(up_v @ helper)) > 0.9:
+        helper = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+    a = helper - (helper @ up_v) * up_v
+    a = a / a.norm()
+    b = torch.linalg.cross(up_v, a)
+    tgt = torch.as_tensor(target, dtype=torch.float64)
+    el = math.radians(elevation_deg)
+    poses = []
+    for i in range(int(n_views)):
+        az = math.radians(start_azimuth_deg) + 2.0 * math.pi * i / int(n_views)
+        eye = tgt + radius * (math.cos(el) * (math.cos(az) * a + math.sin(az) * b) + math.sin(el) * up_v)
+        poses.append(look_at(eye, tgt, up_v.tolist()))
+    return torch.stack(poses)
+
+
+@dataclass
+class Camera:
+    """A pinhole camera: intrinsics in pixels and an OpenCV camera-to-world pose (4×4)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    c2w: Tensor
+
+    def __post_init__(self) -> None:
+        if int(self.width) < 1 or int(self.height) < 1:
+            raise ConfigError("camera.width/height", f"must be positive, got {self.width}×{self.height}")
+        for name in ("fx", "fy"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError(f"camera.{name}", f"focal length must be positive and finite, got {v}")
+        self.c2w = torch.as_tensor(self.c2w, dtype=torch.float64)
+        if self.c2w.shape != (4, 4):
+            raise ConfigError("camera.c2w", f"expected a 4×4 matrix, got shape {tuple(self.c2w.shape)}")
+        if not torch.isfinite(self.c2w).all():
+            raise ConfigError("camera.c2w", "camera-to-world matrix contains NaN or Inf")
+
+    @staticmethod
+    def focal_from_fov(size: int, fov_deg: float) -> float:
+        """Return the focal length in pixels of a field of view ``fov_deg`` across ``size`` pixels."""
+        if not 0.0 < fov_deg < 180.0:
+            raise ConfigError("camera.fov_deg", f"must be in (0, 180) degrees, got {fov_deg}")
+        return 0.5 * size / math.tan(0.5 * math.radians(fov_deg))
+
+    @classmethod
+    def from_fov(cls, width: int, height: int, fov_deg: float, c2w: Tensor) -> "Camera":
+        """Return a camera whose horizontal field of view is ``fov_deg`` (square pixels, centred)."""
+        f = cls.focal_from_fov(width, fov_deg)
+        return cls(int(width), int(height), f, f, width / 2.0, height / 2.0, c2w)
+
+    @classmethod
+    def from_focal(cls, width: int, height: int, focal: float, c2w: Tensor) -> "Camera":
+        """Return a camera with focal length ``focal`` pixels (square pixels, centred)."""
+        return cls(int(width), int(height), float(focal), float(focal), width / 2.0, height / 2.0, c2w)
+
+    @classmethod
+    def from_blender(cls, transform_matrix: Sequence[Sequence[float]] | Tensor, width: int,
+                     height: int, camera_angle_x: float) -> "Camera":
+        """Return the camera of a NeRF-synthetic frame: a Blender camera-to-world matrix and the
+        horizontal field of view ``camera_angle_x`` in radians."""
+        m = torch.as_tensor(transform_matrix, dtype=torch.float64)
+        if m.shape != (4, 4):
+            raise ConfigError("transform_matrix", f"expected 4×4, got shape {tuple(m.shape)}")
+        if not torch.isfinite(m).all():
+            raise ConfigError("transform_matrix", "contains NaN or Inf")
+        return cls.from_fov(width, height, math.degrees(camera_angle_x), blender_to_opencv(m))
+
+    @property
+    def camera_angle_x(self) -> float:
+        """Horizontal field of view in radians (the NeRF-synthetic ``camera_angle_x``)."""
+        return 2.0 * math.atan(0.5 * self.width / self.fx)
+
+    def blender_matrix(self) -> Tensor:
+        """Return the pose as a Blender/NeRF camera-to-world matrix (4×4, float64)."""
+        return opencv_to_blender(self.c2w)
+
+    @property
+    def center(self) -> Tensor:
+        """Camera centre in world coordinates (3, float64)."""
+        return self.c2w[:3, 3]
+
+    def rays(self, device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32
+             ) -> tuple[Tensor, Tensor]:
+        """Return ``(origins, directions)``, each (H·W, 3) in world coordinates, row-major over
+        pixels (index v·W + u); directions have unit length."""
+        u = torch.arange(self.width, dtype=torch.float64) + 0.5
+        v = torch.arange(self.height, dtype=torch.float64) + 0.5
+        vv, uu = torch.meshgrid(v, u, indexing="ij")
+        d_cam = torch.stack([(uu - self.cx) / self.fx, (vv - self.cy) / self.fy,
+                             torch.ones_like(uu)], dim=-1).reshape(-1, 3)
+        d_world = d_cam @ self.c2w[:3, :3].T
+        d_world = d_world / d_world.norm(dim=-1, keepdim=True)
+        origins = self.center.expand_as(d_world)
+        return (origins.to(device=device, dtype=dtype).contiguous(),
+                d_world.to(device=device, dtype=dtype).contiguous())
+
+    def project(self, points: Tensor) -> Tensor:
+        """Return pixel coordinates (N, 2) of world points (N, 3); the inverse of :meth:`rays`."""
+        w2c = torch.linalg.inv(self.c2w).to(points)
+        p = points @ w2c[:3, :3].T + w2c[:3, 3]
+        return torch.stack([self.fx * p[:, 0] / p[:, 2] + self.cx,
+                            self.fy * p[:, 1] / p[:, 2] + self.cy], dim=-1)
+
+
+def ray_sphere_interval(origins: Tensor, directions: Tensor, center: Tensor, radius: float
+                        ) -> tuple[Tensor, Tensor, Tensor]:
+    """Intersect unit-direction rays with a sphere. Return ``(near, far, hit)``: distances along the
+    ray of the entry and exit points (near clamped at 0 for rays starting inside) and a mask of the
+    rays that meet the sphere in front of their origin."""
+    oc = origins - center.to(origins)
+    b = (oc * directions).sum(-1)
+    c = (oc * oc).sum(-1) - radius * radius
+    disc = b * b - c
+    hit = disc >= 0
+    sq = torch.sqrt(disc.clamp_min(0))
+    near = (-b - sq).clamp_min(0)
+    far = -b + sq
+    hit = hit & (far > 0)
+    return near, far, hit
+
+
+def cameras_from_config(cfg: Any) -> list[Camera]:
+    """Return the cameras described by a ``camera`` config group.
+
+    ``kind: orbit`` places ``n_views`` cameras on a ring (``radius``, ``elevation_deg``, ``up``,
+    ``target``, ``start_azimuth_deg``); ``kind: look_at`` places one at ``eye``. Intrinsics come
+    from ``focal`` (pixels) when set, else from ``fov_deg`` (horizontal).
+    """
+    get = cfg.get if hasattr(cfg, "get") else (lambda k, d=None: getattr(cfg, k, d))
+    kind = get("kind", "orbit")
+    width, height = get("width"), get("height")
+    for name, v in (("width", width), ("height", height)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+            raise ConfigError(f"camera.{name}", f"must be a positive integer, got {v!r}")
+    if kind == "orbit":
+        poses = orbit_poses(get("n_views", 1), float(get("radius", 3.0)),
+                            float(get("elevation_deg", 30.0)), str(get("up", "z")),
+                            list(get("target", (0.0, 0.0, 0.0))), float(get("start_azimuth_deg", 0.0)))
+    elif kind == "look_at":
+        eye = get("eye")
+        if eye is None or len(list(eye)) != 3:
+            raise ConfigError("camera.eye", f"look_at needs a 3-vector eye, got {eye!r}")
+        poses = look_at(list(eye), list(get("target", (0.0, 0.0, 0.0))), str(get("up", "z")))[None]
+    else:
+        raise ConfigError("camera.kind", f"unknown camera kind {kind!r}; expected orbit or look_at")
+    focal = get("focal")
+    if focal is not None:
+        return [Camera.from_focal(width, height, float(focal), p) for p in poses]
+    return [Camera.from_fov(width, height, float(get("fov_deg", 60.0)), p) for p in poses]

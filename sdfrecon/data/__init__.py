@@ -1,0 +1,1 @@
+"""Datasets: point clouds and meshes (:mod:`.points`); multi-view images come later."""

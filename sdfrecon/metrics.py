@@ -1,0 +1,67 @@
+"""Geometry metrics of a reconstructed mesh against ground truth (mesh, analytic SDF or points).
+
+Definitions (P: points sampled on the predicted mesh; G: ground-truth surface points):
+
+* accuracy ``d(P → GT)``: exact distance to the ground-truth mesh, |SDF| for an analytic scene,
+  else the nearest ground-truth point; completeness ``d(G → prediction)``: exact distance to the
+  predicted mesh.
+* Chamfer-L1 = (mean accuracy + mean completeness) / 2; Chamfer-L2 likewise with squares.
+* F-score at τ = 2PR/(P+R), precision P = share of accuracy < τ, recall R = share of
+  completeness < τ; τ = ``tau_frac`` × the ground truth's bounding-box diagonal (default 1%).
+* normal consistency: mean |cos| between predicted and nearest ground-truth normals, both ways.
+* held-out distance: mean exact distance from held-out points to the predicted mesh.
+
+Every distance is reported in absolute units and as ``*_frac``, a fraction of the diagonal.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from sdfrecon.mesh import Mesh, point_to_mesh_distance
+
+
+def surface_metrics(pred: Mesh, *, gt_points: np.ndarray, diagonal: float,
+                    gt_normals: np.ndarray | None = None, gt_mesh: Mesh | None = None,
+                    gt_sdf: Callable[[np.ndarray], np.ndarray] | None = None,
+                    held_out: np.ndarray | None = None, tau_frac: float = 0.01,
+                    n_samples: int = 50000, seed: int = 0) -> dict[str, float]:
+    """Return the metrics above for mesh ``pred`` (all inputs in the same coordinates)."""
+    rng = np.random.default_rng(seed)
+    out: dict[str, float] = {"diagonal": float(diagonal), "tau": float(tau_frac * diagonal),
+                             "components": float(pred.n_components()),
+                             "vertices": float(pred.n_vertices), "faces": float(pred.n_faces)}
+    p, pn = pred.sample(n_samples, rng)
+    if gt_mesh is not None:
+        acc = point_to_mesh_distance(p, gt_mesh)
+    elif gt_sdf is not None:
+        acc = np.abs(gt_sdf(p))
+    else:
+        acc, _ = cKDTree(gt_points).query(p, workers=-1)
+    g = gt_points
+    comp = point_to_mesh_distance(g, pred)
+    tau = tau_frac * diagonal
+    prec, rec = float((acc < tau).mean()), float((comp < tau).mean())
+    out.update(accuracy=float(acc.mean()), completeness=float(comp.mean()),
+               chamfer_l1=float(0.5 * (acc.mean() + comp.mean())),
+               chamfer_l2=float(0.5 * ((acc ** 2).mean() + (comp ** 2).mean())),
+               precision=prec, recall=rec,
+               fscore=0.0 if prec + rec == 0 else 2 * prec * rec / (prec + rec))
+    if gt_normals is not None:
+        tree_g = cKDTree(g)
+        _, ig = tree_g.query(p, workers=-1)
+        c1 = np.abs((pn * gt_normals[ig]).sum(1))
+        _, ip = cKDTree(p).query(g, workers=-1)
+        c2 = np.abs((gt_normals * pn[ip]).sum(1))
+        out["normal_consistency"] = float(0.5 * (c1.mean() + c2.mean()))
+    if held_out is not None:
+        h = comp if held_out is gt_points else point_to_mesh_distance(held_out, pred)
+        out["held_out_distance"] = float(h.mean())
+        out["held_out_distance_median"] = float(np.median(h))
+    for k in ("accuracy", "completeness", "chamfer_l1", "held_out_distance", "held_out_distance_median"):
+        if k in out:
+            out[f"{k}_frac"] = out[k] / diagonal
+    out["chamfer_l2_frac"] = out["chamfer_l2"] / diagonal ** 2
+    return out

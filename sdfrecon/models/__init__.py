@@ -1,0 +1,1 @@
+"""Networks: harmonic embedding, SDF network (colour network and densities come later)."""

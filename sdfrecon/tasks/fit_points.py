@@ -1,0 +1,272 @@
+"""``task=fit_points``: fit a neural SDF to a point cloud, then mesh and score it.
+
+Losses (weights in ``task.train.weights``): surface |f(p)| on the points; eikonal (‖∇f‖ − 1)² on
+uniform samples of the box, on samples near the points and (optionally) on the points; the
+assignment's off-surface exp(−100·|f|) on the uniform samples; a normal term where the data has
+normals. The network works in normalised coordinates (:class:`~sdfrecon.data.points.Normalization`);
+meshes and metrics are reported in the input's original coordinates.
+
+Outputs in the run directory: ``mesh.ply``, ``turntable.gif`` (mesh), ``points.gif`` (input),
+``checkpoint.pt``; evaluation rows in ``metrics.jsonl``; final metrics in the summary.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from sdfrecon.data.points import Normalization, PointCloud, load_point_cloud
+from sdfrecon.device import resolve_device, synchronize
+from sdfrecon.errors import ConfigError
+from sdfrecon.losses import eikonal_loss, normal_loss, off_surface_loss, surface_loss
+from sdfrecon.mesh import Mesh
+from sdfrecon.meshing import MeshingError, extract_mesh
+from sdfrecon.metrics import surface_metrics
+from sdfrecon.models.sdf_net import SDFNet
+from sdfrecon.runs import RunRecord
+from sdfrecon.train import (CHECKPOINT_NAME, NanGuard, load_checkpoint, make_optimizer,
+                            make_scheduler, rng_state, save_checkpoint, seed_everything, set_rng_state)
+
+
+def _plain(cfg: Any) -> dict:
+    return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
+
+
+@dataclass
+class PointFitter:
+    """The model, optimiser and data of one fit; ``step()`` advances training by one step."""
+
+    cloud: PointCloud
+    norm: Normalization
+    model_cfg: dict
+    train_cfg: dict
+    device: torch.device
+    model: SDFNet = field(init=False)
+    step_count: int = 0
+    train_seconds: float = 0.0
+    pretrained: bool = False
+
+    def __post_init__(self) -> None:
+        t = self.train_cfg
+        for k in ("batch_points", "n_uniform", "n_near", "steps"):
+            v = t.get(k)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0 or (k in ("batch_points", "steps") and v == 0):
+                raise ConfigError(f"task.train.{k}", f"must be a {'positive' if k in ('batch_points', 'steps') else 'non-negative'} integer, got {v!r}")
+        w = t.get("weights", {})
+        unknown = set(w) - {"surface", "eikonal", "off_surface", "normal"}
+        if unknown:
+            raise ConfigError("task.train.weights", f"unknown loss term(s) {sorted(unknown)}")
+        for k, v in w.items():
+            if not isinstance(v, (int, float)) or v < 0:
+                raise ConfigError(f"task.train.weights.{k}", f"must be a non-negative number, got {v!r}")
+        self.model = SDFNet.from_config(self.model_cfg).to(self.device)
+        self.points = torch.as_tensor(self.norm.to_net(self.cloud.points), dtype=torch.float32, device=self.device)
+        self.normals = None if self.cloud.normals is None else \
+            torch.as_tensor(self.cloud.normals, dtype=torch.float32, device=self.device)
+        self.opt = make_optimizer(self.model.parameters(), t)
+        self.sched = make_scheduler(self.opt, t, int(t["steps"]))
+        self.guard = NanGuard(int(t.get("max_nan_steps", 20)))
+        self.last_losses: dict[str, float] = {}
+
+    # -- initialisation ----------------------------------------------------------------------
+    def pretrain_sphere(self) -> None:
+        """The assignment's initialisation: regress the SDF of a sphere (once; not on resume)."""
+        steps = int(self.train_cfg.get("pretrain_sphere_steps", 0))
+        r = float(self.train_cfg.get("pretrain_radius", 0.5))
+        if steps <= 0 or self.pretrained:
+            self.pretrained = True
+            return
+        opt = torch.optim.Adam(self.model.parameters(), lr=1e-4)
+        for _ in range(steps):
+            x = torch.rand(4096, 3, device=self.device) * 2 - 1
+            loss = (self.model(x) - (x.norm(dim=-1) - r)).abs().mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        self.pretrained = True
+
+    # -- training ---------------------------------------------------------------------------
+    def step(self) -> dict[str, float]:
+        """One optimisation step; returns the loss terms (a skipped NaN step returns them too)."""
+        t = self.train_cfg
+        w = {"surface": 1.0, "eikonal": 0.1, "off_surface": 0.0, "normal": 0.0, **t.get("weights", {})}
+        n = self.points.shape[0]
+        b = min(int(t["batch_points"]), n)
+        idx = torch.randperm(n, device=self.device)[:b] if b < n else torch.arange(n, device=self.device)
+        p = self.points[idx]
+        parts = [p]
+        n_near, n_uni = int(t.get("n_near", 0)), int(t.get("n_uniform", 0))
+        if n_near:
+            src = p[torch.randint(0, b, (n_near,), device=self.device)]
+            parts.append(src + torch.randn_like(src) * float(t.get("near_sigma", 0.01)))
+        if n_uni:
+            parts.append(torch.rand(n_uni, 3, device=self.device) * 2 - 1)
+        x = torch.cat(parts)
+        d, g = self.model.sdf_and_gradient(x)
+        losses = {"surface": surface_loss(d[:b])}
+        g_eik = g if t.get("eikonal_on_surface", True) else g[b:]
+        if w["eikonal"] > 0 and g_eik.shape[0]:
+            losses["eikonal"] = eikonal_loss(g_eik)
+        if w["off_surface"] > 0 and n_uni:
+            losses["off_surface"] = off_surface_loss(d[-n_uni:], float(t.get("off_surface_scale", 100.0)))
+        if w["normal"] > 0 and self.normals is not None:
+            losses["normal"] = normal_loss(g[:b], self.normals[idx])
+        total = sum(w[k] * v for k, v in losses.items())
+        self.opt.zero_grad(set_to_none=True)
+        total.backward()
+        if self.guard.check(total.detach(), self.model, self.step_count):
+            self.opt.step()
+        self.sched.step()
+        self.step_count += 1
+        self.last_losses = {k: float(v.detach()) for k, v in losses.items()} | {"loss": float(total.detach())}
+        return self.last_losses
+
+    # -- outputs ----------------------------------------------------------------------------
+    def sdf_net(self) -> Callable[[torch.Tensor], torch.Tensor]:
+        """The learnt SDF in normalised coordinates (no gradients)."""
+        model = self.model
+
+        def f(x: torch.Tensor) -> torch.Tensor:
+            return model(x)
+        return f
+
+    def mesh(self, resolution: int, mesh_cfg: dict) -> tuple[Mesh, Any]:
+        """Marching-cubes mesh of the current SDF in the input's original coordinates."""
+        box = float(mesh_cfg.get("box", 1.0))
+        self.model.eval()
+        try:
+            m, stats = extract_mesh(self.sdf_net(), resolution=resolution, lo=(-box,) * 3, hi=(box,) * 3,
+                                    block=int(mesh_cfg.get("block", 8)),
+                                    skip_factor=float(mesh_cfg.get("skip_factor", 1.5)), device=self.device,
+                                    largest_component=bool(mesh_cfg.get("largest_component", False)))
+        finally:
+            self.model.train()
+        return m.transformed(1.0 / self.norm.scale, self.norm.center), stats
+
+    def evaluate(self, resolution: int, mesh_cfg: dict, metrics_cfg: dict, n_samples: int | None = None
+                 ) -> tuple[Mesh | None, dict[str, float]]:
+        """Mesh the SDF and score it against the ground truth; a failed extraction is reported
+        in the returned metrics as ``mesh_error`` instead of raising."""
+        try:
+            m, stats = self.mesh(resolution, mesh_cfg)
+        except MeshingError as e:
+            return None, {"mesh_error": str(e)}  # type: ignore[dict-item]
+        c = self.cloud
+        gt = c.held_out if c.held_out is not None else c.points
+        gtn = c.held_out_normals if c.held_out is not None else c.normals
+        res = surface_metrics(m, gt_points=gt, gt_normals=gtn, gt_mesh=c.gt_mesh, gt_sdf=c.gt_sdf,
+                              held_out=gt, diagonal=c.diagonal,
+                              tau_frac=float(metrics_cfg.get("tau_frac", 0.01)),
+                              n_samples=int(n_samples or metrics_cfg.get("n_samples", 50000)))
+        res["mesh_seconds"] = stats.seconds
+        res["mesh_evaluated_fraction"] = stats.evaluated_fraction
+        return m, res
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly."""
+        return {"step": self.step_count, "train_seconds": self.train_seconds, "pretrained": self.pretrained,
+                "model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
+                "scheduler": self.sched.state_dict(), "nan_steps": self.guard.count, "rng": rng_state(),
+                "normalization": self.norm.as_dict(), "model_cfg": self.model_cfg}
+
+    def load_state(self, st: dict[str, Any]) -> None:
+        """Restore a :meth:`state` (model, optimiser, schedule, RNG, counters)."""
+        if st.get("model_cfg") != self.model_cfg:
+            raise ConfigError("resume", "the checkpoint was made with a different model.sdf config")
+        self.model.load_state_dict(st["model"])
+        self.opt.load_state_dict(st["optimizer"])
+        self.sched.load_state_dict(st["scheduler"])
+        self.step_count = int(st["step"])
+        self.train_seconds = float(st["train_seconds"])
+        self.pretrained = bool(st["pretrained"])
+        self.guard.count = int(st["nan_steps"])
+        set_rng_state(st["rng"])
+
+
+def build_fitter(cfg: DictConfig, device: torch.device) -> PointFitter:
+    """Load the data of ``cfg.dataset`` and build a :class:`PointFitter` for it."""
+    cloud = load_point_cloud(_plain(cfg.dataset), cfg.get("scene"), seed=int(cfg.seed))
+    norm = Normalization.fit(np.vstack([cloud.points]), float(cfg.task.box_fill))
+    return PointFitter(cloud, norm, _plain(cfg.model.sdf), _plain(cfg.task.train), device)
+
+
+def run(cfg: DictConfig, record: RunRecord) -> None:
+    """Fit, evaluate during training, and write the final mesh, metrics and pictures."""
+    from sdfrecon.viz import save_gif, turntable_frames
+
+    device = resolve_device(cfg.device)
+    seed_everything(int(cfg.seed))
+    fitter = build_fitter(cfg, device)
+    t = fitter.train_cfg
+    ev = _plain(cfg.task.eval)
+    mesh_cfg, metrics_cfg = _plain(cfg.task.mesh), _plain(cfg.task.metrics)
+    out_dir = Path(record.dir)
+    ckpt_path = out_dir / CHECKPOINT_NAME
+    c = fitter.cloud
+    record.update_summary(device=str(device), dataset=c.name, source=c.source, n_train=len(c.points),
+                          n_held_out=0 if c.held_out is None else len(c.held_out),
+                          has_normals=c.normals is not None, normalization=fitter.norm.as_dict(),
+                          parameters=sum(p.numel() for p in fitter.model.parameters()))
+    if cfg.get("resume"):
+        fitter.load_state(load_checkpoint(ckpt_path))
+        record.truncate_metrics(after_step=fitter.step_count)
+    else:
+        t0 = time.perf_counter()
+        fitter.pretrain_sphere()
+        fitter.train_seconds += time.perf_counter() - t0
+    steps = int(t["steps"])
+    max_s = t.get("max_seconds")
+    every = int(ev.get("every_steps", 0) or 0)
+    marks = sorted(float(s) for s in ev.get("at_seconds", []) or [])
+    marks = [m for m in marks if m > fitter.train_seconds]
+    ck_every = int(t.get("checkpoint_every", 0) or 0)
+
+    def log_eval(tag: str) -> None:
+        _, m = fitter.evaluate(int(ev.get("resolution", 128)), mesh_cfg, metrics_cfg, int(ev.get("n_samples", 20000)))
+        record.log_metrics(step=fitter.step_count, kind="eval", at=tag, train_seconds=fitter.train_seconds, **m)
+
+    bar = tqdm(total=steps, initial=fitter.step_count, desc=f"fit {c.name}", disable=not cfg.progress, unit="step")
+    while fitter.step_count < steps:
+        if max_s is not None and fitter.train_seconds >= float(max_s):
+            break
+        synchronize(device)
+        t0 = time.perf_counter()
+        losses = fitter.step()
+        synchronize(device)
+        fitter.train_seconds += time.perf_counter() - t0
+        bar.update(1)
+        if fitter.step_count % 10 == 0 or fitter.step_count == steps:
+            bar.set_postfix({k: f"{v:.2e}" for k, v in losses.items()})
+            record.log_metrics(step=fitter.step_count, kind="train", train_seconds=fitter.train_seconds,
+                               lr=fitter.sched.get_last_lr()[0], nan_steps=fitter.guard.count, **losses)
+        if every and fitter.step_count % every == 0 and fitter.step_count < steps:
+            log_eval(f"step {fitter.step_count}")
+        while marks and fitter.train_seconds >= marks[0]:
+            log_eval(f"{marks.pop(0):g}s")
+        if ck_every and fitter.step_count % ck_every == 0:
+            save_checkpoint(ckpt_path, **fitter.state())
+            record.heartbeat()
+    bar.close()
+    save_checkpoint(ckpt_path, **fitter.state())
+    record.add_artifact(ckpt_path, "checkpoint")
+    mesh, metrics = fitter.evaluate(int(mesh_cfg.get("resolution", 256)), mesh_cfg, metrics_cfg)
+    if mesh is None:
+        raise MeshingError(f"final mesh: {metrics['mesh_error']}")
+    record.log_metrics(step=fitter.step_count, kind="eval", at="final", train_seconds=fitter.train_seconds, **metrics)
+    record.add_artifact(mesh.save_ply(out_dir / "mesh.ply"), "mesh")
+    record.update_summary(steps=fitter.step_count, train_seconds=fitter.train_seconds,
+                          nan_steps=fitter.guard.count, **{k: v for k, v in metrics.items()})
+    gif = _plain(cfg.task.gif)
+    if int(gif.get("frames", 0)) > 1:
+        up = tuple(float(x) for x in cfg.dataset.get("up", (0.0, 0.0, 1.0)))
+        frames = turntable_frames(mesh=mesh, n_frames=int(gif["frames"]), size=int(gif["size"]), up=up)
+        record.add_artifact(save_gif(out_dir / "turntable.gif", frames, fps=float(gif.get("fps", 12))), "gif")
+        frames = turntable_frames(points=c.points, n_frames=int(gif["frames"]), size=int(gif["size"]), up=up)
+        record.add_artifact(save_gif(out_dir / "points.gif", frames, fps=float(gif.get("fps", 12))), "gif")

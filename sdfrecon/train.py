@@ -1,0 +1,132 @@
+"""Training utilities shared by the fitting tasks: optimiser and schedule from config, exact
+checkpoints (model, optimiser, schedule, RNG states, counters), and the NaN-step guard."""
+from __future__ import annotations
+
+import math
+import os
+import random
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from sdfrecon.errors import ConfigError, SdfreconError
+
+CHECKPOINT_NAME = "checkpoint.pt"
+
+
+class TrainingError(SdfreconError):
+    """Training cannot go on (e.g. too many steps with a NaN or Inf loss)."""
+
+
+def make_optimizer(params, cfg: Any) -> torch.optim.Optimizer:
+    """Return Adam with ``cfg.lr`` (and optional ``weight_decay``)."""
+    lr = float(cfg.get("lr", 1e-3))
+    if not lr > 0 or not math.isfinite(lr):
+        raise ConfigError("train.lr", f"must be positive, got {lr}")
+    return torch.optim.Adam(params, lr=lr, weight_decay=float(cfg.get("weight_decay", 0.0)))
+
+
+def make_scheduler(opt: torch.optim.Optimizer, cfg: Any, total_steps: int) -> torch.optim.lr_scheduler.LRScheduler:
+    """Return the schedule ``cfg.schedule``: constant | cosine (to ``lr·min_lr_factor`` over
+    ``total_steps``) | exponential (×``gamma`` per step) | step (×``gamma`` every ``step_size``),
+    with an optional linear warm-up of ``warmup_steps``. Stepped once per training step."""
+    kind = str(cfg.get("schedule", "constant"))
+    warm = int(cfg.get("warmup_steps", 0))
+    floor = float(cfg.get("min_lr_factor", 0.05))
+    gamma = float(cfg.get("gamma", 0.1))
+    size = int(cfg.get("step_size", max(total_steps // 3, 1)))
+    total = max(int(total_steps), 1)
+
+    def factor(step: int) -> float:
+        w = min(1.0, (step + 1) / warm) if warm > 0 else 1.0
+        if kind == "constant":
+            return w
+        if kind == "cosine":
+            t = min(step / total, 1.0)
+            return w * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * t)))
+        if kind == "exponential":
+            return w * gamma ** (step / total)
+        if kind == "step":
+            return w * gamma ** (step // size)
+        raise ConfigError("train.schedule", f"unknown schedule {kind!r}; expected constant, cosine, exponential or step")
+
+    factor(0)  # validate the kind now rather than at the first step
+    return torch.optim.lr_scheduler.LambdaLR(opt, factor)
+
+
+def seed_everything(seed: int) -> None:
+    """Seed Python, NumPy and torch."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def rng_state() -> dict[str, Any]:
+    """Return the RNG states of Python, NumPy and torch (CPU and CUDA)."""
+    state = {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    """Restore states saved by :func:`rng_state`."""
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def save_checkpoint(path: str | os.PathLike, **state: Any) -> Path:
+    """Write ``state`` with torch.save atomically (temporary file in the same directory, fsync,
+    rename): a crash mid-write leaves the previous checkpoint intact."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as f:
+        torch.save(state, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    return path
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`save_checkpoint`; errors name the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("resume", f"{path}: no checkpoint to resume from")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as e:
+        raise ConfigError("resume", f"{path}: unreadable checkpoint ({e})") from e
+
+
+class NanGuard:
+    """Counts steps whose loss or gradients are not finite; those steps are skipped. Raises
+    :class:`TrainingError` once more than ``max_bad_steps`` have been seen."""
+
+    def __init__(self, max_bad_steps: int = 20, count: int = 0):
+        self.max_bad_steps = int(max_bad_steps)
+        self.count = int(count)
+
+    def check(self, loss: torch.Tensor, model: nn.Module, step: int) -> bool:
+        """Return True when the step may be applied; False (and count it) when it must be skipped."""
+        ok = bool(torch.isfinite(loss))
+        if ok:
+            for p in model.parameters():
+                if p.grad is not None and not bool(torch.isfinite(p.grad).all()):
+                    ok = False
+                    break
+        if ok:
+            return True
+        self.count += 1
+        if self.count > self.max_bad_steps:
+            raise TrainingError(
+                f"{self.count} training steps had a NaN or Inf loss or gradient (the last at step "
+                f"{step}; train.max_nan_steps={self.max_bad_steps}); the learning rate "
+                f"(train.lr) is probably too high or the data is degenerate")
+        return False

@@ -1,0 +1,193 @@
+"""Typed response models of the results service's JSON API (they make ``/openapi.json``)."""
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+RunStatus = Literal["running", "completed", "failed", "interrupted", "error"]
+"""A run's status as served: the record's, ``interrupted`` for a ``running`` record whose heartbeat
+is stale, or ``error`` when the record is missing, unreadable or not a run record."""
+
+
+class Health(BaseModel):
+    """Liveness of the service and the size of its index."""
+
+    status: Literal["ok"] = "ok"
+    runs_dir: str
+    n_runs: int
+
+
+class SweepRef(BaseModel):
+    """The sweep a run belongs to."""
+
+    id: str = Field(description="sweep id: its directory relative to the runs root, '/' → '--'")
+    name: str | None = None
+    job: int | str | None = None
+
+
+class ArtifactOut(BaseModel):
+    """One artifact listed in a run record, with the URL that serves it."""
+
+    path: str = Field(description="path relative to the run directory")
+    kind: str
+    description: str | None = None
+    url: str
+    exists: bool
+    size: int | None = None
+    media_type: str | None = Field(None, description="media type served, None if not servable")
+
+
+class MeshOut(BaseModel):
+    """A mesh artifact of a run: the file as stored (PLY) and as GLB (converted on demand)."""
+
+    name: str = Field(description="name used in /meshes/{name}.ply and /meshes/{name}.glb")
+    path: str
+    exists: bool
+    size: int | None = None
+    format: str | None = Field(None, description="stored format: ply, glb, obj or stl")
+    url: str = Field(description="the mesh as stored")
+    glb_url: str | None = Field(None, description="the mesh as binary glTF with normals")
+
+
+class ErrorInfo(BaseModel):
+    """The error of a failed run."""
+
+    type: str | None = None
+    message: str | None = None
+    traceback: str | None = None
+
+
+class RunSummary(BaseModel):
+    """One run in a listing."""
+
+    id: str
+    task: str | None = None
+    scene: str | None = None
+    status: RunStatus
+    record_status: str | None = Field(None, description="status written in run.json")
+    started_at: str | None = None
+    ended_at: str | None = None
+    heartbeat_at: str | None = None
+    wall_time_s: float | None = None
+    sweep: SweepRef | None = None
+    summary: dict[str, Any] = Field(default_factory=dict)
+    problem: str | None = Field(None, description="why the record could not be read")
+    n_artifacts: int = 0
+    n_meshes: int = 0
+    url: str = Field(description="the run's page")
+
+
+class RunList(BaseModel):
+    """A page of runs and the number of runs matching the filters."""
+
+    total: int
+    offset: int
+    limit: int
+    items: list[RunSummary]
+
+
+class RunDetail(RunSummary):
+    """The full record of a run."""
+
+    record_id: str | None = Field(None, description="the id written in run.json")
+    dir: str = Field(description="run directory relative to the runs root")
+    overrides: list[str] = Field(default_factory=list)
+    config: dict[str, Any] = Field(default_factory=dict)
+    git: dict[str, Any] | None = None
+    host: str | None = None
+    pid: int | None = None
+    artifacts: list[ArtifactOut] = Field(default_factory=list)
+    meshes: list[MeshOut] = Field(default_factory=list)
+    error: ErrorInfo | None = None
+    metric_keys: list[str] = Field(default_factory=list, description="numeric keys of metrics.jsonl")
+
+
+class MetricsHistory(BaseModel):
+    """A run's metric history in columns: ``series[key][i]`` was logged at ``steps[i]``."""
+
+    run_id: str
+    total_points: int = Field(description="rows in metrics.jsonl")
+    returned_points: int
+    keys: list[str]
+    steps: list[float]
+    series: dict[str, list[float | None]]
+
+
+class MetricSeries(BaseModel):
+    """One metric's history: ``values[i]`` at ``steps[i]``."""
+
+    run_id: str
+    key: str
+    total_points: int
+    returned_points: int
+    steps: list[float]
+    values: list[float | None]
+
+
+class SweepSummary(BaseModel):
+    """A sweep (a Hydra multirun) in a listing."""
+
+    id: str
+    name: str | None = None
+    n_jobs: int
+    statuses: dict[str, int]
+    started_at: str | None = None
+    params: list[str] = Field(description="the parameters that vary between its jobs")
+    url: str
+
+
+class SweepList(BaseModel):
+    """All sweeps, newest first."""
+
+    total: int
+    items: list[SweepSummary]
+
+
+class SweepJob(BaseModel):
+    """One job of a sweep: its varying parameters and final metrics."""
+
+    run_id: str
+    job: int | str | None = None
+    status: RunStatus
+    params: dict[str, Any]
+    metrics: dict[str, float | None]
+
+
+class SweepDetail(SweepSummary):
+    """A sweep's jobs, only the parameters that vary, and their final metrics."""
+
+    metrics: list[str] = Field(description="numeric final metrics of its jobs")
+    jobs: list[SweepJob]
+
+
+class SeriesOut(BaseModel):
+    """A metric history without its run id (inside a comparison)."""
+
+    total_points: int
+    steps: list[float]
+    values: list[float | None]
+
+
+class CompareRun(BaseModel):
+    """One run of a comparison: final values and histories of the compared metrics."""
+
+    run_id: str
+    task: str | None = None
+    scene: str | None = None
+    status: RunStatus
+    final: dict[str, float | None]
+    series: dict[str, SeriesOut]
+
+
+class Comparison(BaseModel):
+    """Histories of several runs side by side."""
+
+    metrics: list[str]
+    runs: list[CompareRun]
+
+
+class ErrorOut(BaseModel):
+    """An error: a message, or FastAPI's list of validation problems (422)."""
+
+    detail: str | list[dict[str, Any]]

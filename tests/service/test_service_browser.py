@@ -1,0 +1,132 @@
+"""In a real browser (headless Chromium over the DevTools protocol), against a live server.
+
+A real run is made by ``python -m sdfrecon`` (render task, tiny images); a PLY mesh is added to it
+as an artifact of kind "mesh". Its page must load with no console errors and no request to any
+other host, and the three.js viewer must draw the mesh (the canvas region of a screenshot is not
+blank). Skips with the reason when Chromium or the npm front-end libraries are missing.
+"""
+from __future__ import annotations
+
+import io
+import json
+import subprocess
+import sys
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import pytest
+from svc_browser import Browser, find_chromium, region_stats
+from svc_helpers import REPO, LiveServer
+
+from sdfrecon import runs
+from service.app import vendor_available
+from service.deps import Settings
+
+CHROMIUM = find_chromium()
+VENDOR = vendor_available(Settings(runs_dir=Path(".")))
+pytestmark = [
+    pytest.mark.skipif(CHROMIUM is None, reason="no chromium: `apt-get install chromium` "
+                       "(scripts/setup_service.sh does it as root)"),
+    pytest.mark.skipif(not all(VENDOR.values()), reason="front-end libraries missing: "
+                       "run `bash scripts/setup_service.sh` (npm ci in web/)"),
+]
+
+
+@pytest.fixture(scope="module")
+def real_run(tmp_path_factory) -> tuple[Path, str]:
+    """A real render run (2 views of 48×48) with a torus mesh added as an artifact; (root, run id)."""
+    root = tmp_path_factory.mktemp("real-runs")
+    r = subprocess.run([sys.executable, "-m", "sdfrecon", "task=render", "scene=torus", "camera.n_views=2",
+                        "camera.width=48", "camera.height=48", "progress=false", f"runs_dir={root}"],
+                       cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (run_dir,) = list(runs.scan_run_dirs(root))
+    import pyvista as pv
+    pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.25).triangulate().save(str(run_dir / "mesh.ply"))
+    rec = runs.RunRecord(run_dir, runs.read_record(run_dir))
+    rec.add_artifact("mesh.ply", kind="mesh", description="torus surface")
+    return root, runs.read_record(run_dir)["id"]
+
+
+@pytest.fixture(scope="module")
+def server(real_run, tmp_path_factory):
+    srv = LiveServer(real_run[0], tmp_path_factory.mktemp("browser-cache") / "glb")
+    yield srv
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with Browser(CHROMIUM) as b:
+        yield b
+
+
+def only_local(urls: list[str], server: LiveServer) -> list[str]:
+    """Return the requested URLs that went anywhere but this server (data:/blob: are local)."""
+    bad = []
+    for u in urls:
+        p = urlsplit(u)
+        if p.scheme in ("data", "blob", "about"):
+            continue
+        if p.scheme not in ("http", "https") or p.netloc != f"127.0.0.1:{server.port}":
+            bad.append(u)
+    return bad
+
+
+def test_run_page_draws_the_mesh(server, real_run, browser, tmp_path):
+    _, run_id = real_run
+    browser.goto(f"{server.url}/runs/{run_id}")
+    state = browser.wait_for("(() => { const v = document.getElementById('viewer');"
+                             " return v && v.dataset.state !== 'loading' ? v.dataset.state : null })()", 60)
+    assert state == "ready", browser.evaluate("document.querySelector('.viewer-msg').textContent")
+    assert int(browser.evaluate("document.getElementById('viewer').dataset.triangles")) > 1000
+    browser.wait_for("document.getElementById('metrics').dataset.state === 'ready'", 30)
+    assert browser.evaluate("document.querySelectorAll('#metrics svg path').length") > 0  # curves plotted
+    assert browser.evaluate("[...document.images].every(i => i.complete && i.naturalWidth > 0)")  # renders + GIF
+    assert browser.evaluate("document.querySelectorAll('img[src$=\".gif\"]').length") == 1
+    browser.evaluate("document.getElementById('viewer').scrollIntoView()")
+    rect = browser.evaluate("(() => { const r = document.getElementById('viewer-canvas').getBoundingClientRect();"
+                            " return [r.x, r.y, r.width, r.height] })()")
+    png = browser.screenshot()
+    (tmp_path / "run_page.png").write_bytes(png)
+    stats = region_stats(png, rect)
+    assert stats["std"] > 5 and stats["fraction_drawn"] > 0.01, stats  # not blank: the mesh is there
+    assert browser.console_errors() == []
+    assert only_local(browser.requested_urls(), server) == []
+
+
+def test_viewer_mesh_is_the_converted_glb(server, real_run, browser):
+    _, run_id = real_run
+    urls = browser.requested_urls()
+    assert any(u.endswith(f"/api/runs/{run_id}/meshes/mesh.glb") for u in urls)
+    assert any("/vendor/three/build/three.module.js" in u for u in urls)
+
+
+@pytest.mark.parametrize("page,ready", [
+    ("/", None),
+    ("/sweeps", None),
+    ("/compare?run={run_id}", "document.getElementById('compare-plots').dataset.state === 'ready'"),
+    ("/docs", "document.querySelectorAll('.opblock').length >= 10"),
+])
+def test_other_pages_load_cleanly(server, real_run, browser, page, ready):
+    browser.goto(server.url + page.format(run_id=real_run[1]))
+    if ready:
+        browser.wait_for(ready, 60)
+    assert browser.console_errors() == []
+    assert only_local(browser.requested_urls(), server) == []
+
+
+def test_sweep_page_plots(server, browser, tmp_path_factory):
+    root = tmp_path_factory.mktemp("sweep-runs")
+    from svc_helpers import write_run
+    for job, eps in enumerate(["1e-4", "1e-5", "1e-6"]):
+        write_run(root, f"sweeps/eps/20990101-000000-000000/{job}", overrides=[f"renderer.eps={eps}"],
+                  sweep={"name": "eps", "job": job}, summary={"hit_rate": 0.1 * (job + 1)})
+    srv = LiveServer(root, tmp_path_factory.mktemp("sweep-cache") / "glb")
+    try:
+        browser.goto(f"{srv.url}/sweeps/sweeps--eps--20990101-000000-000000")
+        browser.wait_for("document.getElementById('sweep-plots').dataset.state === 'ready'", 30)
+        assert browser.evaluate("document.querySelectorAll('#sweep-plots circle').length") == 3
+        assert browser.console_errors() == []
+    finally:
+        srv.stop()

@@ -1,0 +1,163 @@
+"""``task=fit_points`` (sdfrecon/tasks/fit_points.py): recovering a sphere's SDF, exact resume,
+the NaN guard, meshing failures, and the command line end to end."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from sdfrecon.config import register_resolvers
+from sdfrecon.tasks.fit_points import build_fitter
+from sdfrecon.train import TrainingError
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def sphere_file(tmp_path: Path, r: float = 1.5, n: int = 2000) -> Path:
+    v = np.random.default_rng(0).normal(size=(n, 3))
+    v = r * v / np.linalg.norm(v, axis=1, keepdims=True) + np.array([2.0, -1.0, 0.5])
+    path = tmp_path / "sphere.npy"
+    np.save(path, v)
+    return path
+
+
+def cfg_for(path: Path, *extra: str):
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        return compose("config", overrides=["task=fit_points", "dataset=points", f"dataset.path={path}",
+                                            "task.train.batch_points=1000", "task.train.n_uniform=500",
+                                            "task.train.n_near=500", *extra])
+
+
+def test_fitting_a_sphere_recovers_its_sdf(tmp_path):
+    """A few hundred steps on points of a sphere give its SDF (in original coordinates) to ~1%."""
+    cfg = cfg_for(sphere_file(tmp_path), "task.train.steps=200", "task.train.lr=1e-3")
+    torch.manual_seed(0)
+    f = build_fitter(cfg, torch.device("cpu"))
+    for _ in range(200):
+        f.step()
+    x = torch.rand(3000, 3) * 1.6 - 0.8  # normalised box
+    center = f.norm.to_net(np.array([[2.0, -1.0, 0.5]]))[0]
+    r_net = 1.5 * f.norm.scale
+    exact = (x - torch.tensor(center, dtype=torch.float32)).norm(dim=-1) - r_net
+    near = exact.abs() < 0.3
+    with torch.no_grad():
+        err = (f.model(x) - exact).abs()
+    assert float(err[near].mean()) < 0.01 * 2 * r_net
+    mesh, m = f.evaluate(64, {"box": 1.0}, {"n_samples": 3000}, 3000)
+    assert m["held_out_distance_frac"] < 0.005 and m["components"] == 1
+    radii = np.linalg.norm(mesh.vertices - [2.0, -1.0, 0.5], axis=1)  # original coordinates
+    assert np.abs(radii - 1.5).mean() < 0.01
+
+
+def test_resume_continues_exactly(tmp_path):
+    """20 steps, checkpoint, 20 more in a new fitter == 40 steps in one go (bit for bit)."""
+    cfg = cfg_for(sphere_file(tmp_path), "task.train.steps=40")
+    torch.manual_seed(0)
+    a = build_fitter(cfg, torch.device("cpu"))
+    for _ in range(40):
+        a.step()
+    torch.manual_seed(0)
+    b = build_fitter(cfg, torch.device("cpu"))
+    for _ in range(20):
+        b.step()
+    state = b.state()
+    torch.manual_seed(123)  # the RNG state must come from the checkpoint, not from here
+    c = build_fitter(cfg, torch.device("cpu"))
+    c.load_state(state)
+    for _ in range(20):
+        c.step()
+    assert c.step_count == 40
+    for pa, pc in zip(a.model.parameters(), c.model.parameters()):
+        assert torch.equal(pa, pc)
+    assert c.sched.get_last_lr() == a.sched.get_last_lr()
+
+
+def test_nan_steps_are_skipped_then_abort(tmp_path):
+    cfg = cfg_for(sphere_file(tmp_path), "task.train.steps=10", "task.train.max_nan_steps=2")
+    f = build_fitter(cfg, torch.device("cpu"))
+    with torch.no_grad():
+        f.model.head.bias.fill_(float("nan"))
+    f.step()
+    f.step()
+    assert f.guard.count == 2 and f.step_count == 2
+    assert torch.isnan(f.model.head.bias).all()  # skipped: Adam did not touch the weights
+    with pytest.raises(TrainingError, match="NaN or Inf"):
+        f.step()
+
+
+def test_meshing_failure_is_reported_not_raised(tmp_path):
+    cfg = cfg_for(sphere_file(tmp_path), "task.train.steps=1")
+    f = build_fitter(cfg, torch.device("cpu"))
+    with torch.no_grad():
+        f.model.head.bias.fill_(10.0)  # the SDF is positive everywhere
+    mesh, m = f.evaluate(32, {"box": 1.0}, {})
+    assert mesh is None and "no surface" in m["mesh_error"]
+
+
+def _cli(*args: str, cwd: Path = REPO) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sdfrecon", *args], cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
+def _record(d: Path) -> dict:
+    return json.loads((d / "run.json").read_text())
+
+
+def test_cli_fit_then_resume_matches_uninterrupted(tmp_path):
+    """The command line writes mesh, GIFs, checkpoint and eval rows; resume=<dir> finishes the same
+    run directory with the same final metrics as an uninterrupted run of the same seed."""
+    pts = sphere_file(tmp_path)
+    common = ["task=fit_points", "dataset=points", f"dataset.path={pts}", "progress=false",
+              f"runs_dir={tmp_path / 'runs'}", "task.train.batch_points=500", "task.train.n_uniform=256",
+              "task.train.n_near=256", "task.eval.every_steps=10", "task.eval.resolution=32",
+              "task.mesh.resolution=48", "task.gif.frames=2", "task.gif.size=64", "task.train.checkpoint_every=10",
+              "task.metrics.n_samples=2000", "task.eval.n_samples=1000",
+              # a schedule that depends on the total step count would differ between a 20-step
+              # run and a 40-step one; an interrupted run keeps its total, so emulate it with this
+              "task.train.schedule=constant"]
+    full = _cli(*common, "task.train.steps=40")
+    assert full.returncode == 0, full.stderr[-2000:]
+    runs = sorted((tmp_path / "runs" / "fit_points" / "sphere").iterdir())
+    rec = _record(runs[0])
+    assert rec["status"] == "completed" and rec["summary"]["steps"] == 40
+    for name in ("mesh.ply", "turntable.gif", "points.gif", "checkpoint.pt"):
+        assert (runs[0] / name).is_file()
+    assert {a["path"] for a in rec["artifacts"]} >= {"mesh.ply", "turntable.gif", "points.gif"}
+    rows = [json.loads(l) for l in (runs[0] / "metrics.jsonl").read_text().splitlines()]
+    assert [r["step"] for r in rows if r.get("kind") == "eval"] == [10, 20, 30, 40]
+    for key in ("chamfer_l1", "chamfer_l2", "fscore", "held_out_distance", "components", "chamfer_l1_frac"):
+        assert key in rec["summary"]
+
+    part = _cli(*common, "task.train.steps=20")
+    assert part.returncode == 0, part.stderr[-2000:]
+    run_dir = sorted((tmp_path / "runs" / "fit_points" / "sphere").iterdir())[-1]
+    again = _cli(*common, "task.train.steps=40", f"resume={run_dir}")
+    assert again.returncode == 0, again.stderr[-2000:]
+    rec2 = _record(run_dir)
+    assert rec2["status"] == "completed" and rec2["summary"]["steps"] == 40 and len(rec2["resumes"]) == 1
+    for key in ("chamfer_l1", "held_out_distance", "fscore"):
+        assert rec2["summary"][key] == pytest.approx(rec["summary"][key], rel=1e-4, abs=1e-7)
+    steps = [json.loads(l)["step"] for l in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    assert steps == sorted(steps)  # rows after the checkpoint were not duplicated
+
+
+@pytest.mark.parametrize("args,match", [
+    (["dataset=points", "dataset.path=/nonexistent/cloud.npy"], "not found"),
+    (["dataset=bunny", "dataset.key=nope"], "nope"),
+    (["dataset=points"], "dataset.path"),
+    (["task.train.lr=-1"], "train.lr"),
+    (["resume=/nonexistent/run"], "resume"),
+])
+def test_cli_bad_input_fails_clearly(tmp_path, args, match):
+    out = _cli("task=fit_points", "progress=false", f"runs_dir={tmp_path}", *args)
+    assert out.returncode != 0
+    assert match in out.stderr
+    recs = list(tmp_path.rglob("run.json"))
+    assert recs and all(_record(r.parent)["status"] == "failed" for r in recs)

@@ -1,0 +1,53 @@
+"""Geometry metrics (sdfrecon/metrics.py) on cases with known answers."""
+from __future__ import annotations
+
+import numpy as np
+import pyvista as pv
+import pytest
+
+from sdfrecon.mesh import Mesh
+from sdfrecon.metrics import surface_metrics
+
+
+def sphere_mesh(r: float) -> Mesh:
+    p = pv.Sphere(radius=r, theta_resolution=160, phi_resolution=160).triangulate()
+    return Mesh(np.asarray(p.points, float), p.faces.reshape(-1, 4)[:, 1:].astype(np.int64))
+
+
+def test_mesh_against_itself_is_zero():
+    m = sphere_mesh(1.0)
+    gt, gtn = m.sample(5000, np.random.default_rng(1))
+    res = surface_metrics(m, gt_points=gt, gt_normals=gtn, gt_mesh=m, held_out=gt, diagonal=m.bbox_diagonal(),
+                          n_samples=5000)
+    assert res["chamfer_l1"] < 1e-6
+    assert res["fscore"] == 1.0
+    assert res["held_out_distance"] < 1e-6
+    assert res["normal_consistency"] > 0.98
+    assert res["components"] == 1
+
+
+def test_sphere_against_scaled_sphere_is_known():
+    """Concentric spheres r and s·r are |s − 1|·r apart everywhere: Chamfer-L1 = |s − 1|·r,
+    Chamfer-L2 = ((s − 1)·r)², and the F-score is 0 below that gap and 1 above it."""
+    r, s = 1.0, 1.05
+    gt = sphere_mesh(r)
+    pred = sphere_mesh(r * s)
+    pts, _ = gt.sample(5000, np.random.default_rng(2))
+    diag = gt.bbox_diagonal()
+    res = surface_metrics(pred, gt_points=pts, gt_mesh=gt, held_out=pts, diagonal=diag, tau_frac=0.01, n_samples=5000)
+    gap = (s - 1) * r
+    assert res["chamfer_l1"] == pytest.approx(gap, rel=0.01)
+    assert res["chamfer_l2"] == pytest.approx(gap ** 2, rel=0.03)
+    assert res["chamfer_l1_frac"] == pytest.approx(gap / diag, rel=0.01)
+    assert res["fscore"] == 0.0  # τ = 1% of the diagonal (0.035) < gap (0.05)
+    res2 = surface_metrics(pred, gt_points=pts, gt_mesh=gt, diagonal=diag, tau_frac=0.02, n_samples=5000)
+    assert res2["fscore"] == 1.0  # τ = 0.069 > gap
+
+
+def test_analytic_ground_truth():
+    pred = sphere_mesh(1.02)
+    gt_pts = sphere_mesh(1.0).sample(4000, np.random.default_rng(3))[0]
+    res = surface_metrics(pred, gt_points=gt_pts, gt_sdf=lambda x: np.linalg.norm(x, axis=1) - 1.0,
+                          diagonal=2 * np.sqrt(3), n_samples=4000)
+    assert res["accuracy"] == pytest.approx(0.02, rel=0.02)
+    assert res["completeness"] == pytest.approx(0.02, rel=0.05)
