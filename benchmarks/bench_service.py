@@ -116,7 +116,7 @@ class Server:
                 if self.proc.poll() is not None or time.monotonic() > deadline:
                     err = self.proc.stderr.read().decode() if self.proc.stderr else ""
                     self.stop()
-                    raise RuntimeError(f"the service did not start: {err}")
+                    raise RuntimeError(f"the service did not start: {err}") from None
                 time.sleep(0.05)
 
     def stop(self) -> None:
@@ -223,8 +223,8 @@ def time_list_all(url: str, repeats: int = 5) -> dict[str, float]:
 
 def in_process_timings(root: Path) -> dict[str, float]:
     """Return milliseconds to build the index of ``root`` from scratch, rescan it, and list it."""
-    from service.index import RunIndex
     from service import queries as q
+    from service.index import RunIndex
 
     t = time.perf_counter()
     idx = RunIndex(root, refresh_interval_s=0)

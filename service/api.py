@@ -71,13 +71,15 @@ def list_runs(
                      items=[q.run_summary(e, s) for e, s in page])
 
 
-@router.get("/runs/{run_id}", tags=["runs"], response_model=m.RunDetail, responses=NOT_FOUND, summary="One run's record")
+@router.get("/runs/{run_id}", tags=["runs"], response_model=m.RunDetail, responses=NOT_FOUND,
+            summary="One run's record")
 def get_run(index: IndexDep, run: RunDep) -> m.RunDetail:
     """Return the record of a run: config, overrides, status, times, summary, artifacts, meshes."""
     return q.run_detail(index, run)
 
 
-@router.get("/runs/{run_id}/metrics", tags=["metrics"], response_model=m.MetricsHistory, responses={**NOT_FOUND, **INVALID},
+@router.get("/runs/{run_id}/metrics", tags=["metrics"], response_model=m.MetricsHistory,
+            responses={**NOT_FOUND, **INVALID},
             summary="A run's metric history")
 def get_metrics(index: IndexDep, run: RunDep, max_points: MaxPoints = None,
                 key: Annotated[list[str] | None, Query(description="only these metrics")] = None) -> m.MetricsHistory:
@@ -148,7 +150,8 @@ def list_sweeps(index: IndexDep) -> m.SweepList:
     return q.list_sweeps(index)
 
 
-@router.get("/sweeps/{sweep_id}", tags=["sweeps"], response_model=m.SweepDetail, responses=NOT_FOUND, summary="One sweep")
+@router.get("/sweeps/{sweep_id}", tags=["sweeps"], response_model=m.SweepDetail, responses=NOT_FOUND,
+            summary="One sweep")
 def get_sweep(index: IndexDep, sweep_id: str) -> m.SweepDetail:
     """Return a sweep's jobs with only the parameters that vary and their final metrics."""
     s = q.sweep_detail(index, sweep_id)

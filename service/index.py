@@ -290,10 +290,19 @@ class Snapshot:
     taken_at: float
 
 
+@dataclass(frozen=True)
+class MetricTable:
+    """A run's ``metrics.jsonl``: its rows, the keys holding numbers, and each row's x (step)."""
+
+    rows: list[dict[str, Any]]
+    keys: list[str]
+    steps: list[float]
+
+
 @dataclass
 class _MetricsCache:
     signature: tuple | None
-    rows: list[dict[str, Any]]
+    table: MetricTable
 
 
 class RunIndex:
@@ -379,19 +388,24 @@ class RunIndex:
         """Return the status to show for ``e`` now (stale ``running`` → ``interrupted``)."""
         return e.effective_status(time.time() if now is None else now, self.stale_after_s)
 
-    def metrics(self, e: RunEntry) -> list[dict[str, Any]]:
-        """Return the rows of ``e``'s ``metrics.jsonl`` (cached until the file changes)."""
+    def metric_table(self, e: RunEntry) -> MetricTable:
+        """Return ``e``'s metrics with their numeric keys and steps (cached until the file changes)."""
         path = e.dir / runs.METRICS_NAME
         sig = _stat_signature(path)
         with self._metrics_lock:
             c = self._metrics.get(e.dir)
             if c is not None and c.signature == sig:
-                return c.rows
+                return c.table
         rows = [clean_json(r) for r in runs.read_metrics(e.dir) if isinstance(r, dict)] \
             if sig is not None else []
+        table = MetricTable(rows, metric_keys(rows), steps_of(rows))
         with self._metrics_lock:
-            self._metrics[e.dir] = _MetricsCache(sig, rows)
-        return rows
+            self._metrics[e.dir] = _MetricsCache(sig, table)
+        return table
+
+    def metrics(self, e: RunEntry) -> list[dict[str, Any]]:
+        """Return the rows of ``e``'s ``metrics.jsonl`` (cached until the file changes)."""
+        return self.metric_table(e).rows
 
 
 # -- metrics helpers ---------------------------------------------------------------------------

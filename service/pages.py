@@ -15,7 +15,7 @@ from fastapi.templating import Jinja2Templates
 from service import queries as q
 from service.deps import IndexDep, StateDep
 from service.files import IMAGE_SUFFIXES
-from service.index import as_number, flatten, metric_keys
+from service.index import as_number, flatten
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parent / "templates"))
 router = APIRouter(include_in_schema=False)
@@ -76,7 +76,6 @@ def runs_page(request: Request, index: IndexDep,
         columns.insert(0, sort)
     page = pairs[offset: offset + limit]
     rows = [(e, s, q.run_summary(e, s), flatten(e.summary)) for e, s in page]
-    base = {k: v for k, v in request.query_params.multi_items() if k not in ("offset",)}
 
     def link(**change: Any) -> str:
         items = [(k, v) for k, v in request.query_params.multi_items() if k not in change]
@@ -85,7 +84,7 @@ def runs_page(request: Request, index: IndexDep,
 
     return TEMPLATES.TemplateResponse(request, "runs.html", {
         "rows": rows, "total": len(pairs), "offset": offset, "limit": limit, "columns": columns,
-        "sort": sort, "order": order, "link": link, "error": error, "base": base,
+        "sort": sort, "order": order, "link": link, "error": error,
         "tasks": sorted({e.task for e in snap.entries if e.task}),
         "scenes": sorted({e.scene for e in snap.entries if e.scene}),
         "sweeps": sorted({e.sweep_id for e in snap.entries if e.sweep_id}),
@@ -111,7 +110,7 @@ def run_page(request: Request, state: StateDep, run_id: str) -> HTMLResponse:
         "meshes": [mm for mm in d.meshes if mm.exists and mm.glb_url],
         "config_json": json.dumps(d.config, indent=2, sort_keys=False),
         "three_ok": (state.settings.web_modules / "three" / "package.json").is_file(),
-        "metrics_url": f"/api/runs/{quote(e.id, safe='')}/metrics?max_points=400",
+        "metrics_base": f"/api/runs/{quote(e.id, safe='')}/metrics/",
     })
 
 
@@ -137,11 +136,12 @@ def compare_page(request: Request, index: IndexDep,
                  metric: Annotated[list[str] | None, Query()] = None) -> HTMLResponse:
     """Return the compare page: pick runs and metrics; their histories are overlaid."""
     chosen = [r for r in dict.fromkeys(run or ()) if r]
-    entries = [e for e in (index.get(r) for r in chosen) if e is not None]
-    unknown = [r for r in chosen if index.get(r) is None]
+    found = {r: index.get(r) for r in chosen}
+    entries = [e for e in found.values() if e is not None]
+    unknown = [r for r, e in found.items() if e is None]
     keys: dict[str, None] = {}
     for e in entries:
-        keys.update(dict.fromkeys(metric_keys(index.metrics(e))))
+        keys.update(dict.fromkeys(index.metric_table(e).keys))
     selected = [mk for mk in (metric or ()) if mk] or list(keys)[:6]
     api_url = "/api/compare?" + urlencode([("run", e.id) for e in entries] +
                                           [("metric", mk) for mk in selected] + [("max_points", 400)])

@@ -10,9 +10,18 @@ from urllib.parse import quote
 
 from service import models as m
 from service.files import MESH_SUFFIXES, media_type_for, safe_path
-from service.index import (RunEntry, RunIndex, as_number, flatten, lookup, lttb_indices,
-                           metric_keys, parse_scalar, parse_time, steps_of, uniform_indices,
-                           values_equal)
+from service.index import (
+    RunEntry,
+    RunIndex,
+    as_number,
+    flatten,
+    lookup,
+    lttb_indices,
+    parse_scalar,
+    parse_time,
+    uniform_indices,
+    values_equal,
+)
 
 BUILTIN_SORTS = ("started_at", "ended_at", "wall_time_s", "id", "task", "scene", "status")
 
@@ -193,7 +202,7 @@ def run_detail(index: RunIndex, e: RunEntry) -> m.RunDetail:
     return m.RunDetail(**base.model_dump(), record_id=e.record_id, dir=e.rel,
                        overrides=list(e.overrides), config=e.config, git=git, host=host, pid=pid,
                        artifacts=artifacts, meshes=meshes, error=error,
-                       metric_keys=metric_keys(index.metrics(e)))
+                       metric_keys=list(index.metric_table(e).keys))
 
 
 def find_mesh(e: RunEntry, name: str) -> tuple[str, str, str] | None:
@@ -215,11 +224,10 @@ def find_mesh(e: RunEntry, name: str) -> tuple[str, str, str] | None:
 # -- metrics --------------------------------------------------------------------------------------
 def history(index: RunIndex, e: RunEntry, keys: Sequence[str] | None, max_points: int | None) -> m.MetricsHistory:
     """Return the columns of ``e``'s metrics (all numeric keys or ``keys``), evenly downsampled."""
-    rows = index.metrics(e)
-    all_keys = metric_keys(rows)
-    chosen = [k for k in all_keys if not keys or k in keys]
+    t = index.metric_table(e)
+    rows, xs = t.rows, t.steps
+    chosen = [k for k in t.keys if not keys or k in keys]
     idx = uniform_indices(len(rows), max_points)
-    xs = steps_of(rows)
     return m.MetricsHistory(run_id=e.id, total_points=len(rows), returned_points=len(idx), keys=chosen,
                             steps=[xs[i] for i in idx],
                             series={k: [as_number(rows[i].get(k)) for i in idx] for k in chosen})
@@ -227,10 +235,10 @@ def history(index: RunIndex, e: RunEntry, keys: Sequence[str] | None, max_points
 
 def series(index: RunIndex, e: RunEntry, key: str, max_points: int | None) -> m.SeriesOut | None:
     """Return ``e``'s history of ``key`` (LTTB-downsampled to ``max_points``), or None if absent."""
-    rows = index.metrics(e)
-    if key not in metric_keys(rows):
+    t = index.metric_table(e)
+    if key not in t.keys:
         return None
-    xs = steps_of(rows)
+    rows, xs = t.rows, t.steps
     ys = [as_number(r.get(key)) for r in rows]
     idx = lttb_indices(xs, ys, max_points)
     return m.SeriesOut(total_points=sum(y is not None for y in ys),
@@ -244,8 +252,9 @@ def final_metrics(index: RunIndex, e: RunEntry) -> dict[str, float | None]:
         num = as_number(v)
         if num is not None:
             out[k] = num
-    rows = index.metrics(e)
-    for k in metric_keys(rows):
+    t = index.metric_table(e)
+    rows = t.rows
+    for k in t.keys:
         if k in out:
             continue
         for r in reversed(rows):
@@ -264,6 +273,9 @@ def _job_key(e: RunEntry) -> tuple:
     if isinstance(j, str) and j.isdigit():
         return (0, int(j), "")
     return (1, 0, str(j))
+
+
+_MISSING = object()
 
 
 def varying_params(jobs: Sequence[RunEntry]) -> list[str]:
@@ -292,8 +304,6 @@ def varying_params(jobs: Sequence[RunEntry]) -> list[str]:
     scalars = [{k: v for k, v in e.flat_config.items() if not isinstance(v, (list, dict))} for e in jobs]
     return differing(scalars)
 
-
-_MISSING = object()
 
 
 def _sweep_base(index: RunIndex, sid: str, jobs: Sequence[RunEntry], now: float) -> dict[str, Any]:
@@ -350,7 +360,7 @@ def compare(index: RunIndex, entries: Sequence[RunEntry], metrics: Sequence[str]
     if not metrics:
         names: dict[str, None] = {}
         for e in entries:
-            names.update(dict.fromkeys(metric_keys(index.metrics(e))))
+            names.update(dict.fromkeys(index.metric_table(e).keys))
         metrics = list(names)
     out = []
     for e in entries:

@@ -100,23 +100,37 @@ class PointFitter:
         b = min(int(t["batch_points"]), n)
         idx = torch.randperm(n, device=self.device)[:b] if b < n else torch.arange(n, device=self.device)
         p = self.points[idx]
-        parts = [p]
         n_near, n_uni = int(t.get("n_near", 0)), int(t.get("n_uniform", 0))
+        off = []
         if n_near:
             src = p[torch.randint(0, b, (n_near,), device=self.device)]
-            parts.append(src + torch.randn_like(src) * float(t.get("near_sigma", 0.01)))
+            off.append(src + torch.randn_like(src) * float(t.get("near_sigma", 0.01)))
         if n_uni:
-            parts.append(torch.rand(n_uni, 3, device=self.device) * 2 - 1)
-        x = torch.cat(parts)
-        d, g = self.model.sdf_and_gradient(x)
-        losses = {"surface": surface_loss(d[:b])}
-        g_eik = g if t.get("eikonal_on_surface", True) else g[b:]
-        if w["eikonal"] > 0 and g_eik.shape[0]:
-            losses["eikonal"] = eikonal_loss(g_eik)
+            off.append(torch.rand(n_uni, 3, device=self.device) * 2 - 1)
+        want_normals = w["normal"] > 0 and self.normals is not None
+        surface_grad = want_normals or (w["eikonal"] > 0 and t.get("eikonal_on_surface", True))
+        need_grad = w["eikonal"] > 0 or want_normals
+        # spatial gradients (a double backward, ~3× a plain pass) only for points whose loss uses them
+        if surface_grad:
+            x = torch.cat([p] + off)
+            d, g = self.model.sdf_and_gradient(x)
+            d_s, d_off, g_s, g_off = d[:b], d[b:], g[:b], g[b:]
+        else:
+            d_s, g_s = self.model(p), None
+            if off and need_grad:
+                d_off, g_off = self.model.sdf_and_gradient(torch.cat(off))
+            elif off:
+                d_off, g_off = self.model(torch.cat(off)), None
+            else:
+                d_off = g_off = None
+        losses = {"surface": surface_loss(d_s)}
+        g_eik = [g for g in (g_s if surface_grad else None, g_off) if g is not None]
+        if w["eikonal"] > 0 and g_eik:
+            losses["eikonal"] = eikonal_loss(torch.cat(g_eik))
         if w["off_surface"] > 0 and n_uni:
-            losses["off_surface"] = off_surface_loss(d[-n_uni:], float(t.get("off_surface_scale", 100.0)))
-        if w["normal"] > 0 and self.normals is not None:
-            losses["normal"] = normal_loss(g[:b], self.normals[idx])
+            losses["off_surface"] = off_surface_loss(d_off[-n_uni:], float(t.get("off_surface_scale", 100.0)))
+        if want_normals:
+            losses["normal"] = normal_loss(g_s, self.normals[idx])
         total = sum(w[k] * v for k, v in losses.items())
         self.opt.zero_grad(set_to_none=True)
         total.backward()

@@ -1,17 +1,19 @@
-/* Run page: metric curves from /api/runs/{id}/metrics. */
+/* Run page: one curve per metric, each from /api/runs/{id}/metrics/{key} (downsampled by the
+   server, rows without the metric skipped — e.g. evaluations logged between training steps). */
 (function () {
   "use strict";
   const box = document.getElementById("metrics");
   if (!box) return;
-  fetch(box.dataset.url).then(r => {
-    if (!r.ok) throw new Error("metrics: HTTP " + r.status);
+  const keys = JSON.parse(box.dataset.keys || "[]");
+  if (!keys.length) { box.innerHTML = '<p class="muted">No metrics logged.</p>'; box.dataset.state = "ready"; return; }
+  Promise.all(keys.map(k => fetch(box.dataset.base + encodeURIComponent(k) + "?max_points=400").then(r => {
+    if (!r.ok) throw new Error(`metric ${k}: HTTP ${r.status}`);
     return r.json();
-  }).then(h => {
+  }))).then(all => {
     box.innerHTML = "";
-    if (!h.keys.length) { box.innerHTML = '<p class="muted">No metrics logged.</p>'; return; }
-    h.keys.forEach(k => SdfPlot.line(box, {
-      title: k + (h.returned_points < h.total_points ? ` (${h.returned_points} of ${h.total_points} points)` : ""),
-      xLabel: "step", series: [{ name: k, x: h.steps, y: h.series[k] }],
+    all.forEach(s => SdfPlot.line(box, {
+      title: s.key + (s.returned_points < s.total_points ? ` (${s.returned_points} of ${s.total_points} points)` : ""),
+      xLabel: "step", series: [{ name: s.key, x: s.steps, y: s.values }],
     }));
     box.dataset.state = "ready";
   }).catch(err => {
@@ -20,5 +22,6 @@
     p.className = "problem";
     p.textContent = String(err);
     box.appendChild(p);
+    console.error(err);
   });
 })();

@@ -6,7 +6,7 @@ from typing import Iterator
 
 import pytest
 
-from svc_helpers import SECRET, LiveServer, build_tree, make_client
+from tests.service.svc_helpers import SECRET, LiveServer, build_tree, make_client
 
 
 @pytest.fixture(scope="session")

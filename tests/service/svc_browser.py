@@ -132,7 +132,8 @@ class Browser:
         for ev in self.events:
             m, p = ev["method"], ev.get("params", {})
             if m == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert"):
-                out.append("console: " + " ".join(str(a.get("value", a.get("description", ""))) for a in p.get("args", [])))
+                args = (str(a.get("value", a.get("description", ""))) for a in p.get("args", []))
+                out.append("console: " + " ".join(args))
             elif m == "Runtime.exceptionThrown":
                 d = p.get("exceptionDetails", {})
                 out.append("exception: " + str(d.get("exception", {}).get("description") or d.get("text")))

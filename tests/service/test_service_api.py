@@ -1,8 +1,19 @@
 """The JSON API through the ASGI test client: listing, filters, records, metrics, sweeps, compare."""
 from __future__ import annotations
 
-from svc_helpers import (COMPLEX_FAILED, CORRUPT, NOT_A_RECORD, ORPHAN, RUNNING, STALE, SWEEP, TORUS,
-                         WEIRD, write_run, make_client)
+from tests.service.svc_helpers import (
+    COMPLEX_FAILED,
+    CORRUPT,
+    NOT_A_RECORD,
+    ORPHAN,
+    RUNNING,
+    STALE,
+    SWEEP,
+    TORUS,
+    WEIRD,
+    make_client,
+    write_run,
+)
 
 N_RUNS = 11  # runs in the shared tree (see svc_helpers.build_tree)
 
@@ -185,3 +196,20 @@ def test_openapi_schema(client):
         {"$ref": "#/components/schemas/RunList"}
     assert "image/png" in paths["/api/runs/{run_id}/files/{path}"]["get"]["responses"]["200"]["content"]
     assert not any(p.startswith("/runs") or p == "/" for p in paths)  # pages are not API
+
+
+def test_sparse_metrics_between_other_rows(fresh_tree, tmp_path):
+    rows = []
+    for s in range(300):
+        rows.append({"step": s, "kind": "train", "loss": 1 / (s + 1)})
+        if s % 50 == 0:
+            rows.append({"step": s, "kind": "eval", "chamfer": 0.1 / (s + 1), "at": f"step{s}"})
+    write_run(fresh_tree, "fit_points/bunny/20990101-000000-000000", task="fit_points", metrics=rows)
+    with make_client(fresh_tree, tmp_path / "cache") as c:
+        rid = "fit_points--bunny--20990101-000000-000000"
+        assert c.get(f"/api/runs/{rid}").json()["metric_keys"] == ["loss", "chamfer"]  # text fields left out
+        s = c.get(f"/api/runs/{rid}/metrics/chamfer?max_points=100").json()
+        assert s["total_points"] == 6 and s["steps"] == [0, 50, 100, 150, 200, 250]
+        assert None not in s["values"]
+        loss = c.get(f"/api/runs/{rid}/metrics/loss?max_points=50").json()
+        assert loss["total_points"] == 300 and loss["returned_points"] == 50 and None not in loss["values"]

@@ -7,20 +7,18 @@ blank). Skips with the reason when Chromium or the npm front-end libraries are m
 """
 from __future__ import annotations
 
-import io
-import json
 import subprocess
 import sys
 from pathlib import Path
 from urllib.parse import urlsplit
 
 import pytest
-from svc_browser import Browser, find_chromium, region_stats
-from svc_helpers import REPO, LiveServer
 
 from sdfrecon import runs
 from service.app import vendor_available
 from service.deps import Settings
+from tests.service.svc_browser import Browser, find_chromium, region_stats
+from tests.service.svc_helpers import REPO, LiveServer
 
 CHROMIUM = find_chromium()
 VENDOR = vendor_available(Settings(runs_dir=Path(".")))
@@ -118,7 +116,7 @@ def test_other_pages_load_cleanly(server, real_run, browser, page, ready):
 
 def test_sweep_page_plots(server, browser, tmp_path_factory):
     root = tmp_path_factory.mktemp("sweep-runs")
-    from svc_helpers import write_run
+    from tests.service.svc_helpers import write_run
     for job, eps in enumerate(["1e-4", "1e-5", "1e-6"]):
         write_run(root, f"sweeps/eps/20990101-000000-000000/{job}", overrides=[f"renderer.eps={eps}"],
                   sweep={"name": "eps", "job": job}, summary={"hit_rate": 0.1 * (job + 1)})

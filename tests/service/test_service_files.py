@@ -10,12 +10,11 @@ from html.parser import HTMLParser
 from urllib.parse import urlsplit
 
 import pytest
-from svc_helpers import (COMPLEX_FAILED, CORRUPT, SECRET, SWEEP, TORUS, gif_bytes, make_client,
-                         png_bytes)
 
 from service.app import vendor_available
 from service.deps import Settings
 from service.files import parse_range
+from tests.service.svc_helpers import COMPLEX_FAILED, CORRUPT, SECRET, SWEEP, TORUS, gif_bytes, make_client, png_bytes
 
 FILES = f"/api/runs/{TORUS}/files"
 MESHES = f"/api/runs/{TORUS}/meshes"

@@ -1,20 +1,26 @@
 """The run index: discovery, broken records, stat-based invalidation, staleness, helpers."""
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
-import time
-from datetime import timedelta
 
 import pytest
-from svc_helpers import (CORRUPT, NOT_A_RECORD, NOW, ORPHAN, REPO, RUNNING, STALE, SWEEP, TORUS,
-                         WEIRD, write_run)
 
 from sdfrecon import runs
 from service import queries as q
-from service.index import (RunIndex, lttb_indices, parse_overrides, parse_scalar, uniform_indices,
-                           values_equal)
+from service.index import RunIndex, lttb_indices, parse_overrides, parse_scalar, uniform_indices, values_equal
+from tests.service.svc_helpers import (
+    CORRUPT,
+    NOT_A_RECORD,
+    ORPHAN,
+    REPO,
+    RUNNING,
+    STALE,
+    SWEEP,
+    TORUS,
+    WEIRD,
+    write_run,
+)
 
 
 def test_scan_finds_records_and_run_dirs_without_one(runs_tree):
@@ -176,7 +182,8 @@ def test_service_never_imports_torch(runs_tree):
         "import sys\n"
         "from fastapi.testclient import TestClient\n"
         "from service.app import create_app\nfrom service.deps import Settings\nimport service.__main__\n"
-        f"c = TestClient(create_app(Settings(runs_dir={str(runs_tree)!r}, cache_dir={str(runs_tree.parent / 'nt-cache')!r})))\n"
+        f"settings = Settings(runs_dir={str(runs_tree)!r}, cache_dir={str(runs_tree.parent / 'nt-cache')!r})\n"
+        "c = TestClient(create_app(settings))\n"
         f"assert c.get('/api/runs').status_code == 200\n"
         f"assert c.get('/api/runs/{TORUS}').status_code == 200\n"
         f"assert c.get('/runs/{TORUS}').status_code == 200\n"

@@ -5,10 +5,10 @@ import http.client
 import importlib.util
 import json
 import socket
-import time
 
 import pytest
-from svc_helpers import REPO, SECRET, TORUS, LiveServer, write_run
+
+from tests.service.svc_helpers import REPO, SECRET, TORUS, LiveServer, write_run
 
 FILES = f"/api/runs/{TORUS}/files"
 
