@@ -2,13 +2,14 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run test bench bench-trace bench-service serve clean help
+.PHONY: setup run test bench bench-trace bench-points bench-service serve clean help
 
 help:
 	@echo "make run          set up and render the default scene (torus) into runs/"
 	@echo "make test         set up and run the test suite"
 	@echo "make bench        all benchmarks (tables + JSON in benchmarks/results/)"
 	@echo "make bench-trace  sphere-tracing benchmark: accelerated vs brute force"
+	@echo "make bench-points neural SDF from points: error vs training time, assignment vs default recipe"
 	@echo "make serve        results service on http://127.0.0.1:8000/ (PORT=..., RUNS=...)"
 	@echo "make bench-service  load benchmark of the results service (500 runs, 2000 requests)"
 
@@ -21,10 +22,13 @@ run: setup
 test: setup
 	$(PY) -m pytest -q -p no:cacheprovider
 
-bench: bench-trace bench-service
+bench: bench-trace bench-points bench-service
 
 bench-trace: setup
 	$(PY) benchmarks/bench_trace.py --out benchmarks/results/trace.json
+
+bench-points: setup
+	$(PY) benchmarks/bench_points.py --out benchmarks/results/points.json
 
 RUNS ?= runs
 PORT ?= 8000

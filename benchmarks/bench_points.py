@@ -52,13 +52,14 @@ def run_case(overrides: list[str], marks: list[float], resolution: int) -> list[
     fitter.pretrain_sphere()
     fitter.train_seconds += time.perf_counter() - t0
     rows = []
+    steps = int(fitter.train_cfg["steps"])
     for mark in marks:
-        while fitter.train_seconds < mark:
+        while fitter.train_seconds < mark and fitter.step_count < steps:  # a recipe may finish early
             t0 = time.perf_counter()
             fitter.step()
             fitter.train_seconds += time.perf_counter() - t0
         _, m = fitter.evaluate(resolution, mesh_cfg, metrics_cfg)
-        row = {"seconds": mark, "steps": fitter.step_count, **{k: m.get(k) for k in (
+        row = {"seconds": mark, "train_seconds": fitter.train_seconds, "steps": fitter.step_count, **{k: m.get(k) for k in (
             "held_out_distance_frac", "chamfer_l1_frac", "fscore", "components", "mesh_error",
             "normal_consistency", "mesh_seconds")}}
         rows.append(row)

@@ -9,6 +9,7 @@ defaults:
 
 task:
   train:
+    steps: 25000            # the assignment's constant-lr schedule; benchmarks stop it by time
     batch_points: 4096
     n_uniform: 4096
     n_near: 0

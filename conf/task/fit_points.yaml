@@ -13,14 +13,14 @@ task:
   box_fill: 0.8               # the input's largest half-extent maps to 0.8 in the network's [-1, 1]³
 
   train:
-    steps: 3000
+    steps: 1200               # ~30 s on a 2-core CPU (make bench-points)
     max_seconds: null         # stop after this much training time (evaluation excluded)
-    batch_points: 5000        # surface points per step (capped at the training set's size)
-    n_uniform: 2048           # eikonal / off-surface samples, uniform in the box
-    n_near: 2048              # eikonal samples near the surface points
+    batch_points: 2500        # surface points per step (capped at the training set's size)
+    n_uniform: 1024           # eikonal / off-surface samples, uniform in the box
+    n_near: 1024              # eikonal samples near the surface points
     near_sigma: 0.01          # std of the near-surface offsets (normalised units)
-    eikonal_on_surface: true  # eikonal term on the surface points too
-    lr: 5.0e-4
+    eikonal_on_surface: false # eikonal term on the surface points too (a double backward for them)
+    lr: 3.0e-3
     weight_decay: 0.0
     schedule: cosine          # constant | cosine | exponential | step
     min_lr_factor: 0.1
@@ -36,10 +36,10 @@ task:
     pretrain_sphere_steps: 0  # fit the SDF of a sphere first (the assignment's initialisation)
     pretrain_radius: 0.5
     max_nan_steps: 20         # steps with NaN/Inf loss are skipped; abort after this many
-    checkpoint_every: 500     # steps; the last checkpoint is always kept as checkpoint.pt
+    checkpoint_every: 200     # steps; the last checkpoint is always kept as checkpoint.pt
 
   eval:
-    every_steps: 1000         # mesh + metrics logged to metrics.jsonl (0: never during training)
+    every_steps: 400          # mesh + metrics logged to metrics.jsonl (0: never during training)
     at_seconds: []            # also evaluate when training time passes these marks
     resolution: 128
     n_samples: 20000

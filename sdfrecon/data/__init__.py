@@ -1,1 +1,1 @@
-"""Datasets: point clouds and meshes (:mod:`.points`); multi-view images come later."""
+"""Datasets: point clouds and meshes (:mod:`.points`), posed multi-view images (:mod:`.multiview`)."""

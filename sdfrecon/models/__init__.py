@@ -1,1 +1,2 @@
-"""Networks: harmonic embedding, SDF network (colour network and densities come later)."""
+"""Networks: harmonic embedding, SDF network, colour network (:mod:`.color_net`) and SDF-to-density
+maps (:mod:`.density`)."""

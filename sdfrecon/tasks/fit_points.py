@@ -14,7 +14,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -108,7 +108,8 @@ class PointFitter:
         if n_uni:
             off.append(torch.rand(n_uni, 3, device=self.device) * 2 - 1)
         want_normals = w["normal"] > 0 and self.normals is not None
-        surface_grad = want_normals or (w["eikonal"] > 0 and t.get("eikonal_on_surface", True))
+        eik_surface = w["eikonal"] > 0 and bool(t.get("eikonal_on_surface", True))
+        surface_grad = want_normals or eik_surface
         need_grad = w["eikonal"] > 0 or want_normals
         # spatial gradients (a double backward, ~3× a plain pass) only for points whose loss uses them
         if surface_grad:
@@ -124,7 +125,7 @@ class PointFitter:
             else:
                 d_off = g_off = None
         losses = {"surface": surface_loss(d_s)}
-        g_eik = [g for g in (g_s if surface_grad else None, g_off) if g is not None]
+        g_eik = [g for g in (g_s if eik_surface else None, g_off) if g is not None]
         if w["eikonal"] > 0 and g_eik:
             losses["eikonal"] = eikonal_loss(torch.cat(g_eik))
         if w["off_surface"] > 0 and n_uni:
@@ -142,20 +143,12 @@ class PointFitter:
         return self.last_losses
 
     # -- outputs ----------------------------------------------------------------------------
-    def sdf_net(self) -> Callable[[torch.Tensor], torch.Tensor]:
-        """The learnt SDF in normalised coordinates (no gradients)."""
-        model = self.model
-
-        def f(x: torch.Tensor) -> torch.Tensor:
-            return model(x)
-        return f
-
     def mesh(self, resolution: int, mesh_cfg: dict) -> tuple[Mesh, Any]:
         """Marching-cubes mesh of the current SDF in the input's original coordinates."""
         box = float(mesh_cfg.get("box", 1.0))
         self.model.eval()
         try:
-            m, stats = extract_mesh(self.sdf_net(), resolution=resolution, lo=(-box,) * 3, hi=(box,) * 3,
+            m, stats = extract_mesh(self.model, resolution=resolution, lo=(-box,) * 3, hi=(box,) * 3,
                                     block=int(mesh_cfg.get("block", 8)),
                                     skip_factor=float(mesh_cfg.get("skip_factor", 1.5)), device=self.device,
                                     largest_component=bool(mesh_cfg.get("largest_component", False)))

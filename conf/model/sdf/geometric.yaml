@@ -2,7 +2,7 @@
 name: geometric
 n_frequencies: 0
 hidden: 128
-n_layers: 5
+n_layers: 4               # 4×128 beat 5×128 at equal time (make bench-points)
 activation: softplus
 softplus_beta: 100.0
 init: geometric
