@@ -26,7 +26,8 @@ from hydra import compose, initialize_config_dir  # noqa: E402
 
 from sdfrecon.config import register_resolvers  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
-from sdfrecon.tasks.fit_points import build_fitter, _plain  # noqa: E402
+from sdfrecon.config import to_plain  # noqa: E402
+from sdfrecon.tasks.fit_points import build_fitter  # noqa: E402
 from sdfrecon.train import seed_everything  # noqa: E402
 
 RECIPES = {"assignment": ["+experiment=points_assignment"], "default": ["task=fit_points"]}
@@ -47,7 +48,7 @@ def run_case(overrides: list[str], marks: list[float], resolution: int) -> list[
     cfg = compose_cfg(overrides)
     seed_everything(int(cfg.seed))
     fitter = build_fitter(cfg, torch.device("cpu"))
-    mesh_cfg, metrics_cfg = _plain(cfg.task.mesh), _plain(cfg.task.metrics)
+    mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
     t0 = time.perf_counter()
     fitter.pretrain_sphere()
     fitter.train_seconds += time.perf_counter() - t0

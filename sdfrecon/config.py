@@ -3,7 +3,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from typing import Any
+
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 
@@ -12,6 +14,13 @@ def register_resolvers() -> None:
     """Register ``${stem:path}`` (a file name without directory and suffix)."""
     if not OmegaConf.has_resolver("stem"):
         OmegaConf.register_new_resolver("stem", lambda p: Path(str(p)).stem)
+
+
+def to_plain(cfg: Any) -> Any:
+    """Return OmegaConf containers as plain Python (resolved); anything else unchanged."""
+    if isinstance(cfg, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(cfg, resolve=True)
+    return cfg
 
 
 def resolve_path(path: str | Path) -> Path:

@@ -24,6 +24,7 @@ from typing import Any, Mapping, Sequence
 import torch
 from torch import Tensor
 
+from sdfrecon.config import to_plain
 from sdfrecon.errors import ConfigError
 from sdfrecon.scenes import primitives as P
 from sdfrecon.scenes.scene import CSG_OPS, Item, Node, Scene
@@ -55,17 +56,6 @@ def axis_rotation(axis: int, angle: float) -> Tensor:
     euler = [0.0, 0.0, 0.0]
     euler[axis] = math.degrees(angle)
     return rotation_matrix(euler)
-
-
-def _plain(cfg: Any) -> Any:
-    """OmegaConf containers → plain Python, without importing omegaconf here if not needed."""
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-        if isinstance(cfg, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover
-        pass
-    return cfg
 
 
 def _vec(value: Any, path: str, n: int = 3) -> Tensor:
@@ -228,7 +218,7 @@ def _nodes(cfg: Any, path: str, xf: _Xf) -> list[Item]:
 
 def build_scene(cfg: Any, device: torch.device | str = "cpu", path: str = "scene") -> Scene:
     """Return the scene described by ``cfg`` (a mapping or OmegaConf node) on ``device``."""
-    cfg = _plain(cfg)
+    cfg = to_plain(cfg)
     if not isinstance(cfg, Mapping):
         raise ConfigError(path, f"expected a mapping, got {cfg!r}")
     objects = cfg.get("objects")

@@ -18,9 +18,10 @@ from typing import Any
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 from tqdm import tqdm
 
+from sdfrecon.config import to_plain
 from sdfrecon.data.points import Normalization, PointCloud, load_point_cloud
 from sdfrecon.device import resolve_device, synchronize
 from sdfrecon.errors import ConfigError
@@ -32,10 +33,6 @@ from sdfrecon.models.sdf_net import SDFNet
 from sdfrecon.runs import RunRecord
 from sdfrecon.train import (CHECKPOINT_NAME, NanGuard, load_checkpoint, make_optimizer,
                             make_scheduler, rng_state, save_checkpoint, seed_everything, set_rng_state)
-
-
-def _plain(cfg: Any) -> dict:
-    return OmegaConf.to_container(cfg, resolve=True) if isinstance(cfg, DictConfig) else dict(cfg)
 
 
 @dataclass
@@ -199,9 +196,9 @@ class PointFitter:
 
 def build_fitter(cfg: DictConfig, device: torch.device) -> PointFitter:
     """Load the data of ``cfg.dataset`` and build a :class:`PointFitter` for it."""
-    cloud = load_point_cloud(_plain(cfg.dataset), cfg.get("scene"), seed=int(cfg.seed))
-    norm = Normalization.fit(np.vstack([cloud.points]), float(cfg.task.box_fill))
-    return PointFitter(cloud, norm, _plain(cfg.model.sdf), _plain(cfg.task.train), device)
+    cloud = load_point_cloud(to_plain(cfg.dataset), cfg.get("scene"), seed=int(cfg.seed))
+    norm = Normalization.fit(cloud.points, float(cfg.task.box_fill))
+    return PointFitter(cloud, norm, to_plain(cfg.model.sdf), to_plain(cfg.task.train), device)
 
 
 def run(cfg: DictConfig, record: RunRecord) -> None:
@@ -212,8 +209,8 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     seed_everything(int(cfg.seed))
     fitter = build_fitter(cfg, device)
     t = fitter.train_cfg
-    ev = _plain(cfg.task.eval)
-    mesh_cfg, metrics_cfg = _plain(cfg.task.mesh), _plain(cfg.task.metrics)
+    ev = to_plain(cfg.task.eval)
+    mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
     out_dir = Path(record.dir)
     ckpt_path = out_dir / CHECKPOINT_NAME
     c = fitter.cloud
@@ -270,7 +267,7 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     record.add_artifact(mesh.save_ply(out_dir / "mesh.ply"), "mesh")
     record.update_summary(steps=fitter.step_count, train_seconds=fitter.train_seconds,
                           nan_steps=fitter.guard.count, **{k: v for k, v in metrics.items()})
-    gif = _plain(cfg.task.gif)
+    gif = to_plain(cfg.task.gif)
     if int(gif.get("frames", 0)) > 1:
         up = tuple(float(x) for x in cfg.dataset.get("up", (0.0, 0.0, 1.0)))
         frames = turntable_frames(mesh=mesh, n_frames=int(gif["frames"]), size=int(gif["size"]), up=up)
