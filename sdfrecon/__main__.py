@@ -63,6 +63,20 @@ def run_task(cfg: DictConfig) -> None:
         raise
     record.finish("completed")
     print(f"run completed: {run_dir}")
+    _print_summary(record.data)
+
+
+def _print_summary(data: dict) -> None:
+    """Print the run's scalar summary metrics, its artifacts, and how to browse it."""
+    scalars = {k: v for k, v in data.get("summary", {}).items()
+               if isinstance(v, (int, float)) and not isinstance(v, bool)}
+    for k, v in scalars.items():
+        print(f"  {k:28s} {v:.6g}" if isinstance(v, float) else f"  {k:28s} {v}")
+    shown = [a["path"] for a in data.get("artifacts", []) if not a["path"].startswith("views/")]
+    n_views = sum(a["path"].startswith("views/") for a in data.get("artifacts", []))
+    if shown or n_views:
+        print("  artifacts: " + ", ".join(shown + ([f"views/ ({n_views} images)"] if n_views else [])))
+    print("  browse: make serve  (http://127.0.0.1:8000/)")
 
 
 @hydra.main(config_path=str(CONF_DIR), config_name="config", version_base="1.3")

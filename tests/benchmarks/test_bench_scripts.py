@@ -1,0 +1,64 @@
+"""The benchmark commands run end to end (tiny settings) and write well-formed JSON.
+
+No timing is asserted: this only keeps ``make bench-*`` from rotting.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+BUNNY = REPO.parent / "shared" / "data" / "bunny_pointcloud.npz"
+
+
+def _run(script: str, *args: str) -> None:
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / script), *args], cwd=REPO,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-3000:]
+
+
+def test_bench_trace_quick(tmp_path):
+    path = tmp_path / "trace.json"
+    _run("bench_trace.py", "--sizes", "32", "--frames", "1", "--out", str(path))
+    data = json.loads(path.read_text())
+    cases = {(r["scene"], r["size"]) for r in data["results"]}
+    assert cases == {("torus", 32), ("complex", 32)}
+    for r in data["results"]:
+        assert r["speedup"] > 0 and r["accelerated"]["hit_rate"] > 0
+        err = r["accelerated"].get("depth_err_mean", r["accelerated"].get("depth_err_mean_sphere"))
+        assert err is not None and err < 1e-3
+    assert data["meta"]["torch"].startswith("2.13")
+
+
+@pytest.mark.skipif(not BUNNY.is_file(), reason="shared bunny data not present")
+def test_bench_points_quick(tmp_path):
+    path = tmp_path / "points.json"
+    _run("bench_points.py", "--datasets", "bunny", "--recipes", "default", "--marks", "1",
+         "--resolution", "32", "--out", str(path))
+    data = json.loads(path.read_text())
+    (case,) = data["results"]
+    (ev,) = case["evals"]
+    assert case["dataset"] == "bunny" and ev["steps"] > 0
+    assert 0 < ev["held_out_distance_frac"] < 1 and 0 <= ev["fscore"] <= 1
+
+
+def test_report_renders_tables(tmp_path, monkeypatch):
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import report  # noqa: E402
+
+    results = tmp_path / "results"
+    results.mkdir()
+    for name in ("trace.json", "points.json", "service.json"):
+        src = REPO / "benchmarks" / "results" / name
+        if src.is_file():
+            (results / name).write_text(src.read_text())
+    monkeypatch.setattr(report, "HERE", tmp_path)
+    report.main()
+    text = (tmp_path / "BENCHMARKS.md").read_text()
+    assert text.startswith("# Benchmarks")
+    if (results / "trace.json").is_file():
+        assert "| complex | 256² |" in text
