@@ -381,7 +381,10 @@ class RunIndex:
         if any(p in ("", ".", "..") or "/" in p or "\\" in p or "\x00" in p for p in parts):
             return False
         d = self.root.joinpath(*parts)
-        return d.is_dir() and any((d / m).exists() for m in runs.RUN_MARKERS)
+        try:
+            return d.is_dir() and any((d / m).exists() for m in runs.RUN_MARKERS)
+        except OSError:  # e.g. ENAMETOOLONG: pathlib only swallows "not found"-like errors
+            return False
 
     # derived views
     def status_of(self, e: RunEntry, now: float | None = None) -> str:

@@ -73,7 +73,9 @@ def parse_param_filters(raw: Iterable[str]) -> tuple[tuple[str, Any], ...]:
     out = []
     for p in raw:
         key, sep, val = p.partition("=")
-        if not sep or not key.strip():
+        # reject exactly what the OpenAPI pattern ^[^=]+= rejects (an all-whitespace key is
+        # schema-valid: it is accepted and simply matches nothing)
+        if not sep or not key:
             raise ValueError(f"param filter {p!r}: expected key=value, e.g. renderer.eps=1e-5")
         out.append((key.strip(), parse_scalar(val)))
     return tuple(out)

@@ -213,3 +213,11 @@ def test_sparse_metrics_between_other_rows(fresh_tree, tmp_path):
         assert None not in s["values"]
         loss = c.get(f"/api/runs/{rid}/metrics/loss?max_points=50").json()
         assert loss["total_points"] == 300 and loss["returned_points"] == 50 and None not in loss["values"]
+
+
+def test_schema_edge_cases_found_by_schemathesis(client):
+    """Regressions: an all-whitespace filter key is schema-valid (accepted, matches nothing), and
+    a run id longer than the file system's name limit is a plain 404, not a 500."""
+    r = client.get("/api/runs", params={"param": "\x0b\x1f=1"})
+    assert r.status_code == 200 and r.json()["total"] == 0
+    assert client.get("/api/runs/" + "0" * 300 + "\u0130" * 200).status_code == 404

@@ -17,7 +17,7 @@ from service.deps import Settings
 OPERATIONS = sorted((path, method.upper())
                     for path, item in create_app(Settings(runs_dir=Path("."))).openapi()["paths"].items()
                     for method in item)
-MAX_EXAMPLES = 25
+MAX_EXAMPLES = int(__import__("os").environ.get("ST_MAX_EXAMPLES", "25"))
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,89 @@
+"""Colour network (sdfrecon/models/color_net.py): the reference architecture and optional inputs."""
+from __future__ import annotations
+
+import pytest
+import torch
+from torch import nn
+
+from sdfrecon.errors import ConfigError
+from sdfrecon.models.color_net import ColorNet
+from sdfrecon.models.sdf_net import SDFNet
+
+
+def test_reference_architecture():
+    """Embedding 3→39, Linear 39→128 + ReLU, four Linear 128→128 + ReLU, Linear 128→3 + Sigmoid."""
+    net = ColorNet()
+    assert net.embedding.out_dim == 39
+    assert [(l.in_features, l.out_features) for l in net.layers] == [(39, 128)] + [(128, 128)] * 4
+    assert (net.head.in_features, net.head.out_features) == (128, 3)
+    assert isinstance(net.act, nn.ReLU)
+    x = torch.randn(50, 3) * 3
+    rgb = net(x)
+    assert rgb.shape == (50, 3) and rgb.dtype == torch.float32
+    assert torch.all((rgb > 0) & (rgb < 1))
+    # the output is exactly a sigmoid of the last linear layer
+    h = net.embedding(x)
+    for lin in net.layers:
+        h = torch.relu(lin(h))
+    assert torch.allclose(rgb, torch.sigmoid(net.head(h)))
+
+
+def test_optional_inputs_widen_the_first_layer():
+    net = ColorNet(n_features=8, use_normals=True, use_view_dirs=True, view_frequencies=4)
+    assert net.in_dim == 39 + 8 + 3 + 27
+    assert net.layers[0].in_features == net.in_dim
+    x, n, v, f = torch.randn(6, 3), torch.randn(6, 3), torch.randn(6, 3), torch.randn(6, 8)
+    rgb = net(x, normals=n, view_dirs=v, features=f)
+    assert rgb.shape == (6, 3)
+    # every input matters
+    assert not torch.allclose(rgb, net(x, normals=n, view_dirs=-v, features=f))
+    assert not torch.allclose(rgb, net(x, normals=-n, view_dirs=v, features=f))
+    assert not torch.allclose(rgb, net(x, normals=n, view_dirs=v, features=f + 1))
+
+
+def test_unused_inputs_are_ignored():
+    net = ColorNet(hidden=16, n_layers=2)
+    x = torch.randn(4, 3)
+    assert torch.equal(net(x), net(x, normals=torch.randn(4, 3), view_dirs=torch.randn(4, 3)))
+
+
+@pytest.mark.parametrize("kw,call,match", [
+    ({"use_normals": True}, {}, "normals"),
+    ({"use_view_dirs": True}, {}, "view directions"),
+    ({"n_features": 4}, {}, "features"),
+    ({"n_features": 4}, {"features": torch.zeros(3, 5)}, "features"),
+])
+def test_missing_inputs_are_an_error(kw, call, match):
+    with pytest.raises(ValueError, match=match):
+        ColorNet(hidden=8, n_layers=1, **kw)(torch.zeros(3, 3), **call)
+
+
+def test_gradients_reach_the_sdf_features():
+    """Trained jointly, the colour loss flows back into the SDF network's feature head."""
+    sdf = SDFNet(n_frequencies=2, hidden=16, n_layers=2, n_features=4)
+    col = ColorNet(n_frequencies=2, hidden=16, n_layers=2, n_features=4)
+    x = torch.randn(10, 3)
+    _, feat = sdf.forward_with_features(x)
+    col(x, features=feat).sum().backward()
+    assert sdf.head.weight.grad is not None and sdf.head.weight.grad[1:].abs().sum() > 0
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in col.parameters())
+
+
+def test_from_config():
+    net = ColorNet.from_config({"name": "assignment", "n_frequencies": 6, "hidden": 128, "n_layers": 5})
+    assert net.in_dim == 39
+    net = ColorNet.from_config({"use_normals": True, "n_features": 2}, n_features=16)
+    assert net.n_features == 16 and net.in_dim == 39 + 16 + 3
+
+
+@pytest.mark.parametrize("cfg,field", [
+    ({"colour": 1}, "model.color"),
+    ({"hidden": 0}, "model.color.hidden"),
+    ({"n_layers": 2.5}, "model.color.n_layers"),
+    ({"n_features": -1}, "model.color.n_features"),
+    ({"use_normals": "yes"}, "model.color.use_normals"),
+    ({"n_frequencies": -1}, "n_frequencies"),
+])
+def test_bad_config(cfg, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        ColorNet.from_config(cfg)

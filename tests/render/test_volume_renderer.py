@@ -1,0 +1,158 @@
+"""Chunked volume renderer (sdfrecon/render/volume_renderer.py) on an analytic sphere."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from sdfrecon.cameras import Camera, look_at
+from sdfrecon.data.multiview import render_synthetic_views
+from sdfrecon.errors import ConfigError
+from sdfrecon.models.color_net import ColorNet
+from sdfrecon.models.density import VolSDFDensity
+from sdfrecon.models.sdf_net import SDFNet
+from sdfrecon.render.surface import SurfaceRenderOptions, render_surface
+from sdfrecon.render.volume import ray_sphere_near_far
+from sdfrecon.render.volume_renderer import render_rays
+
+RADIUS = 0.5
+BETA = 0.005
+RED = torch.tensor([0.9, 0.1, 0.1])
+
+
+def sphere_sdf(p: torch.Tensor) -> torch.Tensor:
+    return p.norm(dim=-1) - RADIUS
+
+
+def red(points, normals, view_dirs, features):
+    return RED.to(points).expand(points.shape[0], 3)
+
+
+@pytest.fixture(scope="module")
+def sphere_view():
+    """Rays of a 24×24 camera 2.5 from a sphere of radius 0.5, its exact hits, and a render."""
+    cam = Camera.from_fov(24, 24, 40.0, look_at((0.0, 0.0, 2.5), (0.0, 0.0, 0.0), "y"))
+    o, d = cam.rays()
+    near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
+    b = (o * d).sum(-1)
+    closest = (o - b[:, None] * d).norm(dim=-1)  # distance of each ray's line from the centre
+    t_hit = -b - torch.sqrt((RADIUS ** 2 - closest ** 2).clamp_min(0))
+    density = VolSDFDensity(beta=BETA, learn_beta=False)
+    with torch.no_grad():
+        out = render_rays(sphere_sdf, red, density, o, d, near, far, n_coarse=64, n_fine=64,
+                          chunk=256, background=(1.0, 1.0, 1.0))
+    return dict(o=o, d=d, near=near, far=far, closest=closest, t_hit=t_hit, out=out, density=density)
+
+
+def test_sphere_silhouette_depth_and_normals(sphere_view):
+    """Opacity ≈ 1 inside the silhouette and ≈ 0 outside; depth within a few β of the exact
+    intersection; normals ≈ the sphere's outward normal there; colours red on white."""
+    v, out = sphere_view, sphere_view["out"]
+    inside, outside = v["closest"] < 0.8 * RADIUS, v["closest"] > 1.2 * RADIUS
+    assert inside.sum() > 30 and outside.sum() > 100
+    assert (out.opacity[inside] > 0.999).all()
+    assert (out.opacity[outside] < 1e-3).all()
+    err = (out.depth[inside] - v["t_hit"][inside]).abs()
+    assert err.max() < BETA, float(err.max())  # measured: ≈ 0.35 β
+    hit = v["o"][inside] + v["t_hit"][inside, None] * v["d"][inside]
+    cos = (out.normal[inside] * hit / RADIUS).sum(-1)
+    assert cos.min() > 0.99
+    assert torch.allclose(out.rgb[inside], RED.expand(int(inside.sum()), 3), atol=1e-3)
+    assert torch.allclose(out.rgb[outside], torch.ones(int(outside.sum()), 3), atol=1e-3)
+    assert out.rgb.shape == (576, 3) and out.depth.shape == out.opacity.shape == (576,)
+    assert out.t.shape == out.weights.shape == out.grad_norm.shape == (576, 128)
+    assert torch.allclose(out.grad_norm, torch.ones_like(out.grad_norm), atol=1e-5)  # an exact SDF
+    for x in (out.rgb, out.depth, out.normal, out.opacity, out.weights):
+        assert torch.isfinite(x).all()
+
+
+def test_colour_network_runs_only_where_weights_matter(sphere_view):
+    v = sphere_view
+    seen = []
+
+    def counting(points, normals, view_dirs, features):
+        seen.append(points.shape[0])
+        return red(points, normals, view_dirs, features)
+
+    with torch.no_grad():
+        out = render_rays(sphere_sdf, counting, v["density"], v["o"], v["d"], v["near"], v["far"],
+                          n_coarse=32, n_fine=32, chunk=100000)
+    total = v["o"].shape[0] * 64
+    assert sum(seen) == out.color_evals
+    assert 0 < out.color_evals < 0.2 * total  # (≈ 11%) most samples are empty space or occluded
+    # the skipped samples do not change the picture
+    with torch.no_grad():
+        full = render_rays(sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"],
+                           n_coarse=32, n_fine=32, weight_threshold=0.0)
+    assert torch.allclose(out.rgb, full.rgb, atol=64 * 1e-4)
+
+
+def test_chunking_does_not_change_the_result(sphere_view):
+    v = sphere_view
+    sel = slice(250, 330)
+    args = (sphere_sdf, red, v["density"], v["o"][sel], v["d"][sel], v["near"][sel], v["far"][sel])
+    with torch.no_grad():
+        a = render_rays(*args, n_coarse=16, n_fine=16, chunk=7)
+        b = render_rays(*args, n_coarse=16, n_fine=16, chunk=10000)
+    for name in ("rgb", "depth", "normal", "opacity", "t", "weights"):
+        assert torch.allclose(getattr(a, name), getattr(b, name), atol=1e-6), name
+    assert a.color_evals == b.color_evals
+
+
+def test_training_gradients_are_finite_and_reach_every_parameter():
+    """A neural SDF + colour net + learnable β: one MSE step has finite gradients everywhere,
+    including the normals' (double backward) path into the SDF; perturbed sampling is seeded."""
+    torch.manual_seed(0)
+    sdf = SDFNet(n_frequencies=2, hidden=16, n_layers=2, activation="softplus", init="geometric",
+                 init_radius=0.5, n_features=4)
+    col = ColorNet(n_frequencies=2, hidden=16, n_layers=2, n_features=4, use_normals=True,
+                   use_view_dirs=True, view_frequencies=2)
+    dens = VolSDFDensity(beta=0.05)
+    o = torch.tensor([[0.0, 0.0, 2.0]]).expand(12, 3)
+    d = torch.nn.functional.normalize(torch.cat([torch.randn(12, 2) * 0.2, -torch.ones(12, 1)], 1), dim=-1)
+    near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
+    outs = []
+    for _ in range(2):
+        out = render_rays(sdf.forward_with_features, col, dens, o, d, near, far, n_coarse=16,
+                          n_fine=16, chunk=5, perturb=True, generator=torch.Generator().manual_seed(1),
+                          weight_threshold=0.0)
+        outs.append(out)
+    assert torch.equal(outs[0].t, outs[1].t)
+    out = outs[0]
+    loss = ((out.rgb - 0.5) ** 2).mean() + ((out.grad_norm - 1) ** 2).mean() + out.depth.mean()
+    loss.backward()
+    for m in (sdf, col, dens):
+        for name, p in m.named_parameters():
+            assert p.grad is not None and torch.isfinite(p.grad).all(), name
+    assert dens.raw_beta.grad.abs() > 0
+
+
+def test_bad_arguments():
+    o, d = torch.zeros(2, 3), torch.tensor([[0.0, 0.0, 1.0]] * 2)
+    near, far = torch.zeros(2), torch.ones(2)
+    dens = VolSDFDensity(beta=0.1)
+    with pytest.raises(ConfigError, match="renderer.chunk"):
+        render_rays(sphere_sdf, red, dens, o, d, near, far, chunk=0)
+    with pytest.raises(ConfigError, match="renderer.weight_threshold"):
+        render_rays(sphere_sdf, red, dens, o, d, near, far, weight_threshold=1.5)
+
+
+def test_agrees_with_the_sphere_tracer_on_the_torus(torus_scene):
+    """Volume rendering the torus's exact SDF with a small β gives the sphere tracer's silhouette
+    (away from its one-pixel boundary) and its depths, seen through a dataset's rays."""
+    cam = Camera.from_fov(32, 32, 60.0, look_at((3.0, 0.0, 1.5), (0.0, 0.0, 0.0), "z"))
+    ds = render_synthetic_views(torus_scene, [cam])
+    o, d, _ = ds.rays(0)
+    near, far, _ = ray_sphere_near_far(o, d, ds.bound_center, ds.bound_radius)
+    with torch.no_grad():
+        out = render_rays(torus_scene.sdf, red, VolSDFDensity(beta=0.005, learn_beta=False), o, d,
+                          near, far, n_coarse=64, n_fine=64)
+    mask = ds.masks[0].reshape(-1) > 0.5
+    # pixels whose 3×3 neighbourhood is all hit or all missed: the silhouette's interior/exterior
+    m = ds.masks[0][None, None]
+    pool = torch.nn.functional.max_pool2d
+    solid = (-pool(-m, 3, 1, 1)).reshape(-1) > 0.5
+    empty = pool(m, 3, 1, 1).reshape(-1) < 0.5
+    assert solid.sum() > 50 and empty.sum() > 200
+    assert (out.opacity[solid] > 0.99).all() and (out.opacity[empty] < 0.01).all()
+    trace = render_surface(torus_scene, cam, SurfaceRenderOptions(color=False)).depth.reshape(-1)
+    assert ((out.depth - trace).abs()[solid & mask] < 0.02).all()
