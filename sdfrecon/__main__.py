@@ -130,7 +130,9 @@ def main() -> None:
         cfg, err = _compose(argv)
         if err is None and cfg is not None and cfg.get("resume"):
             try:  # continue in the same run directory
-                sys.argv.append(f"hydra.run.dir={resume_dir(cfg)}")
+                # quoted for Hydra's override grammar: a path may hold '=', ',' or spaces
+                target = str(resume_dir(cfg)).replace("\\", "\\\\").replace("'", "\\'")
+                sys.argv.append(f"hydra.run.dir='{target}'")
             except SdfreconError as e:
                 err = e
         if err is not None:

@@ -8,6 +8,6 @@ cull_grid: 32         # culling grid resolution per axis
 normals: autograd     # autograd (exact gradient) | central (differences)
 shading: lambert      # lambert | rainbow | normals
 ambient: 0.25
-light_dir: null       # direction towards the light in world coordinates; null = headlight
+light_dir: [0.5, -0.4, 1.0]  # towards the light, world coordinates (fixed, so turntables show shading move); null = headlight
 background: [1.0, 1.0, 1.0]
 color: true           # false: geometry only (depth, mask), no normals or shading

@@ -35,7 +35,7 @@ view:
   width: 256
   height: 256
   fov_deg: 50.0
-  radius: 7.0
+  radius: 6.0
   elevation_deg: 25.0
   up: z
   target: [0.0, 0.0, 0.0]

@@ -42,7 +42,7 @@ class SurfaceRenderOptions:
     normals: str = "autograd"
     shading: str = "lambert"
     ambient: float = 0.25
-    light_dir: tuple[float, float, float] | None = None
+    light_dir: tuple[float, float, float] | None = (0.5, -0.4, 1.0)  # None: headlight
     background: tuple[float, float, float] = (1.0, 1.0, 1.0)
     color: bool = True  # False: geometry only (depth, mask, iterations); skips normals and shading
 

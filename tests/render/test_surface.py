@@ -36,7 +36,7 @@ def test_hit_pixels_are_lit_with_the_primitive_colour(small_camera):
     at least the ambient share."""
     colour = torch.tensor([0.9, 0.3, 0.1])
     scene = build_scene({"objects": [{"type": "sphere", "radius": 0.8, "color": colour.tolist()}]})
-    out = render_surface(scene, small_camera, SurfaceRenderOptions(ambient=0.25))
+    out = render_surface(scene, small_camera, SurfaceRenderOptions(ambient=0.25, light_dir=None))
     rgb = out.rgb[out.mask]
     scale = rgb / colour
     assert torch.allclose(scale, scale[:, :1].expand_as(scale), atol=1e-5)  # grey light
@@ -142,3 +142,13 @@ def test_options_validate_light_background_ambient_and_flags(key, value):
     with pytest.raises(ConfigError) as exc:
         SurfaceRenderOptions.from_config({key: value})
     assert exc.value.field == f"renderer.{key}"
+
+
+def test_fixed_light_makes_a_torus_turntable_move(torus_scene, orbit_cameras):
+    """The torus is symmetric about z: with a headlight every turntable frame is the same image
+    (and GIF encoders drop repeated frames); the default fixed world light makes them differ."""
+    a, b = orbit_cameras(2, 3.0, size=32)
+    head = [render_surface(torus_scene, c, SurfaceRenderOptions(light_dir=None)).rgb for c in (a, b)]
+    fixed = [render_surface(torus_scene, c, SurfaceRenderOptions()).rgb for c in (a, b)]
+    assert torch.allclose(head[0], head[1], atol=1e-4)
+    assert float((fixed[0] - fixed[1]).abs().max()) > 0.1
