@@ -7,9 +7,13 @@ in a key) is recorded under ``<runs_dir>/failed/``.
 """
 from __future__ import annotations
 
+import contextlib
+import signal
 import sys
+import threading
 from datetime import datetime
 from pathlib import Path
+from typing import Iterator
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -29,6 +33,29 @@ def _config_dict(cfg: DictConfig) -> tuple[dict, Exception | None]:
         return OmegaConf.to_container(cfg, resolve=True), None  # type: ignore[return-value]
     except Exception as e:  # an interpolation that does not resolve is bad input too
         return OmegaConf.to_container(cfg, resolve=False), e  # type: ignore[return-value]
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised in the main thread when the process receives SIGTERM."""
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """Turn SIGTERM into :class:`Terminated` while a task runs, so the record says
+    ``interrupted`` (SIGKILL cannot be caught: the record then keeps ``running`` with a heartbeat
+    that goes stale, which readers show as interrupted)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated(f"received signal {signal.Signals(signum).name}")
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def run_task(cfg: DictConfig) -> None:
@@ -51,9 +78,14 @@ def run_task(cfg: DictConfig) -> None:
     try:
         if resolve_error is not None:
             raise resolve_error
-        get_task(task_name).run(cfg, record)
+        with _terminate_as_interrupt():
+            get_task(task_name).run(cfg, record)
     except KeyboardInterrupt as e:
         record.finish("interrupted", e)
+        if not multirun:
+            print(f"interrupted: {e or 'by the user'}\n(run recorded as interrupted in "
+                  f"{run_dir / 'run.json'}; continue it with resume={run_dir})", file=sys.stderr)
+            sys.exit(130)
         raise
     except BaseException as e:
         record.finish("failed", e)
