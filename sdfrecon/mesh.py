@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sdfrecon.runs import atomic_write_text
+from sdfrecon.runs import atomic_file
 
 
 @dataclass
@@ -132,13 +132,8 @@ class Mesh:
         face = np.empty(self.n_faces, dtype=[("n", "u1"), ("idx", "<i4", (3,))])
         face["n"], face["idx"] = 3, self.faces
         blob = ("\n".join(header) + "\n").encode("ascii") + vert.tobytes() + face.tobytes()
-        tmp = path.with_name(f".{path.name}.tmp")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "wb") as f:
+        with atomic_file(path) as f:
             f.write(blob)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
         return path
 
 

@@ -13,6 +13,7 @@ import torch
 from torch import nn
 
 from sdfrecon.errors import ConfigError, SdfreconError
+from sdfrecon.runs import atomic_file
 
 CHECKPOINT_NAME = "checkpoint.pt"
 
@@ -85,12 +86,8 @@ def save_checkpoint(path: str | os.PathLike, **state: Any) -> Path:
     """Write ``state`` with torch.save atomically (temporary file in the same directory, fsync,
     rename): a crash mid-write leaves the previous checkpoint intact."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as f:
+    with atomic_file(path) as f:
         torch.save(state, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
     return path
 
 

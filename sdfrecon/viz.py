@@ -2,12 +2,13 @@
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 from PIL import Image
+
+from sdfrecon.runs import atomic_file
 
 
 def to_uint8(image) -> np.ndarray:
@@ -32,23 +33,12 @@ def colorize(values, mask=None, vmin: float | None = None, vmax: float | None = 
     return np.repeat(g[..., None], 3, axis=-1).astype(np.float32)
 
 
-def _atomic(path: Path, save) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    os.close(fd)
-    try:
-        save(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
 def save_png(path: str | os.PathLike, image) -> Path:
     """Write an image (H, W[, C], floats in [0, 1] or uint8) as PNG; return the path."""
     img = Image.fromarray(to_uint8(image))
-    return _atomic(Path(path), lambda tmp: img.save(tmp, format="PNG"))
+    with atomic_file(path) as f:
+        img.save(f, format="PNG")
+    return Path(path)
 
 
 def save_gif(path: str | os.PathLike, frames: Sequence, fps: float = 12.0) -> Path:
@@ -58,9 +48,10 @@ def save_gif(path: str | os.PathLike, frames: Sequence, fps: float = 12.0) -> Pa
     imgs = [Image.fromarray(to_uint8(f)).convert("P", palette=Image.Palette.ADAPTIVE, colors=255)
             for f in frames]
     duration = max(int(round(1000.0 / fps)), 20)
-    return _atomic(Path(path), lambda tmp: imgs[0].save(tmp, format="GIF", save_all=True,
-                                                         append_images=imgs[1:], duration=duration,
-                                                         loop=0, disposal=2))
+    with atomic_file(path) as f:
+        imgs[0].save(f, format="GIF", save_all=True, append_images=imgs[1:], duration=duration,
+                     loop=0, disposal=2)
+    return Path(path)
 
 
 def _pyvista():

@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import numpy as np
+
+from sdfrecon.runs import atomic_file
 import pytest
 import torch
 from PIL import Image
@@ -55,13 +57,10 @@ def test_failed_write_leaves_no_temp_and_keeps_old_file(tmp_path):
     save_png(path, np.zeros((4, 4, 3)))
     before = path.read_bytes()
 
-    def broken_save(tmp):
-        with open(tmp, "wb") as f:
-            f.write(b"\x89PNG half")
-        raise OSError("disk full")
-
     with pytest.raises(OSError, match="disk full"):
-        viz._atomic(path, broken_save)
+        with atomic_file(path) as f:  # the writer save_png and save_gif use
+            f.write(b"\x89PNG half")
+            raise OSError("disk full")
     assert path.read_bytes() == before
     assert _temps(tmp_path) == []
 

@@ -33,7 +33,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -45,6 +44,7 @@ from torch import Tensor
 
 from sdfrecon.cameras import Camera
 from sdfrecon.errors import ConfigError
+from sdfrecon.runs import atomic_file
 
 CACHE_VERSION = 1
 DEFAULT_CACHE_DIR = Path("~/.cache/sdfrecon/multiview")
@@ -288,15 +288,8 @@ def _read_cache(path: Path, n: int) -> tuple[np.ndarray, np.ndarray, tuple[int, 
 
 def _write_cache(path: Path, rgb: np.ndarray, alpha: np.ndarray, wh: tuple[int, int]) -> None:
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".npz.tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, rgb=rgb, alpha=alpha, orig_wh=np.asarray(wh, np.int64))
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
+        with atomic_file(path) as f:
+            np.savez(f, rgb=rgb, alpha=alpha, orig_wh=np.asarray(wh, np.int64))
     except OSError:
         pass  # the cache is only an optimisation; a read-only location must not break loading
 
