@@ -11,8 +11,6 @@ point-to-mesh distance, Chamfer-L1, F-score at 1% of the diagonal, connected com
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -22,9 +20,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hydra import compose, initialize_config_dir  # noqa: E402
-
-from sdfrecon.config import register_resolvers  # noqa: E402
+from common import compose_cfg, machine_meta  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
 from sdfrecon.config import to_plain  # noqa: E402
 from sdfrecon.tasks.fit_points import build_fitter  # noqa: E402
@@ -36,12 +32,6 @@ TARGETS = {  # the issue's targets on this machine
     "bunny": "held-out distance ≤ 0.15% of the diagonal and 1 component within 30 s",
     "cow": "F-score at 1% ≥ 0.95 within 60 s",
 }
-
-
-def compose_cfg(overrides: list[str]):
-    register_resolvers()
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        return compose(config_name="config", overrides=overrides)
 
 
 def run_case(overrides: list[str], marks: list[float], resolution: int) -> list[dict]:
@@ -96,9 +86,7 @@ def main() -> None:
                               f"{100 * (e['chamfer_l1_frac'] or float('nan')):12.3f}",
                               f"{(e['fscore'] or float('nan')):12.4f}", f"{e['components'] or float('nan'):12.0f}"]))
     print("targets:", "; ".join(f"{k}: {v}" for k, v in TARGETS.items()))
-    meta = {"benchmark": "points", "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "python": platform.python_version(),
-            "torch": torch.__version__, "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
-            "processor": platform.processor(), "targets": TARGETS}
+    meta = machine_meta("points", TARGETS)
     atomic_write_json(args.out, {"meta": meta, "results": results})
     print(f"\nwrote {args.out}")
 

@@ -2,10 +2,12 @@
 defaults:
   - dataset: null        # chosen by tasks that need one (task=fit_points → bunny)
   - model/sdf: null      # likewise (task=fit_points → geometric)
-  - task: render
+  - model/color: null    # task=fit_images → fast
+  - model/density: null  # task=fit_images → volsdf
   - scene: torus
   - camera: orbit
   - renderer: sphere_tracer
+  - task: render         # after the groups a task may override (fit_images → renderer=volume)
   - _self_
 
 device: auto          # auto | cpu | cuda | cuda:N

@@ -95,19 +95,31 @@ def run_task(cfg: DictConfig) -> None:
         raise
     record.finish("completed")
     print(f"run completed: {run_dir}")
-    _print_summary(record.data)
+    _print_summary(record.data, run_dir)
 
 
-def _print_summary(data: dict) -> None:
-    """Print the run's scalar summary metrics, its artifacts, and how to browse it."""
+def _print_summary(data: dict, run_dir: Path | None = None) -> None:
+    """Print the run's scalar summary metrics, its artifacts (meshes and GIFs with their full
+    paths; image folders as counts), and how to browse it."""
     scalars = {k: v for k, v in data.get("summary", {}).items()
                if isinstance(v, (int, float)) and not isinstance(v, bool)}
     for k, v in scalars.items():
         print(f"  {k:28s} {v:.6g}" if isinstance(v, float) else f"  {k:28s} {v}")
-    shown = [a["path"] for a in data.get("artifacts", []) if not a["path"].startswith("views/")]
-    n_views = sum(a["path"].startswith("views/") for a in data.get("artifacts", []))
-    if shown or n_views:
-        print("  artifacts: " + ", ".join(shown + ([f"views/ ({n_views} images)"] if n_views else [])))
+    arts = data.get("artifacts", [])
+    folders: dict[str, int] = {}
+    shown = []
+    for a in arts:
+        if "/" in a["path"]:
+            top = a["path"].split("/", 1)[0]
+            folders[top] = folders.get(top, 0) + 1
+        else:
+            shown.append(a["path"])
+    if shown or folders:
+        print("  artifacts: " + ", ".join(shown + [f"{k}/ ({n} images)" for k, n in folders.items()]))
+    if run_dir is not None:
+        for a in arts:
+            if a.get("kind") in ("mesh", "gif"):
+                print(f"  {a['kind']:5s} {Path(run_dir) / a['path']}")
     print("  browse: make serve  (http://127.0.0.1:8000/)")
 
 

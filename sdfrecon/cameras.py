@@ -71,6 +71,18 @@ def look_at(eye: Sequence[float] | Tensor, target: Sequence[float] | Tensor = (0
     return c2w
 
 
+def _up_frame(up: str) -> tuple[Tensor, Tensor, Tensor]:
+    """Return an orthonormal frame ``(a, b, up)`` (float64 3-vectors): a and b span the plane
+    perpendicular to the ``up`` axis (rings of cameras lie in it)."""
+    up_v = axis_vector(up)
+    helper = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
+    if abs(float(up_v @ helper)) > 0.9:
+        helper = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
+    a = helper - (helper @ up_v) * up_v
+    a = a / a.norm()
+    return a, torch.linalg.cross(up_v, a), up_v
+
+
 def orbit_poses(n_views: int, radius: float, elevation_deg: float = 30.0, up: str = "z",
                 target: Sequence[float] = (0.0, 0.0, 0.0), start_azimuth_deg: float = 0.0) -> Tensor:
     """Return ``n_views`` OpenCV camera-to-world matrices (n×4×4, float64) evenly spaced in azimuth
@@ -79,20 +91,41 @@ def orbit_poses(n_views: int, radius: float, elevation_deg: float = 30.0, up: st
         raise ConfigError("camera.n_views", f"must be at least 1, got {n_views}")
     if not radius > 0:
         raise ConfigError("camera.radius", f"must be positive, got {radius}")
-    up_v = axis_vector(up)
-    # an orthonormal frame (a, b, up_v) for the ring's plane
-    helper = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
-    if abs(float(up_v @ helper)) > 0.9:
-        helper = torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64)
-    a = helper - (helper @ up_v) * up_v
-    a = a / a.norm()
-    b = torch.linalg.cross(up_v, a)
+    a, b, up_v = _up_frame(up)
     tgt = torch.as_tensor(target, dtype=torch.float64)
     el = math.radians(elevation_deg)
     poses = []
     for i in range(int(n_views)):
         az = math.radians(start_azimuth_deg) + 2.0 * math.pi * i / int(n_views)
         eye = tgt + radius * (math.cos(el) * (math.cos(az) * a + math.sin(az) * b) + math.sin(el) * up_v)
+        poses.append(look_at(eye, tgt, up_v.tolist()))
+    return torch.stack(poses)
+
+
+def sphere_poses(n_views: int, radius: float, min_elevation_deg: float = -10.0,
+                 max_elevation_deg: float = 70.0, up: str = "z",
+                 target: Sequence[float] = (0.0, 0.0, 0.0)) -> Tensor:
+    """Return ``n_views`` OpenCV camera-to-world matrices (n×4×4, float64) spread evenly over the
+    band of a sphere of ``radius`` around ``target`` between two elevations (a Fibonacci spiral:
+    equal-area spacing, a fixed function of its arguments), all looking at ``target``."""
+    if int(n_views) < 1:
+        raise ConfigError("camera.n_views", f"must be at least 1, got {n_views}")
+    if not radius > 0:
+        raise ConfigError("camera.radius", f"must be positive, got {radius}")
+    if not -90.0 <= min_elevation_deg <= max_elevation_deg <= 90.0:
+        raise ConfigError("camera.min_elevation_deg", f"need -90 ≤ min ≤ max ≤ 90, got "
+                          f"{min_elevation_deg}, {max_elevation_deg}")
+    a, b, up_v = _up_frame(up)
+    tgt = torch.as_tensor(target, dtype=torch.float64)
+    z0, z1 = math.sin(math.radians(min_elevation_deg)), math.sin(math.radians(max_elevation_deg))
+    golden = math.pi * (3.0 - math.sqrt(5.0))
+    poses = []
+    n = int(n_views)
+    for i in range(n):
+        z = z0 + (z1 - z0) * (i + 0.5) / n  # uniform in height = uniform in area on the band
+        az = golden * i
+        rho = math.sqrt(max(1.0 - z * z, 0.0))
+        eye = tgt + radius * (rho * (math.cos(az) * a + math.sin(az) * b) + z * up_v)
         poses.append(look_at(eye, tgt, up_v.tolist()))
     return torch.stack(poses)
 
@@ -210,7 +243,8 @@ def cameras_from_config(cfg: Any) -> list[Camera]:
     """Return the cameras described by a ``camera`` config group.
 
     ``kind: orbit`` places ``n_views`` cameras on a ring (``radius``, ``elevation_deg``, ``up``,
-    ``target``, ``start_azimuth_deg``); ``kind: look_at`` places one at ``eye``. Intrinsics come
+    ``target``, ``start_azimuth_deg``); ``kind: sphere`` spreads them over a band of elevations
+    (``min_elevation_deg``, ``max_elevation_deg``; :func:`sphere_poses`); ``kind: look_at`` places one at ``eye``. Intrinsics come
     from ``focal`` (pixels) when set, else from ``fov_deg`` (horizontal).
     """
     get = cfg.get if hasattr(cfg, "get") else (lambda k, d=None: getattr(cfg, k, d))
@@ -223,13 +257,17 @@ def cameras_from_config(cfg: Any) -> list[Camera]:
         poses = orbit_poses(get("n_views", 1), float(get("radius", 3.0)),
                             float(get("elevation_deg", 30.0)), str(get("up", "z")),
                             list(get("target", (0.0, 0.0, 0.0))), float(get("start_azimuth_deg", 0.0)))
+    elif kind == "sphere":
+        poses = sphere_poses(get("n_views", 1), float(get("radius", 3.0)),
+                             float(get("min_elevation_deg", -10.0)), float(get("max_elevation_deg", 70.0)),
+                             str(get("up", "z")), list(get("target", (0.0, 0.0, 0.0))))
     elif kind == "look_at":
         eye = get("eye")
         if eye is None or len(list(eye)) != 3:
             raise ConfigError("camera.eye", f"look_at needs a 3-vector eye, got {eye!r}")
         poses = look_at(list(eye), list(get("target", (0.0, 0.0, 0.0))), str(get("up", "z")))[None]
     else:
-        raise ConfigError("camera.kind", f"unknown camera kind {kind!r}; expected orbit or look_at")
+        raise ConfigError("camera.kind", f"unknown camera kind {kind!r}; expected orbit, sphere or look_at")
     focal = get("focal")
     if focal is not None:
         return [Camera.from_focal(width, height, float(focal), p) for p in poses]

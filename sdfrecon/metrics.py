@@ -65,3 +65,43 @@ def surface_metrics(pred: Mesh, *, gt_points: np.ndarray, diagonal: float,
             out[f"{k}_frac"] = out[k] / diagonal
     out["chamfer_l2_frac"] = out["chamfer_l2"] / diagonal ** 2
     return out
+
+
+# -- image metrics -------------------------------------------------------------------------------
+
+def psnr(pred, gt, max_value: float = 1.0) -> float:
+    """Return the peak signal-to-noise ratio (dB) of images ``pred`` and ``gt`` (same shape,
+    values in [0, ``max_value``]; tensors or arrays): ``10·log10(max² / MSE)``; +inf if equal."""
+    import torch
+
+    a, b = torch.as_tensor(pred, dtype=torch.float64), torch.as_tensor(gt, dtype=torch.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"psnr: shapes differ, {tuple(a.shape)} vs {tuple(b.shape)}")
+    mse = float(((a - b) ** 2).mean())
+    return float("inf") if mse == 0 else 10.0 * float(np.log10(max_value ** 2 / mse))
+
+
+def ssim(pred, gt, max_value: float = 1.0, window: int = 11, sigma: float = 1.5) -> float:
+    """Return the mean structural similarity (Wang et al., 2004) of two (H, W, C) or (H, W) images
+    with values in [0, ``max_value``]: an 11×11 Gaussian window (σ = 1.5), K1 = 0.01, K2 = 0.03,
+    computed per channel over the 'valid' region (no padding) and averaged. 1 for equal images."""
+    import torch
+    import torch.nn.functional as F
+
+    a, b = torch.as_tensor(pred, dtype=torch.float64), torch.as_tensor(gt, dtype=torch.float64)
+    if a.shape != b.shape:
+        raise ValueError(f"ssim: shapes differ, {tuple(a.shape)} vs {tuple(b.shape)}")
+    if a.ndim == 2:
+        a, b = a[..., None], b[..., None]
+    if a.shape[0] < window or a.shape[1] < window:
+        raise ValueError(f"ssim: images of {tuple(a.shape[:2])} are smaller than the {window}² window")
+    x, y = a.permute(2, 0, 1)[:, None], b.permute(2, 0, 1)[:, None]  # (C, 1, H, W)
+    g = torch.exp(-((torch.arange(window, dtype=torch.float64) - (window - 1) / 2) ** 2) / (2 * sigma ** 2))
+    g = g / g.sum()
+    k = (g[:, None] * g[None, :])[None, None]
+    blur = lambda z: F.conv2d(z, k)  # noqa: E731
+    mx, my = blur(x), blur(y)
+    sxx, syy, sxy = blur(x * x) - mx ** 2, blur(y * y) - my ** 2, blur(x * y) - mx * my
+    c1, c2 = (0.01 * max_value) ** 2, (0.03 * max_value) ** 2
+    s = ((2 * mx * my + c1) * (2 * sxy + c2)) / ((mx ** 2 + my ** 2 + c1) * (sxx + syy + c2))
+    return float(s.mean())

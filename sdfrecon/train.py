@@ -27,7 +27,13 @@ def make_optimizer(params, cfg: Any) -> torch.optim.Optimizer:
     lr = float(cfg.get("lr", 1e-3))
     if not lr > 0 or not math.isfinite(lr):
         raise ConfigError("train.lr", f"must be positive, got {lr}")
-    return torch.optim.Adam(params, lr=lr, weight_decay=float(cfg.get("weight_decay", 0.0)))
+    params = list(params)
+    first = params[0]["params"][0] if params and isinstance(params[0], dict) else (params[0] if params else None)
+    # the fused kernel: one pass over each tensor instead of a dozen (large grids make Adam a
+    # visible share of a step); it needs every parameter on one floating device type
+    fused = first is not None and first.is_floating_point() and first.device.type in ("cpu", "cuda")
+    return torch.optim.Adam(params, lr=lr, weight_decay=float(cfg.get("weight_decay", 0.0)),
+                            fused=fused or None)
 
 
 def make_scheduler(opt: torch.optim.Optimizer, cfg: Any, total_steps: int) -> torch.optim.lr_scheduler.LRScheduler:
@@ -114,10 +120,10 @@ class NanGuard:
         """Return True when the step may be applied; False (and count it) when it must be skipped."""
         ok = bool(torch.isfinite(loss))
         if ok:
-            for p in model.parameters():
-                if p.grad is not None and not bool(torch.isfinite(p.grad).all()):
-                    ok = False
-                    break
+            # one sum per tensor, not an elementwise isfinite: a sum is NaN or ±Inf exactly when
+            # some element is (or when the gradient is so large that the step is bad anyway)
+            sums = [p.grad.sum() for p in model.parameters() if p.grad is not None]
+            ok = not sums or bool(torch.isfinite(torch.stack(sums).sum()))
         if ok:
             return True
         self.count += 1
@@ -127,3 +133,78 @@ class NanGuard:
                 f"{step}; train.max_nan_steps={self.max_bad_steps}); the learning rate "
                 f"(train.lr) is probably too high or the data is degenerate")
         return False
+
+
+class CheckpointMixin:
+    """Exact checkpoints for a fitter: it has ``opt``, ``sched``, ``guard``, ``model_cfg``,
+    ``step_count``, ``train_seconds``, ``pretrained`` and a trained :meth:`module`; subclasses
+    may add to :meth:`extra_state`."""
+
+    def module(self) -> nn.Module:  # pragma: no cover - every fitter overrides it
+        raise NotImplementedError
+
+    def extra_state(self) -> dict[str, Any]:
+        """Additional JSON-able or tensor state a subclass saves (informational)."""
+        return {}
+
+    def state(self) -> dict[str, Any]:
+        """Everything needed to continue exactly (model, optimiser, schedule, RNG, counters)."""
+        return {"step": self.step_count, "train_seconds": self.train_seconds, "pretrained": self.pretrained,
+                "model": self.module().state_dict(), "optimizer": self.opt.state_dict(),
+                "scheduler": self.sched.state_dict(), "nan_steps": self.guard.count, "rng": rng_state(),
+                "model_cfg": self.model_cfg, **self.extra_state()}
+
+    def load_state(self, st: dict[str, Any]) -> None:
+        """Restore a :meth:`state`; a checkpoint of another model config is refused."""
+        if st.get("model_cfg") != self.model_cfg:
+            raise ConfigError("resume", "the checkpoint was made with a different model config")
+        self.module().load_state_dict(st["model"])
+        self.opt.load_state_dict(st["optimizer"])
+        self.sched.load_state_dict(st["scheduler"])
+        self.step_count = int(st["step"])
+        self.train_seconds = float(st["train_seconds"])
+        self.pretrained = bool(st["pretrained"])
+        self.guard.count = int(st["nan_steps"])
+        set_rng_state(st["rng"])
+
+
+def train_loop(fitter: Any, record: Any, *, steps: int, max_seconds: float | None, eval_every: int,
+               eval_marks: list[float], checkpoint_every: int, checkpoint_path: Path,
+               log_eval: Any, device: torch.device, desc: str, progress: bool,
+               postfix: Any = None) -> None:
+    """Run ``fitter.step()`` until ``steps`` (or ``max_seconds`` of training time, evaluation
+    excluded), timing each step; every 10 steps log the losses to ``record``; call
+    ``log_eval(tag)`` every ``eval_every`` steps and when training time passes each of
+    ``eval_marks``; checkpoint every ``checkpoint_every`` steps (heartbeat too). ``postfix(losses)``
+    gives the progress bar's postfix (default: every loss term)."""
+    import time
+
+    from tqdm import tqdm
+
+    from sdfrecon.device import synchronize
+
+    marks = sorted(m for m in eval_marks if m > fitter.train_seconds)
+    bar = tqdm(total=steps, initial=fitter.step_count, desc=desc, disable=not progress, unit="step")
+    while fitter.step_count < steps:
+        if max_seconds is not None and fitter.train_seconds >= float(max_seconds):
+            break
+        synchronize(device)
+        t0 = time.perf_counter()
+        losses = fitter.step()
+        synchronize(device)
+        fitter.train_seconds += time.perf_counter() - t0
+        bar.update(1)
+        if fitter.step_count % 10 == 0 or fitter.step_count == steps:
+            bar.set_postfix(postfix(losses) if postfix else {k: f"{v:.2e}" for k, v in losses.items()})
+            record.log_metrics(step=fitter.step_count, kind="train", train_seconds=fitter.train_seconds,
+                               lr=fitter.sched.get_last_lr()[0], nan_steps=fitter.guard.count, **losses)
+        if eval_every and fitter.step_count % eval_every == 0 and fitter.step_count < steps:
+            log_eval(f"step {fitter.step_count}")
+        while marks and fitter.train_seconds >= marks[0]:
+            log_eval(f"{marks.pop(0):g}s")
+        if checkpoint_every and fitter.step_count % checkpoint_every == 0:
+            save_checkpoint(checkpoint_path, **fitter.state())
+            record.heartbeat()
+    bar.close()
+    save_checkpoint(checkpoint_path, **fitter.state())
+    record.add_artifact(checkpoint_path, "checkpoint")

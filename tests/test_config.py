@@ -107,7 +107,11 @@ def test_group_option_composes_and_resolves(group, name):
         for part in group.split("/"):
             node = node[part]
         assert isinstance(node, dict) and node
-    if group == "renderer":
+    if group == "renderer" and name == "volume":  # task=fit_images' renderer
+        from sdfrecon.tasks.fit_images import RENDER_KEYS
+
+        assert set(full["renderer"]) <= RENDER_KEYS and full["renderer"]["n_coarse"] > 0
+    elif group == "renderer":
         opts = SurfaceRenderOptions.from_config(full["renderer"])
         assert opts.max_iters > 0 and opts.eps > 0
         if name == "brute_force":

@@ -415,3 +415,87 @@ def render_synthetic_views(scene: Any, cameras: Sequence[Camera], opts: Any = No
         names=[f"view_{i:03d}" for i in range(len(cameras))], bound_center=scene.bound_center,
         bound_radius=float(scene.bound_radius) * float(bound_margin), masks=torch.stack(masks),
         background=tuple(opts.background), gt_sdf=gt_sdf, source=f"scene:{scene.name}")
+
+
+# -- from config ----------------------------------------------------------------------------------
+
+@dataclass
+class ViewSplit:
+    """A dataset with its views split for training: ``train`` and ``eval`` hold the chosen views
+    (as :meth:`MultiViewDataset.subset`), ``train_idx``/``eval_idx`` their indices in ``full``
+    and ``gt_points`` ground-truth surface points (K, 3, world) where the dataset has an exact
+    surface (synthetic scenes), for Chamfer and F-score."""
+
+    full: MultiViewDataset
+    train: MultiViewDataset
+    eval: MultiViewDataset
+    train_idx: list[int]
+    eval_idx: list[int]
+    gt_points: np.ndarray | None = None
+    gt_normals: np.ndarray | None = None
+
+    def describe(self) -> dict[str, Any]:
+        """JSON-friendly summary of the split (for ``run.json``)."""
+        return {"dataset": self.full.name, "source": self.full.source, "n_total": len(self.full),
+                "n_train": len(self.train_idx), "n_eval": len(self.eval_idx),
+                "train_views": self.train_idx, "eval_views": self.eval_idx,
+                "train_names": self.train.names, "eval_names": self.eval.names,
+                "size": [self.full.height, self.full.width],
+                "bound_center": self.full.bound_center.tolist(), "bound_radius": self.full.bound_radius,
+                "background": list(self.full.background), "has_geometry": self.gt_points is not None}
+
+
+def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
+    """Load the multi-view dataset of a ``dataset`` config (``kind: nerf_synthetic`` or
+    ``synthetic``) and split its views (``n_views``, ``eval_views``: a count, a list of indices,
+    or ``holdout`` for the dataset's own held-out frames). ``scene_cfg`` is the scene a
+    ``synthetic`` dataset renders. Errors name the field."""
+    kind = cfg.get("kind")
+    gt_points = gt_normals = None
+    if kind == "nerf_synthetic":
+        size = cfg.get("size", 128)
+        ds = load_nerf_synthetic(cfg.get("root"), str(cfg.get("split", "train")), size,
+                                 cfg.get("background", (1.0, 1.0, 1.0)), cfg.get("cache_dir"),
+                                 bool(cfg.get("cache", True)), cfg.get("bound_center", (0.0, 0.0, 0.0)),
+                                 float(cfg.get("bound_radius", 1.5)), int(cfg.get("holdout_every", 10)))
+    elif kind == "synthetic":
+        from sdfrecon.cameras import cameras_from_config
+        from sdfrecon.data.points import load_point_cloud
+        from sdfrecon.render.surface import SurfaceRenderOptions
+        from sdfrecon.scenes.build import build_scene
+
+        if scene_cfg is None:
+            raise ConfigError("scene", "dataset kind 'synthetic' renders a scene; none is configured")
+        cam_cfg = cfg.get("camera")
+        if cam_cfg is None:
+            raise ConfigError("dataset.camera", "missing: the cameras to render the scene from")
+        scene = build_scene(scene_cfg)
+        try:
+            cams = cameras_from_config(cam_cfg)
+        except ConfigError as e:
+            raise ConfigError(f"dataset.{e.field}", str(e)[len(e.field) + 2:]) from e
+        opts = SurfaceRenderOptions(light_dir=tuple(cfg.get("light_dir", (0.4, 0.3, 1.0))),
+                                    ambient=float(cfg.get("ambient", 0.3)),
+                                    background=tuple(cfg.get("background", (1.0, 1.0, 1.0))))
+        ds = render_synthetic_views(scene, cams, opts, name=str(cfg.get("name", scene.name)),
+                                    bound_margin=float(cfg.get("bound_margin", 1.1)))
+        n_gt = int(cfg.get("n_gt_points", 20000))
+        pc = load_point_cloud({"kind": "scene", "name": ds.name, "n_points": n_gt, "n_held_out": 1},
+                              scene_cfg, seed=seed)
+        gt_points, gt_normals = pc.points, pc.normals
+    else:
+        raise ConfigError("dataset.kind", f"unknown multi-view dataset kind {kind!r}; expected "
+                          "nerf_synthetic or synthetic")
+    ev = cfg.get("eval_views", 10)
+    if ev == "holdout":
+        if not ds.holdout:
+            raise ConfigError("dataset.eval_views", f"{ds.source}: the dataset holds out no views; "
+                              "give a count or a list of indices")
+        ev = list(ds.holdout)
+    elif ev is not None and not isinstance(ev, (int, str)):
+        ev = list(ev)
+    train_idx, eval_idx = select_views(len(ds), cfg.get("n_views", "all"), ev, int(cfg.get("view_seed", 0)))
+    if not eval_idx:
+        raise ConfigError("dataset.eval_views", "no evaluation views: PSNR/SSIM need at least one")
+    return ViewSplit(ds, ds.subset(train_idx), ds.subset(eval_idx), train_idx, eval_idx,
+                     gt_points, gt_normals)

@@ -33,12 +33,14 @@ DELTA_MAX = 1e10  # these: far beyond any real scene, and their product still fi
 @dataclass
 class Compositing:
     """Per-sample ``weights`` (R, S), ``transmittance`` Tᵢ (R, S) (light reaching sample i),
-    ``alpha`` αᵢ (R, S), per-ray ``opacity`` (R,) in [0, 1]; all dimensionless."""
+    ``alpha`` αᵢ (R, S), per-ray ``opacity`` (R,) in [0, 1] and ``optical_depth`` (R,) Στ;
+    all dimensionless."""
 
     weights: Tensor
     transmittance: Tensor
     alpha: Tensor
     opacity: Tensor
+    optical_depth: Tensor | None = None  # (R,) Σ τ: −log(1 − opacity) without rounding at opacity ≈ 1
 
 
 def sample_deltas(t: Tensor, near: Tensor, far: Tensor) -> Tensor:
@@ -64,7 +66,8 @@ def composite_weights(sigma: Tensor, deltas: Tensor) -> Compositing:
     alpha = -torch.expm1(-tau)
     weights = transmittance * alpha
     opacity = -torch.expm1(-acc[..., -1]) if acc.shape[-1] else torch.zeros_like(acc[..., 0])
-    return Compositing(weights, transmittance, alpha, opacity)
+    depth = acc[..., -1] if acc.shape[-1] else torch.zeros_like(acc[..., 0])
+    return Compositing(weights, transmittance, alpha, opacity, depth)
 
 
 def _background(background: Tensor | Sequence[float] | float | None, like: Tensor) -> Tensor:

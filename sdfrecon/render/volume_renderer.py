@@ -21,13 +21,17 @@ import torch
 from torch import Tensor
 
 from sdfrecon.errors import ConfigError
-from sdfrecon.render.samplers import hierarchical_samples
+from sdfrecon.render.samplers import _count, importance_samples, merge_samples, stratified_samples
 from sdfrecon.render.volume import (composite, composite_depth, composite_normals,
                                     composite_weights, sample_deltas)
 
 SdfFn = Callable[[Tensor], "Tensor | tuple[Tensor, Tensor]"]
 ColorFn = Callable[[Tensor, Tensor, Tensor, "Tensor | None"], Tensor]
 DensityFn = Callable[[Tensor], Tensor]
+
+# the distance given to samples the final pass skips: far outside any surface, so σ = 0 for any
+# density a renderer uses (VolSDF's exp(−d/β) underflows; NeuS's logistic likewise)
+EMPTY_DISTANCE = 1e4
 
 
 @dataclass
@@ -36,7 +40,11 @@ class VolumeRender:
     expected distance along the ray given that it stops (world units; 0 where opacity ≈ 0),
     ``normal`` (R, 3) composited unit normal (world; zero where empty), ``opacity`` (R,) in
     [0, 1]; per sample: ``t`` (R, S) distances, ``weights`` (R, S) and ``grad_norm`` (R, S) the
-    norm of the SDF gradient (for an eikonal loss); ``color_evals`` counts colour-net points."""
+    norm of the SDF gradient (for an eikonal loss; 0 where not evaluated); ``color_evals`` and
+    ``sdf_evals`` count the points the colour net and the final SDF pass evaluated; when training
+    (gradients enabled), ``points`` (K, 3) are those SDF points (for regularisers) and
+    ``sample_index`` their flat indices into (R·S) (single chunk only); ``optical_depth`` (R,)
+    is Στ per ray (−log(1 − opacity), exact where the opacity rounds to 1)."""
 
     rgb: Tensor
     depth: Tensor
@@ -46,6 +54,10 @@ class VolumeRender:
     weights: Tensor
     grad_norm: Tensor
     color_evals: int = 0
+    sdf_evals: int = 0
+    points: Tensor | None = None
+    sample_index: Tensor | None = None
+    optical_depth: Tensor | None = None
 
 
 def _split(out: "Tensor | tuple[Tensor, Tensor]") -> tuple[Tensor, Tensor | None]:
@@ -67,62 +79,137 @@ def _sdf_with_gradient(sdf_fn: SdfFn, pts: Tensor, create_graph: bool
     return d, feat, g
 
 
+def _stop_distance(t_c: Tensor, comp_c, threshold: float) -> Tensor:
+    """Return per ray (R,) the distance after which the coarse pass's transmittance stays below
+    ``threshold``: the first coarse sample that the light reaches with T < threshold, pushed one
+    coarse bin further (the coarse estimate is only accurate to a bin). +inf where never."""
+    below = comp_c.transmittance < threshold
+    inf = torch.full_like(t_c, float("inf"))
+    first = torch.where(below, t_c, inf).min(dim=-1).values
+    bin_w = (t_c[:, -1] - t_c[:, 0]) / max(t_c.shape[1] - 1, 1)
+    return first + bin_w
+
+
 def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tensor, v: Tensor,
                   near: Tensor, far: Tensor, n_coarse: int, n_fine: int, bg: Tensor, perturb: bool,
-                  generator: torch.Generator | None, weight_threshold: float) -> VolumeRender:
-    def coarse_weights(t: Tensor) -> Tensor:
-        d, _ = _split(sdf_fn((o[:, None, :] + t[..., None] * v[:, None, :]).reshape(-1, 3)))
-        sigma = density(d).reshape(t.shape)
-        return composite_weights(sigma, sample_deltas(t, near, far)).weights
-
-    _, t = hierarchical_samples(near, far, coarse_weights, n_coarse, n_fine, perturb, generator,
-                                dilate=True)
+                  generator: torch.Generator | None, weight_threshold: float, normals: bool,
+                  skip_opacity: float, stop_transmittance: float, skippable: Tensor | None,
+                  conservative: bool) -> VolumeRender:
+    # coarse pass: stratified samples, distances only, never a graph
+    t_c = stratified_samples(near, far, n_coarse, perturb, generator)
+    with torch.no_grad():
+        d_c, _ = _split(sdf_fn((o[:, None, :] + t_c[..., None] * v[:, None, :]).reshape(-1, 3)))
+        deltas_c = sample_deltas(t_c, near, far)
+        comp_c = composite_weights(density(d_c).reshape(t_c.shape), deltas_c)
+        if conservative:
+            # a 1-Lipschitz SDF can dip to d − δ/2 between samples: a thin surface the stratified
+            # samples straddle still gets weight (and fine samples), and its ray is not skipped
+            d_lo = d_c.reshape(t_c.shape) - 0.5 * deltas_c
+            comp_s = composite_weights(density(d_lo), deltas_c)
+        else:
+            comp_s = comp_c
+    if n_fine > 0:
+        t_f = importance_samples(t_c, comp_s.weights, near, far, n_fine, perturb, generator, dilate=True)
+        t = merge_samples(t_c, t_f)
+    else:
+        t = t_c
     r, s = t.shape
-    pts = (o[:, None, :] + t[..., None] * v[:, None, :]).reshape(-1, 3)
+    # which samples the final pass evaluates: rays the coarse pass found (nearly) empty are left
+    # to the background, and samples the light cannot reach (coarse T < threshold) are skipped
+    live = torch.ones(r, s, dtype=torch.bool, device=t.device)
+    if skip_opacity > 0:
+        empty = comp_s.opacity <= skip_opacity
+        if skippable is not None:
+            empty &= skippable
+        live &= ~empty[:, None]
+    if stop_transmittance > 0:
+        live &= t <= _stop_distance(t_c, comp_c, stop_transmittance)[:, None]
+    flat = live.reshape(-1).nonzero().squeeze(-1)
+    pts_all = (o[:, None, :] + t[..., None] * v[:, None, :]).reshape(-1, 3)
+    pts = pts_all[flat]
     training = torch.is_grad_enabled()
-    d, feat, grad = _sdf_with_gradient(sdf_fn, pts, create_graph=training)
-    grad_norm = grad.norm(dim=-1)
-    normals = grad / grad_norm[:, None].clamp_min(1e-8)
-    comp = composite_weights(density(d).reshape(r, s), sample_deltas(t, near, far))
+    grad_norm = torch.zeros(r * s, dtype=pts_all.dtype, device=pts_all.device)
+    normals_s = torch.zeros(r * s, 3, dtype=pts_all.dtype, device=pts_all.device)
+    if flat.numel() == 0:
+        d_live, feat, n_live = pts.new_zeros(0), None, pts.new_zeros(0, 3)
+    elif normals:
+        d_live, feat, g = _sdf_with_gradient(sdf_fn, pts, create_graph=training)
+        gn = g.norm(dim=-1)
+        n_live = g / gn[:, None].clamp_min(1e-8)
+        grad_norm = grad_norm.index_put((flat,), gn)
+        normals_s = normals_s.index_put((flat,), n_live)
+    else:
+        d_live, feat = _split(sdf_fn(pts))
+        n_live = None
+    # skipped samples are empty space (σ = 0): their weight is below the thresholds anyway
+    d = torch.full((r * s,), EMPTY_DISTANCE, dtype=pts_all.dtype, device=pts_all.device)
+    d = d.index_put((flat,), d_live.to(d.dtype)).reshape(r, s)
+    comp = composite_weights(density(d), sample_deltas(t, near, far))
     w = comp.weights
     # colour only where it can matter: weights are known before the colour network runs
-    keep = (w.detach().reshape(-1) > weight_threshold).nonzero().squeeze(-1)
-    rgb_s = torch.zeros(r * s, 3, dtype=pts.dtype, device=pts.device)
+    w_live = w.detach().reshape(-1)[flat]
+    keep_live = (w_live > weight_threshold).nonzero().squeeze(-1)
+    keep = flat[keep_live]
+    rgb_s = torch.zeros(r * s, 3, dtype=pts_all.dtype, device=pts_all.device)
     if keep.numel():
         dirs = v[:, None, :].expand(r, s, 3).reshape(-1, 3)
-        c = color_fn(pts[keep], normals[keep], dirs[keep], None if feat is None else feat[keep])
+        c = color_fn(pts[keep_live], None if n_live is None else n_live[keep_live], dirs[keep],
+                     None if feat is None else feat[keep_live])
         rgb_s = rgb_s.index_put((keep,), c.to(rgb_s.dtype))
     rgb = composite(w, rgb_s.reshape(r, s, 3), comp.opacity, bg)
     depth = composite_depth(w, t, comp.opacity)
-    normal = composite_normals(w, normals.reshape(r, s, 3))
-    return VolumeRender(rgb, depth, normal, comp.opacity, t, w, grad_norm.reshape(r, s), int(keep.numel()))
+    normal = composite_normals(w, normals_s.reshape(r, s, 3))
+    return VolumeRender(rgb, depth, normal, comp.opacity, t, w, grad_norm.reshape(r, s),
+                        int(keep.numel()), int(flat.numel()), pts if training else None,
+                        flat if training else None, comp.optical_depth)
 
 
 def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, origins: Tensor,
                 directions: Tensor, near: Tensor, far: Tensor, n_coarse: int = 64, n_fine: int = 64,
                 chunk: int = 4096, background: Sequence[float] | Tensor = (1.0, 1.0, 1.0),
                 perturb: bool = False, generator: torch.Generator | None = None,
-                weight_threshold: float = 1e-4) -> VolumeRender:
+                weight_threshold: float = 1e-4, normals: bool = True, skip_opacity: float = 0.0,
+                stop_transmittance: float = 0.0, skippable: Tensor | None = None,
+                conservative: bool = False) -> VolumeRender:
     """Volume-render rays ``origins + t·directions`` (R, 3; unit directions) over ``[near, far]``
     (R,) (e.g. from ``volume.ray_sphere_near_far``); see :class:`VolumeRender` for the outputs.
 
     Under ``torch.no_grad()`` nothing keeps a graph (evaluation); with gradients enabled the
     outputs are differentiable in the fields' parameters, normals included (double backward).
     The coarse pass only places samples and never keeps a graph.
+
+    Work skipped (each exact up to its threshold): ``normals=False`` evaluates the SDF without
+    its spatial gradient (``normal`` and ``grad_norm`` are then zero; a colour net that wants
+    normals must not be used); ``skip_opacity > 0`` leaves rays whose coarse opacity is at most
+    that to the background (their error is at most ``skip_opacity``; with ``skippable`` (R,) bool
+    only the rays marked, e.g. training rays whose target is the background: a ray that should
+    show a surface must keep its gradient even where the field is still empty); ``stop_transmittance > 0``
+    ends each ray one coarse bin after its coarse transmittance falls below that value.
+    ``conservative`` places fine samples (and decides skipping) by the densities of the lowest
+    distance a 1-Lipschitz SDF can reach between coarse samples, so surfaces thinner than the
+    coarse spacing are not missed.
     """
     if isinstance(chunk, bool) or int(chunk) != chunk or int(chunk) < 1:
         raise ConfigError("renderer.chunk", f"must be a positive integer, got {chunk!r}")
-    if not 0.0 <= float(weight_threshold) < 1.0:
-        raise ConfigError("renderer.weight_threshold", f"must lie in [0, 1), got {weight_threshold!r}")
+    for name, value in (("weight_threshold", weight_threshold), ("skip_opacity", skip_opacity),
+                        ("stop_transmittance", stop_transmittance)):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= float(value) < 1.0:
+            raise ConfigError(f"renderer.{name}", f"must lie in [0, 1), got {value!r}")
+    n_coarse = _count(n_coarse, "renderer.n_coarse")
+    n_fine = _count(n_fine, "renderer.n_fine", minimum=0)
     bg = torch.as_tensor(background, dtype=origins.dtype, device=origins.device)
     parts = [_render_chunk(sdf_fn, color_fn, density, origins[i:i + chunk], directions[i:i + chunk],
                            near[i:i + chunk], far[i:i + chunk], n_coarse, n_fine, bg, perturb,
-                           generator, float(weight_threshold))
+                           generator, float(weight_threshold), bool(normals), float(skip_opacity),
+                           float(stop_transmittance), None if skippable is None else skippable[i:i + chunk],
+                           bool(conservative))
              for i in range(0, origins.shape[0], int(chunk))]
     if not parts:
         raise ValueError("render_rays: no rays given")
     if len(parts) == 1:
         return parts[0]
     cat = lambda name: torch.cat([getattr(p, name) for p in parts])  # noqa: E731
+    pts = None if parts[0].points is None else torch.cat([p.points for p in parts])
     return VolumeRender(cat("rgb"), cat("depth"), cat("normal"), cat("opacity"), cat("t"),
-                        cat("weights"), cat("grad_norm"), sum(p.color_evals for p in parts))
+                        cat("weights"), cat("grad_norm"), sum(p.color_evals for p in parts),
+                        sum(p.sdf_evals for p in parts), pts, None, cat("optical_depth"))

@@ -4,7 +4,7 @@ from types import ModuleType
 
 from sdfrecon.errors import ConfigError
 
-TASKS = ("render", "fit_points")
+TASKS = ("render", "fit_points", "fit_images")
 
 
 def get_task(name: str) -> ModuleType:

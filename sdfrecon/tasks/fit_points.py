@@ -16,14 +16,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from omegaconf import DictConfig
-from tqdm import tqdm
 
 from sdfrecon.config import to_plain
 from sdfrecon.data.points import Normalization, PointCloud, load_point_cloud
-from sdfrecon.device import resolve_device, synchronize
+from sdfrecon.device import resolve_device
 from sdfrecon.errors import ConfigError
 from sdfrecon.losses import eikonal_loss, normal_loss, off_surface_loss, surface_loss
 from sdfrecon.mesh import Mesh
@@ -31,12 +29,12 @@ from sdfrecon.meshing import MeshingError, extract_mesh
 from sdfrecon.metrics import surface_metrics
 from sdfrecon.models.sdf_net import SDFNet
 from sdfrecon.runs import RunRecord
-from sdfrecon.train import (CHECKPOINT_NAME, NanGuard, load_checkpoint, make_optimizer,
-                            make_scheduler, rng_state, save_checkpoint, seed_everything, set_rng_state)
+from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, load_checkpoint, make_optimizer,
+                            make_scheduler, seed_everything, train_loop)
 
 
 @dataclass
-class PointFitter:
+class PointFitter(CheckpointMixin):
     """The model, optimiser and data of one fit; ``step()`` advances training by one step."""
 
     cloud: PointCloud
@@ -173,25 +171,13 @@ class PointFitter:
         return m, res
 
     # -- checkpoints --------------------------------------------------------------------------
-    def state(self) -> dict[str, Any]:
-        """Everything needed to continue exactly."""
-        return {"step": self.step_count, "train_seconds": self.train_seconds, "pretrained": self.pretrained,
-                "model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
-                "scheduler": self.sched.state_dict(), "nan_steps": self.guard.count, "rng": rng_state(),
-                "normalization": self.norm.as_dict(), "model_cfg": self.model_cfg}
+    def module(self) -> SDFNet:
+        """The trained network (for :class:`~sdfrecon.train.CheckpointMixin`)."""
+        return self.model
 
-    def load_state(self, st: dict[str, Any]) -> None:
-        """Restore a :meth:`state` (model, optimiser, schedule, RNG, counters)."""
-        if st.get("model_cfg") != self.model_cfg:
-            raise ConfigError("resume", "the checkpoint was made with a different model.sdf config")
-        self.model.load_state_dict(st["model"])
-        self.opt.load_state_dict(st["optimizer"])
-        self.sched.load_state_dict(st["scheduler"])
-        self.step_count = int(st["step"])
-        self.train_seconds = float(st["train_seconds"])
-        self.pretrained = bool(st["pretrained"])
-        self.guard.count = int(st["nan_steps"])
-        set_rng_state(st["rng"])
+    def extra_state(self) -> dict[str, Any]:
+        """The normalisation, for readers of the checkpoint."""
+        return {"normalization": self.norm.as_dict()}
 
 
 def build_fitter(cfg: DictConfig, device: torch.device) -> PointFitter:
@@ -225,41 +211,16 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
         t0 = time.perf_counter()
         fitter.pretrain_sphere()
         fitter.train_seconds += time.perf_counter() - t0
-    steps = int(t["steps"])
-    max_s = t.get("max_seconds")
-    every = int(ev.get("every_steps", 0) or 0)
-    marks = sorted(float(s) for s in ev.get("at_seconds", []) or [])
-    marks = [m for m in marks if m > fitter.train_seconds]
-    ck_every = int(t.get("checkpoint_every", 0) or 0)
 
     def log_eval(tag: str) -> None:
         _, m = fitter.evaluate(int(ev.get("resolution", 128)), mesh_cfg, metrics_cfg, int(ev.get("n_samples", 20000)))
         record.log_metrics(step=fitter.step_count, kind="eval", at=tag, train_seconds=fitter.train_seconds, **m)
 
-    bar = tqdm(total=steps, initial=fitter.step_count, desc=f"fit {c.name}", disable=not cfg.progress, unit="step")
-    while fitter.step_count < steps:
-        if max_s is not None and fitter.train_seconds >= float(max_s):
-            break
-        synchronize(device)
-        t0 = time.perf_counter()
-        losses = fitter.step()
-        synchronize(device)
-        fitter.train_seconds += time.perf_counter() - t0
-        bar.update(1)
-        if fitter.step_count % 10 == 0 or fitter.step_count == steps:
-            bar.set_postfix({k: f"{v:.2e}" for k, v in losses.items()})
-            record.log_metrics(step=fitter.step_count, kind="train", train_seconds=fitter.train_seconds,
-                               lr=fitter.sched.get_last_lr()[0], nan_steps=fitter.guard.count, **losses)
-        if every and fitter.step_count % every == 0 and fitter.step_count < steps:
-            log_eval(f"step {fitter.step_count}")
-        while marks and fitter.train_seconds >= marks[0]:
-            log_eval(f"{marks.pop(0):g}s")
-        if ck_every and fitter.step_count % ck_every == 0:
-            save_checkpoint(ckpt_path, **fitter.state())
-            record.heartbeat()
-    bar.close()
-    save_checkpoint(ckpt_path, **fitter.state())
-    record.add_artifact(ckpt_path, "checkpoint")
+    train_loop(fitter, record, steps=int(t["steps"]), max_seconds=t.get("max_seconds"),
+               eval_every=int(ev.get("every_steps", 0) or 0),
+               eval_marks=[float(x) for x in ev.get("at_seconds", []) or []],
+               checkpoint_every=int(t.get("checkpoint_every", 0) or 0), checkpoint_path=ckpt_path,
+               log_eval=log_eval, device=device, desc=f"fit {c.name}", progress=bool(cfg.progress))
     mesh, metrics = fitter.evaluate(int(mesh_cfg.get("resolution", 256)), mesh_cfg, metrics_cfg)
     if mesh is None:
         raise MeshingError(f"final mesh: {metrics['mesh_error']}")

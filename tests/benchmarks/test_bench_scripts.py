@@ -46,13 +46,28 @@ def test_bench_points_quick(tmp_path):
     assert 0 < ev["held_out_distance_frac"] < 1 and 0 <= ev["fscore"] <= 1
 
 
+def test_bench_volsdf_quick(tmp_path):
+    path = tmp_path / "volsdf.json"
+    extra = ";".join(["dataset.camera.width=16", "dataset.camera.height=16", "dataset.camera.n_views=8",
+                      "dataset.eval_views=2", "dataset.n_gt_points=2000", "task.train.batch_rays=128",
+                      "renderer.n_coarse=8", "renderer.n_fine=8"])
+    _run("bench_volsdf.py", "--datasets", "torus", "--settings", "default", "--marks", "1",
+         "--resolution", "32", "--extra", extra, "--out", str(path))
+    data = json.loads(path.read_text())
+    (case,) = data["results"]
+    (ev,) = case["evals"]
+    assert case["dataset"] == "torus" and case["setting"] == "default" and ev["steps"] > 0
+    assert ev["psnr"] > 0 and 0 < ev["ssim"] <= 1 and 0 < ev["chamfer_l1_frac"] < 1
+    assert (tmp_path / "volsdf.png").stat().st_size > 1000  # the PSNR-against-time plot
+
+
 def test_report_renders_tables(tmp_path, monkeypatch):
     sys.path.insert(0, str(REPO / "benchmarks"))
     import report  # noqa: E402
 
     results = tmp_path / "results"
     results.mkdir()
-    for name in ("trace.json", "points.json", "service.json"):
+    for name in ("trace.json", "points.json", "volsdf.json", "service.json"):
         src = REPO / "benchmarks" / "results" / name
         if src.is_file():
             (results / name).write_text(src.read_text())
@@ -62,3 +77,5 @@ def test_report_renders_tables(tmp_path, monkeypatch):
     assert text.startswith("# Benchmarks")
     if (results / "trace.json").is_file():
         assert "| complex | 256² |" in text
+    if (results / "volsdf.json").is_file():
+        assert "| lego | default | 600 |" in text

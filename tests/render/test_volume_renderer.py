@@ -156,3 +156,101 @@ def test_agrees_with_the_sphere_tracer_on_the_torus(torus_scene):
     assert (out.opacity[solid] > 0.99).all() and (out.opacity[empty] < 0.01).all()
     trace = render_surface(torus_scene, cam, SurfaceRenderOptions(color=False)).depth.reshape(-1)
     assert ((out.depth - trace).abs()[solid & mask] < 0.02).all()
+
+
+def test_skipping_empty_rays_and_occluded_samples_keeps_the_picture(sphere_view):
+    """skip_opacity leaves empty rays to the background and stop_transmittance ends rays behind
+    the surface: far fewer SDF evaluations, the same picture (to the thresholds)."""
+    v = sphere_view
+    args = (sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"])
+    with torch.no_grad():
+        full = render_rays(*args, n_coarse=32, n_fine=32)
+        fast = render_rays(*args, n_coarse=32, n_fine=32, skip_opacity=1e-3, stop_transmittance=1e-3)
+        plain = render_rays(*args, n_coarse=32, n_fine=32, skip_opacity=1e-3, stop_transmittance=1e-3,
+                            normals=False)
+    assert full.sdf_evals == v["o"].shape[0] * 64
+    assert fast.sdf_evals < 0.35 * full.sdf_evals, (fast.sdf_evals, full.sdf_evals)
+    assert (fast.rgb - full.rgb).abs().max() < 3e-3
+    assert (fast.opacity - full.opacity).abs().max() < 3e-3
+    hit = full.opacity > 0.99
+    assert (fast.depth[hit] - full.depth[hit]).abs().max() < 1e-3
+    # without normals: the same colours and depths, zero normals and gradient norms
+    assert torch.allclose(plain.rgb, fast.rgb, atol=1e-6) and torch.allclose(plain.depth, fast.depth, atol=1e-6)
+    assert plain.normal.abs().max() == 0 and plain.grad_norm.abs().max() == 0
+
+
+def test_training_render_returns_its_sdf_points_for_regularisers():
+    sdf = SDFNet(n_frequencies=0, hidden=16, n_layers=2, activation="softplus", init="geometric", init_radius=0.5)
+    dens = VolSDFDensity(beta=0.05)
+    o = torch.tensor([[0.0, 0.0, 2.0]]).expand(8, 3)
+    d = torch.nn.functional.normalize(torch.cat([torch.randn(8, 2) * 0.1, -torch.ones(8, 1)], 1), dim=-1)
+    near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
+    out = render_rays(sdf, red, dens, o, d, near, far, n_coarse=8, n_fine=8, normals=False,
+                      stop_transmittance=1e-3)
+    assert out.points is not None and out.points.shape == (out.sdf_evals, 3)
+    assert (out.points.norm(dim=-1) <= 1.0 + 1e-5).all()  # inside the bounding sphere
+    with torch.no_grad():
+        ev = render_rays(sdf, red, dens, o, d, near, far, n_coarse=8, n_fine=8, normals=False)
+    assert ev.points is None  # evaluation keeps nothing
+
+
+def test_bad_skip_thresholds():
+    o, d = torch.zeros(2, 3), torch.tensor([[0.0, 0.0, 1.0]] * 2)
+    near, far = torch.zeros(2), torch.ones(2)
+    dens = VolSDFDensity(beta=0.1)
+    with pytest.raises(ConfigError, match="renderer.skip_opacity"):
+        render_rays(sphere_sdf, red, dens, o, d, near, far, skip_opacity=1.0)
+    with pytest.raises(ConfigError, match="renderer.stop_transmittance"):
+        render_rays(sphere_sdf, red, dens, o, d, near, far, stop_transmittance=-0.1)
+    with pytest.raises(ConfigError, match="renderer.n_coarse"):
+        render_rays(sphere_sdf, red, dens, o, d, near, far, n_coarse=0)
+
+
+def test_conservative_sampling_finds_a_sheet_thinner_than_the_coarse_spacing():
+    """A slab 0.04 thick between coarse samples 0.25 apart: plain coarse weights miss it (the ray
+    is skipped as empty), the Lipschitz bound d − δ/2 does not, and the fine samples find it."""
+    half = 0.02
+
+    def slab(p):
+        return p[..., 2].abs() - half  # the plane z = 0, thickened to ±0.02
+
+    o = torch.tensor([[0.0, 0.0, 1.0]])
+    d = torch.tensor([[0.0, 0.0, -1.0]])
+    near, far = torch.tensor([0.0]), torch.tensor([2.0])  # coarse midpoints at z = ±0.125, ±0.375…
+    dens = VolSDFDensity(beta=0.002, learn_beta=False)
+    with torch.no_grad():
+        plain = render_rays(slab, red, dens, o, d, near, far, n_coarse=8, n_fine=32, skip_opacity=1e-3)
+        safe = render_rays(slab, red, dens, o, d, near, far, n_coarse=8, n_fine=32, skip_opacity=1e-3,
+                           conservative=True)
+    assert plain.opacity.item() < 1e-3  # missed
+    assert safe.opacity.item() > 0.99  # found: α = 1/β = 500 over 0.04
+    assert torch.allclose(safe.rgb, RED[None], atol=1e-2)
+
+
+def test_skippable_limits_skipping_to_marked_rays(sphere_view):
+    """Rays that must show a surface (not skippable) keep their fine pass even when empty."""
+    v = sphere_view
+    args = (sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"])
+    n = v["o"].shape[0]
+    with torch.no_grad():
+        skip_all = render_rays(*args, n_coarse=16, n_fine=16, skip_opacity=1e-3)
+        skip_none = render_rays(*args, n_coarse=16, n_fine=16, skip_opacity=1e-3,
+                                skippable=torch.zeros(n, dtype=torch.bool))
+    assert skip_none.sdf_evals == n * 32 > skip_all.sdf_evals
+    assert (skip_none.rgb - skip_all.rgb).abs().max() < 2e-3
+    assert torch.isfinite(skip_all.optical_depth).all() and skip_all.optical_depth.shape == (n,)
+    inside = v["closest"] < 0.8 * RADIUS
+    assert (skip_all.optical_depth[inside] > 7).all()  # −log(1 − 0.999)
+
+
+def test_optical_depth_keeps_a_gradient_where_opacity_saturates():
+    """Inside a thick solid 1 − opacity underflows and its gradient vanishes; Στ's does not (why
+    task=fit_images' mask term is a cross-entropy in optical depth)."""
+    r = torch.tensor(0.6, requires_grad=True)
+    o, d = torch.tensor([[0.0, 0.0, 2.0]]), torch.tensor([[0.0, 0.0, -1.0]])
+    near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
+    out = render_rays(lambda p: p.norm(dim=-1) - r, red, VolSDFDensity(beta=0.01, learn_beta=False),
+                      o, d, near, far, n_coarse=32, n_fine=32, normals=False)
+    (g_op,) = torch.autograd.grad(out.opacity.sum(), r, retain_graph=True)
+    (g_tau,) = torch.autograd.grad(out.optical_depth.sum(), r)
+    assert abs(float(g_op)) < 1e-6 and float(g_tau) > 10.0

@@ -1,0 +1,17 @@
+# A NeRF-synthetic (Blender) scene: root/transforms_{train,val,test}.json + RGBA PNGs.
+#   python -m sdfrecon task=fit_images dataset=nerf_synthetic dataset.root=/path/to/scene
+name: ${stem:${.root}}
+kind: nerf_synthetic
+root: ???                  # relative to the working directory or the project root
+split: train               # the split trained on (and split for evaluation when no test split exists)
+size: 128                  # images resized to size×size (area averaging); null keeps the original
+background: [1.0, 1.0, 1.0]  # alpha composited onto this
+holdout_every: 10          # without transforms_val/test.json: frames 0, k, 2k, ... are held out
+bound_center: [0.0, 0.0, 0.0]
+bound_radius: 1.5          # the Blender scenes fit in [-1.5, 1.5]^3
+n_views: all               # training views: all, or a count chosen evenly among the non-eval views
+eval_views: holdout        # holdout (the held-out frames), a count, or a list of view indices
+view_seed: 0               # shifts which views a count picks (deterministically)
+cache: true                # resized images cached under cache_dir, keyed by path, size, background
+cache_dir: null            # null: ~/.cache/sdfrecon/multiview
+up: [0.0, 0.0, 1.0]        # the up axis of turntables

@@ -1,0 +1,26 @@
+# Multi-view images of the analytic scene (scene=torus|complex) rendered by the sphere tracer
+# (Lambert shading under a fixed light, primitive colours, white background); the scene's exact
+# SDF is the ground truth for Chamfer and F-score.
+name: ${scene.name}
+kind: synthetic
+camera:                    # cameras spread over a band of the view sphere (cameras.sphere_poses)
+  kind: sphere
+  n_views: 50
+  radius: ${scene.view.radius}
+  min_elevation_deg: -20.0
+  max_elevation_deg: 75.0
+  up: ${scene.view.up}
+  target: ${scene.view.target}
+  width: 64
+  height: 64
+  fov_deg: ${scene.view.fov_deg}
+  focal: null
+light_dir: [0.4, 0.3, 1.0]
+ambient: 0.3
+background: [1.0, 1.0, 1.0]
+bound_margin: 1.15         # the bounding sphere, widened by this, bounds the rays
+n_views: all               # training views: all, or a count
+eval_views: 5              # a count spread evenly over the views, or a list of indices
+view_seed: 0
+n_gt_points: 20000         # ground-truth surface samples for Chamfer / F-score
+up: [0.0, 0.0, 1.0]

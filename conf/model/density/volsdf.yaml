@@ -1,0 +1,7 @@
+# VolSDF: sigma(x) = alpha * Psi_beta(-d(x)), Psi_beta the Laplace CDF (sdfrecon/models/density.py).
+name: volsdf
+beta: 0.1              # world units; the starting value when learnable
+alpha: null            # null: alpha = 1/beta (VolSDF's choice); a number: fixed (or learnable) alpha
+learn_beta: true
+learn_alpha: false
+beta_min: 1.0e-4       # a learnable beta stays above this

@@ -1,0 +1,10 @@
+# Dense multi-resolution feature grids + a small ReLU MLP (sdfrecon/models/grid_sdf.py); starts as
+# the SDF of a sphere. Fast on a CPU (make bench-volsdf): the project's default for task=fit_images.
+name: grid
+resolutions: [32, 64, 128]   # grid vertices per axis, one grid per level, over the network's [-1, 1]^3
+channels: 4                  # features per level
+hidden: 64
+n_layers: 2
+init_radius: 0.5
+init_std: 0.01
+lr_factor: 10.0              # the grids' learning rate is this times task.train.lr

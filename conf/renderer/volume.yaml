@@ -1,0 +1,13 @@
+# Volume rendering of an SDF field (sdfrecon/render/volume_renderer.py), for task=fit_images.
+name: volume
+n_coarse: 32               # stratified samples per ray inside the bounding sphere (no gradients)
+n_fine: 32                 # importance samples drawn from the coarse weights
+conservative: true         # fine samples and skipping from the lowest SDF a 1-Lipschitz field can reach between coarse samples
+perturb: true              # jitter samples while training (evaluation never jitters)
+chunk: 65536               # rays rendered at once (bounds memory at any image size)
+eval_n_coarse: null        # evaluation sample counts (null: the training ones)
+eval_n_fine: null
+eval_chunk: 4096
+weight_threshold: 1.0e-4   # the colour net skips samples of smaller weight
+skip_opacity: 1.0e-3       # rays whose coarse opacity is at most this are background, no fine pass
+stop_transmittance: 1.0e-3 # samples past the point where the light falls below this are skipped

@@ -1,0 +1,73 @@
+# @package _global_
+# Fit a neural SDF + colour field to posed images by volume rendering (VolSDF density).
+#   python -m sdfrecon task=fit_images                         # synthetic torus (make run)
+#   python -m sdfrecon task=fit_images dataset=lego            # lego at 128x128
+#   python -m sdfrecon +experiment=images_assignment dataset=lego   # the assignment's setting
+defaults:
+  - override /dataset: synthetic
+  - override /model/sdf: grid
+  - override /model/color: fast
+  - override /model/density: volsdf
+  - override /renderer: volume
+
+model:
+  sdf:
+    init_radius: 0.9          # start as a sphere holding the whole scene (radius in bounding-sphere
+                              # radii): carving from outside leaves solids, growing leaves shells
+  density:
+    beta: 0.05                # starting beta (learnt; make bench-volsdf: 0.05 beat 0.1)
+
+task:
+  name: fit_images
+  subject: ${dataset.name}
+
+  train:
+    steps: 3500               # ~10 min on lego 128² on a 2-core CPU (make bench-volsdf)
+    max_seconds: null         # stop after this much training time (evaluation excluded)
+    batch_rays: 1024
+    photometric: l1           # l1 | mse
+    lr: 3.0e-3                # the grids learn at lr × model.sdf.lr_factor
+    weight_decay: 0.0
+    schedule: cosine          # constant | cosine | exponential | step
+    min_lr_factor: 0.1
+    gamma: 0.1
+    step_size: 1000
+    warmup_steps: 0
+    weights:
+      rgb: 1.0
+      eikonal: 0.1
+      off_surface: 0.0        # the assignment's exp(-100|d|) on uniform samples
+      mask: 0.01              # opacity vs coverage (alpha / hit masks): no background-coloured solids
+    mask_loss: bce            # bce (in optical depth: carves thick solids) | l1
+    n_eik_uniform: 512        # eikonal points uniform in the network's box
+    n_eik_near: 512           # eikonal points drawn from the samples the renderer evaluated
+    off_surface_scale: 100.0
+    pretrain_sphere_steps: 0  # regress a sphere's SDF first (the assignment's initialisation)
+    pretrain_radius: 0.5
+    max_nan_steps: 20
+    checkpoint_every: 250
+
+  eval:
+    every_steps: 500          # PSNR/SSIM on the eval views (+ geometry) into metrics.jsonl; 0: never
+    at_seconds: []            # also evaluate when training time passes these marks
+    n_views: null             # evaluate on the first n eval views (null: all)
+    geometry: true            # Chamfer / F-score of a mesh where the dataset has an exact surface
+    resolution: 96
+    n_samples: 20000
+
+  mesh:
+    resolution: 192
+    box: 1.0                  # half-size of the marching-cubes cube, in bounding-sphere radii
+    block: 8
+    skip_factor: 1.5
+    largest_component: false
+
+  metrics:
+    tau_frac: 0.01
+    n_samples: 50000
+
+  gif:
+    frames: 24
+    size: 128
+    fps: 12
+    elevation_deg: 30.0

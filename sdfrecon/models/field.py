@@ -1,0 +1,95 @@
+"""A neural surface field for volume rendering: SDF network + colour network + density.
+
+:class:`SurfaceField` owns the three modules and the map between world coordinates (the rays',
+the cameras') and the networks' normalised box::
+
+    x_net = (x_world − center) / scale        d_world = scale · d_net
+
+with ``center``/``scale`` the scene's bounding sphere, so the sphere is the unit ball of the
+network's [-1, 1]³ and the eikonal constraint ‖∇d‖ = 1 holds in both frames. Its ``sdf`` and
+``color`` methods are the callables ``sdfrecon.render.volume_renderer.render_rays`` takes.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import torch
+from torch import Tensor, nn
+
+from sdfrecon.models.color_net import ColorNet
+from sdfrecon.models.density import VolSDFDensity
+from sdfrecon.models.sdf_net import SDFNet
+
+
+class SurfaceField(nn.Module):
+    """``sdf(x_world) -> (d_world (M,), features (M, F))``; ``color(x_world, normals, dirs,
+    features) -> rgb (M, 3)``; ``density(d_world) -> σ``."""
+
+    def __init__(self, sdf: nn.Module, color: ColorNet, density: nn.Module,
+                 center: Sequence[float] | Tensor = (0.0, 0.0, 0.0), scale: float = 1.0):
+        super().__init__()
+        self.sdf_net = sdf
+        self.color_net = color
+        self.density = density
+        self.register_buffer("center", torch.as_tensor(center, dtype=torch.float32).reshape(3).clone())
+        self.scale = float(scale)
+
+    @classmethod
+    def from_config(cls, model_cfg: Any, center: Sequence[float] | Tensor, scale: float) -> "SurfaceField":
+        """Build from a ``model`` mapping with ``sdf``, ``color`` and ``density`` blocks; the SDF
+        net gets a feature head of ``model.color.n_features`` outputs."""
+        from sdfrecon.errors import ConfigError
+
+        for k in ("sdf", "color", "density"):
+            if model_cfg.get(k) is None:
+                raise ConfigError(f"model.{k}", "missing (choose one, e.g. model/sdf=geometric)")
+        n_feat = int(model_cfg["color"].get("n_features", 0) or 0)
+        dens_cfg = dict(model_cfg["density"])
+        kind = dens_cfg.get("name", "volsdf")
+        if kind != "volsdf":
+            raise ConfigError("model.density.name", f"unknown density {kind!r}; expected volsdf")
+        sdf_cfg = model_cfg["sdf"]
+        if sdf_cfg.get("name") == "grid":
+            from sdfrecon.models.grid_sdf import GridSDF
+
+            sdf: nn.Module = GridSDF.from_config(sdf_cfg, n_features=n_feat)
+        else:
+            sdf = SDFNet.from_config(sdf_cfg, n_features=n_feat)
+        return cls(sdf,
+                   ColorNet.from_config(model_cfg["color"], n_features=n_feat),
+                   VolSDFDensity.from_config(dens_cfg), center, scale)
+
+    def to_net(self, x: Tensor) -> Tensor:
+        """World → network coordinates."""
+        return (x - self.center.to(x)) / self.scale
+
+    def sdf(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Return (signed distances (M,) in world units, SDF features (M, F)) at world points (M, 3)."""
+        d, feat = self.sdf_net.forward_with_features(self.to_net(x))
+        return d * self.scale, feat
+
+    def sdf_only(self, x: Tensor) -> Tensor:
+        """Return signed distances (M,) in world units at world points (M, 3)."""
+        return self.sdf(x)[0]
+
+    def color(self, x: Tensor, normals: Tensor | None, dirs: Tensor, features: Tensor | None) -> Tensor:
+        """Return RGB (M, 3) in (0, 1) at world points; normals and directions are world unit
+        vectors (a uniform scale leaves them unchanged in the network's frame)."""
+        return self.color_net(self.to_net(x), normals, dirs, features)
+
+    def param_groups(self, lr: float, grid_lr_factor: float = 1.0) -> list[dict[str, Any]]:
+        """Optimiser parameter groups: feature grids (if the SDF has any) at ``lr·grid_lr_factor``,
+        everything else at ``lr``."""
+        grids = list(self.sdf_net.grid_parameters()) if hasattr(self.sdf_net, "grid_parameters") else []
+        ids = {id(p) for p in grids}
+        rest = [p for p in self.parameters() if id(p) not in ids]
+        groups = [{"params": rest, "lr": lr}]
+        if grids:
+            groups.append({"params": grids, "lr": lr * float(grid_lr_factor)})
+        return groups
+
+    @property
+    def needs_normals(self) -> bool:
+        """Whether the colour network takes the SDF's normal (then rendering needs the spatial
+        gradient of every sample, a double backward when training)."""
+        return bool(self.color_net.use_normals)

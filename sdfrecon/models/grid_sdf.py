@@ -1,0 +1,102 @@
+"""A hybrid SDF: dense multi-resolution feature grids + a small MLP (``model/sdf=grid``).
+
+Dense grids, not hashed ones: on a CPU, a trilinear lookup in a dense grid through
+``torch.nn.functional.grid_sample`` is a few times faster per point, forward and backward, than
+the reference MLP's 128-wide layers, and a grid learns detail in far fewer steps than an MLP
+must spend to represent it (Plenoxels, DVGO, Instant-NGP). Layout, for points x in the
+network's box [-1, 1]³::
+
+    f(x)  = concat over levels l of trilinear(G_l, x)       (G_l: C channels on R_l³ vertices)
+    h     = MLP([f(x), x])                                   (ReLU hidden layers)
+    d(x)  = ‖x‖ − r₀ + h₀(x)       features(x) = h₁:(x)
+
+The MLP's last layer starts at zero, so the network starts as the exact SDF of a sphere of radius
+``init_radius`` (VolSDF's geometric initialisation, for a grid) whatever the grids hold; the grids
+start at small random values. Everything is differentiable twice (eikonal losses), and points
+outside the box read the grids' border values (``padding_mode="border"``).
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from sdfrecon.errors import ConfigError
+
+
+class GridSDF(nn.Module):
+    """Multi-resolution dense-grid SDF in the network's normalised coordinates ([-1, 1]³)."""
+
+    def __init__(self, resolutions: Sequence[int] = (32, 64, 128), channels: int = 4,
+                 hidden: int = 64, n_layers: int = 2, init_radius: float = 0.5,
+                 init_std: float = 1e-2, n_features: int = 0):
+        super().__init__()
+        res = [int(r) for r in resolutions]
+        if not res or any(r < 2 for r in res):
+            raise ConfigError("model.sdf.resolutions", f"need one or more resolutions ≥ 2, got {list(resolutions)}")
+        for name, v, lo in (("channels", channels, 1), ("hidden", hidden, 1), ("n_layers", n_layers, 1)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ConfigError(f"model.sdf.{name}", f"must be an integer ≥ {lo}, got {v!r}")
+        if not init_radius > 0:
+            raise ConfigError("model.sdf.init_radius", f"must be positive, got {init_radius!r}")
+        self.resolutions = res
+        self.init_radius = float(init_radius)
+        self.n_features = int(n_features)
+        self.grids = nn.ParameterList(
+            [nn.Parameter(torch.randn(1, channels, r, r, r) * float(init_std)) for r in res])
+        d_in = channels * len(res) + 3
+        self.layers = nn.ModuleList([nn.Linear(d_in if i == 0 else hidden, hidden) for i in range(n_layers)])
+        self.head = nn.Linear(hidden, 1 + self.n_features)
+        nn.init.zeros_(self.head.weight)
+        nn.init.zeros_(self.head.bias)
+        with torch.no_grad():  # features start as small random functions, not zero (they feed the colour net)
+            nn.init.normal_(self.head.weight[1:], 0.0, 1.0 / hidden ** 0.5)
+
+    @classmethod
+    def from_config(cls, cfg: Any, n_features: int = 0) -> "GridSDF":
+        """Build from a ``model.sdf`` mapping (``name: grid``; unknown keys are an error)."""
+        keys = {"resolutions", "channels", "hidden", "n_layers", "init_radius", "init_std"}
+        unknown = set(cfg) - keys - {"name", "lr_factor"}
+        if unknown:
+            raise ConfigError("model.sdf", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys | {'lr_factor'})}")
+        kw = {k: cfg[k] for k in keys if k in cfg}
+        if "resolutions" in kw:
+            kw["resolutions"] = list(kw["resolutions"])
+        return cls(n_features=n_features, **kw)
+
+    def grid_parameters(self) -> list[nn.Parameter]:
+        """The grids (they usually want a larger learning rate than the MLP)."""
+        return list(self.grids)
+
+    def encode(self, x: Tensor) -> Tensor:
+        """Return the concatenated trilinear grid features (N, channels·levels) at points (N, 3)."""
+        # grid_sample indexes (x, y, z) → (W, H, D) of a (1, C, D, H, W) volume
+        g = x.reshape(1, -1, 1, 1, 3)
+        feats = [F.grid_sample(grid, g, mode="bilinear", padding_mode="border", align_corners=True)
+                 .reshape(grid.shape[1], -1) for grid in self.grids]
+        return torch.cat(feats, dim=0).t()
+
+    def forward_with_features(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Return (signed distances (N,), features (N, n_features)) at normalised points (N, 3)."""
+        h = torch.cat([self.encode(x), x], dim=-1)
+        for lin in self.layers:
+            h = F.relu(lin(h))
+        out = self.head(h)
+        # sqrt(|x|² + ε): the norm's gradient is undefined at the origin
+        r = torch.sqrt((x * x).sum(-1) + 1e-12)
+        return r - self.init_radius + out[:, 0], out[:, 1:]
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Return signed distances (N,) at normalised points (N, 3)."""
+        return self.forward_with_features(x)[0]
+
+    def sdf_and_gradient(self, x: Tensor, create_graph: bool = True) -> tuple[Tensor, Tensor]:
+        """Return (distances (N,), spatial gradients (N, 3)), differentiable in the parameters
+        when ``create_graph`` (for the eikonal loss)."""
+        with torch.enable_grad():
+            x = x if x.requires_grad else x.detach().requires_grad_(True)
+            d = self.forward(x)
+            (g,) = torch.autograd.grad(d, x, torch.ones_like(d), create_graph=create_graph)
+        return d, g

@@ -1,0 +1,397 @@
+"""``task=fit_images``: fit a neural SDF and a colour field to posed images by volume rendering.
+
+The SDF becomes a density through ``model.density`` (VolSDF: σ = α·Ψβ(−d)); rays are rendered by
+``sdfrecon.render.volume_renderer.render_rays`` with the settings of ``renderer`` (``conf/renderer/
+volume.yaml``). Loss (weights in ``task.train.weights``): photometric (L1 or MSE) on a batch of
+training rays; eikonal (‖∇d‖ − 1)² on points uniform in the bounding box and on points the
+renderer evaluated (near the surface); optionally the assignment's off-surface exp(−100·|d|) and
+a mask term |opacity − coverage| (the images' alpha, or the synthetic renders' hit masks).
+
+Every ``task.eval.every_steps`` steps (and at ``task.eval.at_seconds`` of training time, which
+excludes evaluation): PSNR and SSIM on the full evaluation views and, where the dataset has an
+exact surface, Chamfer and F-score of a marching-cubes mesh; rows in ``metrics.jsonl``.
+
+Outputs in the run directory: ``mesh.ply``; ``turntable_color.gif`` (volume-rendered) and
+``turntable_geometry.gif`` (the mesh); ``eval/<view>.png`` (ground truth | prediction | depth |
+normal per evaluation view); ``checkpoint.pt`` (exact resume with ``resume=<run dir>``).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+from torch import Tensor
+from tqdm import tqdm
+
+from sdfrecon.cameras import Camera, orbit_poses
+from sdfrecon.config import to_plain
+from sdfrecon.data.multiview import ViewSplit, load_multiview
+from sdfrecon.device import resolve_device
+from sdfrecon.errors import ConfigError
+from sdfrecon.losses import eikonal_loss, off_surface_loss
+from sdfrecon.mesh import Mesh
+from sdfrecon.meshing import MeshingError, extract_mesh
+from sdfrecon.metrics import psnr, ssim, surface_metrics
+from sdfrecon.models.field import SurfaceField
+from sdfrecon.render.volume import ray_sphere_near_far
+from sdfrecon.render.volume_renderer import VolumeRender, render_rays
+from sdfrecon.runs import RunRecord
+from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, load_checkpoint, make_optimizer,
+                            make_scheduler, seed_everything, train_loop)
+
+LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask")
+RENDER_KEYS = {"name", "n_coarse", "n_fine", "chunk", "weight_threshold", "skip_opacity",
+               "stop_transmittance", "perturb", "conservative", "eval_n_coarse", "eval_n_fine", "eval_chunk"}
+
+
+def _int(cfg: dict, key: str, where: str, minimum: int = 0) -> int:
+    v = cfg.get(key)
+    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+        raise ConfigError(f"{where}.{key}", f"must be an integer ≥ {minimum}, got {v!r}")
+    return v
+
+
+@dataclass
+class ViewRender:
+    """A full rendered view: ``rgb`` (H, W, 3), ``depth`` (H, W) world units along the ray,
+    ``normal`` (H, W, 3) world unit normals (zero where not computed), ``opacity`` (H, W)."""
+
+    rgb: Tensor
+    depth: Tensor
+    normal: Tensor
+    opacity: Tensor
+
+
+@dataclass
+class ImageFitter(CheckpointMixin):
+    """The field, optimiser and training rays of one fit; ``step()`` advances by one step."""
+
+    split: ViewSplit
+    model_cfg: dict
+    train_cfg: dict
+    render_cfg: dict
+    device: torch.device
+    field: SurfaceField = field(init=False)
+    step_count: int = 0
+    train_seconds: float = 0.0
+    pretrained: bool = False
+
+    def __post_init__(self) -> None:
+        t, r = self.train_cfg, self.render_cfg
+        for k in ("batch_rays", "steps"):
+            _int(t, k, "task.train", 1)
+        for k in ("n_eik_uniform", "n_eik_near", "pretrain_sphere_steps"):
+            _int(t, k, "task.train", 0)
+        if t.get("mask_loss", "bce") not in ("bce", "l1"):
+            raise ConfigError("task.train.mask_loss", f"expected bce or l1, got {t.get('mask_loss')!r}")
+        if t.get("photometric", "l1") not in ("l1", "mse"):
+            raise ConfigError("task.train.photometric", f"expected l1 or mse, got {t.get('photometric')!r}")
+        unknown = set(t.get("weights", {})) - set(LOSS_TERMS)
+        if unknown:
+            raise ConfigError("task.train.weights", f"unknown loss term(s) {sorted(unknown)}; expected {LOSS_TERMS}")
+        for k, v in t.get("weights", {}).items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+                raise ConfigError(f"task.train.weights.{k}", f"must be a non-negative number, got {v!r}")
+        unknown = set(r) - RENDER_KEYS
+        if unknown:
+            raise ConfigError("renderer", f"unknown option(s) {sorted(unknown)}; expected {sorted(RENDER_KEYS)}")
+        if r.get("name", "volume") != "volume":
+            raise ConfigError("renderer", f"task=fit_images needs renderer=volume, got {r.get('name')!r}")
+        _int(r, "n_coarse", "renderer", 1)
+        _int(r, "n_fine", "renderer", 0)
+        ds = self.split.full
+        self.field = SurfaceField.from_config(self.model_cfg, ds.bound_center.float(), ds.bound_radius).to(self.device)
+        self.background = torch.tensor(ds.background, dtype=torch.float32, device=self.device)
+        # every training ray, precomputed once; rays that miss the bounding sphere see only the
+        # background whatever the field, so they teach nothing and are left out
+        o, d, rgb = self.split.train.rays_of(device=self.device)
+        near, far, hit = ray_sphere_near_far(o, d, ds.bound_center, ds.bound_radius)
+        tr = self.split.train
+        # coverage per pixel (the dataset's alpha or hit mask); without one, "not background"
+        mask = tr.masks.reshape(-1).to(self.device) if tr.masks is not None else \
+            ((rgb - self.background).abs().amax(-1) > 1e-3).float()
+        self.rays = {"o": o[hit], "d": d[hit], "rgb": rgb[hit], "near": near[hit], "far": far[hit],
+                     "mask": mask[hit]}
+        self.n_rays_total = int(o.shape[0])
+        if not int(hit.sum()):
+            raise ConfigError("dataset.bound_radius", "no training ray meets the bounding sphere")
+        lr_factor = float((self.model_cfg.get("sdf") or {}).get("lr_factor", 1.0))
+        self.opt = make_optimizer(self.field.param_groups(float(t.get("lr", 1e-3)), lr_factor), t)
+        self.sched = make_scheduler(self.opt, t, int(t["steps"]))
+        self.guard = NanGuard(int(t.get("max_nan_steps", 20)))
+        self.last_losses: dict[str, float] = {}
+
+    # -- rendering ----------------------------------------------------------------------------
+    def render(self, o: Tensor, d: Tensor, near: Tensor, far: Tensor, training: bool,
+               normals: bool | None = None, skippable: Tensor | None = None) -> VolumeRender:
+        """Render world rays (R, 3) with the training or the evaluation sample counts."""
+        r = self.render_cfg
+        f = self.field
+        want_normals = f.needs_normals if normals is None else (normals or f.needs_normals)
+        nc = int(r["n_coarse"] if training else r.get("eval_n_coarse") or r["n_coarse"])
+        nf = int(r["n_fine"] if training else r.get("eval_n_fine") or r["n_fine"])
+        chunk = int(r.get("chunk", 65536) if training else r.get("eval_chunk") or r.get("chunk", 4096))
+        return render_rays(f.sdf, f.color, f.density, o, d, near, far, n_coarse=nc, n_fine=nf,
+                           chunk=chunk, background=self.background,
+                           perturb=bool(r.get("perturb", True)) and training,
+                           weight_threshold=float(r.get("weight_threshold", 1e-4)), normals=want_normals,
+                           skip_opacity=float(r.get("skip_opacity", 0.0)),
+                           stop_transmittance=float(r.get("stop_transmittance", 0.0)), skippable=skippable,
+                           conservative=bool(r.get("conservative", False)))
+
+    @torch.no_grad()
+    def render_camera(self, cam: Camera, normals: bool = False) -> ViewRender:
+        """Render a whole camera view (no gradients); see :class:`ViewRender`."""
+        ds = self.split.full
+        o, d = cam.rays(device=self.device)
+        near, far, _ = ray_sphere_near_far(o, d, ds.bound_center, ds.bound_radius)
+        self.field.eval()
+        try:
+            # normals take the SDF's spatial gradient; the renderer enables autograd for just that
+            out = self.render(o, d, near, far, training=False, normals=normals)
+        finally:
+            self.field.train()
+        h, w = cam.height, cam.width
+        return ViewRender(out.rgb.detach().reshape(h, w, 3).clamp(0, 1).cpu(), out.depth.detach().reshape(h, w).cpu(),
+                          out.normal.detach().reshape(h, w, 3).cpu(), out.opacity.detach().reshape(h, w).cpu())
+
+    # -- initialisation -----------------------------------------------------------------------
+    def pretrain_sphere(self) -> None:
+        """The assignment's initialisation: regress the SDF of a sphere (once; not on resume)."""
+        steps = int(self.train_cfg.get("pretrain_sphere_steps", 0))
+        rad = float(self.train_cfg.get("pretrain_radius", 0.5))
+        if steps <= 0 or self.pretrained:
+            self.pretrained = True
+            return
+        net = self.field.sdf_net
+        opt = torch.optim.Adam(net.parameters(), lr=1e-4)
+        for _ in range(steps):
+            x = torch.rand(4096, 3, device=self.device) * 2 - 1
+            loss = (net(x) - (x.norm(dim=-1) - rad)).abs().mean()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        self.pretrained = True
+
+    # -- training -----------------------------------------------------------------------------
+    def step(self) -> dict[str, float]:
+        """One optimisation step on a random batch of training rays; returns the loss terms and
+        the batch PSNR (a skipped NaN step returns them too)."""
+        t = self.train_cfg
+        w = {"rgb": 1.0, "eikonal": 0.1, "off_surface": 0.0, "mask": 0.0, **t.get("weights", {})}
+        n = self.rays["o"].shape[0]
+        idx = torch.randint(0, n, (min(int(t["batch_rays"]), n),), device=self.device)
+        b = {k: v[idx] for k, v in self.rays.items()}
+        # only rays whose target is pure background may be left to the background untrained
+        out = self.render(b["o"], b["d"], b["near"], b["far"], training=True, skippable=b["mask"] <= 0.0)
+        diff = out.rgb - b["rgb"]
+        mse = (diff ** 2).mean()
+        losses = {"rgb": diff.abs().mean() if t.get("photometric", "l1") == "l1" else mse}
+        if w["mask"] > 0:
+            # opacity against the coverage: a surface the colour of the background (white on
+            # white) is invisible to the photometric loss but not to this one. Binary cross-
+            # entropy in optical depth: −log(1 − opacity) = Στ, whose gradient does not vanish
+            # inside a thick solid (1 − opacity's does), so a blob the colour of the background
+            # is carved away, not just thinned; −log(opacity) pulls empty rays that should hit
+            m = b["mask"].clamp(0.0, 1.0)
+            if t.get("mask_loss", "bce") == "bce":
+                tau = out.optical_depth.clamp(max=50.0)
+                miss = -torch.log(out.opacity.clamp_min(1e-4))
+                losses["mask"] = (m * miss + (1 - m) * tau).mean()
+            else:
+                losses["mask"] = (out.opacity - m).abs().mean()
+        net = self.field.sdf_net
+        n_uni, n_near = int(t.get("n_eik_uniform", 0)), int(t.get("n_eik_near", 0))
+        pts = []
+        if n_uni:
+            pts.append(torch.rand(n_uni, 3, device=self.device) * 2 - 1)  # the network's box
+        if n_near and out.points is not None and out.points.shape[0]:
+            k = torch.randint(0, out.points.shape[0], (n_near,), device=self.device)
+            pts.append(self.field.to_net(out.points[k].detach()))
+        if pts and (w["eikonal"] > 0 or w["off_surface"] > 0):
+            x = torch.cat(pts)
+            if w["eikonal"] > 0:
+                dist, g = net.sdf_and_gradient(x)
+                losses["eikonal"] = eikonal_loss(g)
+            else:
+                dist = net(x)
+            if w["off_surface"] > 0 and n_uni:
+                losses["off_surface"] = off_surface_loss(dist[:n_uni], float(t.get("off_surface_scale", 100.0)))
+        total = sum(w[k] * v for k, v in losses.items())
+        self.opt.zero_grad(set_to_none=True)
+        total.backward()
+        if self.guard.check(total.detach(), self.field, self.step_count):
+            self.opt.step()
+        self.sched.step()
+        self.step_count += 1
+        m = float(mse.detach())
+        self.last_losses = {k: float(v.detach()) for k, v in losses.items()} | {
+            "loss": float(total.detach()), "psnr_batch": 10 * math.log10(1.0 / max(m, 1e-12)),
+            "beta": float(self.field.density.beta.detach()), "sdf_evals_per_ray": out.sdf_evals / max(len(idx), 1)}
+        return self.last_losses
+
+    # -- evaluation ---------------------------------------------------------------------------
+    def evaluate_views(self, n_views: int | None = None, normals: bool = False
+                       ) -> tuple[dict[str, float], list[tuple[str, Tensor, ViewRender]]]:
+        """Render the evaluation views (the first ``n_views``, all when None) and return (mean
+        ``psnr``/``ssim`` and per-view lists, [(name, ground truth (H, W, 3), render)])."""
+        ev = self.split.eval
+        k = len(ev) if n_views is None else min(int(n_views), len(ev))
+        ps, ss, renders = [], [], []
+        t0 = time.perf_counter()
+        for i in range(k):
+            out = self.render_camera(ev.cameras[i], normals=normals)
+            gt = ev.images[i]
+            ps.append(psnr(out.rgb, gt))
+            ss.append(ssim(out.rgb, gt))
+            renders.append((ev.names[i], gt, out))
+        return {"psnr": float(np.mean(ps)), "ssim": float(np.mean(ss)), "psnr_views": ps, "ssim_views": ss,
+                "eval_render_seconds": time.perf_counter() - t0}, renders
+
+    def mesh(self, resolution: int, mesh_cfg: dict) -> tuple[Mesh, Any]:
+        """Marching-cubes mesh of the SDF in the bounding sphere's cube (world coordinates)."""
+        c = self.split.full.bound_center.numpy()
+        r = self.split.full.bound_radius * float(mesh_cfg.get("box", 1.0))
+        self.field.eval()
+        try:
+            return extract_mesh(self.field.sdf_only, resolution=resolution, lo=tuple(c - r), hi=tuple(c + r),
+                                block=int(mesh_cfg.get("block", 8)),
+                                skip_factor=float(mesh_cfg.get("skip_factor", 1.5)), device=self.device,
+                                largest_component=bool(mesh_cfg.get("largest_component", False)))
+        finally:
+            self.field.train()
+
+    def evaluate_geometry(self, resolution: int, mesh_cfg: dict, metrics_cfg: dict,
+                          n_samples: int | None = None) -> tuple[Mesh | None, dict[str, Any]]:
+        """Mesh the SDF and, where the dataset has an exact surface, score it (Chamfer, F-score,
+        normal consistency); a failed extraction is reported as ``mesh_error``."""
+        try:
+            m, stats = self.mesh(resolution, mesh_cfg)
+        except MeshingError as e:
+            return None, {"mesh_error": str(e)}
+        res: dict[str, Any] = {"mesh_seconds": stats.seconds, "mesh_vertices": m.n_vertices}
+        s = self.split
+        if s.gt_points is not None:
+            diag = float(np.linalg.norm(s.gt_points.max(0) - s.gt_points.min(0)))
+            res.update(surface_metrics(m, gt_points=s.gt_points, gt_normals=s.gt_normals,
+                                       gt_sdf=s.full.gt_sdf, diagonal=diag,
+                                       tau_frac=float(metrics_cfg.get("tau_frac", 0.01)),
+                                       n_samples=int(n_samples or metrics_cfg.get("n_samples", 50000))))
+        return m, res
+
+    # -- checkpoints --------------------------------------------------------------------------
+    def module(self) -> SurfaceField:
+        """The trained field (for :class:`~sdfrecon.train.CheckpointMixin`)."""
+        return self.field
+
+
+def build_fitter(cfg: DictConfig, device: torch.device) -> ImageFitter:
+    """Load ``cfg.dataset`` (and ``cfg.scene`` for synthetic views) and build an :class:`ImageFitter`."""
+    split = load_multiview(to_plain(cfg.dataset), cfg.get("scene"), seed=int(cfg.seed))
+    return ImageFitter(split, to_plain(cfg.model), to_plain(cfg.task.train), to_plain(cfg.renderer), device)
+
+
+def turntable_cameras(split: ViewSplit, n_frames: int, size: int, up: Any,
+                      elevation_deg: float = 30.0) -> list[Camera]:
+    """Cameras on a ring around the bounding sphere's centre at the training cameras' mean
+    distance and field of view, for a colour turntable of ``size × size`` frames."""
+    ds = split.train
+    c = ds.bound_center.double()
+    dist = float(np.mean([float((cam.c2w[:3, 3].double() - c).norm()) for cam in ds.cameras]))
+    cam0 = ds.cameras[0]
+    fov = 2 * math.degrees(math.atan(cam0.width / (2 * cam0.fx)))
+    up_axis = {(0.0, 0.0, 1.0): "z", (0.0, 1.0, 0.0): "y", (1.0, 0.0, 0.0): "x"}.get(
+        tuple(float(u) for u in up), "z")
+    poses = orbit_poses(n_frames, dist, elevation_deg, up_axis, c.tolist())
+    return [Camera.from_fov(size, size, fov, p) for p in poses]
+
+
+def _side_by_side(gt: Tensor, out: ViewRender) -> np.ndarray:
+    """Ground truth | prediction | depth | normal, one (H, 4W, 3) uint8 strip."""
+    from sdfrecon.viz import colorize, to_uint8
+
+    mask = out.opacity.numpy() > 0.5
+    depth = to_uint8(colorize(out.depth.numpy(), mask))
+    normal = to_uint8(np.where(mask[..., None], (out.normal.numpy() + 1) / 2, 1.0))
+    return np.concatenate([to_uint8(gt.numpy()), to_uint8(out.rgb.numpy()), depth, normal], axis=1)
+
+
+def run(cfg: DictConfig, record: RunRecord) -> None:
+    """Fit, evaluate during training, and write the final mesh, metrics, images and GIFs."""
+    from sdfrecon.viz import save_gif, save_png, to_uint8, turntable_frames
+
+    device = resolve_device(cfg.device)
+    seed_everything(int(cfg.seed))
+    fitter = build_fitter(cfg, device)
+    t = fitter.train_cfg
+    ev = to_plain(cfg.task.eval)
+    mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
+    out_dir = Path(record.dir)
+    ckpt_path = out_dir / CHECKPOINT_NAME
+    split = fitter.split
+    record.update_summary(device=str(device), views=split.describe(),
+                          training_rays=int(fitter.rays["o"].shape[0]), pixels=fitter.n_rays_total,
+                          parameters=sum(p.numel() for p in fitter.field.parameters()))
+    if cfg.get("resume"):
+        fitter.load_state(load_checkpoint(ckpt_path))
+        record.truncate_metrics(after_step=fitter.step_count)
+    else:
+        t0 = time.perf_counter()
+        fitter.pretrain_sphere()
+        fitter.train_seconds += time.perf_counter() - t0
+    geometry = bool(ev.get("geometry", True)) and split.gt_points is not None
+
+    def log_eval(tag: str) -> None:
+        m, _ = fitter.evaluate_views(ev.get("n_views"))
+        row = {k: v for k, v in m.items() if not k.endswith("_views")}
+        if geometry:
+            _, g = fitter.evaluate_geometry(int(ev.get("resolution", 96)), mesh_cfg, metrics_cfg,
+                                            int(ev.get("n_samples", 20000)))
+            row.update(g)
+        record.log_metrics(step=fitter.step_count, kind="eval", at=tag, train_seconds=fitter.train_seconds,
+                           beta=float(fitter.field.density.beta.detach()), **row)
+
+    train_loop(fitter, record, steps=int(t["steps"]), max_seconds=t.get("max_seconds"),
+               eval_every=int(ev.get("every_steps", 0) or 0),
+               eval_marks=[float(x) for x in ev.get("at_seconds", []) or []],
+               checkpoint_every=int(t.get("checkpoint_every", 0) or 0), checkpoint_path=ckpt_path,
+               log_eval=log_eval, device=device, desc=f"fit {split.full.name}", progress=bool(cfg.progress),
+               postfix=lambda x: {"psnr": f"{x['psnr_batch']:.1f}", "beta": f"{x['beta']:.3g}",
+                                  "loss": f"{x['loss']:.2e}"})
+
+    # final evaluation: every evaluation view with normals, saved beside its ground truth
+    views, renders = fitter.evaluate_views(None, normals=True)
+    for name, gt, out in renders:
+        record.add_artifact(save_png(out_dir / "eval" / f"{name}.png", _side_by_side(gt, out)), "image")
+    final: dict[str, Any] = {k: v for k, v in views.items()}
+    mesh, geo = fitter.evaluate_geometry(int(mesh_cfg.get("resolution", 256)), mesh_cfg, metrics_cfg)
+    final.update(geo)
+    record.log_metrics(step=fitter.step_count, kind="eval", at="final", train_seconds=fitter.train_seconds,
+                       beta=float(fitter.field.density.beta.detach()),
+                       **{k: v for k, v in final.items() if not k.endswith("_views")})
+    if mesh is not None:
+        record.add_artifact(mesh.save_ply(out_dir / "mesh.ply"), "mesh")
+    record.update_summary(steps=fitter.step_count, train_seconds=fitter.train_seconds,
+                          nan_steps=fitter.guard.count, beta=float(fitter.field.density.beta.detach()),
+                          **final)
+    gif = to_plain(cfg.task.gif)
+    if int(gif.get("frames", 0)) > 1:
+        up = cfg.dataset.get("up", (0.0, 0.0, 1.0))
+        cams = turntable_cameras(split, int(gif["frames"]), int(gif["size"]), up,
+                                 float(gif.get("elevation_deg", 30.0)))
+        frames = [to_uint8(fitter.render_camera(c).rgb.numpy())
+                  for c in tqdm(cams, desc="turntable", disable=not cfg.progress, unit="frame")]
+        record.add_artifact(save_gif(out_dir / "turntable_color.gif", frames, fps=float(gif.get("fps", 12))), "gif")
+        if mesh is not None:
+            frames = turntable_frames(mesh=mesh, n_frames=int(gif["frames"]), size=int(gif["size"]),
+                                      up=tuple(float(u) for u in up))
+            record.add_artifact(save_gif(out_dir / "turntable_geometry.gif", frames,
+                                         fps=float(gif.get("fps", 12))), "gif")
+    if mesh is None:
+        raise MeshingError(f"final mesh: {geo['mesh_error']}")

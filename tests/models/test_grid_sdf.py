@@ -1,0 +1,62 @@
+"""The dense-grid SDF (sdfrecon/models/grid_sdf.py)."""
+from __future__ import annotations
+
+import pytest
+import torch
+
+from sdfrecon.errors import ConfigError
+from sdfrecon.models.field import SurfaceField
+from sdfrecon.models.grid_sdf import GridSDF
+
+
+def test_starts_as_the_sphere_sdf_with_features():
+    torch.manual_seed(0)
+    net = GridSDF(resolutions=(8, 16), channels=2, hidden=16, n_layers=2, init_radius=0.4, n_features=5)
+    x = torch.rand(500, 3) * 2 - 1
+    d, f = net.forward_with_features(x)
+    assert torch.allclose(d, x.norm(dim=-1) - 0.4, atol=1e-5)
+    assert f.shape == (500, 5) and f.std() > 0  # features are not all zero: they feed the colour net
+    d0, g = net.sdf_and_gradient(torch.zeros(1, 3))
+    assert torch.isfinite(g).all()  # the sphere term is smooth at the origin
+
+
+def test_twice_differentiable_and_every_parameter_learns():
+    torch.manual_seed(0)
+    net = GridSDF(resolutions=(8, 16), channels=2, hidden=16, n_layers=1, n_features=2)
+    with torch.no_grad():
+        net.head.weight.normal_(0, 0.1)
+    x = torch.rand(256, 3) * 2 - 1
+    d, g = net.sdf_and_gradient(x)
+    loss = ((g.norm(dim=-1) - 1) ** 2).mean() + d.abs().mean()
+    loss.backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
+
+
+def test_points_outside_the_box_read_the_border():
+    net = GridSDF(resolutions=(4,), channels=1, hidden=4, n_layers=1)
+    with torch.no_grad():
+        net.head.weight.normal_()
+    x = torch.tensor([[3.0, 0.0, 0.0], [-5.0, 2.0, 9.0]])
+    d = net(x)
+    assert torch.isfinite(d).all()
+
+
+def test_config_and_field_param_groups():
+    cfg = {"name": "grid", "resolutions": [8, 16], "channels": 2, "hidden": 8, "n_layers": 1, "lr_factor": 10.0}
+    net = GridSDF.from_config(cfg, n_features=3)
+    assert net.resolutions == [8, 16] and net.n_features == 3
+    with pytest.raises(ConfigError, match="model.sdf"):
+        GridSDF.from_config({**cfg, "bogus": 1})
+    with pytest.raises(ConfigError, match="model.sdf.resolutions"):
+        GridSDF(resolutions=())
+    with pytest.raises(ConfigError, match="model.sdf.channels"):
+        GridSDF(channels=0)
+    model = {"sdf": cfg, "color": {"n_frequencies": 0, "hidden": 8, "n_layers": 1, "n_features": 3,
+                                   "use_view_dirs": True}, "density": {"name": "volsdf", "beta": 0.1}}
+    field = SurfaceField.from_config(model, (0.0, 0.0, 0.0), 1.5)
+    groups = field.param_groups(1e-3, 10.0)
+    assert [g["lr"] for g in groups] == [1e-3, 1e-2]
+    assert sum(p.numel() for g in groups for p in g["params"]) == sum(p.numel() for p in field.parameters())
+    d, f = field.sdf(torch.zeros(4, 3))
+    assert torch.allclose(d, torch.full((4,), -0.5 * 1.5))  # world units: the sphere of radius 0.5·1.5

@@ -1,0 +1,158 @@
+"""``task=fit_images`` (sdfrecon/tasks/fit_images.py): a short fit of a synthetic sphere learns,
+resume is exact, the NaN guard, and the command line end to end (outputs, record, bad input)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from sdfrecon.config import register_resolvers
+from sdfrecon.errors import ConfigError
+from sdfrecon.tasks.fit_images import build_fitter
+from sdfrecon.train import TrainingError
+
+REPO = Path(__file__).resolve().parents[2]
+
+# a red sphere of radius 0.6, seen from 16 views of 24×24 (2 held out)
+SPHERE = ["scene.name=ball", "scene.bounds=null",
+          "scene.objects=[{type: sphere, center: [0.0, 0.0, 0.0], radius: 0.6, color: [0.9, 0.2, 0.2]}]",
+          "scene.view.radius=2.5", "scene.view.fov_deg=50.0"]
+SMALL = ["dataset.camera.n_views=16", "dataset.camera.width=24", "dataset.camera.height=24",
+         "dataset.eval_views=2", "dataset.n_gt_points=2000", "task.train.batch_rays=256",
+         "renderer.n_coarse=16", "renderer.n_fine=8", "task.train.n_eik_uniform=128",
+         "task.train.n_eik_near=128", "task.eval.resolution=32", "task.eval.n_samples=2000",
+         "task.mesh.resolution=32", "task.metrics.n_samples=2000", "task.gif.frames=2",
+         "task.gif.size=16"]
+
+
+def cfg_for(*extra: str):
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        return compose("config", overrides=["task=fit_images", *SPHERE, *SMALL, *extra])
+
+
+def test_short_fit_of_a_sphere_lowers_the_loss_and_raises_psnr():
+    torch.manual_seed(0)
+    f = build_fitter(cfg_for("task.train.steps=80", "task.train.lr=3e-3"), torch.device("cpu"))
+    before, _ = f.evaluate_views()
+    steps = [f.step() for _ in range(80)]
+    losses = [s["rgb"] for s in steps]
+    assert all("mask" in s and s["mask"] >= 0 for s in steps)  # the mask term is on by default
+    after, renders = f.evaluate_views(normals=True)
+    assert sum(losses[-10:]) < 0.6 * sum(losses[:10]), (losses[:10], losses[-10:])
+    assert after["psnr"] > before["psnr"] + 3.0, (before["psnr"], after["psnr"])
+    assert after["ssim"] > before["ssim"]
+    name, gt, out = renders[0]
+    assert gt.shape == out.rgb.shape == (24, 24, 3)
+    assert torch.isfinite(out.normal).all() and torch.isfinite(out.depth).all()
+    # the renderer skipped work: fewer SDF evaluations than samples per ray
+    assert f.last_losses["sdf_evals_per_ray"] < 16 + 8
+
+
+def test_resume_continues_exactly():
+    cfg = cfg_for("task.train.steps=6")
+    torch.manual_seed(0)
+    a = build_fitter(cfg, torch.device("cpu"))
+    for _ in range(6):
+        a.step()
+    torch.manual_seed(0)
+    b = build_fitter(cfg, torch.device("cpu"))
+    for _ in range(3):
+        b.step()
+    st = b.state()
+    c = build_fitter(cfg, torch.device("cpu"))
+    c.load_state(st)
+    for _ in range(3):
+        c.step()
+    assert c.step_count == 6
+    for (n, p), q in zip(a.field.state_dict().items(), c.field.state_dict().values()):
+        assert torch.equal(p, q), n
+
+
+def test_resume_with_another_model_is_refused():
+    cfg = cfg_for("task.train.steps=2")
+    st = build_fitter(cfg, torch.device("cpu")).state()
+    other = build_fitter(cfg_for("model.color.hidden=32"), torch.device("cpu"))
+    with pytest.raises(ConfigError, match="resume"):
+        other.load_state(st)
+
+
+def test_nan_steps_are_skipped_then_abort():
+    f = build_fitter(cfg_for("task.train.steps=10", "task.train.max_nan_steps=2"), torch.device("cpu"))
+    f.rays["rgb"][:] = float("nan")
+    before = [p.detach().clone() for p in f.field.parameters()]
+    f.step()
+    f.step()
+    assert f.guard.count == 2
+    for p, q in zip(before, f.field.parameters()):
+        assert torch.equal(p, q)  # skipped steps change nothing
+    with pytest.raises(TrainingError, match="NaN"):
+        f.step()
+
+
+@pytest.mark.parametrize("override, field", [
+    ("dataset.n_views=0", "dataset.n_views"),
+    ("dataset.n_views=999", "dataset.n_views"),
+    ("task.train.batch_rays=0", "task.train.batch_rays"),
+    ("task.train.photometric=l3", "task.train.photometric"),
+    ("task.train.mask_loss=dice", "task.train.mask_loss"),
+    ("+task.train.weights.curvature=1.0", "task.train.weights"),
+    ("renderer.n_coarse=0", "renderer.n_coarse"),
+    ("+renderer.bogus=1", "renderer"),
+    ("model.density.beta=-1.0", "model.density.beta"),
+])
+def test_bad_options_name_the_field(override, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        build_fitter(cfg_for(override), torch.device("cpu"))
+
+
+def _cli(tmp_path: Path, *args: str, small: bool = True) -> subprocess.CompletedProcess:
+    base = [*SPHERE, *SMALL] if small else []
+    return subprocess.run([sys.executable, "-m", "sdfrecon", "task=fit_images", *base,
+                           f"runs_dir={tmp_path}", "progress=false", *args],
+                          cwd=REPO, capture_output=True, text=True, timeout=600)
+
+
+def test_cli_end_to_end_writes_every_output(tmp_path):
+    p = _cli(tmp_path, "task.train.steps=30", "task.eval.every_steps=15", "task.train.checkpoint_every=10")
+    assert p.returncode == 0, p.stderr[-3000:]
+    (run_dir,) = (tmp_path / "fit_images" / "ball").iterdir()
+    rec = json.loads((run_dir / "run.json").read_text())
+    assert rec["status"] == "completed"
+    s = rec["summary"]
+    for k in ("psnr", "ssim", "chamfer_l1", "chamfer_l1_frac", "fscore", "beta", "steps", "train_seconds"):
+        assert k in s, k
+    assert s["steps"] == 30 and 0 < s["ssim"] <= 1 and s["psnr"] > 5
+    v = s["views"]
+    assert v["n_train"] == 14 and v["n_eval"] == 2 and not set(v["train_views"]) & set(v["eval_views"])
+    for f in ("mesh.ply", "turntable_color.gif", "turntable_geometry.gif", "checkpoint.pt"):
+        assert (run_dir / f).is_file(), f
+    assert len(list((run_dir / "eval").glob("*.png"))) == 2
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    evals = [r for r in rows if r["kind"] == "eval"]
+    assert [r["at"] for r in evals] == ["step 15", "final"]
+    assert all("psnr" in r and "chamfer_l1" in r for r in evals)
+    assert "browse: make serve" in p.stdout
+
+    # resuming a finished run with more steps continues it in the same directory
+    p2 = _cli(tmp_path, "task.train.steps=40", f"resume={run_dir}")
+    assert p2.returncode == 0, p2.stderr[-3000:]
+    rec = json.loads((run_dir / "run.json").read_text())
+    assert rec["status"] == "completed" and rec["summary"]["steps"] == 40
+
+
+@pytest.mark.parametrize("args, small, match", [
+    (["dataset=lego", "dataset.root=/nonexistent/lego"], False, "dataset.root"),
+    (["dataset=nerf_synthetic"], False, "dataset.root"),
+    (["dataset.eval_views=0"], True, "dataset.eval_views"),
+    (["dataset.n_views=0"], True, "dataset.n_views"),
+])
+def test_cli_bad_input_fails_clearly(tmp_path, args, small, match):
+    p = _cli(tmp_path, "task.train.steps=2", *args, small=small)
+    assert p.returncode != 0
+    assert match in p.stderr, p.stderr[-2000:]
