@@ -14,8 +14,6 @@ model:
   sdf:
     init_radius: 0.9          # start as a sphere holding the whole scene (radius in bounding-sphere
                               # radii): carving from outside leaves solids, growing leaves shells
-  density:
-    beta: 0.05                # starting beta (learnt; make bench-volsdf: 0.05 beat 0.1)
 
 task:
   name: fit_images

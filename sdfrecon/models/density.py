@@ -1,4 +1,5 @@
-"""SDF → volume density: VolSDF's scaled Laplace CDF (Yariv et al., 2021).
+"""SDF → volume density: VolSDF's scaled Laplace CDF (Yariv et al., 2021), and NeuS's logistic
+densities (Wang et al., 2021; at the end of the module).
 
 ``σ(x) = α·Ψβ(−d(x))`` with ``Ψβ`` the CDF of a zero-mean Laplace distribution of scale β::
 
@@ -118,7 +119,132 @@ class VolSDFDensity(nn.Module):
         alpha = (1.0 / beta) if self.tied_alpha else self.alpha.to(d)
         return volsdf_density(d, alpha, beta)
 
+    def log_values(self) -> dict[str, float]:
+        """Scalars worth logging while training."""
+        return {"beta": float(self.beta.detach())}
+
     def extra_repr(self) -> str:
         a = "1/beta" if self.tied_alpha else f"{float(self.alpha.detach()):.4g}"
         return (f"beta={float(self.beta.detach()):.4g} (learn={self.learn_beta}, min={self.beta_min:g}), "
                 f"alpha={a} (learn={self.learn_alpha})")
+
+
+# -- NeuS ------------------------------------------------------------------------------------------
+
+def _check_s(value: Any, field: str) -> float:
+    s = _positive(value, field)
+    if not 1e-6 <= s <= 1e8:
+        raise ConfigError(field, f"must lie in [1e-6, 1e8], got {s}")
+    return s
+
+
+class _SharpnessMixin(nn.Module):
+    """``s`` fixed (a buffer) or learnable as ``s = exp(10·v)`` (NeuS's parametrisation: v moves
+    slowly while s spans decades, and s stays positive)."""
+
+    def _init_s(self, s: float, learn_s: bool) -> None:
+        if not isinstance(learn_s, bool):
+            raise ConfigError("model.density.learn_s", f"must be true or false, got {learn_s!r}")
+        self.learn_s = learn_s
+        if learn_s:
+            self.raw_s = nn.Parameter(torch.tensor(math.log(s) / 10.0))
+        else:
+            self.register_buffer("fixed_s", torch.tensor(float(s)))
+
+    @property
+    def s(self) -> Tensor:
+        """Current sharpness s (scalar tensor, inverse world units)."""
+        return torch.exp(10.0 * self.raw_s) if self.learn_s else self.fixed_s
+
+    def log_values(self) -> dict[str, float]:
+        """Scalars worth logging while training."""
+        return {"s": float(self.s.detach())}
+
+    def extra_repr(self) -> str:
+        return f"s={float(self.s.detach()):.4g} (learn={self.learn_s})"
+
+
+class NeuSNaiveDensity(_SharpnessMixin):
+    """The reference writeup's "naive" NeuS density: the logistic density of the SDF,
+    ``σ_s(d) = s·e^(−s·d)/(1 + e^(−s·d))² = s·sigmoid(s·d)·sigmoid(−s·d)``. Written with two
+    sigmoids it cannot overflow for any s and d (each factor lies in [0, 1]); values and gradients
+    are finite for s in [1e-2, 1e6] and |d| ≤ 1e4 (tested). Peaks at s/4 on the surface."""
+
+    def __init__(self, s: float = 50.0, learn_s: bool = True):
+        super().__init__()
+        self._init_s(_check_s(s, "model.density.s"), learn_s)
+
+    @classmethod
+    def from_config(cls, cfg: Any) -> "NeuSNaiveDensity":
+        """Build from a ``model.density`` mapping (``s``, ``learn_s``; ``name`` ignored)."""
+        return cls(**_pick(cfg, {"s", "learn_s"}))
+
+    def forward(self, d: Tensor) -> Tensor:
+        """Return densities σ ≥ 0 (same shape as the signed distances ``d``)."""
+        s = self.s.to(d)
+        x = s * d
+        return s * torch.sigmoid(x) * torch.sigmoid(-x)
+
+
+class NeuSDensity(_SharpnessMixin):
+    """Unbiased NeuS (Wang et al., 2021): the opacity of the interval between two points with
+    SDF values ``d⁻`` (its start) and ``d⁺`` (its end) is ``α = max((Φ(d⁻) − Φ(d⁺))/Φ(d⁻), 0)``
+    with ``Φ = sigmoid(s·d)``. Its optical depth, ``−log(1 − α) = max(log Φ(d⁻) − log Φ(d⁺), 0)``,
+    is a difference of log-sigmoids: no overflow for any s and d, and compositing stays in log
+    space. The interval ends are estimated from the sample's SDF and the SDF's slope along the ray
+    (from neighbouring samples, clamped to ≤ 0 as in NeuS: only surfaces the ray enters count).
+
+    A renderer uses :meth:`interval_optical_depth` (this density is not a function of d alone);
+    calling the module on distances gives the naive logistic density, for plots."""
+
+    def __init__(self, s: float = 20.0, learn_s: bool = True, max_slope: float = 1e3):
+        super().__init__()
+        self._init_s(_check_s(s, "model.density.s"), learn_s)
+        self.max_slope = _positive(max_slope, "model.density.max_slope")
+
+    @classmethod
+    def from_config(cls, cfg: Any) -> "NeuSDensity":
+        """Build from a ``model.density`` mapping (``s``, ``learn_s``, ``max_slope``)."""
+        return cls(**_pick(cfg, {"s", "learn_s", "max_slope"}))
+
+    def forward(self, d: Tensor) -> Tensor:
+        """The logistic density s·Φ(d)·(1 − Φ(d)) (for inspection; rendering uses intervals)."""
+        s = self.s.to(d)
+        x = s * d
+        return s * torch.sigmoid(x) * torch.sigmoid(-x)
+
+    def interval_optical_depth(self, d: Tensor, t: Tensor, deltas: Tensor) -> Tensor:
+        """Return optical depths τ ≥ 0 (R, S) of the intervals around sorted samples ``t``
+        (R, S) with SDF values ``d`` (R, S) and lengths ``deltas`` (R, S), world units."""
+        s = self.s.to(d)
+        if d.shape[-1] > 1:
+            dt = (t[..., 1:] - t[..., :-1]).clamp_min(1e-6)
+            fwd = (d[..., 1:] - d[..., :-1]) / dt  # slope between neighbours
+            # per sample: the smaller (more entering) of the slopes on its two sides
+            left = torch.cat([fwd[..., :1], fwd], -1)
+            right = torch.cat([fwd, fwd[..., -1:]], -1)
+            slope = torch.minimum(left, right).clamp(-self.max_slope, 0.0)
+        else:
+            slope = torch.zeros_like(d)
+        half = 0.5 * deltas.clamp(0.0, 1e10) * slope  # ≤ 0
+        d_in, d_out = d - half, d + half  # the interval's start (farther out) and end
+        tau = torch.nn.functional.logsigmoid(s * d_in) - torch.nn.functional.logsigmoid(s * d_out)
+        return tau.clamp_min(0.0)
+
+
+def _pick(cfg: Any, keys: set[str]) -> dict[str, Any]:
+    unknown = set(cfg) - keys - {"name"}
+    if unknown:
+        raise ConfigError("model.density", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys)}")
+    return {k: cfg[k] for k in keys if k in cfg}
+
+
+DENSITIES = {"volsdf": VolSDFDensity, "neus_naive": NeuSNaiveDensity, "neus": NeuSDensity}
+
+
+def density_from_config(cfg: Any) -> nn.Module:
+    """Build the density named by ``cfg.name`` (volsdf | neus_naive | neus)."""
+    name = cfg.get("name", "volsdf")
+    if name not in DENSITIES:
+        raise ConfigError("model.density.name", f"unknown density {name!r}; expected one of {sorted(DENSITIES)}")
+    return DENSITIES[name].from_config(cfg)

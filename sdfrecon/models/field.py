@@ -17,7 +17,6 @@ import torch
 from torch import Tensor, nn
 
 from sdfrecon.models.color_net import ColorNet
-from sdfrecon.models.density import VolSDFDensity
 from sdfrecon.models.sdf_net import SDFNet
 
 
@@ -44,10 +43,9 @@ class SurfaceField(nn.Module):
             if model_cfg.get(k) is None:
                 raise ConfigError(f"model.{k}", "missing (choose one, e.g. model/sdf=geometric)")
         n_feat = int(model_cfg["color"].get("n_features", 0) or 0)
-        dens_cfg = dict(model_cfg["density"])
-        kind = dens_cfg.get("name", "volsdf")
-        if kind != "volsdf":
-            raise ConfigError("model.density.name", f"unknown density {kind!r}; expected volsdf")
+        from sdfrecon.models.density import density_from_config
+
+        density = density_from_config(dict(model_cfg["density"]))
         sdf_cfg = model_cfg["sdf"]
         if sdf_cfg.get("name") == "grid":
             from sdfrecon.models.grid_sdf import GridSDF
@@ -57,7 +55,7 @@ class SurfaceField(nn.Module):
             sdf = SDFNet.from_config(sdf_cfg, n_features=n_feat)
         return cls(sdf,
                    ColorNet.from_config(model_cfg["color"], n_features=n_feat),
-                   VolSDFDensity.from_config(dens_cfg), center, scale)
+                   density, center, scale)
 
     def to_net(self, x: Tensor) -> Tensor:
         """World → network coordinates."""

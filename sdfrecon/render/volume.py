@@ -58,7 +58,14 @@ def composite_weights(sigma: Tensor, deltas: Tensor) -> Compositing:
     over intervals ``deltas`` (R, S) (≥ 0, may be inf for an unbounded last interval)."""
     # clamp both factors to finite ranges first, so 0·inf (an empty sample over an infinite last
     # interval) never makes a NaN, forwards or backwards
-    tau = (sigma.clamp(0.0, SIGMA_MAX) * deltas.clamp(0.0, DELTA_MAX)).clamp(max=TAU_MAX)
+    tau = sigma.clamp(0.0, SIGMA_MAX) * deltas.clamp(0.0, DELTA_MAX)
+    return composite_optical_depths(tau)
+
+
+def composite_optical_depths(tau: Tensor) -> Compositing:
+    """Return the :class:`Compositing` of per-interval optical depths ``tau`` (R, S) (≥ 0;
+    clamped to ``TAU_MAX``), for densities defined per interval rather than per point (NeuS)."""
+    tau = tau.clamp(0.0, TAU_MAX)
     # exclusive cumsum by shifting (not cumsum − τ, which can round below 0 or break monotonicity)
     acc = torch.cumsum(tau, dim=-1)
     log_t = torch.cat([torch.zeros_like(acc[..., :1]), acc[..., :-1]], dim=-1)

@@ -5,7 +5,9 @@ analytic scene, a neural SDF or anything else:
 
 * ``sdf_fn(points (M, 3)) -> distances (M,)`` or ``(distances (M,), features (M, F))``;
 * ``color_fn(points (M, 3), normals (M, 3), view_dirs (M, 3), features (M, F) | None) -> rgb (M, 3)``;
-* ``density(distances) -> sigma`` (e.g. :class:`sdfrecon.models.density.VolSDFDensity`).
+* ``density(distances) -> sigma`` (e.g. :class:`sdfrecon.models.density.VolSDFDensity`), or a
+  module with ``interval_optical_depth(d, t, deltas) -> tau`` (NeuS, whose opacity belongs to
+  intervals between samples, not to points).
 
 All coordinates are the rays' (world coordinates unless the caller maps them). Rays are processed
 ``chunk`` at a time, so memory is bounded by ``chunk·(n_coarse + n_fine)`` samples whatever the
@@ -22,8 +24,8 @@ from torch import Tensor
 
 from sdfrecon.errors import ConfigError
 from sdfrecon.render.samplers import _count, importance_samples, merge_samples, stratified_samples
-from sdfrecon.render.volume import (composite, composite_depth, composite_normals,
-                                    composite_weights, sample_deltas)
+from sdfrecon.render.volume import (Compositing, composite, composite_depth, composite_normals,
+                                    composite_optical_depths, composite_weights, sample_deltas)
 
 SdfFn = Callable[[Tensor], "Tensor | tuple[Tensor, Tensor]"]
 ColorFn = Callable[[Tensor, Tensor, Tensor, "Tensor | None"], Tensor]
@@ -79,6 +81,15 @@ def _sdf_with_gradient(sdf_fn: SdfFn, pts: Tensor, create_graph: bool
     return d, feat, g
 
 
+def _composite(density: DensityFn, d: Tensor, t: Tensor, deltas: Tensor) -> Compositing:
+    """Composite SDF values ``d`` (R, S) at samples ``t``: through ``density(d)`` (σ per point,
+    VolSDF, naive NeuS) or, when the density defines it, ``interval_optical_depth`` (NeuS)."""
+    per_interval = getattr(density, "interval_optical_depth", None)
+    if per_interval is not None:
+        return composite_optical_depths(per_interval(d, t, deltas))
+    return composite_weights(density(d), deltas)
+
+
 def _stop_distance(t_c: Tensor, comp_c, threshold: float) -> Tensor:
     """Return per ray (R,) the distance after which the coarse pass's transmittance stays below
     ``threshold``: the first coarse sample that the light reaches with T < threshold, pushed one
@@ -100,12 +111,12 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
     with torch.no_grad():
         d_c, _ = _split(sdf_fn((o[:, None, :] + t_c[..., None] * v[:, None, :]).reshape(-1, 3)))
         deltas_c = sample_deltas(t_c, near, far)
-        comp_c = composite_weights(density(d_c).reshape(t_c.shape), deltas_c)
+        comp_c = _composite(density, d_c.reshape(t_c.shape), t_c, deltas_c)
         if conservative:
             # a 1-Lipschitz SDF can dip to d − δ/2 between samples: a thin surface the stratified
             # samples straddle still gets weight (and fine samples), and its ray is not skipped
             d_lo = d_c.reshape(t_c.shape) - 0.5 * deltas_c
-            comp_s = composite_weights(density(d_lo), deltas_c)
+            comp_s = _composite(density, d_lo, t_c, deltas_c)
         else:
             comp_s = comp_c
     if n_fine > 0:
@@ -144,7 +155,7 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
     # skipped samples are empty space (σ = 0): their weight is below the thresholds anyway
     d = torch.full((r * s,), EMPTY_DISTANCE, dtype=pts_all.dtype, device=pts_all.device)
     d = d.index_put((flat,), d_live.to(d.dtype)).reshape(r, s)
-    comp = composite_weights(density(d), sample_deltas(t, near, far))
+    comp = _composite(density, d, t, sample_deltas(t, near, far))
     w = comp.weights
     # colour only where it can matter: weights are known before the colour network runs
     w_live = w.detach().reshape(-1)[flat]

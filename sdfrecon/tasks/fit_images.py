@@ -233,7 +233,7 @@ class ImageFitter(CheckpointMixin):
         m = float(mse.detach())
         self.last_losses = {k: float(v.detach()) for k, v in losses.items()} | {
             "loss": float(total.detach()), "psnr_batch": 10 * math.log10(1.0 / max(m, 1e-12)),
-            "beta": float(self.field.density.beta.detach()), "sdf_evals_per_ray": out.sdf_evals / max(len(idx), 1)}
+            **self.field.density.log_values(), "sdf_evals_per_ray": out.sdf_evals / max(len(idx), 1)}
         return self.last_losses
 
     # -- evaluation ---------------------------------------------------------------------------
@@ -355,14 +355,15 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                                             int(ev.get("n_samples", 20000)))
             row.update(g)
         record.log_metrics(step=fitter.step_count, kind="eval", at=tag, train_seconds=fitter.train_seconds,
-                           beta=float(fitter.field.density.beta.detach()), **row)
+                           **fitter.field.density.log_values(), **row)
 
     train_loop(fitter, record, steps=int(t["steps"]), max_seconds=t.get("max_seconds"),
                eval_every=int(ev.get("every_steps", 0) or 0),
                eval_marks=[float(x) for x in ev.get("at_seconds", []) or []],
                checkpoint_every=int(t.get("checkpoint_every", 0) or 0), checkpoint_path=ckpt_path,
                log_eval=log_eval, device=device, desc=f"fit {split.full.name}", progress=bool(cfg.progress),
-               postfix=lambda x: {"psnr": f"{x['psnr_batch']:.1f}", "beta": f"{x['beta']:.3g}",
+               postfix=lambda x: {"psnr": f"{x['psnr_batch']:.1f}",
+                                  **{k: f"{x[k]:.3g}" for k in ("beta", "s") if k in x},
                                   "loss": f"{x['loss']:.2e}"})
 
     # final evaluation: every evaluation view with normals, saved beside its ground truth
@@ -373,12 +374,12 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     mesh, geo = fitter.evaluate_geometry(int(mesh_cfg.get("resolution", 256)), mesh_cfg, metrics_cfg)
     final.update(geo)
     record.log_metrics(step=fitter.step_count, kind="eval", at="final", train_seconds=fitter.train_seconds,
-                       beta=float(fitter.field.density.beta.detach()),
+                       **fitter.field.density.log_values(),
                        **{k: v for k, v in final.items() if not k.endswith("_views")})
     if mesh is not None:
         record.add_artifact(mesh.save_ply(out_dir / "mesh.ply"), "mesh")
     record.update_summary(steps=fitter.step_count, train_seconds=fitter.train_seconds,
-                          nan_steps=fitter.guard.count, beta=float(fitter.field.density.beta.detach()),
+                          nan_steps=fitter.guard.count, **fitter.field.density.log_values(),
                           **final)
     gif = to_plain(cfg.task.gif)
     if int(gif.get("frames", 0)) > 1:

@@ -150,3 +150,62 @@ def test_from_config():
 def test_bad_config(cfg, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         VolSDFDensity.from_config(cfg)
+
+
+# -- NeuS ------------------------------------------------------------------------------------------
+
+from sdfrecon.models.density import NeuSDensity, NeuSNaiveDensity, density_from_config  # noqa: E402
+
+
+@pytest.mark.parametrize("s", [1e-2, 1.0, 50.0, 1e3, 1e6])
+def test_neus_naive_is_the_logistic_density_and_finite_at_extremes(s):
+    dens = NeuSNaiveDensity(s=s, learn_s=True)
+    d = torch.tensor([-1e4, -10.0, -1e-3, 0.0, 1e-3, 10.0, 1e4], requires_grad=True)
+    sigma = dens(d)
+    x = (s * d.detach()).double()
+    exact = s * torch.exp(-x) / (1 + torch.exp(-x)) ** 2
+    assert torch.allclose(sigma.double(), torch.nan_to_num(exact, nan=0.0), rtol=1e-4, atol=1e-30)
+    assert float(dens(torch.zeros(1)).detach()) == pytest.approx(s / 4, rel=1e-5)
+    sigma.sum().backward()
+    assert torch.isfinite(d.grad).all() and torch.isfinite(dens.raw_s.grad)
+
+
+@pytest.mark.parametrize("s", [1e-2, 1.0, 50.0, 1e3, 1e6])
+def test_neus_interval_optical_depth_finite_at_extremes(s):
+    dens = NeuSDensity(s=s)
+    d = torch.tensor([[1e4, 5.0, 1e-3, -1e-3, -5.0, -1e4]], requires_grad=True)
+    t = torch.linspace(0.0, 1.0, 6)[None]
+    tau = dens.interval_optical_depth(d, t, torch.full_like(t, 0.2))
+    assert torch.isfinite(tau).all() and (tau >= 0).all()
+    tau.sum().backward()
+    assert torch.isfinite(d.grad).all() and torch.isfinite(dens.raw_s.grad)
+
+
+def test_neus_is_unbiased_on_a_plane():
+    """A ray meeting the plane z = 0 at normal incidence: NeuS's weights peak on the surface, so
+    the expected depth is the exact one (to a fraction of the sample spacing), and the ray is
+    opaque; the naive density's depth error is larger."""
+    from sdfrecon.render.volume_renderer import render_rays
+
+    o, v = torch.tensor([[0.0, 0.0, 1.0]]), torch.tensor([[0.0, 0.0, -1.0]])
+    near, far = torch.tensor([0.0]), torch.tensor([2.0])
+    red = lambda p, n, dirs, f: torch.tensor([[1.0, 0.0, 0.0]]).expand(p.shape[0], 3)  # noqa: E731
+    with torch.no_grad():
+        out = render_rays(lambda p: p[..., 2], red, NeuSDensity(s=200.0, learn_s=False), o, v, near, far,
+                          n_coarse=64, n_fine=64, normals=False)
+        naive = render_rays(lambda p: p[..., 2], red, NeuSNaiveDensity(s=200.0, learn_s=False), o, v, near,
+                            far, n_coarse=64, n_fine=64, normals=False)
+    assert out.opacity.item() > 0.999
+    assert abs(out.depth.item() - 1.0) < 2e-3
+    assert abs(naive.depth.item() - 1.0) > abs(out.depth.item() - 1.0)
+
+
+def test_density_from_config():
+    assert isinstance(density_from_config({"name": "neus", "s": 10.0}), NeuSDensity)
+    assert isinstance(density_from_config({"name": "neus_naive", "s": 10.0, "learn_s": False}), NeuSNaiveDensity)
+    with pytest.raises(ConfigError, match="model.density.name"):
+        density_from_config({"name": "plenoxel"})
+    with pytest.raises(ConfigError, match="model.density.s"):
+        density_from_config({"name": "neus", "s": 0.0})
+    with pytest.raises(ConfigError, match="model.density"):
+        density_from_config({"name": "neus", "beta": 0.1})

@@ -3,6 +3,7 @@ resume is exact, the NaN guard, and the command line end to end (outputs, record
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -52,6 +53,19 @@ def test_short_fit_of_a_sphere_lowers_the_loss_and_raises_psnr():
     assert torch.isfinite(out.normal).all() and torch.isfinite(out.depth).all()
     # the renderer skipped work: fewer SDF evaluations than samples per ray
     assert f.last_losses["sdf_evals_per_ray"] < 16 + 8
+
+
+@pytest.mark.parametrize("density", ["neus", "neus_naive"])
+def test_neus_densities_train_too(density):
+    torch.manual_seed(0)
+    f = build_fitter(cfg_for(f"model/density={density}", "task.train.steps=40", "task.train.lr=3e-3"),
+                     torch.device("cpu"))
+    before, _ = f.evaluate_views()
+    steps = [f.step() for _ in range(40)]
+    after, _ = f.evaluate_views()
+    assert all(math.isfinite(s["loss"]) for s in steps) and "s" in steps[-1] and "beta" not in steps[-1]
+    assert after["psnr"] > before["psnr"] + 1.0, (before["psnr"], after["psnr"])
+    assert f.guard.count == 0
 
 
 def test_resume_continues_exactly():

@@ -1,6 +1,6 @@
 # VolSDF: sigma(x) = alpha * Psi_beta(-d(x)), Psi_beta the Laplace CDF (sdfrecon/models/density.py).
 name: volsdf
-beta: 0.1              # world units; the starting value when learnable
+beta: 0.05             # world units; the starting value when learnable (make bench-volsdf: 0.05 beat 0.1)
 alpha: null            # null: alpha = 1/beta (VolSDF's choice); a number: fixed (or learnable) alpha
 learn_beta: true
 learn_alpha: false
