@@ -58,6 +58,9 @@ def _terminate_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+FAILED_JOBS: list[str] = []  # run directories of sweep jobs that failed in this process
+
+
 def run_task(cfg: DictConfig) -> None:
     """Run ``cfg.task`` inside a run record; the Hydra job's output directory is the run's."""
     from sdfrecon.tasks import get_task  # imports torch; keep `--help` fast
@@ -92,6 +95,13 @@ def run_task(cfg: DictConfig) -> None:
         if isinstance(e, SdfreconError) and not multirun:
             print(f"error: {e}\n(run recorded as failed in {run_dir / 'run.json'})", file=sys.stderr)
             sys.exit(2)
+        if multirun and isinstance(e, Exception):
+            # one failed job must not end the sweep: it is recorded as failed, the rest run on,
+            # and the process exits non-zero at the end (main)
+            FAILED_JOBS.append(str(run_dir))
+            print(f"error: sweep job {hc.job.num} failed: {type(e).__name__}: {e}\n"
+                  f"(recorded as failed in {run_dir / 'run.json'}; the sweep goes on)", file=sys.stderr)
+            return
         raise
     record.finish("completed")
     print(f"run completed: {run_dir}")
@@ -191,6 +201,9 @@ def main() -> None:
                   f"(run recorded as failed in {run_dir / 'run.json'})", file=sys.stderr)
             sys.exit(2)
     app()
+    if FAILED_JOBS:
+        print(f"{len(FAILED_JOBS)} sweep job(s) failed: " + ", ".join(FAILED_JOBS), file=sys.stderr)
+        sys.exit(1)
 
 
 if __name__ == "__main__":

@@ -151,6 +151,18 @@ def test_multirun_sweep_writes_one_completed_job_per_value(repo_root, tmp_path):
     assert scenes == ["torus", "complex"]
 
 
+def test_a_failed_sweep_job_does_not_stop_the_others(repo_root, tmp_path):
+    """Job 0 has a bad value (max_iters=0): it is recorded as failed with its error, job 1 still
+    runs and completes, and the sweep exits non-zero naming the failed job."""
+    proc = run_cli(repo_root, tmp_path, "-m", "task=render", "scene=torus", "renderer.max_iters=0,64", *TINY)
+    assert proc.returncode == 1
+    (sweep,) = list((tmp_path / "sweeps" / "adhoc").iterdir())
+    recs = [read_record(sweep / str(i)) for i in (0, 1)]
+    assert [r["status"] for r in recs] == ["failed", "completed"]
+    assert recs[0]["error"]["type"] == "ConfigError" and "renderer.max_iters" in recs[0]["error"]["message"]
+    assert "sweep job 0 failed" in proc.stderr and "1 sweep job(s) failed" in proc.stderr
+
+
 def test_run_json_is_strict_json(torus_run):
     """run.json parses with a strict parser (no NaN/Infinity literals)."""
     _, runs_dir = torus_run
