@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import torch
@@ -24,7 +23,7 @@ from common import compose_cfg, machine_meta  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
 from sdfrecon.config import to_plain  # noqa: E402
 from sdfrecon.tasks.fit_points import build_fitter  # noqa: E402
-from sdfrecon.train import seed_everything  # noqa: E402
+from sdfrecon.train import seed_everything, start_training, train_until  # noqa: E402
 
 RECIPES = {"assignment": ["+experiment=points_assignment"], "default": ["task=fit_points"]}
 DATASETS = {"bunny": ["dataset=bunny"], "cow": ["dataset=mesh"]}
@@ -39,16 +38,11 @@ def run_case(overrides: list[str], marks: list[float], resolution: int) -> list[
     seed_everything(int(cfg.seed))
     fitter = build_fitter(cfg, torch.device("cpu"))
     mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
-    t0 = time.perf_counter()
-    fitter.pretrain_sphere()
-    fitter.train_seconds += time.perf_counter() - t0
+    start_training(fitter)
     rows = []
     steps = int(fitter.train_cfg["steps"])
     for mark in marks:
-        while fitter.train_seconds < mark and fitter.step_count < steps:  # a recipe may finish early
-            t0 = time.perf_counter()
-            fitter.step()
-            fitter.train_seconds += time.perf_counter() - t0
+        train_until(fitter, mark, max_steps=steps)  # a recipe may finish early
         _, m = fitter.evaluate(resolution, mesh_cfg, metrics_cfg)
         row = {"seconds": mark, "train_seconds": fitter.train_seconds, "steps": fitter.step_count, **{k: m.get(k) for k in (
             "held_out_distance_frac", "chamfer_l1_frac", "fscore", "components", "mesh_error",

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import torch
@@ -26,7 +25,7 @@ from common import compose_cfg, machine_meta  # noqa: E402
 from sdfrecon.config import to_plain  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
 from sdfrecon.tasks.fit_images import build_fitter  # noqa: E402
-from sdfrecon.train import seed_everything  # noqa: E402
+from sdfrecon.train import seed_everything, start_training, train_until  # noqa: E402
 
 SETTINGS = {"assignment": ["task=fit_images", "+experiment=images_assignment"], "default": ["task=fit_images"]}
 DATASETS = {"lego": ["dataset=lego"], "torus": ["dataset=synthetic", "scene=torus"]}
@@ -37,24 +36,24 @@ TARGETS = {  # the issue's targets on this machine
 }
 
 
+def sharpness(row: dict) -> str:
+    """The density's sharpness at an evaluation: VolSDF's β or NeuS's s."""
+    return " ".join(f"{'β' if k == 'beta' else k} {row[k]:.4g}" for k in ("beta", "s") if k in row)
+
+
 def run_case(overrides: list[str], marks: list[float], geometry: bool, resolution: int,
              n_eval_views: int | None) -> list[dict]:
     cfg = compose_cfg(overrides)
     seed_everything(int(cfg.seed))
     fitter = build_fitter(cfg, torch.device("cpu"))
     mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
-    t0 = time.perf_counter()
-    fitter.pretrain_sphere()
-    fitter.train_seconds += time.perf_counter() - t0
+    start_training(fitter)
     rows = []
     for mark in marks:
-        while fitter.train_seconds < mark:  # steps are ignored: only the clock stops a setting
-            t0 = time.perf_counter()
-            fitter.step()
-            fitter.train_seconds += time.perf_counter() - t0
+        train_until(fitter, mark)  # steps are ignored: only the clock stops a setting
         m, _ = fitter.evaluate_views(n_eval_views)
         row = {"seconds": mark, "train_seconds": fitter.train_seconds, "steps": fitter.step_count,
-               "psnr": m["psnr"], "ssim": m["ssim"], "beta": float(fitter.field.density.beta.detach()),
+               "psnr": m["psnr"], "ssim": m["ssim"], **fitter.field.density.log_values(),
                "sdf_evals_per_ray": fitter.last_losses.get("sdf_evals_per_ray"),
                "eval_render_seconds": m["eval_render_seconds"]}
         if geometry:
@@ -65,7 +64,7 @@ def run_case(overrides: list[str], marks: list[float], geometry: bool, resolutio
         geo = "" if not geometry else (f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%"
                                        f"  F {row['fscore'] or float('nan'):.4f}")
         print(f"    {mark:5.0f}s  steps {fitter.step_count:5d}  PSNR {row['psnr']:.2f}  SSIM {row['ssim']:.4f}"
-              f"  β {row['beta']:.4f}{geo}", file=sys.stderr, flush=True)
+              f"  {sharpness(row)}{geo}", file=sys.stderr, flush=True)
     return rows
 
 
@@ -118,14 +117,14 @@ def main() -> None:
             results.append({"dataset": ds, "setting": st, "overrides": ov,
                             "evals": run_case(ov, marks, ds == "torus", args.resolution, args.eval_views)})
     print("\nVolSDF: error against training time (evaluation excluded)")
-    hdr = ("dataset", "setting", "train s", "steps", "PSNR dB", "SSIM", "beta", "Chamfer-L1 %", "F@1%")
+    hdr = ("dataset", "setting", "train s", "steps", "PSNR dB", "SSIM", "beta | s", "Chamfer-L1 %", "F@1%")
     print(" | ".join(f"{h:>12}" for h in hdr))
     for r in results:
         for e in r["evals"]:
             cd = e.get("chamfer_l1_frac")
             fs = e.get("fscore")
             print(" | ".join([f"{r['dataset']:>12}", f"{r['setting']:>12}", f"{e['seconds']:12.0f}", f"{e['steps']:12d}",
-                              f"{e['psnr']:12.2f}", f"{e['ssim']:12.4f}", f"{e['beta']:12.4f}",
+                              f"{e['psnr']:12.2f}", f"{e['ssim']:12.4f}", f"{sharpness(e):>12}",
                               f"{'—' if cd is None else f'{100 * cd:.3f}':>12}", f"{'—' if fs is None else f'{fs:.4f}':>12}"]))
     print("targets:", "; ".join(f"{k}: {v}" for k, v in TARGETS.items()))
     meta = machine_meta("volsdf", TARGETS)

@@ -58,14 +58,14 @@ def volsdf(data: dict) -> list[str]:
            "Held-out PSNR/SSIM on full evaluation views (lego: the 10 held-out frames at 128×128, trained on "
            "the other 90); torus geometry against its exact SDF (Chamfer-L1 as % of the bbox diagonal, F-score "
            "at 1%). Training time excludes evaluation. Plot: `benchmarks/results/volsdf.png`.", "",
-           "| dataset | setting | train s | steps | PSNR dB | SSIM | β | Chamfer-L1 % | F-score @1% |",
+           "| dataset | setting | train s | steps | PSNR dB | SSIM | β (or NeuS s) | Chamfer-L1 % | F-score @1% |",
            "|---|---|---|---|---|---|---|---|---|"]
     for r in data["results"]:
         for e in r["evals"]:
             cd = "—" if e.get("chamfer_l1_frac") is None else f"{100 * e['chamfer_l1_frac']:.3f}"
             fs = "—" if e.get("fscore") is None else f"{e['fscore']:.4f}"
             out.append(f"| {r['dataset']} | {r['setting']} | {e['seconds']:.0f} | {e['steps']} | {e['psnr']:.2f} | "
-                       f"{e['ssim']:.4f} | {e['beta']:.4f} | {cd} | {fs} |")
+                       f"{e['ssim']:.4f} | {' '.join(f'{e[k]:.4g}' for k in ('beta', 's') if k in e)} | {cd} | {fs} |")
     t = data["meta"].get("targets", {})
     if t:
         out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]

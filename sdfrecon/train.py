@@ -168,6 +168,45 @@ class CheckpointMixin:
         set_rng_state(st["rng"])
 
 
+def timed_step(fitter: Any, device: torch.device | None = None) -> dict[str, float]:
+    """Run ``fitter.step()``, add its wall time to ``fitter.train_seconds`` (synchronising the
+    device first so a GPU's queued work is counted), and return its losses."""
+    import time
+
+    from sdfrecon.device import synchronize
+
+    if device is not None:
+        synchronize(device)
+    t0 = time.perf_counter()
+    losses = fitter.step()
+    if device is not None:
+        synchronize(device)
+    fitter.train_seconds += time.perf_counter() - t0
+    return losses
+
+
+def start_training(fitter: Any, record: Any = None, checkpoint_path: Path | None = None,
+                   resume: bool = False) -> None:
+    """Begin a fit: with ``resume``, restore ``checkpoint_path`` and drop the record's metrics rows
+    after its step; otherwise run the fitter's pre-training, timed into ``train_seconds``."""
+    import time
+
+    if resume:
+        fitter.load_state(load_checkpoint(checkpoint_path))
+        if record is not None:
+            record.truncate_metrics(after_step=fitter.step_count)
+        return
+    t0 = time.perf_counter()
+    fitter.pretrain_sphere()
+    fitter.train_seconds += time.perf_counter() - t0
+
+
+def train_until(fitter: Any, seconds: float, max_steps: int | None = None) -> None:
+    """Step until ``fitter.train_seconds`` reaches ``seconds`` (or ``max_steps`` steps)."""
+    while fitter.train_seconds < seconds and (max_steps is None or fitter.step_count < max_steps):
+        timed_step(fitter)
+
+
 def train_loop(fitter: Any, record: Any, *, steps: int, max_seconds: float | None, eval_every: int,
                eval_marks: list[float], checkpoint_every: int, checkpoint_path: Path,
                log_eval: Any, device: torch.device, desc: str, progress: bool,
@@ -177,22 +216,14 @@ def train_loop(fitter: Any, record: Any, *, steps: int, max_seconds: float | Non
     ``log_eval(tag)`` every ``eval_every`` steps and when training time passes each of
     ``eval_marks``; checkpoint every ``checkpoint_every`` steps (heartbeat too). ``postfix(losses)``
     gives the progress bar's postfix (default: every loss term)."""
-    import time
-
     from tqdm import tqdm
-
-    from sdfrecon.device import synchronize
 
     marks = sorted(m for m in eval_marks if m > fitter.train_seconds)
     bar = tqdm(total=steps, initial=fitter.step_count, desc=desc, disable=not progress, unit="step")
     while fitter.step_count < steps:
         if max_seconds is not None and fitter.train_seconds >= float(max_seconds):
             break
-        synchronize(device)
-        t0 = time.perf_counter()
-        losses = fitter.step()
-        synchronize(device)
-        fitter.train_seconds += time.perf_counter() - t0
+        losses = timed_step(fitter, device)
         bar.update(1)
         if fitter.step_count % 10 == 0 or fitter.step_count == steps:
             bar.set_postfix(postfix(losses) if postfix else {k: f"{v:.2e}" for k, v in losses.items()})

@@ -163,8 +163,8 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
     keep = flat[keep_live]
     rgb_s = torch.zeros(r * s, 3, dtype=pts_all.dtype, device=pts_all.device)
     if keep.numel():
-        dirs = v[:, None, :].expand(r, s, 3).reshape(-1, 3)
-        c = color_fn(pts[keep_live], None if n_live is None else n_live[keep_live], dirs[keep],
+        # the view direction of each kept sample is its ray's (flat index // samples per ray)
+        c = color_fn(pts[keep_live], None if n_live is None else n_live[keep_live], v[keep // s],
                      None if feat is None else feat[keep_live])
         rgb_s = rgb_s.index_put((keep,), c.to(rgb_s.dtype))
     rgb = composite(w, rgb_s.reshape(r, s, 3), comp.opacity, bg)

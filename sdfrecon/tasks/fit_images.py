@@ -42,8 +42,8 @@ from sdfrecon.models.field import SurfaceField
 from sdfrecon.render.volume import ray_sphere_near_far
 from sdfrecon.render.volume_renderer import VolumeRender, render_rays
 from sdfrecon.runs import RunRecord
-from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, load_checkpoint, make_optimizer,
-                            make_scheduler, seed_everything, train_loop)
+from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_optimizer,
+                            make_scheduler, seed_everything, start_training, train_loop)
 
 LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask")
 RENDER_KEYS = {"name", "n_coarse", "n_fine", "chunk", "weight_threshold", "skip_opacity",
@@ -338,13 +338,7 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     record.update_summary(device=str(device), views=split.describe(),
                           training_rays=int(fitter.rays["o"].shape[0]), pixels=fitter.n_rays_total,
                           parameters=sum(p.numel() for p in fitter.field.parameters()))
-    if cfg.get("resume"):
-        fitter.load_state(load_checkpoint(ckpt_path))
-        record.truncate_metrics(after_step=fitter.step_count)
-    else:
-        t0 = time.perf_counter()
-        fitter.pretrain_sphere()
-        fitter.train_seconds += time.perf_counter() - t0
+    start_training(fitter, record, ckpt_path, resume=bool(cfg.get("resume")))
     geometry = bool(ev.get("geometry", True)) and split.gt_points is not None
 
     def log_eval(tag: str) -> None:

@@ -11,7 +11,6 @@ Outputs in the run directory: ``mesh.ply``, ``turntable.gif`` (mesh), ``points.g
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,8 +28,8 @@ from sdfrecon.meshing import MeshingError, extract_mesh
 from sdfrecon.metrics import surface_metrics
 from sdfrecon.models.sdf_net import SDFNet
 from sdfrecon.runs import RunRecord
-from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, load_checkpoint, make_optimizer,
-                            make_scheduler, seed_everything, train_loop)
+from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_optimizer,
+                            make_scheduler, seed_everything, start_training, train_loop)
 
 
 @dataclass
@@ -204,13 +203,7 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                           n_held_out=0 if c.held_out is None else len(c.held_out),
                           has_normals=c.normals is not None, normalization=fitter.norm.as_dict(),
                           parameters=sum(p.numel() for p in fitter.model.parameters()))
-    if cfg.get("resume"):
-        fitter.load_state(load_checkpoint(ckpt_path))
-        record.truncate_metrics(after_step=fitter.step_count)
-    else:
-        t0 = time.perf_counter()
-        fitter.pretrain_sphere()
-        fitter.train_seconds += time.perf_counter() - t0
+    start_training(fitter, record, ckpt_path, resume=bool(cfg.get("resume")))
 
     def log_eval(tag: str) -> None:
         _, m = fitter.evaluate(int(ev.get("resolution", 128)), mesh_cfg, metrics_cfg, int(ev.get("n_samples", 20000)))
