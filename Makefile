@@ -2,16 +2,20 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test bench bench-trace bench-points bench-volsdf bench-service serve clean help
+.PHONY: setup run render test stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-skips bench-service serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
 	@echo "make render       sphere-trace the torus (seconds)"
 	@echo "make test         set up and run the test suite"
-	@echo "make bench        all benchmarks (tables + JSON in benchmarks/results/)"
+	@echo "make stress       long stress cases: properties, extreme training, CLI fuzz, kills (~20 min)"
+	@echo "make sweeps-quick the four sweeps (beta, s, views, density) on torus + lego, quick profile (~40 min)"
+	@echo "make bench        all benchmarks (tables + JSON in benchmarks/results/, BENCHMARKS.md; ~35 min)"
+	@echo "make bench-quick  every benchmark at a small size (~3 min, benchmarks/results/quick/)"
+	@echo "make bench-skips  what each volume-rendering skip buys on lego (render and step time, fidelity)"
 	@echo "make bench-trace  sphere-tracing benchmark: accelerated vs brute force"
 	@echo "make bench-points neural SDF from points: error vs training time, assignment vs default recipe"
-	@echo "make bench-volsdf volume rendering (lego 128², synthetic torus): error vs time, assignment vs default (~50 min)"
+	@echo "make bench-volsdf volume rendering (lego 128², torus from 100 views): error vs time, assignment vs default (~30 min)"
 	@echo "make serve        results service on http://127.0.0.1:8000/ (PORT=..., RUNS=...)"
 	@echo "make bench-service  load benchmark of the results service (500 runs, 2000 requests)"
 
@@ -27,13 +31,30 @@ render: setup
 test: setup
 	$(PY) -m pytest -q -p no:cacheprovider
 
-bench: bench-trace bench-points bench-volsdf bench-service
+stress: setup
+	$(PY) benchmarks/stress.py --out benchmarks/results/stress.json
+
+sweeps-quick: setup
+	rc=0; for s in beta s views density; do $(PY) -m sdfrecon +sweep=$$s +profile=quick || rc=1; done; exit $$rc
+
+bench: bench-trace bench-points bench-volsdf bench-skips bench-service
+	$(PY) benchmarks/report.py
+
+# every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
+Q := benchmarks/results/quick
+bench-quick: setup
+	$(PY) benchmarks/bench_trace.py --sizes 256 --frames 1 --out $(Q)/trace.json
+	$(PY) benchmarks/bench_points.py --datasets bunny --marks 10 --resolution 128 --out $(Q)/points.json
+	$(PY) benchmarks/bench_volsdf.py --datasets torus --marks 15,30 --assignment-marks 30 --resolution 96 --out $(Q)/volsdf.json
+	$(PY) benchmarks/bench_skips.py --dataset torus --train-seconds 15 --views 2 --steps 5 --out $(Q)/skips.json
+	$(PY) benchmarks/bench_service.py --runs 100 --requests 300 --out $(Q)/service.json
+	$(PY) benchmarks/report.py --results $(Q) --out $(Q)/BENCHMARKS.md
 
 bench-trace: setup
 	$(PY) benchmarks/bench_trace.py --out benchmarks/results/trace.json
 
 bench-points: setup
-	$(PY) benchmarks/bench_points.py --out benchmarks/results/points.json
+	$(PY) benchmarks/bench_points.py --marks 10,30,60 --out benchmarks/results/points.json
 
 bench-volsdf: setup
 	$(PY) benchmarks/bench_volsdf.py --out benchmarks/results/volsdf.json
@@ -42,6 +63,9 @@ RUNS ?= runs
 PORT ?= 8000
 serve: setup
 	$(PY) -m service --runs $(RUNS) --host 127.0.0.1 --port $(PORT)
+
+bench-skips: setup
+	$(PY) benchmarks/bench_skips.py --out benchmarks/results/skips.json
 
 bench-service: setup
 	$(PY) benchmarks/bench_service.py --out benchmarks/results/service.json

@@ -5,7 +5,7 @@ on the synthetic torus (PSNR, SSIM on its evaluation views; Chamfer-L1 and F-sco
 diagonal against the exact surface), for the assignment's setting (``+experiment=images_assignment``:
 128 stratified samples a ray, 1024 rays a step, α = 10, β = 0.05, the reference networks) and the
 project's default (``task=fit_images``), training is paused at equal training times (evaluation
-excluded; default 2, 5 and 10 minutes) to evaluate. Prints a table, writes JSON and plots PSNR
+excluded; lego at 15 s ... 10 min, the torus from 100 views at 1, 2, 5 min) to evaluate. Prints a table, writes JSON and plots PSNR
 against time into a PNG.
 
     python benchmarks/bench_volsdf.py --out benchmarks/results/volsdf.json    (make bench-volsdf)
@@ -13,6 +13,7 @@ against time into a PNG.
 from __future__ import annotations
 
 import argparse
+import resource
 import sys
 from pathlib import Path
 
@@ -28,12 +29,31 @@ from sdfrecon.tasks.fit_images import build_fitter  # noqa: E402
 from sdfrecon.train import seed_everything, start_training, train_until  # noqa: E402
 
 SETTINGS = {"assignment": ["task=fit_images", "+experiment=images_assignment"], "default": ["task=fit_images"]}
-DATASETS = {"lego": ["dataset=lego"], "torus": ["dataset=synthetic", "scene=torus"]}
-MARKS = {"lego": "120,300,600", "torus": "60,120,300"}
-TARGETS = {  # the issue's targets on this machine
-    "lego": "held-out PSNR ≥ 25 dB within 600 s (128×128, all training views)",
-    "torus": "Chamfer-L1 ≤ 1% of the bounding-box diagonal within 300 s",
+DATASETS = {"lego": ["dataset=lego"], "torus": ["dataset=synthetic", "scene=torus"],
+            # 100 training views (+10 held out) of 64×64
+            "torus100": ["dataset=synthetic", "scene=torus", "dataset.camera.n_views=110", "dataset.eval_views=10"]}
+MARKS = {"lego": "15,30,60,120,300,600", "torus": "60,120,300", "torus100": "60,120,300"}
+TARGETS = {  # the issues' targets on this machine
+    "lego": "held-out PSNR ≥ 27 dB within 600 s (128×128, all training views), and ≥ 20× faster than the "
+            "assignment's setting to reach the PSNR that setting reaches in 600 s",
+    "torus100": "Chamfer-L1 ≤ 0.5% of the bounding-box diagonal within 300 s (100 views)",
+    "render": "a trained model's 128×128 image in ≤ 1 s",
+    "memory": "peak memory of any benchmark job ≤ 4 GiB",
 }
+
+
+def time_to_reach(evals: list[dict], value: float) -> float | None:
+    """The training time (s) at which the PSNR curve ``evals`` first reaches ``value``, linear
+    between evaluations (None if it never does; the first mark if it already has)."""
+    prev = None
+    for e in evals:
+        if e["psnr"] >= value:
+            if prev is None:
+                return float(e["seconds"])
+            f = (value - prev["psnr"]) / max(e["psnr"] - prev["psnr"], 1e-12)
+            return float(prev["seconds"] + f * (e["seconds"] - prev["seconds"]))
+        prev = e
+    return None
 
 
 def sharpness(row: dict) -> str:
@@ -55,7 +75,9 @@ def run_case(overrides: list[str], marks: list[float], geometry: bool, resolutio
         row = {"seconds": mark, "train_seconds": fitter.train_seconds, "steps": fitter.step_count,
                "psnr": m["psnr"], "ssim": m["ssim"], **fitter.field.density.log_values(),
                "sdf_evals_per_ray": fitter.last_losses.get("sdf_evals_per_ray"),
-               "eval_render_seconds": m["eval_render_seconds"]}
+               "eval_render_seconds": m["eval_render_seconds"],
+               "render_seconds_per_view": m["eval_render_seconds"] / max(len(m["psnr_views"]), 1),
+               "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
         if geometry:
             _, g = fitter.evaluate_geometry(resolution, mesh_cfg, metrics_cfg, 50000)
             row.update({k: g.get(k) for k in ("chamfer_l1_frac", "chamfer_l1", "fscore", "normal_consistency",
@@ -66,6 +88,33 @@ def run_case(overrides: list[str], marks: list[float], geometry: bool, resolutio
         print(f"    {mark:5.0f}s  steps {fitter.step_count:5d}  PSNR {row['psnr']:.2f}  SSIM {row['ssim']:.4f}"
               f"  {sharpness(row)}{geo}", file=sys.stderr, flush=True)
     return rows
+
+
+def summarize(results: list[dict]) -> dict:
+    """Per dataset: the default setting's time to reach the assignment's final PSNR (and the
+    speed-up), and the render time of a view and the peak memory of the run."""
+    out: dict = {"lines": []}
+    for ds in sorted({r["dataset"] for r in results}):
+        by = {r["setting"]: r for r in results if r["dataset"] == ds}
+        a, d = by.get("assignment"), by.get("default")
+        entry: dict = {}
+        if a and d and a["evals"] and d["evals"]:
+            goal, t_a = a["evals"][-1]["psnr"], a["evals"][-1]["seconds"]
+            t_d = time_to_reach(d["evals"], goal)
+            entry.update(assignment_final_psnr=goal, assignment_seconds=t_a, default_seconds_to_reach=t_d,
+                         speedup=None if t_d is None else t_a / t_d)
+            out["lines"].append(f"{ds}: the assignment reaches {goal:.2f} dB in {t_a:.0f} s; the default "
+                                + ("never does" if t_d is None else f"in {t_d:.1f} s: {t_a / t_d:.1f}× faster"))
+        if d and d["evals"]:
+            last = d["evals"][-1]
+            entry.update(default_final_psnr=last["psnr"], render_seconds_per_view=last["render_seconds_per_view"])
+            if last.get("chamfer_l1_frac") is not None:
+                entry["default_final_chamfer_pct"] = 100 * last["chamfer_l1_frac"]
+            out["lines"].append(f"{ds}: default at {last['seconds']:.0f} s: PSNR {last['psnr']:.2f} dB"
+                                + (f", Chamfer-L1 {100 * last['chamfer_l1_frac']:.3f}%" if last.get("chamfer_l1_frac")
+                                   is not None else "") + f"; a view renders in {last['render_seconds_per_view']:.3f} s")
+        out[ds] = entry
+    return out
 
 
 def plot(results: list[dict], path: Path) -> None:
@@ -81,7 +130,7 @@ def plot(results: list[dict], path: Path) -> None:
         for r in (r for r in results if r["dataset"] == ds):
             ax.plot([e["seconds"] / 60 for e in r["evals"]], [e["psnr"] for e in r["evals"]], "o-", label=r["setting"])
         if ds == "lego":
-            ax.axhline(25.0, color="grey", ls="--", lw=0.8, label="target 25 dB")
+            ax.axhline(27.0, color="grey", ls="--", lw=0.8, label="target 27 dB")
         ax.set_title(ds)
         ax.set_xlabel("training time (min)")
         ax.set_ylabel("held-out PSNR (dB)")
@@ -99,8 +148,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/volsdf.json"))
     ap.add_argument("--plot", default=None, help="PNG of PSNR against time (default: next to --out)")
-    ap.add_argument("--datasets", default="lego,torus")
+    ap.add_argument("--datasets", default="lego,torus100")
     ap.add_argument("--settings", default="assignment,default")
+    ap.add_argument("--assignment-marks", default=None, help="marks of the assignment setting (default: --marks "
+                    "without those under 60 s)")
     ap.add_argument("--marks", default=None, help="training seconds at which to evaluate (default per dataset: "
                     + "; ".join(f"{k} {v}" for k, v in MARKS.items()) + ")")
     ap.add_argument("--resolution", type=int, default=192, help="marching cubes for the torus' geometry")
@@ -113,9 +164,14 @@ def main() -> None:
         marks = [float(x) for x in (args.marks or MARKS[ds]).split(",")]
         for st in args.settings.split(","):
             ov = SETTINGS[st] + DATASETS[ds] + extra
+            if st == "assignment":  # its early marks are far below anything it reaches later
+                am = [float(x) for x in args.assignment_marks.split(",")] if args.assignment_marks else \
+                    ([m for m in marks if m >= 60] or marks[-1:])
+            run_marks = am if st == "assignment" else marks
             print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
             results.append({"dataset": ds, "setting": st, "overrides": ov,
-                            "evals": run_case(ov, marks, ds == "torus", args.resolution, args.eval_views)})
+                            "evals": run_case(ov, run_marks, ds.startswith("torus"), args.resolution,
+                                              args.eval_views)})
     print("\nVolSDF: error against training time (evaluation excluded)")
     hdr = ("dataset", "setting", "train s", "steps", "PSNR dB", "SSIM", "beta | s", "Chamfer-L1 %", "F@1%")
     print(" | ".join(f"{h:>12}" for h in hdr))
@@ -127,9 +183,13 @@ def main() -> None:
                               f"{e['psnr']:12.2f}", f"{e['ssim']:12.4f}", f"{sharpness(e):>12}",
                               f"{'—' if cd is None else f'{100 * cd:.3f}':>12}", f"{'—' if fs is None else f'{fs:.4f}':>12}"]))
     print("targets:", "; ".join(f"{k}: {v}" for k, v in TARGETS.items()))
+    summary = summarize(results)
+    for line in summary["lines"]:
+        print(line)
     meta = machine_meta("volsdf", TARGETS)
+    meta["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     out = Path(args.out)
-    atomic_write_json(out, {"meta": meta, "results": results})
+    atomic_write_json(out, {"meta": meta, "results": results, "summary": summary})
     png = Path(args.plot) if args.plot else out.with_suffix(".png")
     plot(results, png)
     print(f"\nwrote {out} and {png}")

@@ -8,6 +8,7 @@ defaults:
   - camera: orbit
   - renderer: sphere_tracer
   - task: render         # after the groups a task may override (fit_images → renderer=volume)
+  - override hydra/launcher: local   # sweeps: joblib processes here (ray_local | ray_cluster | basic)
   - _self_
 
 device: auto          # auto | cpu | cuda | cuda:N
@@ -16,6 +17,9 @@ runs_dir: runs        # where run records go (relative to the working directory)
 sweep_name: adhoc     # sweeps write to ${runs_dir}/sweeps/<sweep_name>/<timestamp>/<job>
 progress: true        # progress bars on long work
 resume: null          # fit tasks: a run directory, or true for the newest run of the task + subject
+min_free_mb: 512      # refuse to start with less free space under runs_dir (checkpoints, meshes)
+threads: auto         # torch threads: auto (one per job when sweep jobs run in parallel, else
+                      # torch's default) or a number
 
 hydra:
   run:
@@ -25,3 +29,7 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  callbacks:
+    sweep_report:     # after a multirun: note failed jobs, write <sweep dir>/report.md (+ plots)
+      _target_: sdfrecon.sweep.SweepReportCallback
+      enabled: true

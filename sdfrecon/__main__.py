@@ -23,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from sdfrecon.config import register_resolvers
 from sdfrecon.errors import SdfreconError
 from sdfrecon.runs import RunRecord
+from sdfrecon.sweep import FAILED_JOBS, concurrent_jobs, job_threads
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 register_resolvers()
@@ -58,9 +59,6 @@ def _terminate_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-FAILED_JOBS: list[str] = []  # run directories of sweep jobs that failed in this process
-
-
 def run_task(cfg: DictConfig) -> None:
     """Run ``cfg.task`` inside a run record; the Hydra job's output directory is the run's."""
     from sdfrecon.tasks import get_task  # imports torch; keep `--help` fast
@@ -81,6 +79,15 @@ def run_task(cfg: DictConfig) -> None:
     try:
         if resolve_error is not None:
             raise resolve_error
+        launcher = OmegaConf.to_container(hc.launcher, resolve=True) if multirun else None
+        threads = job_threads(cfg.get("threads", "auto"), launcher, multirun)  # type: ignore[arg-type]
+        if threads is not None:
+            import torch
+
+            torch.set_num_threads(threads)
+            record.update_summary(torch_threads=threads)
+        if multirun and concurrent_jobs(launcher) > 1 and cfg.get("progress"):  # type: ignore[arg-type]
+            cfg.progress = False  # parallel jobs' bars would interleave on one terminal
         with _terminate_as_interrupt():
             get_task(task_name).run(cfg, record)
     except KeyboardInterrupt as e:
@@ -98,7 +105,7 @@ def run_task(cfg: DictConfig) -> None:
         if multirun and isinstance(e, Exception):
             # one failed job must not end the sweep: it is recorded as failed, the rest run on,
             # and the process exits non-zero at the end (main)
-            FAILED_JOBS.append(str(run_dir))
+            FAILED_JOBS.append(str(run_dir.resolve()))
             print(f"error: sweep job {hc.job.num} failed: {type(e).__name__}: {e}\n"
                   f"(recorded as failed in {run_dir / 'run.json'}; the sweep goes on)", file=sys.stderr)
             return
@@ -140,16 +147,50 @@ def app(cfg: DictConfig) -> None:
 
 
 def _compose(argv: list[str]) -> tuple[DictConfig | None, Exception | None]:
-    """Compose the config of a plain (single) run up front; return it, or the error."""
+    """Compose the config of a plain (single) run up front and check the kinds of its
+    command-line values against their defaults (:func:`sdfrecon.config.check_value_kinds`);
+    return it, or the error."""
     from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from sdfrecon.config import check_value_kinds
 
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
             cfg = compose(config_name="config", overrides=argv)
-        OmegaConf.to_container(cfg, resolve=True)  # a missing value or bad interpolation fails here
+            OmegaConf.to_container(cfg, resolve=True)  # a missing value or bad interpolation fails here
+            # the defaults the values replace: the same config groups, no plain values
+            parsed = OverridesParser.create().parse_overrides(argv)
+            groups, values = [], []
+            for a, o in zip(argv, parsed):
+                key = o.key_or_group
+                if (CONF_DIR / key).is_dir() or o.is_delete() or o.is_add() or key.startswith("hydra"):
+                    groups.append(a)
+                else:
+                    values.append((key, o.value()))
+            if values:
+                base = compose(config_name="config", overrides=groups)
+                check_value_kinds(values, base, cfg)
         return cfg, None
     except Exception as e:
         return None, e
+
+
+def _is_multirun(argv: list[str]) -> bool:
+    """Return True when the command line makes a multirun without ``-m``: a config it selects
+    (``+sweep=beta``) sets ``hydra.mode: MULTIRUN``. Sweep-valued overrides (``a=1,2``) are left
+    out of that composition, which would otherwise fail on them."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    try:
+        parsed = OverridesParser.create().parse_overrides(argv)
+        plain = [a for a, o in zip(argv, parsed) if not o.is_sweep_override()]
+        with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
+            cfg = compose(config_name="config", overrides=plain, return_hydra_config=True)
+        return OmegaConf.select(cfg, "hydra.mode", default=None) == RunMode.MULTIRUN
+    except Exception:
+        return False  # not composable: the single-run path below reports why
 
 
 def resume_dir(cfg: DictConfig) -> Path:
@@ -177,10 +218,44 @@ def _arg(argv: list[str], key: str, default: str) -> str:
     return default
 
 
+def _preflight(argv: list[str], cfg: DictConfig | None) -> None:
+    """Exit with a clear error, before anything runs, when run outputs cannot be written under
+    ``runs_dir`` (read-only, not a directory, disk full, a file-size limit) or its file system has
+    less than ``min_free_mb`` free. Where a record can still be written (too little space), the
+    attempt is recorded as failed under ``<runs_dir>/failed/``."""
+    from sdfrecon.errors import ConfigError
+    from sdfrecon.runs import check_writable
+
+    if any(a in ("--help", "-h", "--info", "--cfg", "-c", "--hydra-help", "--shell-completion", "-sc")
+           or a.startswith("--cfg") or a.startswith("--info") for a in argv):
+        return  # printing help or a config writes nothing
+    runs_dir = Path(str(cfg.runs_dir)) if cfg is not None else Path(_arg(argv, "runs_dir", "runs"))
+    try:
+        min_free = float(cfg.get("min_free_mb", 512) if cfg is not None else _arg(argv, "min_free_mb", "512"))
+    except (TypeError, ValueError):
+        min_free = 512.0
+    try:
+        check_writable(runs_dir, min_free_mb=min_free)
+    except ConfigError as err:
+        where = "no record could be written there"
+        if "MB free" in str(err):
+            run_dir = runs_dir / "failed" / datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+            try:
+                rec = RunRecord.create(run_dir, task=_arg(argv, "task", "unknown"), scene=_arg(argv, "scene", None),  # type: ignore[arg-type]
+                                       runs_root=runs_dir, overrides=argv, config={})
+                rec.finish("failed", err)
+                where = f"run recorded as failed in {run_dir / 'run.json'}"
+            except OSError:
+                pass
+        print(f"error: {err}\n({where}; nothing was run)", file=sys.stderr)
+        sys.exit(2)
+
+
 def main() -> None:
     """Entry point: validate a single run's composition (recording failures), then run Hydra."""
     argv = sys.argv[1:]
-    if not any(a.startswith("-") for a in argv):  # not a multirun, --help, --cfg, ...
+    cfg: DictConfig | None = None  # composed up front for a single run only
+    if not any(a.startswith("-") for a in argv) and not _is_multirun(argv):  # not -m, --help, ...
         cfg, err = _compose(argv)
         if err is None and cfg is not None and cfg.get("resume"):
             try:  # continue in the same run directory
@@ -192,14 +267,18 @@ def main() -> None:
         if err is not None:
             runs_dir = Path(_arg(argv, "runs_dir", "runs"))
             run_dir = runs_dir / "failed" / datetime.now().strftime("%Y%m%d-%H%M%S-%f")
-            rec = RunRecord.create(run_dir, task=_arg(argv, "task", "unknown"),
-                                   scene=_arg(argv, "scene", None), runs_root=runs_dir,  # type: ignore[arg-type]
-                                   overrides=argv, config={})
-            rec.finish("failed", err)
+            where = f"run recorded as failed in {run_dir / 'run.json'}"
+            try:
+                rec = RunRecord.create(run_dir, task=_arg(argv, "task", "unknown"),
+                                       scene=_arg(argv, "scene", None), runs_root=runs_dir,  # type: ignore[arg-type]
+                                       overrides=argv, config={})
+                rec.finish("failed", err)
+            except OSError as e:  # the runs directory itself is unwritable: say so, keep the cause
+                where = f"no record written: {runs_dir}: {e.strerror or e}"
             msg = str(err).strip().splitlines()
-            print(f"error: invalid configuration: {' '.join(msg)}\n"
-                  f"(run recorded as failed in {run_dir / 'run.json'})", file=sys.stderr)
+            print(f"error: invalid configuration: {' '.join(msg)}\n({where})", file=sys.stderr)
             sys.exit(2)
+    _preflight(argv, cfg)
     app()
     if FAILED_JOBS:
         print(f"{len(FAILED_JOBS)} sweep job(s) failed: " + ", ".join(FAILED_JOBS), file=sys.stderr)

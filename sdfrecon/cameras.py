@@ -229,8 +229,13 @@ def ray_sphere_interval(origins: Tensor, directions: Tensor, center: Tensor, rad
     rays that meet the sphere in front of their origin."""
     oc = origins - center.to(origins)
     b = (oc * directions).sum(-1)
-    c = (oc * oc).sum(-1) - radius * radius
-    disc = b * b - c
+    # disc = r² − (squared distance from the centre to the ray), from the perpendicular part of
+    # oc: equal to b² − (|oc|² − r²) for unit directions, but that form cancels catastrophically
+    # for an origin far from a small sphere (float32 error ~ulp(|oc|²)/(2r) in √disc: 4e-5 for
+    # r = 0.05 seen from 6), which put `near` inside a sphere the bound coincides with, and the
+    # sphere tracer, starting there with d < −eps, marched through the object and missed it
+    perp = oc - b[..., None] * directions
+    disc = radius * radius - (perp * perp).sum(-1)
     hit = disc >= 0
     sq = torch.sqrt(disc.clamp_min(0))
     near = (-b - sq).clamp_min(0)

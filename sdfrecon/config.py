@@ -1,11 +1,14 @@
-"""OmegaConf resolvers used by the configs under ``conf/`` (registered once, idempotently)."""
+"""OmegaConf resolvers used by the configs under ``conf/`` (registered once, idempotently), plain
+conversion, project paths, and the check of command-line values against their defaults."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
-
 from typing import Any
 
 from omegaconf import DictConfig, ListConfig, OmegaConf
+
+from sdfrecon.errors import ConfigError
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 
@@ -31,3 +34,64 @@ def resolve_path(path: str | Path) -> Path:
         return p
     alt = PROJECT_ROOT / p
     return alt if alt.exists() else p
+
+
+# -- command-line values against the config's defaults -------------------------------------------
+
+#: keys whose default is not null but which accept null (documented in their YAML)
+NULLABLE = {"dataset.size", "renderer.light_dir"}
+#: keys that take several kinds (a name, a count or a list), checked by their loaders
+POLYMORPHIC = {"dataset.eval_views", "dataset.n_views"}
+
+
+def _kind(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "bool"
+    if isinstance(v, (int, float)):
+        return "number"
+    if isinstance(v, str):
+        return "string"
+    if isinstance(v, (list, tuple, ListConfig)):
+        return "list"
+    if isinstance(v, (dict, DictConfig)):
+        return "mapping"
+    return type(v).__name__
+
+
+def check_value_kinds(overrides: list[tuple[str, Any]], defaults: Any, cfg: Any) -> None:
+    """Check command-line values (``key=value`` pairs as parsed) against the defaults they
+    replace, so that a wrong kind of value fails up front with the key's name rather than deep
+    in a task: a number where the default is a number (finite; an integer where it is one), a
+    boolean for a boolean, a list for a list, a mapping for a mapping; null only where the
+    default is null or the key is :data:`NULLABLE`. String defaults and :data:`POLYMORPHIC` keys
+    are left to their consumers. Raises :class:`~sdfrecon.errors.ConfigError` naming the key."""
+    missing = object()
+    for key, _ in overrides:
+        if key in POLYMORPHIC or key.startswith("hydra"):
+            continue
+        try:
+            default = OmegaConf.select(defaults, key, default=missing)
+            value = OmegaConf.select(cfg, key, default=missing)
+        except Exception:  # an interpolation that needs more context: its consumer checks it
+            continue
+        if default is missing or value is missing:
+            continue
+        dk, vk = _kind(default), _kind(value)
+        if dk in ("null", "string") or dk == vk and dk not in ("number",):
+            continue
+        if vk == "null":
+            if key in NULLABLE:
+                continue
+            raise ConfigError(key, f"must not be null (its default is {default!r})")
+        if dk == "number":
+            if vk != "number":
+                raise ConfigError(key, f"expected a number (default {default!r}), got {value!r}")
+            if math.isnan(value):
+                raise ConfigError(key, "must be a number, got NaN")
+            if isinstance(default, int) and not (math.isfinite(value) and float(value).is_integer()):
+                raise ConfigError(key, f"expected an integer (default {default!r}), got {value!r}")
+            continue
+        names = {"bool": "true or false", "list": "a list", "mapping": "a mapping"}
+        raise ConfigError(key, f"expected {names.get(dk, dk)} (default {OmegaConf.to_container(default) if dk in ('list', 'mapping') else default!r}), got {value!r}")

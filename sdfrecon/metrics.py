@@ -10,6 +10,8 @@ Definitions (P: points sampled on the predicted mesh; G: ground-truth surface po
   completeness < τ; τ = ``tau_frac`` × the ground truth's bounding-box diagonal (default 1%).
 * normal consistency: mean |cos| between predicted and nearest ground-truth normals, both ways.
 * held-out distance: mean exact distance from held-out points to the predicted mesh.
+* surface bias (analytic scenes): mean *signed* exact SDF over P; > 0 the reconstruction is
+  inflated (lies outside the true surface), < 0 shrunk.
 
 Every distance is reported in absolute units and as ``*_frac``, a fraction of the diagonal.
 """
@@ -37,7 +39,11 @@ def surface_metrics(pred: Mesh, *, gt_points: np.ndarray, diagonal: float,
     if gt_mesh is not None:
         acc = point_to_mesh_distance(p, gt_mesh)
     elif gt_sdf is not None:
-        acc = np.abs(gt_sdf(p))
+        signed = np.asarray(gt_sdf(p), dtype=np.float64).reshape(-1)
+        acc = np.abs(signed)
+        # the mean signed distance of the predicted surface under the exact SDF: > 0 the mesh lies
+        # outside the true surface (inflated), < 0 inside (shrunk) -- the bias a density may leave
+        out["surface_bias"] = float(signed.mean())
     else:
         acc, _ = cKDTree(gt_points).query(p, workers=-1)
     g = gt_points
@@ -60,7 +66,8 @@ def surface_metrics(pred: Mesh, *, gt_points: np.ndarray, diagonal: float,
         h = comp if held_out is gt_points else point_to_mesh_distance(held_out, pred)
         out["held_out_distance"] = float(h.mean())
         out["held_out_distance_median"] = float(np.median(h))
-    for k in ("accuracy", "completeness", "chamfer_l1", "held_out_distance", "held_out_distance_median"):
+    for k in ("accuracy", "completeness", "chamfer_l1", "held_out_distance", "held_out_distance_median",
+              "surface_bias"):
         if k in out:
             out[f"{k}_frac"] = out[k] / diagonal
     out["chamfer_l2_frac"] = out["chamfer_l2"] / diagonal ** 2

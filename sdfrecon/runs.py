@@ -15,6 +15,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import socket
 import subprocess
 import tempfile
@@ -74,6 +75,33 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO[Any]]:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def check_writable(run_dir: str | os.PathLike, min_free_mb: float = 512.0, probe_mb: float = 1.0) -> None:
+    """Check, before any work, that run outputs can be written under ``run_dir``: a probe file of
+    ``probe_mb`` MB is written (fsynced) and removed there, and the file system must have at least
+    ``min_free_mb`` MB free (checkpoints of the grid model take ~110 MB). Raise
+    :class:`~sdfrecon.errors.ConfigError` (field ``runs_dir``) naming the directory and the cause:
+    read-only, permission denied, not a directory, disk full, a file-size limit."""
+    from sdfrecon.errors import ConfigError
+
+    d = Path(run_dir)
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        with atomic_file(d / ".write-probe", "wb") as f:
+            chunk = b"\0" * (1 << 20)
+            left = int(probe_mb * (1 << 20))
+            while left > 0:
+                f.write(chunk[:left])
+                left -= len(chunk)
+        (d / ".write-probe").unlink(missing_ok=True)
+    except OSError as e:
+        raise ConfigError("runs_dir", f"{d}: run outputs cannot be written there "
+                          f"({e.strerror or type(e).__name__}{' [errno %d]' % e.errno if e.errno else ''})") from e
+    free_mb = shutil.disk_usage(d).free / (1 << 20)
+    if free_mb < min_free_mb:
+        raise ConfigError("runs_dir", f"{d}: only {free_mb:.0f} MB free on its file system, need at least "
+                          f"{min_free_mb:.0f} MB (min_free_mb) for checkpoints, meshes and images")
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

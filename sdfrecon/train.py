@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import random
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -127,6 +128,10 @@ class NanGuard:
         if ok:
             return True
         self.count += 1
+        if self.count & (self.count - 1) == 0:  # the 1st, 2nd, 4th, ... bad step: said, not silent
+            print(f"warning: step {step}: NaN or Inf loss or gradient, step skipped ({self.count} so far; "
+                  f"the run stops after train.max_nan_steps={self.max_bad_steps}; a smaller train.lr "
+                  f"usually helps)", file=sys.stderr)
         if self.count > self.max_bad_steps:
             raise TrainingError(
                 f"{self.count} training steps had a NaN or Inf loss or gradient (the last at step "

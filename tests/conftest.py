@@ -91,3 +91,16 @@ def orbit_cameras() -> Callable[..., list[Camera]]:
 def _deterministic() -> None:
     """Seed torch before every test so random points are reproducible."""
     torch.manual_seed(0)
+
+
+# Hypothesis profiles for the property tests (tests/**/test_*_properties.py), chosen by the
+# environment variable HYPOTHESIS_PROFILE: "default" keeps the normal run fast (all of them in
+# ~10 s); "stress" tries 20× more examples for a long numerical-stability run and prints a
+# reproduction blob for every failure. Tests that pass their own max_examples keep it under both.
+import os  # noqa: E402
+
+from hypothesis import settings as _hyp_settings  # noqa: E402
+
+_hyp_settings.register_profile("default", deadline=None, max_examples=50)
+_hyp_settings.register_profile("stress", deadline=None, max_examples=1000, print_blob=True)
+_hyp_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))

@@ -168,3 +168,74 @@ def test_run_json_is_strict_json(torus_run):
     _, runs_dir = torus_run
     text = (only_record(runs_dir) / "run.json").read_text()
     json.loads(text, parse_constant=lambda c: pytest.fail(f"non-strict JSON constant {c}"))
+
+
+def _blender_with(root: Path, breaker) -> Path:
+    from tests.data.test_multiview import make_blender
+
+    make_blender(root, n=3, size=8)
+    breaker(root)
+    return root
+
+
+def _nan_matrix(root: Path) -> None:
+    meta = json.loads((root / "transforms_train.json").read_text())
+    meta["frames"][1]["transform_matrix"][0][3] = float("nan")
+    (root / "transforms_train.json").write_text(json.dumps(meta))
+
+
+def _wrong_type(root: Path) -> None:
+    meta = json.loads((root / "transforms_train.json").read_text())
+    meta["camera_angle_x"] = "wide"
+    (root / "transforms_train.json").write_text(json.dumps(meta))
+
+
+def _truncated_png(root: Path) -> None:
+    p = root / "train" / "r_2.png"
+    p.write_bytes(p.read_bytes()[:40])
+
+
+def _empty_points(root: Path) -> None:
+    root.mkdir(parents=True, exist_ok=True)
+    (root / "cloud.xyz").write_text("")
+
+
+def _wrong_shape(root: Path) -> None:
+    import numpy as np
+
+    root.mkdir(parents=True, exist_ok=True)
+    np.save(root / "cloud.npy", np.zeros((10, 2)))
+
+
+FUZZED_CLI = [
+    pytest.param("images", _nan_matrix, "frames[1].transform_matrix", id="nan-camera-matrix"),
+    pytest.param("images", _wrong_type, "camera_angle_x", id="json-wrong-type"),
+    pytest.param("images", _truncated_png, "frames[2].file_path", id="truncated-png"),
+    pytest.param("points", _empty_points, "cloud.xyz", id="empty-point-file"),
+    pytest.param("points", _wrong_shape, "cloud.npy", id="wrong-array-shape"),
+    pytest.param("config", ["task.train.bogus=1"], "bogus", id="unknown-config-key"),
+    pytest.param("config", ["task.train.steps=many"], "task.train.steps", id="wrong-value-type"),
+]
+
+
+@pytest.mark.parametrize("kind,breaker,names", FUZZED_CLI)
+def test_malformed_input_fails_clearly_through_the_cli(repo_root, tmp_path, kind, breaker, names):
+    """Malformed datasets and configs through the command line: a non-zero exit, one ``error:``
+    line naming the file or field, no traceback on the terminal, a ``failed`` record."""
+    runs = tmp_path / "runs"
+    if kind == "images":
+        root = _blender_with(tmp_path / "ds", breaker)
+        args = ["task=fit_images", "dataset=nerf_synthetic", f"dataset.root={root}", "dataset.size=null",
+                "dataset.cache=false", "task.train.steps=2"]
+    elif kind == "points":
+        breaker(tmp_path / "pts")
+        (path,) = list((tmp_path / "pts").iterdir())
+        args = ["task=fit_points", "dataset=points", f"dataset.path={path}", "task.train.steps=2"]
+    else:
+        args = ["task=fit_points", *breaker]
+    proc = run_cli(repo_root, runs, *args, "progress=false", "device=cpu")
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    assert proc.stderr.startswith("error: ") and names in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+    rec = read_record(only_record(runs))
+    assert rec["status"] == "failed" and names in rec["error"]["message"]

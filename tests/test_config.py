@@ -49,7 +49,7 @@ def _is_global(path: Path) -> bool:
 def _overrides(group: str, name: str) -> list[str]:
     """The override selecting conf/<group>/<name>.yaml, plus placeholders for its `???` values."""
     path = CONF_DIR / group / f"{name}.yaml"
-    sel = f"{group}={name}" if group in _root_default_groups() else f"+{group}={name}"
+    sel = f"{group}={name}" if group in _root_default_groups() or group.startswith("hydra/") else f"+{group}={name}"
     package = "" if _is_global(path) else group.replace("/", ".") + "."
     body = yaml.safe_load(path.read_text()) or {}
     fill = [f"{package}{k}=placeholder_{k}.xyz" for k, v in body.items() if v == "???"]
@@ -102,7 +102,12 @@ def test_group_option_composes_and_resolves(group, name):
     assert cfg.hydra.runtime.choices[group] == name
     full = _resolve(cfg)
     assert full["task"]["name"] in TASKS
-    if not _is_global(CONF_DIR / group / f"{name}.yaml"):
+    if group.startswith("hydra/"):  # Hydra's own groups live under cfg.hydra (launchers)
+        node = cfg
+        for part in group.split("/"):
+            node = node[part]
+        assert "_target_" in node
+    elif not _is_global(CONF_DIR / group / f"{name}.yaml"):
         node = full
         for part in group.split("/"):
             node = node[part]

@@ -51,3 +51,15 @@ def test_analytic_ground_truth():
                           diagonal=2 * np.sqrt(3), n_samples=4000)
     assert res["accuracy"] == pytest.approx(0.02, rel=0.02)
     assert res["completeness"] == pytest.approx(0.02, rel=0.05)
+
+
+@pytest.mark.parametrize("scale", [1.03, 0.97])
+def test_surface_bias_has_the_sign_of_the_offset(scale: float):
+    """A sphere of radius s·r against the exact SDF of radius r: signed bias (s − 1)·r, > 0 for
+    an inflated surface and < 0 for a shrunk one."""
+    pred = sphere_mesh(scale)
+    gt_pts = sphere_mesh(1.0).sample(2000, np.random.default_rng(4))[0]
+    res = surface_metrics(pred, gt_points=gt_pts, gt_sdf=lambda x: np.linalg.norm(x, axis=1) - 1.0,
+                          diagonal=2.0, n_samples=2000)
+    assert res["surface_bias"] == pytest.approx(scale - 1.0, rel=0.02)
+    assert res["surface_bias_frac"] == pytest.approx((scale - 1.0) / 2.0, rel=0.02)

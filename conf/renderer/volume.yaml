@@ -11,3 +11,10 @@ eval_chunk: 4096
 weight_threshold: 1.0e-4   # the colour net skips samples of smaller weight
 skip_opacity: 1.0e-3       # rays whose coarse opacity is at most this are background, no fine pass
 stop_transmittance: 1.0e-3 # samples past the point where the light falls below this are skipped
+occupancy:                 # evaluate the SDF only in cells that may hold density (render/occupancy.py)
+  enabled: true
+  resolution: 64           # cells per side of the bounding sphere's cube
+  update_every: 16         # training steps between rebuilds from the current SDF
+  band_scale: 10.0         # keep cells within lipschitz·(half diagonal) + band_scale·β (or /s) of the surface
+  lipschitz: 1.5           # the SDF's assumed slope bound (an eikonal-trained net is near 1)
+  dilate: 1                # grow the kept region by this many cells (the surface moves between rebuilds)

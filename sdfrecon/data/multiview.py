@@ -48,6 +48,8 @@ from sdfrecon.runs import atomic_file
 
 CACHE_VERSION = 1
 DEFAULT_CACHE_DIR = Path("~/.cache/sdfrecon/multiview")
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+PNG_IEND_TAIL = b"IEND\xaeB`\x82"  # the IEND chunk's type and CRC
 SPLITS = ("train", "val", "test")
 
 
@@ -247,6 +249,14 @@ def _load_image(path: Path, bg: tuple[float, float, float], size: int | None, wh
                 expect: tuple[int, int] | None) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     """Return (rgb (S, S, 3), alpha (S, S), original (W, H)) of one RGBA image, composited, resized."""
     try:
+        with open(path, "rb") as f:  # a PNG ends with its 12-byte IEND chunk; PIL forgives its loss
+            head = f.read(8)
+            f.seek(max(0, os.fstat(f.fileno()).st_size - 8))
+            if head == PNG_SIGNATURE and f.read(8) != PNG_IEND_TAIL:
+                raise ConfigError(f"{where}.file_path", f"{path}: truncated PNG (it does not end with "
+                                  "an IEND chunk)")
+        with Image.open(path) as im:  # verify: chunk CRCs up to IEND, so a cut file is caught
+            im.verify()               # even where the pixels it still holds would decode
         with Image.open(path) as im:
             im.load()
             wh = im.size

@@ -9,6 +9,7 @@ in original coordinates.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -80,10 +81,10 @@ def _check_points(arr: Any, where: str) -> np.ndarray:
     a = np.asarray(arr)
     if a.dtype.kind not in "fiu":
         raise ConfigError(where, f"expected numeric points, got dtype {a.dtype}")
+    if a.size == 0:
+        raise ConfigError(where, f"the point set is empty (an array of shape {a.shape})")
     if a.ndim != 2 or a.shape[1] not in (3, 6):
         raise ConfigError(where, f"expected an array of shape (N, 3) or (N, 6), got {a.shape}")
-    if a.shape[0] == 0:
-        raise ConfigError(where, "the point set is empty")
     if a.shape[0] < MIN_POINTS:
         raise ConfigError(where, f"only {a.shape[0]} points; at least {MIN_POINTS} are needed")
     a = a.astype(np.float64)
@@ -135,7 +136,9 @@ def read_points(path: str | Path, key: str | None = None) -> tuple[np.ndarray, n
                 if name in poly.point_data:
                     normals = np.asarray(poly.point_data[name], dtype=np.float64)
         elif suf in (".xyz", ".txt"):
-            arr = np.loadtxt(p, ndmin=2)
+            with warnings.catch_warnings():  # an empty file: our error says so, not numpy's warning
+                warnings.simplefilter("ignore", UserWarning)
+                arr = np.loadtxt(p, ndmin=2)
         else:
             raise ConfigError("dataset.path", f"{p}: unsupported point file type {suf!r}; "
                               f"expected one of {POINT_SUFFIXES}")

@@ -27,6 +27,12 @@ from torch import Tensor, nn
 from sdfrecon.errors import ConfigError
 
 
+#: the distance a renderer gives samples it skips (empty space): far outside any surface, so every
+#: density here is 0 there (VolSDF's exp(−d/β) underflows; NeuS's logistic likewise), and NeuS's
+#: slope estimate ignores such neighbours
+EMPTY_DISTANCE = 1e4
+
+
 def laplace_cdf(s: Tensor, beta: Tensor | float) -> Tensor:
     """Return ``Ψβ(s)``, the zero-mean Laplace CDF of scale ``beta`` (> 0), elementwise in (0, 1)."""
     neg = s <= 0
@@ -220,6 +226,10 @@ class NeuSDensity(_SharpnessMixin):
         if d.shape[-1] > 1:
             dt = (t[..., 1:] - t[..., :-1]).clamp_min(1e-6)
             fwd = (d[..., 1:] - d[..., :-1]) / dt  # slope between neighbours
+            # a neighbour the renderer did not evaluate (EMPTY_DISTANCE: empty space, skipped)
+            # says nothing about the slope: use the other side (no side: slope 0)
+            skipped = (d[..., 1:] >= EMPTY_DISTANCE) | (d[..., :-1] >= EMPTY_DISTANCE)
+            fwd = torch.where(skipped, torch.full_like(fwd, float("inf")), fwd)
             # per sample: the smaller (more entering) of the slopes on its two sides
             left = torch.cat([fwd[..., :1], fwd], -1)
             right = torch.cat([fwd, fwd[..., -1:]], -1)

@@ -72,8 +72,11 @@ def composite_optical_depths(tau: Tensor) -> Compositing:
     transmittance = torch.exp(-log_t)
     alpha = -torch.expm1(-tau)
     weights = transmittance * alpha
-    opacity = -torch.expm1(-acc[..., -1]) if acc.shape[-1] else torch.zeros_like(acc[..., 0])
-    depth = acc[..., -1] if acc.shape[-1] else torch.zeros_like(acc[..., 0])
+    # rays without samples (S = 0) are empty; acc[..., 0] does not exist there, so their zeros
+    # take the shape of the ray dimensions instead
+    empty = acc.new_zeros(acc.shape[:-1])
+    opacity = -torch.expm1(-acc[..., -1]) if acc.shape[-1] else empty
+    depth = acc[..., -1] if acc.shape[-1] else empty
     return Compositing(weights, transmittance, alpha, opacity, depth)
 
 

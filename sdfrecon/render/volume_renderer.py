@@ -23,6 +23,7 @@ import torch
 from torch import Tensor
 
 from sdfrecon.errors import ConfigError
+from sdfrecon.models.density import EMPTY_DISTANCE
 from sdfrecon.render.samplers import _count, importance_samples, merge_samples, stratified_samples
 from sdfrecon.render.volume import (Compositing, composite, composite_depth, composite_normals,
                                     composite_optical_depths, composite_weights, sample_deltas)
@@ -30,10 +31,10 @@ from sdfrecon.render.volume import (Compositing, composite, composite_depth, com
 SdfFn = Callable[[Tensor], "Tensor | tuple[Tensor, Tensor]"]
 ColorFn = Callable[[Tensor, Tensor, Tensor, "Tensor | None"], Tensor]
 DensityFn = Callable[[Tensor], Tensor]
+OccupancyFn = Callable[[Tensor], Tensor]  # points (M, 3) -> (M,) bool, e.g. render.occupancy.OccupancyGrid
 
-# the distance given to samples the final pass skips: far outside any surface, so σ = 0 for any
-# density a renderer uses (VolSDF's exp(−d/β) underflows; NeuS's logistic likewise)
-EMPTY_DISTANCE = 1e4
+# EMPTY_DISTANCE: the distance given to samples a pass skips (defined with the densities: far
+# outside any surface, σ = 0 for every density, and NeuS's slope estimate ignores such samples)
 
 
 @dataclass
@@ -105,11 +106,18 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
                   near: Tensor, far: Tensor, n_coarse: int, n_fine: int, bg: Tensor, perturb: bool,
                   generator: torch.Generator | None, weight_threshold: float, normals: bool,
                   skip_opacity: float, stop_transmittance: float, skippable: Tensor | None,
-                  conservative: bool) -> VolumeRender:
+                  conservative: bool, occupancy: OccupancyFn | None) -> VolumeRender:
     # coarse pass: stratified samples, distances only, never a graph
     t_c = stratified_samples(near, far, n_coarse, perturb, generator)
     with torch.no_grad():
-        d_c, _ = _split(sdf_fn((o[:, None, :] + t_c[..., None] * v[:, None, :]).reshape(-1, 3)))
+        pts_c = (o[:, None, :] + t_c[..., None] * v[:, None, :]).reshape(-1, 3)
+        if occupancy is None:
+            d_c, _ = _split(sdf_fn(pts_c))
+        else:  # the SDF only in occupied cells; elsewhere the density is negligible (empty)
+            occ = occupancy(pts_c).nonzero().squeeze(-1)
+            d_c = torch.full((pts_c.shape[0],), EMPTY_DISTANCE, dtype=pts_c.dtype, device=pts_c.device)
+            if occ.numel():
+                d_c[occ] = _split(sdf_fn(pts_c[occ]))[0].to(d_c.dtype)
         deltas_c = sample_deltas(t_c, near, far)
         comp_c = _composite(density, d_c.reshape(t_c.shape), t_c, deltas_c)
         if conservative:
@@ -135,8 +143,10 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
         live &= ~empty[:, None]
     if stop_transmittance > 0:
         live &= t <= _stop_distance(t_c, comp_c, stop_transmittance)[:, None]
-    flat = live.reshape(-1).nonzero().squeeze(-1)
     pts_all = (o[:, None, :] + t[..., None] * v[:, None, :]).reshape(-1, 3)
+    if occupancy is not None:
+        live &= occupancy(pts_all).reshape(r, s)
+    flat = live.reshape(-1).nonzero().squeeze(-1)
     pts = pts_all[flat]
     training = torch.is_grad_enabled()
     grad_norm = torch.zeros(r * s, dtype=pts_all.dtype, device=pts_all.device)
@@ -181,7 +191,7 @@ def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, origins: T
                 perturb: bool = False, generator: torch.Generator | None = None,
                 weight_threshold: float = 1e-4, normals: bool = True, skip_opacity: float = 0.0,
                 stop_transmittance: float = 0.0, skippable: Tensor | None = None,
-                conservative: bool = False) -> VolumeRender:
+                conservative: bool = False, occupancy: OccupancyFn | None = None) -> VolumeRender:
     """Volume-render rays ``origins + t·directions`` (R, 3; unit directions) over ``[near, far]``
     (R,) (e.g. from ``volume.ray_sphere_near_far``); see :class:`VolumeRender` for the outputs.
 
@@ -198,7 +208,10 @@ def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, origins: T
     ends each ray one coarse bin after its coarse transmittance falls below that value.
     ``conservative`` places fine samples (and decides skipping) by the densities of the lowest
     distance a 1-Lipschitz SDF can reach between coarse samples, so surfaces thinner than the
-    coarse spacing are not missed.
+    coarse spacing are not missed. ``occupancy`` (points → bool, e.g. an
+    :class:`~sdfrecon.render.occupancy.OccupancyGrid`) evaluates the SDF only at samples in
+    occupied space, coarse and fine; the others are empty (their density is below the grid's
+    band), and a ray that crosses no occupied cell costs only its lookups.
     """
     if isinstance(chunk, bool) or int(chunk) != chunk or int(chunk) < 1:
         raise ConfigError("renderer.chunk", f"must be a positive integer, got {chunk!r}")
@@ -213,7 +226,7 @@ def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, origins: T
                            near[i:i + chunk], far[i:i + chunk], n_coarse, n_fine, bg, perturb,
                            generator, float(weight_threshold), bool(normals), float(skip_opacity),
                            float(stop_transmittance), None if skippable is None else skippable[i:i + chunk],
-                           bool(conservative))
+                           bool(conservative), occupancy)
              for i in range(0, origins.shape[0], int(chunk))]
     if not parts:
         raise ValueError("render_rays: no rays given")

@@ -110,7 +110,7 @@ class _Xf:
 
 def _primitive(cfg: Mapping[str, Any], path: str, xf: _Xf) -> P.Primitive:
     kind = cfg.get("type")
-    if kind not in P.PRIMITIVE_TYPES:
+    if not isinstance(kind, str) or kind not in P.PRIMITIVE_TYPES:  # (a list is not hashable)
         raise ConfigError(f"{path}.type", f"unknown primitive type {kind!r}; expected one of "
                           f"{sorted(P.PRIMITIVE_TYPES)}")
     required = _FIELDS[kind]
@@ -166,7 +166,7 @@ def _nodes(cfg: Any, path: str, xf: _Xf) -> list[Item]:
         return [_primitive(cfg, path, xf)]
     if "op" in cfg:
         op = cfg["op"]
-        if op not in CSG_OPS:
+        if not isinstance(op, str) or op not in CSG_OPS:
             raise ConfigError(f"{path}.op", f"unknown operation {op!r}; expected one of {CSG_OPS}")
         kids = cfg.get("children")
         if not isinstance(kids, list) or not kids:

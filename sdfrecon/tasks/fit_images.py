@@ -40,6 +40,7 @@ from sdfrecon.meshing import MeshingError, extract_mesh
 from sdfrecon.metrics import psnr, ssim, surface_metrics
 from sdfrecon.models.field import SurfaceField
 from sdfrecon.render.volume import ray_sphere_near_far
+from sdfrecon.render.occupancy import OccupancyGrid, density_band
 from sdfrecon.render.volume_renderer import VolumeRender, render_rays
 from sdfrecon.runs import RunRecord
 from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_optimizer,
@@ -47,7 +48,9 @@ from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_opt
 
 LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask")
 RENDER_KEYS = {"name", "n_coarse", "n_fine", "chunk", "weight_threshold", "skip_opacity",
-               "stop_transmittance", "perturb", "conservative", "eval_n_coarse", "eval_n_fine", "eval_chunk"}
+               "stop_transmittance", "perturb", "conservative", "eval_n_coarse", "eval_n_fine", "eval_chunk",
+               "occupancy"}
+OCCUPANCY_KEYS = {"enabled", "resolution", "update_every", "band_scale", "lipschitz", "dilate"}
 
 
 def _int(cfg: dict, key: str, where: str, minimum: int = 0) -> int:
@@ -107,6 +110,18 @@ class ImageFitter(CheckpointMixin):
         _int(r, "n_fine", "renderer", 0)
         ds = self.split.full
         self.field = SurfaceField.from_config(self.model_cfg, ds.bound_center.float(), ds.bound_radius).to(self.device)
+        oc = r.get("occupancy") or {}
+        if set(oc) - OCCUPANCY_KEYS:
+            raise ConfigError("renderer.occupancy", f"unknown option(s) {sorted(set(oc) - OCCUPANCY_KEYS)}; "
+                              f"expected {sorted(OCCUPANCY_KEYS)}")
+        self.occupancy: OccupancyGrid | None = None
+        self.occupancy_step = -1  # the step the grid was last rebuilt at
+        if oc.get("enabled", False):
+            self.occupancy = OccupancyGrid(ds.bound_center, ds.bound_radius, oc.get("resolution", 64),
+                                           oc.get("lipschitz", 1.5), oc.get("dilate", 1), self.device)
+            self.occupancy_every = _int({"update_every": oc.get("update_every", 16)}, "update_every",
+                                        "renderer.occupancy", 1)
+            self.occupancy_band_scale = float(oc.get("band_scale", 10.0))
         self.background = torch.tensor(ds.background, dtype=torch.float32, device=self.device)
         # every training ray, precomputed once; rays that miss the bounding sphere see only the
         # background whatever the field, so they teach nothing and are left out
@@ -137,13 +152,23 @@ class ImageFitter(CheckpointMixin):
         nc = int(r["n_coarse"] if training else r.get("eval_n_coarse") or r["n_coarse"])
         nf = int(r["n_fine"] if training else r.get("eval_n_fine") or r["n_fine"])
         chunk = int(r.get("chunk", 65536) if training else r.get("eval_chunk") or r.get("chunk", 4096))
+        self.refresh_occupancy()
         return render_rays(f.sdf, f.color, f.density, o, d, near, far, n_coarse=nc, n_fine=nf,
                            chunk=chunk, background=self.background,
                            perturb=bool(r.get("perturb", True)) and training,
                            weight_threshold=float(r.get("weight_threshold", 1e-4)), normals=want_normals,
                            skip_opacity=float(r.get("skip_opacity", 0.0)),
                            stop_transmittance=float(r.get("stop_transmittance", 0.0)), skippable=skippable,
-                           conservative=bool(r.get("conservative", False)))
+                           conservative=bool(r.get("conservative", False)), occupancy=self.occupancy)
+
+    def refresh_occupancy(self, force: bool = False) -> None:
+        """Rebuild the occupancy grid from the current SDF when ``update_every`` steps have passed
+        since the last rebuild (or when forced); a no-op without a grid."""
+        if self.occupancy is None:
+            return
+        if force or self.occupancy_step < 0 or self.step_count - self.occupancy_step >= self.occupancy_every:
+            self.occupancy.update(self.field.sdf, density_band(self.field.density, self.occupancy_band_scale))
+            self.occupancy_step = self.step_count
 
     @torch.no_grad()
     def render_camera(self, cam: Camera, normals: bool = False) -> ViewRender:
@@ -233,7 +258,8 @@ class ImageFitter(CheckpointMixin):
         m = float(mse.detach())
         self.last_losses = {k: float(v.detach()) for k, v in losses.items()} | {
             "loss": float(total.detach()), "psnr_batch": 10 * math.log10(1.0 / max(m, 1e-12)),
-            **self.field.density.log_values(), "sdf_evals_per_ray": out.sdf_evals / max(len(idx), 1)}
+            **self.field.density.log_values(), "sdf_evals_per_ray": out.sdf_evals / max(len(idx), 1),
+            **({"occupied": self.occupancy.fraction()} if self.occupancy is not None else {})}
         return self.last_losses
 
     # -- evaluation ---------------------------------------------------------------------------
@@ -289,6 +315,18 @@ class ImageFitter(CheckpointMixin):
     def module(self) -> SurfaceField:
         """The trained field (for :class:`~sdfrecon.train.CheckpointMixin`)."""
         return self.field
+
+    def extra_state(self) -> dict[str, Any]:
+        """The occupancy grid and when it was built (a resumed run must see the same grid)."""
+        if self.occupancy is None:
+            return {}
+        return {"occupancy": self.occupancy.state_dict(), "occupancy_step": self.occupancy_step}
+
+    def load_state(self, st: dict[str, Any]) -> None:
+        super().load_state(st)
+        if self.occupancy is not None and "occupancy" in st:
+            self.occupancy.load_state_dict(st["occupancy"])
+            self.occupancy_step = int(st["occupancy_step"])
 
 
 def build_fitter(cfg: DictConfig, device: torch.device) -> ImageFitter:

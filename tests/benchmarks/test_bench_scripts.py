@@ -61,18 +61,64 @@ def test_bench_volsdf_quick(tmp_path):
     assert (tmp_path / "volsdf.png").stat().st_size > 1000  # the PSNR-against-time plot
 
 
+TINY_IMAGES = ["dataset.camera.width=16", "dataset.camera.height=16", "dataset.camera.n_views=8",
+               "dataset.eval_views=2", "dataset.n_gt_points=2000", "task.train.batch_rays=128",
+               "renderer.n_coarse=8", "renderer.n_fine=8", "renderer.occupancy.resolution=16"]
+
+
+def test_bench_volsdf_summary_compares_the_settings(tmp_path):
+    path = tmp_path / "volsdf.json"
+    _run("bench_volsdf.py", "--datasets", "torus", "--marks", "1,2", "--assignment-marks", "1",
+         "--resolution", "32", "--extra", ";".join(TINY_IMAGES + ["task.train.pretrain_sphere_steps=5"]),
+         "--out", str(path))
+    data = json.loads(path.read_text())
+    assert [(c["setting"], len(c["evals"])) for c in data["results"]] == [("assignment", 1), ("default", 2)]
+    s = data["summary"]["torus"]
+    assert s["assignment_seconds"] == 1.0 and "render_seconds_per_view" in s
+    assert data["meta"]["peak_rss_mib"] > 0
+
+
+def test_bench_volsdf_time_to_reach():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from bench_volsdf import time_to_reach  # noqa: E402
+
+    ev = [{"seconds": 10, "psnr": 18.0}, {"seconds": 20, "psnr": 22.0}, {"seconds": 40, "psnr": 24.0}]
+    assert time_to_reach(ev, 20.0) == pytest.approx(15.0)
+    assert time_to_reach(ev, 17.0) == 10.0 and time_to_reach(ev, 30.0) is None
+
+
+def test_bench_skips_quick(tmp_path):
+    path = tmp_path / "skips.json"
+    _run("bench_skips.py", "--dataset", "torus", "--train-seconds", "1", "--views", "1", "--steps", "1",
+         "--extra", ";".join(TINY_IMAGES + ["renderer.occupancy.enabled=true"]), "--out", str(path))
+    data = json.loads(path.read_text())
+    names = [r["variant"] for r in data["results"]]
+    assert names[0] == "no skip" and "all skips" in names and "no occupancy grid" in names
+    ref = data["results"][0]
+    assert ref["render_speedup"] == 1.0 and ref["psnr_vs_no_skip"] is None  # identical to itself
+    for r in data["results"]:
+        assert r["psnr_vs_no_skip"] is None or r["psnr_vs_no_skip"] > 30.0, r  # within tolerance
+
+
+def test_stress_kill_write_quick(tmp_path):
+    path = tmp_path / "stress.json"
+    _run("stress.py", "--quick", "--only", "kill-write", "--out", str(path))
+    data = json.loads(path.read_text())
+    (case,) = data["cases"]
+    assert case["name"] == "kill-write" and case["tried"] == 8 and case["lost"] == 0 and case["failures"] == 0
+
+
 def test_report_renders_tables(tmp_path, monkeypatch):
     sys.path.insert(0, str(REPO / "benchmarks"))
     import report  # noqa: E402
 
     results = tmp_path / "results"
     results.mkdir()
-    for name in ("trace.json", "points.json", "volsdf.json", "service.json"):
+    for name in ("trace.json", "points.json", "volsdf.json", "service.json", "skips.json", "stress.json"):
         src = REPO / "benchmarks" / "results" / name
         if src.is_file():
             (results / name).write_text(src.read_text())
-    monkeypatch.setattr(report, "HERE", tmp_path)
-    report.main()
+    report.main(["--results", str(results), "--out", str(tmp_path / "BENCHMARKS.md")])
     text = (tmp_path / "BENCHMARKS.md").read_text()
     assert text.startswith("# Benchmarks")
     if (results / "trace.json").is_file():

@@ -1,0 +1,14 @@
+# Sweep jobs on an existing Ray cluster (hydra-ray-launcher), found by address: RAY_ADDRESS or
+# hydra.launcher.ray.init.address (e.g. ray://head:10001 through Ray Client, or auto on a node of
+# the cluster). The workers need sdfrecon installed from the same requirements.lock, and the
+# dataset paths (dataset.root) and runs_dir must be reachable from them (a shared file system), as
+# each job reads its data and writes its run record where it runs.
+#   RAY_ADDRESS=ray://head:10001 python -m sdfrecon +sweep=beta hydra/launcher=ray_cluster
+defaults:
+  - ray
+
+ray:
+  init:
+    address: ${oc.env:RAY_ADDRESS,auto}
+  remote:
+    num_cpus: 4               # CPUs reserved per job (threads=auto gives it that many torch threads)

@@ -1,0 +1,12 @@
+# Sweep jobs on a Ray instance started on this machine for the sweep (hydra-ray-launcher).
+#   python -m sdfrecon +sweep=beta hydra/launcher=ray_local
+defaults:
+  - ray
+
+ray:
+  init:
+    address: null             # null: start a local instance (and stop it when the sweep ends)
+    num_cpus: null            # CPUs Ray may use (null: all of them)
+    include_dashboard: false
+  remote:
+    num_cpus: 1               # CPUs reserved per job; threads=auto gives the job as many torch threads

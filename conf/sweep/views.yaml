@@ -1,0 +1,16 @@
+# @package _global_
+# 20 training views against all of them (writeup 4.3), for VolSDF and NeuS, on the synthetic
+# torus (45 training views) and lego (90); every job is evaluated on the same held-out views.
+#   python -m sdfrecon +sweep=views [+profile=quick] [dataset=lego]
+defaults:
+  - override /task: fit_images
+
+sweep_name: views
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      dataset: synthetic,lego
+      model/density: volsdf,neus
+      dataset.n_views: 20,all

@@ -1,0 +1,128 @@
+"""Hydra multirun support: threads per parallel job, job status across launchers, the report hook.
+
+A sweep (``python -m sdfrecon +sweep=beta``, or any ``-m``) runs its jobs through the launcher
+that ``hydra/launcher`` names (conf/hydra/launcher/): ``local`` (joblib processes on this machine,
+the default), ``basic`` (one after another, in-process), ``ray_local`` (a Ray instance started
+here) or ``ray_cluster`` (an existing Ray cluster by address). Each job writes its own run record
+(``run.json``, ``completed`` or ``failed`` with its traceback) wherever it runs, so the parent
+learns the sweep's outcome by reading the records back, whatever the launcher: that is what
+:class:`SweepReportCallback` does at the end of the multirun, before it writes the sweep report
+(:mod:`sdfrecon.report`).
+
+This module never imports torch: the Hydra callback is built in the launching process.
+"""
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any, Mapping
+
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig, OmegaConf
+
+#: run directories of this process's sweep jobs that ended ``failed`` (filled by run_task for
+#: in-process jobs and by :class:`SweepReportCallback` from the records for every launcher)
+FAILED_JOBS: list[str] = []
+
+
+def concurrent_jobs(launcher: Mapping[str, Any] | None, cores: int | None = None) -> int:
+    """Return how many sweep jobs ``launcher`` (the resolved ``hydra.launcher`` node) runs at
+    once on one machine: joblib's ``n_jobs`` (−1 = all cores, −2 = all but one, as joblib counts),
+    Ray's per-job CPUs turned into jobs per machine, 1 for the basic (sequential) launcher."""
+    cores = cores or os.cpu_count() or 1
+    if not launcher:
+        return 1
+    target = str(launcher.get("_target_", ""))
+    if "joblib" in target.lower():
+        n = int(launcher.get("n_jobs", -1) or 1)
+        return max(1, cores + 1 + n if n < 0 else n)
+    if "ray" in target.lower():
+        cpus = (launcher.get("ray", {}) or {}).get("remote", {}) or {}
+        per_job = float(cpus.get("num_cpus", 1) or 1)
+        return max(1, int(cores // max(per_job, 1e-9)))
+    return 1
+
+
+def job_threads(setting: Any, launcher: Mapping[str, Any] | None, multirun: bool,
+                cores: int | None = None) -> int | None:
+    """Return the torch intra-op thread count a job should use, or None to keep torch's default.
+
+    ``setting`` is the ``threads`` config value: a positive number is taken as is; ``auto`` gives
+    one thread per job when sweep jobs run in parallel on this machine (more when the cores
+    outnumber the jobs: ``cores // jobs``), so parallel jobs do not oversubscribe the CPU (torch's
+    OpenMP threads spin, and two jobs of two threads on two cores run several times slower than
+    two jobs of one), and torch's default for a single run or a sequential sweep."""
+    if setting is None or str(setting).lower() == "auto":
+        if not multirun:
+            return None
+        cores = cores or os.cpu_count() or 1
+        jobs = concurrent_jobs(launcher, cores)
+        return None if jobs <= 1 else max(1, cores // jobs)
+    try:
+        n = int(setting)
+    except (TypeError, ValueError):
+        n = 0
+    if n < 1:
+        from sdfrecon.errors import ConfigError
+
+        raise ConfigError("threads", f"expected auto or a positive integer, got {setting!r}")
+    return n
+
+
+def sweep_jobs(sweep_dir: str | os.PathLike) -> list[dict[str, Any]]:
+    """Return the run records (``run.json`` as dicts, with ``_dir`` added) of the jobs directly
+    under ``sweep_dir``, in job order; a job directory without a readable record is returned as
+    ``{"status": "missing", ...}`` so it is not silently dropped."""
+    root = Path(sweep_dir)
+    out = []
+    for d in sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                    key=lambda p: (not p.name.isdigit(), int(p.name) if p.name.isdigit() else 0, p.name)):
+        if d.name in ("report", ".hydra"):
+            continue
+        rec_path = d / "run.json"
+        try:
+            rec = json.loads(rec_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            if not any(d.iterdir()):
+                continue
+            rec = {"status": "missing", "error": {"type": "MissingRecord",
+                                                   "message": f"{rec_path}: no run record"}}
+        except (OSError, ValueError) as e:
+            rec = {"status": "missing", "error": {"type": type(e).__name__,
+                                                   "message": f"{rec_path}: unreadable record: {e}"}}
+        rec["_dir"] = str(d)
+        out.append(rec)
+    return out
+
+
+class SweepReportCallback(Callback):
+    """At the end of a multirun: read every job's record, note the failed ones (so the process
+    exits non-zero whatever launcher ran them) and write the sweep report into the sweep
+    directory (:func:`sdfrecon.report.write_report`). A report that cannot be written is a
+    warning, never a lost sweep: the records are already on disk."""
+
+    def __init__(self, enabled: bool = True) -> None:
+        self.enabled = enabled
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep_dir = Path(str(OmegaConf.select(config, "hydra.sweep.dir")))
+        if not sweep_dir.is_dir():
+            return
+        jobs = sweep_jobs(sweep_dir)
+        for j in jobs:
+            d = str(Path(j["_dir"]).resolve())
+            if j.get("status") in ("failed", "missing", "interrupted") and d not in FAILED_JOBS:
+                FAILED_JOBS.append(d)
+        if not self.enabled:
+            return
+        try:
+            from sdfrecon.report import write_report
+
+            paths = write_report(sweep_dir, jobs=jobs)
+            print(f"sweep report: {paths['markdown']}")
+        except Exception as e:  # the jobs' records are safe; say why the report is missing
+            print(f"warning: the sweep report for {sweep_dir} could not be written: "
+                  f"{type(e).__name__}: {e}\n(write it later: python -m sdfrecon.report {sweep_dir})",
+                  file=sys.stderr)

@@ -1,0 +1,85 @@
+"""Occupancy grid (sdfrecon/render/occupancy.py): which cells it keeps, and that rendering through
+it changes no pixel beyond its stated bound while evaluating far fewer SDF samples."""
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from sdfrecon.cameras import Camera, look_at
+from sdfrecon.errors import ConfigError
+from sdfrecon.models.density import NeuSDensity, NeuSNaiveDensity, VolSDFDensity
+from sdfrecon.render.occupancy import OccupancyGrid, density_band
+from sdfrecon.render.volume import ray_sphere_near_far
+from sdfrecon.render.volume_renderer import render_rays
+from sdfrecon.metrics import psnr
+
+RADIUS = 0.5
+
+
+def sphere_sdf(p: torch.Tensor) -> torch.Tensor:
+    return p.norm(dim=-1) - RADIUS
+
+
+def test_keeps_the_surface_band_and_the_inside_and_drops_empty_space():
+    g = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=32, lipschitz=1.0, dilate=0)
+    assert g.fraction() == 1.0  # everything until the first update
+    band = 0.05
+    frac = g.update(sphere_sdf, band)
+    limit = g.cell * math.sqrt(3) / 2 + band
+    c = g.cell_centers()
+    kept = g.occupied.reshape(-1)
+    assert torch.equal(kept, sphere_sdf(c) <= limit)
+    assert 0.05 < frac < 0.15  # ≈ the volume of a sphere of radius 0.5 + limit in the cube of side 2
+    # any point within `band` of the surface lies in a kept cell, any point 2 cells beyond is dropped
+    dirs = torch.nn.functional.normalize(torch.randn(2000, 3), dim=-1)
+    assert g.query(dirs * (RADIUS + band * torch.rand(2000, 1))).all()
+    assert g.query(dirs * RADIUS * torch.rand(2000, 1)).all()  # inside
+    assert not g.query(dirs * (RADIUS + limit + 2 * g.cell)).any()
+    assert not g.query(torch.tensor([[1.5, 0.0, 0.0], [0.0, -2.0, 0.0]])).any()  # outside the cube
+
+
+def test_dilation_grows_and_nan_keeps():
+    g = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=16, lipschitz=1.0, dilate=0)
+    f0 = g.update(sphere_sdf, 0.0)
+    g1 = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=16, lipschitz=1.0, dilate=1)
+    assert g1.update(sphere_sdf, 0.0) > f0
+    g2 = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=16, dilate=0)
+    assert g2.update(lambda p: torch.full((p.shape[0],), float("nan")), 0.0) == 1.0
+
+
+def test_band_follows_the_density():
+    assert density_band(VolSDFDensity(beta=0.02, learn_beta=False), 10.0) == pytest.approx(0.2)
+    assert density_band(NeuSNaiveDensity(s=50.0, learn_s=False), 10.0) == pytest.approx(0.2, rel=1e-5)
+    assert density_band(NeuSDensity(s=100.0, learn_s=False), 5.0) == pytest.approx(0.05, rel=1e-5)
+
+
+@pytest.mark.parametrize("kw,field", [({"resolution": 2}, "resolution"), ({"lipschitz": 0.5}, "lipschitz"),
+                                      ({"dilate": -1}, "dilate")])
+def test_bad_options(kw, field):
+    with pytest.raises(ConfigError, match=field):
+        OccupancyGrid((0.0, 0.0, 0.0), 1.0, **kw)
+
+
+def shaded(points, normals, view_dirs, features):
+    """A colour that varies over the surface, so a wrongly skipped sample would show."""
+    return 0.5 + 0.5 * torch.sin(4 * points)
+
+
+@pytest.mark.parametrize("density", [VolSDFDensity(beta=0.02, learn_beta=False),
+                                     NeuSDensity(s=200.0, learn_s=False)], ids=["volsdf", "neus"])
+def test_rendering_through_the_grid_changes_no_pixel_and_saves_evaluations(density):
+    cam = Camera.from_fov(32, 32, 40.0, look_at((0.0, 0.3, 2.5), (0.0, 0.0, 0.0), "y"))
+    o, d = cam.rays()
+    near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
+    grid = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=48)
+    grid.update(sphere_sdf, density_band(density, 10.0))
+    kw = dict(n_coarse=64, n_fine=32, chunk=4096, normals=False, stop_transmittance=1e-3)
+    with torch.no_grad():
+        full = render_rays(sphere_sdf, shaded, density, o, d, near, far, **kw)
+        fast = render_rays(sphere_sdf, shaded, density, o, d, near, far, occupancy=grid, **kw)
+    assert (fast.rgb - full.rgb).abs().max() < 2e-3
+    assert (fast.opacity - full.opacity).abs().max() < 2e-3
+    assert psnr(fast.rgb, full.rgb) > 50.0
+    assert fast.sdf_evals < 0.6 * full.sdf_evals  # measured ≈ 0.3-0.4: most of the ray is empty

@@ -1,0 +1,119 @@
+"""The sweep report (sdfrecon/report.py) on hand-written sweep directories: which parameters count
+as swept, the table and its failed rows, the figures, the CLI."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from sdfrecon.report import load_jobs, main, swept_params, write_report
+
+
+def config(ds: str, density: str, **dens) -> dict:
+    root = {"torus": "scene:torus", "lego": "../shared/data/lego"}[ds]
+    return {"dataset": {"name": ds, "root": root, "n_views": dens.pop("n_views", "all")},
+            "model": {"density": {"name": density, **dens}, "sdf": {"name": "grid"}},
+            "task": {"name": "fit_images", "subject": ds}, "seed": 0, "sweep_point": "x", "runs_dir": "runs"}
+
+
+def write_job(sweep: Path, num: int, cfg: dict, status: str = "completed", psnr: float = 20.0,
+              chamfer: float | None = 0.01, error: str | None = None, images: bool = True, **summary) -> Path:
+    d = sweep / str(num)
+    d.mkdir(parents=True)
+    s = {"psnr": psnr, "ssim": 0.8, "train_seconds": 60.0 + num, "steps": 200,
+         "views": {"n_train": 45 if cfg["dataset"]["n_views"] == "all" else cfg["dataset"]["n_views"]}, **summary}
+    if chamfer is not None:
+        s.update(chamfer_l1_frac=chamfer, fscore=0.7, surface_bias_frac=chamfer / 2)
+    rec = {"status": status, "config": cfg, "summary": s if status == "completed" else {},
+           "sweep": {"name": "t", "dir": str(sweep), "job": num}, "wall_time_s": 70.0 + num,
+           "error": {"type": "ConfigError", "message": error, "traceback": "..."} if error else None}
+    (d / "run.json").write_text(json.dumps(rec))
+    rows = [{"kind": "train", "step": 10, "loss": 1.0},
+            {"kind": "eval", "train_seconds": 30.0, "psnr": psnr - 3},
+            {"kind": "eval", "train_seconds": 60.0, "psnr": psnr}]
+    (d / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + '\n{"kind": "ev')  # cut line
+    if images and status == "completed":
+        (d / "eval").mkdir()
+        Image.fromarray(np.full((32, 128, 3), 40 * num % 255, np.uint8)).save(d / "eval" / "view_000.png")
+        frames = [Image.fromarray(np.full((48, 48, 3), v, np.uint8)) for v in (10, 200)]
+        frames[0].save(d / "turntable_geometry.gif", save_all=True, append_images=frames[1:])
+    return d
+
+
+@pytest.fixture
+def beta_sweep(tmp_path: Path) -> Path:
+    sweep = tmp_path / "beta"
+    n = 0
+    for ds in ("torus", "lego"):
+        for beta in (0.01, 0.1, 0.5):
+            write_job(sweep, n, config(ds, "volsdf", beta=beta, learn_beta=False), psnr=25 - 10 * beta,
+                      chamfer=0.01 + beta / 10 if ds == "torus" else None, beta=beta)
+            n += 1
+        write_job(sweep, n, config(ds, "volsdf", beta=0.05, learn_beta=True), psnr=26.0,
+                  chamfer=0.008 if ds == "torus" else None, beta=0.02)
+        n += 1
+    write_job(sweep, n, config("lego", "volsdf", beta=-1.0, learn_beta=False), status="failed",
+              error="model.density.beta: must be positive, got -1.0")
+    return sweep
+
+
+def test_swept_params_are_the_keys_that_differ_not_their_followers(beta_sweep):
+    keys = swept_params(load_jobs(beta_sweep))
+    # dataset.root follows dataset.name, task.subject duplicates it, sweep_point is bookkeeping
+    assert keys == ["dataset.name", "model.density.beta", "model.density.learn_beta"]
+
+
+def test_report_table_figures_and_failed_job(beta_sweep):
+    paths = write_report(beta_sweep)
+    md = paths["markdown"].read_text()
+    assert "9 jobs: 8 completed, 1 failed." in md
+    assert "| 0 | completed | torus | 0.01 | False | 24.90 |" in md
+    assert "| 8 | failed | lego | -1.0 | False | — |" in md
+    assert "job 8 (lego beta=-1.0 learn_beta=False) failed: ConfigError: model.density.beta" in md
+    assert "torus: lowest Chamfer-L1 0.8% of the diagonal — job 3" in md  # the learnt-β job
+    assert "torus: surface bias +0.550% at β=0.01 vs +3.000% at β=0.5" in md
+    for k in ("metrics", "vs_beta", "psnr_vs_time", "contact_sheet"):
+        assert paths[k].is_file() and f"]({paths[k].name})" in md
+    assert "vs_s" not in paths and "views" not in paths  # nothing to plot against s or views
+    sheet = Image.open(paths["contact_sheet"])
+    assert sheet.height >= 9 * 128  # a row per job, the failed one included
+    data = json.loads(paths["json"].read_text())
+    assert data["counts"] == {"completed": 8, "failed": 1}
+    assert data["jobs"][0]["curve"] == [[30.0, 21.9], [60.0, 24.9]]  # the cut last line is skipped
+    assert data["jobs"][3]["metrics"]["final_beta"] == 0.02
+    csv_rows = paths["csv"].read_text().splitlines()
+    assert len(csv_rows) == 10 and csv_rows[0].startswith("job,status,dataset.name,model.density.beta")
+
+
+def test_views_and_s_figures(tmp_path):
+    sweep = tmp_path / "views"
+    n = 0
+    for dens, extra in (("volsdf", {"beta": 0.05, "learn_beta": True}), ("neus", {"s": 20.0, "learn_s": True})):
+        for nv in (20, "all"):
+            write_job(sweep, n, config("torus", dens, n_views=nv, **extra), psnr=20 + (nv == "all"),
+                      **({"s": 60.0} if dens == "neus" else {"beta": 0.03}))
+            n += 1
+    paths = write_report(sweep)
+    keys = json.loads(paths["json"].read_text())["swept"]
+    assert keys == ["model.density.name", "dataset.n_views"]
+    assert paths["views"].is_file()
+    s_sweep = tmp_path / "s"
+    for i, s in enumerate((10.0, 50.0, 100.0)):
+        write_job(s_sweep, i, config("torus", "neus_naive", s=s, learn_s=False), psnr=20 + i, s=s)
+    write_job(s_sweep, 3, config("torus", "neus", s=20.0, learn_s=True), psnr=24, s=80.0)
+    paths = write_report(s_sweep)
+    assert paths["vs_s"].is_file() and "vs_beta" not in paths
+
+
+def test_cli(beta_sweep, tmp_path, capsys):
+    assert main([str(beta_sweep)]) == 1  # a failed job: the report is written, the exit says so
+    out = capsys.readouterr().out
+    assert "| 8 | failed |" in out and "written:" in out
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main([str(empty)]) == 2
+    assert "no sweep jobs" in capsys.readouterr().err
+    assert main([str(tmp_path / "nope")]) == 2
