@@ -9,6 +9,8 @@ error) and times training steps (the model is restored after each variant's step
   background, colour only where weights matter);
 * ``no occupancy grid`` / ``no early termination`` (stop_transmittance 0) / ``no empty-ray skip``
   (skip_opacity 0) / ``colour everywhere`` (weight_threshold 0): one skip off each;
+* ``surface-guided sampler``: every skip on, but samples placed by sphere tracing to the first
+  crossing instead of a coarse pass (``renderer.sampler=surface``);
 * ``no skip``: all of them off (the reference).
 
     python benchmarks/bench_skips.py --out benchmarks/results/skips.json   (part of make bench)
@@ -41,6 +43,7 @@ VARIANTS = {
     "no early termination": {"stop_transmittance": 0.0},
     "no empty-ray skip": {"skip_opacity": 0.0},
     "colour everywhere": {"weight_threshold": 0.0},
+    "surface-guided sampler": {"sampler": "surface"},
     "no skip": OFF,
 }
 

@@ -11,6 +11,10 @@ eval_chunk: 4096
 weight_threshold: 1.0e-4   # the colour net skips samples of smaller weight
 skip_opacity: 1.0e-3       # rays whose coarse opacity is at most this are background, no fine pass
 stop_transmittance: 1.0e-3 # samples past the point where the light falls below this are skipped
+sampler: hierarchical      # hierarchical (coarse pass + importance samples) | surface (sphere-trace the
+                           # SDF to each ray's first crossing, n_fine samples around it, n_coarse in front)
+surface_width: null        # surface sampler: half-width of the band sampled (null: 6β or 6/s)
+trace_iters: 32            # surface sampler: sphere-tracing steps
 occupancy:                 # evaluate the SDF only in cells that may hold density (render/occupancy.py)
   enabled: true
   resolution: 64           # cells per side of the bounding sphere's cube

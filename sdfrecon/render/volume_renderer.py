@@ -102,11 +102,88 @@ def _stop_distance(t_c: Tensor, comp_c, threshold: float) -> Tensor:
     return first + bin_w
 
 
+def first_crossing(sdf_fn: SdfFn, o: Tensor, v: Tensor, near: Tensor, far: Tensor, iters: int = 32,
+                   lipschitz: float = 1.5, eps: float = 1e-3) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
+    """Sphere-trace ``sdf_fn`` (no gradients) along rays ``o + t·v`` from ``near``: steps of
+    ``d / lipschitz`` (safe for a field whose slope may exceed 1 a little), at most ``iters``.
+    Return ``(t (R,), hit (R,) bool, t_min (R,), d_min (R,), slope (R,))``: the distance where
+    the SDF first fell below ``eps`` (a ray starting inside has t = near) or ``far`` where no
+    crossing was found; the closest approach seen (where the SDF was smallest, and that value: a
+    ray that passes within a few β of a surface still gathers density); and the SDF's rate of
+    descent along the ray at the last step (≈ |cos| of the incidence; near 0 for grazing rays).
+    Only rays still marching are evaluated at each iteration."""
+    with torch.no_grad():
+        t = near.clone()
+        hit = torch.zeros_like(near, dtype=torch.bool)
+        t_min, d_min = near.clone(), torch.full_like(near, float("inf"))
+        slope = torch.ones_like(near)
+        d_prev = torch.full_like(near, float("nan"))
+        t_prev = near.clone()
+        active = far > near
+        for _ in range(int(iters)):
+            idx = active.nonzero().squeeze(-1)
+            if idx.numel() == 0:
+                break
+            d, _ = _split(sdf_fn(o[idx] + t[idx, None] * v[idx]))
+            d = d.to(t.dtype)
+            ds = (d_prev[idx] - d) / (t[idx] - t_prev[idx]).clamp_min(1e-9)
+            slope[idx] = torch.where(torch.isfinite(ds), ds.clamp(0.0, 1.0), slope[idx])
+            d_prev[idx], t_prev[idx] = d, t[idx]
+            closer = d < d_min[idx]
+            d_min[idx] = torch.where(closer, d, d_min[idx])
+            t_min[idx] = torch.where(closer, t[idx], t_min[idx])
+            crossed = d < eps
+            hit[idx[crossed]] = True
+            t_new = torch.where(crossed, t[idx], t[idx] + d.clamp_min(eps) / lipschitz)
+            t[idx] = t_new
+            active[idx] = ~crossed & (t_new < far[idx])
+        return torch.minimum(t, far), hit, t_min, d_min, slope
+
+
+def _surface_samples(sdf_fn: SdfFn, o: Tensor, v: Tensor, near: Tensor, far: Tensor, n_coarse: int,
+                     n_fine: int, width: float, iters: int, perturb: bool,
+                     generator: torch.Generator | None) -> tuple[Tensor, Tensor, Tensor]:
+    """Surface-guided samples: ``n_fine`` stratified in ``[t* − width, t* + width]`` around each
+    ray's first crossing ``t*`` (sphere-traced), plus ``n_coarse`` stratified over the whole ray
+    in front of ``t* + width`` (so a wrong early surface still gets gradient and can move);
+    rays without a crossing get all of them spread over ``[near, far]``. Returns ``(t (R, S)
+    sorted, missed (R,), end (R,))``: ``missed`` rays marched to ``far`` without a crossing
+    (a ray that ran out of iterations is not missed: its samples are spread), ``end`` the last
+    distance worth evaluating."""
+    t_hit, hit, t_min, d_min, slope = first_crossing(sdf_fn, o, v, near, far, iters)
+    # a ray passing within `width` of a surface without crossing it centres on its closest approach
+    grazing = ~hit & (d_min < width)
+    t_hit = torch.where(grazing, t_min, t_hit)
+    slope = torch.where(grazing, torch.zeros_like(slope), slope)
+    hit = hit | grazing
+    missed = ~hit & (t_hit >= far)
+    # `width` is a distance from the surface; along a ray that meets it at a shallow angle the
+    # same band is longer, width / slope (grazing rays: up to 20 widths)
+    w_t = width / slope.clamp_min(0.05)
+    lo = torch.where(hit, torch.maximum(t_hit - w_t, near), near)
+    end = torch.where(hit, torch.minimum(t_hit + w_t, far), far)
+    t_c = stratified_samples(near, end, n_coarse, perturb, generator)
+    t_f = stratified_samples(lo, end, n_fine, perturb, generator) if n_fine > 0 else t_c[:, :0]
+    return merge_samples(t_c, t_f), missed, end
+
+
 def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tensor, v: Tensor,
                   near: Tensor, far: Tensor, n_coarse: int, n_fine: int, bg: Tensor, perturb: bool,
                   generator: torch.Generator | None, weight_threshold: float, normals: bool,
                   skip_opacity: float, stop_transmittance: float, skippable: Tensor | None,
-                  conservative: bool, occupancy: OccupancyFn | None) -> VolumeRender:
+                  conservative: bool, occupancy: OccupancyFn | None,
+                  surface: tuple[float, int] | None = None) -> VolumeRender:
+    if surface is not None:  # surface-guided: sphere-trace first, no coarse pass
+        width, iters = surface
+        t, missed, _ = _surface_samples(sdf_fn, o, v, near, far, n_coarse, n_fine, width, iters, perturb,
+                                        generator)
+        r, s = t.shape
+        live = torch.ones(r, s, dtype=torch.bool, device=t.device)
+        if skip_opacity > 0:  # no crossing: an empty ray (training: only where the target is empty)
+            empty = missed if skippable is None else (missed & skippable)
+            live &= ~empty[:, None]
+        return _final_pass(sdf_fn, color_fn, density, o, v, near, far, t, live, bg, weight_threshold,
+                           normals, occupancy)
     # coarse pass: stratified samples, distances only, never a graph
     t_c = stratified_samples(near, far, n_coarse, perturb, generator)
     with torch.no_grad():
@@ -143,6 +220,16 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
         live &= ~empty[:, None]
     if stop_transmittance > 0:
         live &= t <= _stop_distance(t_c, comp_c, stop_transmittance)[:, None]
+    return _final_pass(sdf_fn, color_fn, density, o, v, near, far, t, live, bg, weight_threshold,
+                       normals, occupancy)
+
+
+def _final_pass(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tensor, v: Tensor, near: Tensor,
+                far: Tensor, t: Tensor, live: Tensor, bg: Tensor, weight_threshold: float, normals: bool,
+                occupancy: OccupancyFn | None) -> VolumeRender:
+    """Evaluate the ``live`` samples ``t`` (R, S) (with gradients when training), composite them
+    (the others are empty space), and run the colour net only where the weight matters."""
+    r, s = t.shape
     pts_all = (o[:, None, :] + t[..., None] * v[:, None, :]).reshape(-1, 3)
     if occupancy is not None:
         live &= occupancy(pts_all).reshape(r, s)
@@ -191,7 +278,9 @@ def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, origins: T
                 perturb: bool = False, generator: torch.Generator | None = None,
                 weight_threshold: float = 1e-4, normals: bool = True, skip_opacity: float = 0.0,
                 stop_transmittance: float = 0.0, skippable: Tensor | None = None,
-                conservative: bool = False, occupancy: OccupancyFn | None = None) -> VolumeRender:
+                conservative: bool = False, occupancy: OccupancyFn | None = None,
+                sampler: str = "hierarchical", surface_width: float | None = None,
+                trace_iters: int = 32) -> VolumeRender:
     """Volume-render rays ``origins + t·directions`` (R, 3; unit directions) over ``[near, far]``
     (R,) (e.g. from ``volume.ray_sphere_near_far``); see :class:`VolumeRender` for the outputs.
 
@@ -212,6 +301,13 @@ def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, origins: T
     :class:`~sdfrecon.render.occupancy.OccupancyGrid`) evaluates the SDF only at samples in
     occupied space, coarse and fine; the others are empty (their density is below the grid's
     band), and a ray that crosses no occupied cell costs only its lookups.
+
+    ``sampler="surface"`` replaces the coarse pass by sphere tracing (``trace_iters`` steps, no
+    gradients): ``n_fine`` samples within ``surface_width`` of each ray's first crossing and
+    ``n_coarse`` spread in front of it (so a wrong early surface can still move); rays without a
+    crossing are empty (with ``skip_opacity > 0``; ``stop_transmittance`` and ``conservative``
+    belong to the coarse pass and do not apply). ``surface_width`` None: 6 widths of the density
+    (6β or 6/s; at least 1% of the longest ray), where all but e^(−6) of a surface's weight lies.
     """
     if isinstance(chunk, bool) or int(chunk) != chunk or int(chunk) < 1:
         raise ConfigError("renderer.chunk", f"must be a positive integer, got {chunk!r}")
@@ -222,11 +318,28 @@ def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, origins: T
     n_coarse = _count(n_coarse, "renderer.n_coarse")
     n_fine = _count(n_fine, "renderer.n_fine", minimum=0)
     bg = torch.as_tensor(background, dtype=origins.dtype, device=origins.device)
+    surface = None
+    if sampler == "surface":
+        trace_iters = _count(trace_iters, "renderer.trace_iters")
+        if surface_width is None:
+            from sdfrecon.render.occupancy import density_band
+
+            try:
+                band = density_band(density, 6.0)
+            except ConfigError:
+                band = 0.0
+            span = float((far - near).max()) if far.numel() else 0.0
+            surface_width = max(band, 0.01 * span)
+        if isinstance(surface_width, bool) or not float(surface_width) > 0:
+            raise ConfigError("renderer.surface_width", f"must be positive (or null), got {surface_width!r}")
+        surface = (float(surface_width), trace_iters)
+    elif sampler != "hierarchical":
+        raise ConfigError("renderer.sampler", f"expected hierarchical or surface, got {sampler!r}")
     parts = [_render_chunk(sdf_fn, color_fn, density, origins[i:i + chunk], directions[i:i + chunk],
                            near[i:i + chunk], far[i:i + chunk], n_coarse, n_fine, bg, perturb,
                            generator, float(weight_threshold), bool(normals), float(skip_opacity),
                            float(stop_transmittance), None if skippable is None else skippable[i:i + chunk],
-                           bool(conservative), occupancy)
+                           bool(conservative), occupancy, surface)
              for i in range(0, origins.shape[0], int(chunk))]
     if not parts:
         raise ValueError("render_rays: no rays given")

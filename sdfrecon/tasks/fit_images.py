@@ -49,7 +49,7 @@ from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_opt
 LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask")
 RENDER_KEYS = {"name", "n_coarse", "n_fine", "chunk", "weight_threshold", "skip_opacity",
                "stop_transmittance", "perturb", "conservative", "eval_n_coarse", "eval_n_fine", "eval_chunk",
-               "occupancy"}
+               "occupancy", "sampler", "surface_width", "trace_iters"}
 OCCUPANCY_KEYS = {"enabled", "resolution", "update_every", "band_scale", "lipschitz", "dilate"}
 
 
@@ -159,7 +159,9 @@ class ImageFitter(CheckpointMixin):
                            weight_threshold=float(r.get("weight_threshold", 1e-4)), normals=want_normals,
                            skip_opacity=float(r.get("skip_opacity", 0.0)),
                            stop_transmittance=float(r.get("stop_transmittance", 0.0)), skippable=skippable,
-                           conservative=bool(r.get("conservative", False)), occupancy=self.occupancy)
+                           conservative=bool(r.get("conservative", False)), occupancy=self.occupancy,
+                           sampler=str(r.get("sampler", "hierarchical")), surface_width=r.get("surface_width"),
+                           trace_iters=r.get("trace_iters", 32))
 
     def refresh_occupancy(self, force: bool = False) -> None:
         """Rebuild the occupancy grid from the current SDF when ``update_every`` steps have passed

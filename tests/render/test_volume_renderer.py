@@ -254,3 +254,30 @@ def test_optical_depth_keeps_a_gradient_where_opacity_saturates():
     (g_op,) = torch.autograd.grad(out.opacity.sum(), r, retain_graph=True)
     (g_tau,) = torch.autograd.grad(out.optical_depth.sum(), r)
     assert abs(float(g_op)) < 1e-6 and float(g_tau) > 10.0
+
+
+def test_first_crossing_stops_at_the_surface_and_reports_misses(sphere_view):
+    from sdfrecon.render.volume_renderer import first_crossing
+
+    v = sphere_view
+    t, hit, t_min, d_min, _ = first_crossing(sphere_sdf, v["o"], v["d"], v["near"], v["far"], iters=64, lipschitz=1.0)
+    inside, outside = v["closest"] < 0.95 * RADIUS, v["closest"] > 1.05 * RADIUS
+    assert hit[inside].all() and not hit[outside].any()
+    assert (t[inside] - v["t_hit"][inside]).abs().max() < 5e-3  # within eps/cos of the exact hit
+    assert (t[inside] <= v["t_hit"][inside] + 1e-4).all()  # never past it
+    assert torch.allclose(t[outside], v["far"][outside])
+    assert (d_min[outside] >= v["closest"][outside] - RADIUS - 1e-5).all()  # the closest approach seen
+
+
+def test_surface_guided_sampler_matches_hierarchical_with_fewer_samples(sphere_view):
+    v = sphere_view
+    with torch.no_grad():
+        out = render_rays(sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"], n_coarse=8,
+                          n_fine=24, chunk=256, sampler="surface", skip_opacity=1e-3)
+    ref = v["out"]  # hierarchical, 64 + 64 samples
+    assert (out.rgb - ref.rgb).abs().max() < 0.02
+    inside = v["closest"] < 0.9 * RADIUS
+    assert (out.depth[inside] - ref.depth[inside]).abs().max() < BETA
+    assert out.sdf_evals < 0.25 * ref.sdf_evals
+    with pytest.raises(ConfigError, match="renderer.sampler"):
+        render_rays(sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"], sampler="magic")
