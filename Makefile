@@ -8,7 +8,7 @@ help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
 	@echo "make render       sphere-trace the torus (seconds)"
 	@echo "make test         set up and run the test suite"
-	@echo "make stress       long stress cases: properties, extreme training, CLI fuzz, kills (~20 min)"
+	@echo "make stress       long stress cases: properties, extreme training, CLI fuzz, kills (~25 min)"
 	@echo "make sweeps-quick the four sweeps (beta, s, views, density) on torus + lego, quick profile (~40 min)"
 	@echo "make bench        all benchmarks (tables + JSON in benchmarks/results/, BENCHMARKS.md; ~35 min)"
 	@echo "make bench-quick  every benchmark at a small size (~3 min, benchmarks/results/quick/)"

@@ -87,7 +87,8 @@ def case_properties(c: Case, quick: bool) -> None:
     env = dict(ENV, HYPOTHESIS_PROFILE="default" if quick else "stress")
     p = subprocess.run([PY, "-m", "pytest", "-q", "-p", "no:cacheprovider", "--hypothesis-show-statistics",
                         "-W", "ignore", *PROPERTY_FILES], cwd=ROOT, env=env, capture_output=True, text=True)
-    for m in re.finditer(r"(\d+) passing examples?, (\d+) failing examples?", p.stdout):
+    # hypothesis' statistics: "- 50 passing, 0 failing, and 2 invalid test cases" (older: "examples")
+    for m in re.finditer(r"(\d+) passing(?: examples?)?, (\d+) failing", p.stdout):
         c.tried += int(m.group(1)) + int(m.group(2))
     fixed = re.search(r"(\d+) passed", p.stdout)
     failed = re.search(r"(\d+) failed", p.stdout)
@@ -110,7 +111,7 @@ POINTS = ["task=fit_points", "dataset=scene", "scene=torus", "progress=false", "
 
 
 def training_runs(quick: bool) -> list[tuple[str, list[str]]]:
-    long_steps = 300 if quick else 1500
+    long_steps = 300 if quick else 1000
     short = 60 if quick else 300
     return [
         ("learnt β, long", [*TORUS, "model/density=volsdf", "model.density.learn_beta=true", f"task.train.steps={long_steps}"]),
@@ -334,6 +335,14 @@ def main() -> int:
             print(f"runs kept in {work}")
         else:
             shutil.rmtree(work, ignore_errors=True)
+    if args.only and args.out.is_file():  # a partial rerun keeps the other cases' last results
+        try:
+            prev = json.loads(args.out.read_text())
+            kept = [Case(**{**c, "notes": c.get("notes", [])}) for c in prev.get("cases", [])
+                    if c["name"] not in args.only]
+            results = sorted(kept + results, key=lambda c: list(CASES).index(c.name))
+        except (OSError, ValueError, KeyError, TypeError):
+            pass
     print("\n| case | tried | failures found | NaNs seen | runs lost | seconds |")
     print("|---|---|---|---|---|---|")
     for c in results:

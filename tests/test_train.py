@@ -49,6 +49,17 @@ def test_nan_guard_skips_then_aborts():
         guard.check(torch.tensor(float("inf")), model, 3)
 
 
+def test_nan_guard_says_so_on_stderr(capsys):
+    """Skipped steps are reported, not silent: the 1st, 2nd, 4th, 8th ... bad step print a warning."""
+    model = torch.nn.Linear(2, 1)
+    guard = NanGuard(max_bad_steps=100)
+    for step in range(9):
+        guard.check(torch.tensor(float("nan")), model, step)
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert [l.split(":")[1].strip() for l in lines] == ["step 0", "step 1", "step 3", "step 7"]
+    assert all("NaN or Inf" in l and "train.lr" in l for l in lines)
+
+
 def test_checkpoint_round_trip(tmp_path):
     path = tmp_path / "checkpoint.pt"
     save_checkpoint(path, step=3, w=torch.arange(4))

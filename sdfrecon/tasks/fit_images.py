@@ -18,6 +18,7 @@ normal per evaluation view); ``checkpoint.pt`` (exact resume with ``resume=<run 
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -405,6 +406,15 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     for name, gt, out in renders:
         record.add_artifact(save_png(out_dir / "eval" / f"{name}.png", _side_by_side(gt, out)), "image")
     final: dict[str, Any] = {k: v for k, v in views.items()}
+    # did it learn anything? the PSNR of an empty scene (the background everywhere) is the floor
+    # a diverged run (e.g. a learning rate far too high, without NaNs) sits at: say so, not silently
+    ev_imgs = fitter.split.eval.images
+    empty = float(np.mean([psnr(fitter.background.cpu().expand_as(img), img) for img in ev_imgs]))
+    final["psnr_empty_scene"] = empty
+    if views["psnr"] < empty + 1.0:
+        print(f"warning: held-out PSNR {views['psnr']:.2f} dB is no better than an empty scene's "
+              f"({empty:.2f} dB): the model did not learn (task.train.lr too high? the density too "
+              f"sharp to start from?)", file=sys.stderr)
     mesh, geo = fitter.evaluate_geometry(int(mesh_cfg.get("resolution", 256)), mesh_cfg, metrics_cfg)
     final.update(geo)
     record.log_metrics(step=fitter.step_count, kind="eval", at="final", train_seconds=fitter.train_seconds,

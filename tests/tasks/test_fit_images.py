@@ -170,3 +170,15 @@ def test_cli_bad_input_fails_clearly(tmp_path, args, small, match):
     p = _cli(tmp_path, "task.train.steps=2", *args, small=small)
     assert p.returncode != 0
     assert match in p.stderr, p.stderr[-2000:]
+
+
+def test_a_run_that_learns_nothing_says_so(tmp_path):
+    """A learning rate 10⁴× too high (no NaN, just divergence) cannot beat an empty scene: stderr
+    warns that the model did not learn, and the summary keeps the empty-scene floor."""
+    out = _cli(tmp_path, "task.train.steps=4", "task.eval.every_steps=0", "task.train.lr=30.0")
+    assert "did not learn" in out.stderr
+    # it then stops at the mesh, whose SDF has no zero left: a failed record naming why
+    assert out.returncode == 2 and "no surface" in out.stderr
+    (run,) = [p.parent for p in tmp_path.rglob("run.json")]
+    s = json.loads((run / "run.json").read_text())["summary"]
+    assert s["psnr"] < s["psnr_empty_scene"] + 1.0
