@@ -31,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import compose_cfg, machine_meta  # noqa: E402
 from sdfrecon.metrics import psnr  # noqa: E402
+from sdfrecon.render.volume import ray_sphere_near_far  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
 from sdfrecon.tasks.fit_images import build_fitter  # noqa: E402
 from sdfrecon.train import seed_everything, start_training, train_until  # noqa: E402
@@ -87,8 +88,6 @@ def main() -> None:
         renders[name] = outs
         # the renderer's own count of SDF evaluations, from one view's rays
         o, d = ev.cameras[0].rays()
-        from sdfrecon.render.volume import ray_sphere_near_far
-
         near, far, _ = ray_sphere_near_far(o, d, fitter.split.full.bound_center, fitter.split.full.bound_radius)
         with torch.no_grad():
             fitter.field.eval()
