@@ -54,7 +54,7 @@ bench-trace: setup
 	$(PY) benchmarks/bench_trace.py --out benchmarks/results/trace.json
 
 bench-points: setup
-	$(PY) benchmarks/bench_points.py --marks 10,30,60 --out benchmarks/results/points.json
+	$(PY) benchmarks/bench_points.py --marks 10,30 --out benchmarks/results/points.json
 
 bench-volsdf: setup
 	$(PY) benchmarks/bench_volsdf.py --out benchmarks/results/volsdf.json

@@ -4,7 +4,8 @@ On lego at 128×128 (all 90 training views; the 10 held-out frames scored by PSN
 on the synthetic torus (PSNR, SSIM on its evaluation views; Chamfer-L1 and F-score at 1% of the
 diagonal against the exact surface), for the assignment's setting (``+experiment=images_assignment``:
 128 stratified samples a ray, 1024 rays a step, α = 10, β = 0.05, the reference networks) and the
-project's default (``task=fit_images``), training is paused at equal training times (evaluation
+project's default (``task=fit_images``) and, on lego for the first minute, the default with the
+hash-grid encoding (``model/sdf=hashgrid``) in place of its dense grids, training is paused at equal training times (evaluation
 excluded; lego at 15 s ... 10 min, the torus from 100 views at 1, 2, 5 min) to evaluate. Prints a table, writes JSON and plots PSNR
 against time into a PNG.
 
@@ -28,11 +29,16 @@ from sdfrecon.runs import atomic_write_json  # noqa: E402
 from sdfrecon.tasks.fit_images import build_fitter  # noqa: E402
 from sdfrecon.train import seed_everything, start_training, train_until  # noqa: E402
 
-SETTINGS = {"assignment": ["task=fit_images", "+experiment=images_assignment"], "default": ["task=fit_images"]}
+SETTINGS = {"assignment": ["task=fit_images", "+experiment=images_assignment"], "default": ["task=fit_images"],
+            # the optional hash-grid encoding in place of the dense grids, all else the default's
+            "hashgrid": ["task=fit_images", "model/sdf=hashgrid"]}
 DATASETS = {"lego": ["dataset=lego"], "torus": ["dataset=synthetic", "scene=torus"],
             # 100 training views (+10 held out) of 64×64
             "torus100": ["dataset=synthetic", "scene=torus", "dataset.camera.n_views=110", "dataset.eval_views=10"]}
-MARKS = {"lego": "15,30,60,120,300,600", "torus": "60,120,300", "torus100": "60,120,300"}
+MARKS = {"lego": "15,20,30,45,60,120,300,600", "torus": "60,120,300", "torus100": "60,120,300"}
+# the assignment's marks where not given (its early marks are far below anything it reaches later;
+# on the torus two marks show the gap, and the suite stays within its time)
+ASSIGNMENT_MARKS = {"lego": "60,120,300,600", "torus100": "60,120"}
 TARGETS = {  # the issues' targets on this machine
     "lego": "held-out PSNR ≥ 27 dB within 600 s (128×128, all training views), and ≥ 20× faster than the "
             "assignment's setting to reach the PSNR that setting reaches in 600 s",
@@ -98,6 +104,17 @@ def summarize(results: list[dict]) -> dict:
         by = {r["setting"]: r for r in results if r["dataset"] == ds}
         a, d = by.get("assignment"), by.get("default")
         entry: dict = {}
+        h = by.get("hashgrid")
+        if h and d and h["evals"]:
+            # equal training time: the hash grid against the dense grids at each of its marks
+            dm = {e["seconds"]: e for e in d["evals"]}
+            pairs = [(e["seconds"], e["psnr"], dm[e["seconds"]]["psnr"]) for e in h["evals"] if e["seconds"] in dm]
+            entry["hashgrid_vs_default"] = [{"seconds": t, "hashgrid_psnr": ph, "default_psnr": pd}
+                                            for t, ph, pd in pairs]
+            if pairs:
+                out["lines"].append(f"{ds}: hash grid against the dense grids at equal time: " + ", ".join(
+                    f"{t:.0f} s {ph:.2f} vs {pd:.2f} dB" for t, ph, pd in pairs)
+                    + ("; the dense grids win" if all(pd > ph for _, ph, pd in pairs) else ""))
         if a and d and a["evals"] and d["evals"]:
             goal, t_a = a["evals"][-1]["psnr"], a["evals"][-1]["seconds"]
             t_d = time_to_reach(d["evals"], goal)
@@ -149,7 +166,9 @@ def main() -> None:
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/volsdf.json"))
     ap.add_argument("--plot", default=None, help="PNG of PSNR against time (default: next to --out)")
     ap.add_argument("--datasets", default="lego,torus100")
-    ap.add_argument("--settings", default="assignment,default")
+    ap.add_argument("--settings", default="assignment,default,hashgrid")
+    ap.add_argument("--hashgrid-datasets", default="lego", help="datasets the hashgrid setting runs on")
+    ap.add_argument("--hashgrid-max", type=float, default=60.0, help="the hashgrid setting's last mark (s)")
     ap.add_argument("--assignment-marks", default=None, help="marks of the assignment setting (default: --marks "
                     "without those under 60 s)")
     ap.add_argument("--marks", default=None, help="training seconds at which to evaluate (default per dataset: "
@@ -163,11 +182,19 @@ def main() -> None:
     for ds in args.datasets.split(","):
         marks = [float(x) for x in (args.marks or MARKS[ds]).split(",")]
         for st in args.settings.split(","):
+            if st == "hashgrid" and ds not in args.hashgrid_datasets.split(","):
+                continue
             ov = SETTINGS[st] + DATASETS[ds] + extra
             if st == "assignment":  # its early marks are far below anything it reaches later
-                am = [float(x) for x in args.assignment_marks.split(",")] if args.assignment_marks else \
-                    ([m for m in marks if m >= 60] or marks[-1:])
+                if args.assignment_marks:
+                    am = [float(x) for x in args.assignment_marks.split(",")]
+                elif not args.marks and ds in ASSIGNMENT_MARKS:
+                    am = [float(x) for x in ASSIGNMENT_MARKS[ds].split(",")]
+                else:
+                    am = [m for m in marks if m >= 60] or marks[-1:]
             run_marks = am if st == "assignment" else marks
+            if st == "hashgrid":
+                run_marks = [m for m in marks if m <= args.hashgrid_max] or marks[:1]
             print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
             results.append({"dataset": ds, "setting": st, "overrides": ov,
                             "evals": run_case(ov, run_marks, ds.startswith("torus"), args.resolution,

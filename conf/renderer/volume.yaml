@@ -3,6 +3,10 @@ name: volume
 n_coarse: 32               # stratified samples per ray inside the bounding sphere (no gradients)
 n_fine: 32                 # importance samples drawn from the coarse weights
 conservative: true         # fine samples and skipping from the lowest SDF a 1-Lipschitz field can reach between coarse samples
+coarse_phase:              # the first `steps` training steps use at most these many samples: the field is still blurry
+  steps: 400               # (β large; model.sdf.level_steps holds the finest grid back as long), and a
+  n_coarse: 24             # step costs half (make bench-volsdf); 0 steps: off
+  n_fine: 16
 perturb: true              # jitter samples while training (evaluation never jitters)
 chunk: 65536               # rays rendered at once (bounds memory at any image size)
 eval_n_coarse: null        # evaluation sample counts (null: the training ones)

@@ -51,6 +51,10 @@ class SurfaceField(nn.Module):
             from sdfrecon.models.grid_sdf import GridSDF
 
             sdf: nn.Module = GridSDF.from_config(sdf_cfg, n_features=n_feat)
+        elif sdf_cfg.get("name") == "hashgrid":
+            from sdfrecon.models.hash_grid_sdf import HashGridSDF
+
+            sdf = HashGridSDF.from_config(sdf_cfg, n_features=n_feat)
         else:
             sdf = SDFNet.from_config(sdf_cfg, n_features=n_feat)
         return cls(sdf,

@@ -50,7 +50,8 @@ from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_opt
 LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask")
 RENDER_KEYS = {"name", "n_coarse", "n_fine", "chunk", "weight_threshold", "skip_opacity",
                "stop_transmittance", "perturb", "conservative", "eval_n_coarse", "eval_n_fine", "eval_chunk",
-               "occupancy", "sampler", "surface_width", "trace_iters"}
+               "occupancy", "sampler", "surface_width", "trace_iters", "coarse_phase"}
+COARSE_PHASE_KEYS = {"steps", "n_coarse", "n_fine"}
 OCCUPANCY_KEYS = {"enabled", "resolution", "update_every", "band_scale", "lipschitz", "dilate"}
 
 
@@ -109,6 +110,14 @@ class ImageFitter(CheckpointMixin):
             raise ConfigError("renderer", f"task=fit_images needs renderer=volume, got {r.get('name')!r}")
         _int(r, "n_coarse", "renderer", 1)
         _int(r, "n_fine", "renderer", 0)
+        cp = r.get("coarse_phase") or {}
+        if set(cp) - COARSE_PHASE_KEYS:
+            raise ConfigError("renderer.coarse_phase", f"unknown option(s) {sorted(set(cp) - COARSE_PHASE_KEYS)}; "
+                              f"expected {sorted(COARSE_PHASE_KEYS)}")
+        if cp:
+            _int(cp, "steps", "renderer.coarse_phase", 0)
+            _int(cp, "n_coarse", "renderer.coarse_phase", 1)
+            _int(cp, "n_fine", "renderer.coarse_phase", 0)
         ds = self.split.full
         self.field = SurfaceField.from_config(self.model_cfg, ds.bound_center.float(), ds.bound_radius).to(self.device)
         oc = r.get("occupancy") or {}
@@ -152,6 +161,11 @@ class ImageFitter(CheckpointMixin):
         want_normals = f.needs_normals if normals is None else (normals or f.needs_normals)
         nc = int(r["n_coarse"] if training else r.get("eval_n_coarse") or r["n_coarse"])
         nf = int(r["n_fine"] if training else r.get("eval_n_fine") or r["n_fine"])
+        cp = r.get("coarse_phase") or {}
+        if training and self.step_count < int(cp.get("steps", 0)):
+            # early on the field is blurry (β large, the finest grid not yet in use): fewer samples
+            # resolve it as well per step, and a step costs less
+            nc, nf = min(nc, int(cp["n_coarse"])), min(nf, int(cp["n_fine"]))
         chunk = int(r.get("chunk", 65536) if training else r.get("eval_chunk") or r.get("chunk", 4096))
         self.refresh_occupancy()
         return render_rays(f.sdf, f.color, f.density, o, d, near, far, n_coarse=nc, n_fine=nf,
@@ -212,6 +226,9 @@ class ImageFitter(CheckpointMixin):
         """One optimisation step on a random batch of training rays; returns the loss terms and
         the batch PSNR (a skipped NaN step returns them too)."""
         t = self.train_cfg
+        for m in self.field.modules():  # coarse-to-fine networks use more levels as steps pass
+            if hasattr(m, "set_step"):
+                m.set_step(self.step_count)
         w = {"rgb": 1.0, "eikonal": 0.1, "off_surface": 0.0, "mask": 0.0, **t.get("weights", {})}
         n = self.rays["o"].shape[0]
         idx = torch.randint(0, n, (min(int(t["batch_rays"]), n),), device=self.device)

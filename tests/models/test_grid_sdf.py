@@ -60,3 +60,46 @@ def test_config_and_field_param_groups():
     assert sum(p.numel() for g in groups for p in g["params"]) == sum(p.numel() for p in field.parameters())
     d, f = field.sdf(torch.zeros(4, 3))
     assert torch.allclose(d, torch.full((4,), -0.5 * 1.5))  # world units: the sphere of radius 0.5·1.5
+
+
+def test_coarse_to_fine_levels_join_at_their_steps():
+    torch.manual_seed(0)
+    net = GridSDF(resolutions=(4, 8, 16), channels=2, hidden=8, n_layers=1, level_steps=[0, 5, 10], init_std=0.5)
+    x = torch.rand(64, 3) * 2 - 1
+    assert net.active_levels() == [True, False, False]
+    f = net.encode(x)
+    assert f[:, :2].abs().sum() > 0 and (f[:, 2:] == 0).all()  # levels not yet used read as zero
+    with torch.no_grad():
+        net.head.weight.normal_(0, 0.1)
+    net(x).sum().backward()
+    assert net.grids[0].grad is not None and net.grids[1].grad is None and net.grids[2].grad is None
+    net.set_step(7)
+    assert net.active_levels() == [True, True, False]
+    net.set_step(10)
+    assert net.active_levels() == [True, True, True] and (net.encode(x)[:, 4:] != 0).any()
+
+
+def test_the_step_travels_with_the_state_dict():
+    net = GridSDF(resolutions=(4, 8), channels=1, hidden=4, n_layers=1, level_steps=[0, 100])
+    net.set_step(150)
+    other = GridSDF(resolutions=(4, 8), channels=1, hidden=4, n_layers=1, level_steps=[0, 100])
+    assert other.active_levels() == [True, False]
+    other.load_state_dict(net.state_dict())
+    assert other.active_levels() == [True, True]
+    # a state dict from before coarse-to-fine (no step) loads as a network that used every level
+    old = {k: v for k, v in net.state_dict().items() if k != "step"}
+    third = GridSDF(resolutions=(4, 8), channels=1, hidden=4, n_layers=1, level_steps=[0, 100])
+    third.load_state_dict(old)
+    assert third.active_levels() == [True, True]
+
+
+def test_level_steps_are_checked():
+    with pytest.raises(ConfigError, match="model.sdf.level_steps"):
+        GridSDF(resolutions=(4, 8), level_steps=[0])
+    with pytest.raises(ConfigError, match="model.sdf.level_steps"):
+        GridSDF(resolutions=(4, 8), level_steps=[0, -1])
+    with pytest.raises(ConfigError, match="first level"):
+        GridSDF(resolutions=(4, 8), level_steps=[5, 10])
+    net = GridSDF.from_config({"name": "grid", "resolutions": [4, 8], "channels": 1, "hidden": 4, "n_layers": 1,
+                               "level_steps": [0, 3]})
+    assert net.level_steps == [0, 3]

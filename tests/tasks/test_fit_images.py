@@ -69,7 +69,8 @@ def test_neus_densities_train_too(density):
 
 
 def test_resume_continues_exactly():
-    cfg = cfg_for("task.train.steps=6")
+    # levels joining before and after the checkpoint (coarse to fine): the step is restored too
+    cfg = cfg_for("task.train.steps=6", "model.sdf.level_steps=[0,2,4]")
     torch.manual_seed(0)
     a = build_fitter(cfg, torch.device("cpu"))
     for _ in range(6):
@@ -83,7 +84,8 @@ def test_resume_continues_exactly():
     c.load_state(st)
     for _ in range(3):
         c.step()
-    assert c.step_count == 6
+    assert c.step_count == 6 and c.field.sdf_net.active_levels() == [True, True, True]
+    assert b.field.sdf_net.active_levels() == [True, True, False]
     for (n, p), q in zip(a.field.state_dict().items(), c.field.state_dict().values()):
         assert torch.equal(p, q), n
 
@@ -182,3 +184,28 @@ def test_a_run_that_learns_nothing_says_so(tmp_path):
     (run,) = [p.parent for p in tmp_path.rglob("run.json")]
     s = json.loads((run / "run.json").read_text())["summary"]
     assert s["psnr"] < s["psnr_empty_scene"] + 1.0
+
+
+def test_coarse_phase_uses_fewer_samples_first(monkeypatch):
+    import sdfrecon.tasks.fit_images as fi
+
+    seen = []
+    real = fi.render_rays
+
+    def spy(*args, **kw):
+        seen.append((kw["n_coarse"], kw["n_fine"], torch.is_grad_enabled()))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(fi, "render_rays", spy)
+    f = build_fitter(cfg_for("task.train.steps=4", "renderer.coarse_phase.steps=2", "renderer.coarse_phase.n_coarse=8",
+                             "renderer.coarse_phase.n_fine=32"), torch.device("cpu"))
+    for _ in range(4):
+        f.step()
+    f.evaluate_views(1)
+    # at most the phase's counts (n_fine stays at the renderer's 8), then the renderer's; evaluation never
+    assert [s[:2] for s in seen[:4]] == [(8, 8), (8, 8), (16, 8), (16, 8)]
+    assert all(s[:2] == (16, 8) for s in seen[4:])
+    with pytest.raises(ConfigError, match="renderer.coarse_phase"):
+        build_fitter(cfg_for("+renderer.coarse_phase.bogus=1"), torch.device("cpu"))
+    with pytest.raises(ConfigError, match="renderer.coarse_phase.n_coarse"):
+        build_fitter(cfg_for("renderer.coarse_phase.n_coarse=0"), torch.device("cpu"))

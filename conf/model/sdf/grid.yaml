@@ -7,4 +7,6 @@ hidden: 64
 n_layers: 2
 init_radius: 0.5
 init_std: 0.01
+level_steps: [0, 0, 400]     # coarse to fine: the training step from which each level is used (the
+                             # 128³ grid is half a step's time on a CPU; early on it buys nothing)
 lr_factor: 10.0              # the grids' learning rate is this times task.train.lr

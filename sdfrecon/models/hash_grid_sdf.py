@@ -1,0 +1,101 @@
+"""A hybrid SDF on a multi-resolution hash encoding + a small MLP (``model/sdf=hashgrid``).
+
+Instant-NGP's encoding (Müller et al. 2022) in pure PyTorch, so it runs on a CPU and a GPU
+alike. For points x in the network's box [-1, 1]³::
+
+    N_l   = floor(N_min · b^l),  b = (N_max / N_min)^(1 / (L − 1))      (vertices per axis, level l)
+    f(x)  = concat over levels l of trilinear(T_l, x)                    (T_l: a table of F features)
+    h     = MLP([f(x), x])                                               (ReLU hidden layers)
+    d(x)  = ‖x‖ − r₀ + h₀(x)       features(x) = h₁:(x)
+
+A level whose N_l³ vertices fit in its table indexes them directly (no collisions); a finer one
+hashes a vertex (i, j, k) to (i·1 ⊕ j·2654435761 ⊕ k·805459861) mod T, the paper's hash, and
+lets the gradients sort out the collisions. As in :mod:`sdfrecon.models.grid_sdf` the MLP's last
+layer starts at zero, so the network starts as the SDF of a sphere of radius ``init_radius`` (the
+MLP, the sphere term and the gradients are :class:`~sdfrecon.models.grid_sdf.EncodedSDF`'s).
+
+Whether it pays on a CPU is what ``make bench-volsdf`` (the ``hashgrid`` setting) measures: a
+table lookup is a gather and its backward a scatter-add of 8·L rows per point, where the dense
+grids' ``grid_sample`` does 8 reads per level in one fused kernel; see BENCHMARKS.md.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from sdfrecon.errors import ConfigError
+from sdfrecon.models.grid_sdf import EncodedSDF
+
+# Instant-NGP's hash primes (the first is 1: the x coordinate keeps its cache coherence)
+_PRIMES = (1, 2654435761, 805459861)
+# the 8 corners of a cell as (dx, dy, dz) offsets, in binary order
+_CORNERS = torch.tensor([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)], dtype=torch.long)
+
+
+class HashGridSDF(EncodedSDF):
+    """Multi-resolution hash-grid SDF in the network's normalised coordinates ([-1, 1]³)."""
+
+    def __init__(self, n_levels: int = 16, n_features_per_level: int = 2, log2_table_size: int = 19,
+                 base_resolution: int = 16, max_resolution: int = 512, hidden: int = 64,
+                 n_layers: int = 2, init_radius: float = 0.5, init_std: float = 1e-4,
+                 n_features: int = 0):
+        super().__init__()
+        for name, v, lo in (("n_levels", n_levels, 1), ("n_features_per_level", n_features_per_level, 1),
+                            ("log2_table_size", log2_table_size, 4), ("base_resolution", base_resolution, 2),
+                            ("max_resolution", max_resolution, 2)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ConfigError(f"model.sdf.{name}", f"must be an integer ≥ {lo}, got {v!r}")
+        if log2_table_size > 26:
+            raise ConfigError("model.sdf.log2_table_size", f"at most 26 (2^26 rows a level), got {log2_table_size}")
+        if max_resolution < base_resolution:
+            raise ConfigError("model.sdf.max_resolution",
+                              f"must be ≥ base_resolution ({base_resolution}), got {max_resolution}")
+        growth = math.exp((math.log(max_resolution) - math.log(base_resolution)) / max(n_levels - 1, 1))
+        self.resolutions = [int(math.floor(base_resolution * growth ** level)) for level in range(n_levels)]
+        cap = 2 ** int(log2_table_size)
+        # a level is dense (direct indexing) when its vertices fit its table: no collisions there
+        self.table_sizes = [min(cap, r ** 3) for r in self.resolutions]
+        self.hashed = [r ** 3 > cap for r in self.resolutions]
+        self.tables = nn.ParameterList(
+            [nn.Parameter((torch.rand(t, n_features_per_level) * 2 - 1) * float(init_std)) for t in self.table_sizes])
+        self._build_mlp(n_features_per_level * n_levels, hidden, n_layers, init_radius, n_features)
+
+    @classmethod
+    def from_config(cls, cfg: Any, n_features: int = 0) -> "HashGridSDF":
+        """Build from a ``model.sdf`` mapping (``name: hashgrid``; unknown keys are an error)."""
+        keys = {"n_levels", "n_features_per_level", "log2_table_size", "base_resolution", "max_resolution",
+                "hidden", "n_layers", "init_radius", "init_std"}
+        unknown = set(cfg) - keys - {"name", "lr_factor"}
+        if unknown:
+            raise ConfigError("model.sdf", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys | {'lr_factor'})}")
+        return cls(n_features=n_features, **{k: cfg[k] for k in keys if k in cfg})
+
+    def grid_parameters(self) -> list[nn.Parameter]:
+        """The tables (they want a larger learning rate than the MLP, as the dense grids do)."""
+        return list(self.tables)
+
+    def encode(self, x: Tensor) -> Tensor:
+        """Return the concatenated trilinear features (N, levels·F) at points (N, 3) in [-1, 1]³
+        (points outside are clamped to the box, like the dense grids' border padding)."""
+        u = ((x.clamp(-1.0, 1.0) + 1.0) * 0.5)  # [0, 1]³
+        corners = _CORNERS.to(x.device)
+        feats = []
+        for res, size, hashed, table in zip(self.resolutions, self.table_sizes, self.hashed, self.tables):
+            p = u * (res - 1)  # vertex coordinates; the last cell's upper corner is vertex res−1
+            p0 = p.detach().floor().clamp(0, res - 2)
+            f = p - p0  # (N, 3) position inside the cell, differentiable in x (eikonal)
+            i = p0.long()[:, None, :] + corners[None]  # (N, 8, 3) corner vertices
+            if hashed:
+                idx = (i[..., 0] * _PRIMES[0]) ^ (i[..., 1] * _PRIMES[1]) ^ (i[..., 2] * _PRIMES[2])
+                idx = idx % size
+            else:
+                idx = (i[..., 0] * res + i[..., 1]) * res + i[..., 2]
+            c = corners.to(x.dtype)[None]  # (1, 8, 3): weight f where the offset is 1, 1 − f where 0
+            w = (c * f[:, None, :] + (1 - c) * (1 - f[:, None, :])).prod(dim=-1)  # (N, 8)
+            vals = F.embedding(idx, table)  # (N, 8, F)
+            feats.append((w[..., None] * vals).sum(dim=1))
+        return torch.cat(feats, dim=-1)
