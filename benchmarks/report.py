@@ -10,6 +10,89 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
+# where the report finds the results' PNGs, relative to the report (set by main)
+IMG = {"dir": HERE / "results", "prefix": "results"}
+
+
+def _save(fig, path: Path) -> None:
+    from sdfrecon.runs import atomic_file
+
+    with atomic_file(path) as f:
+        fig.savefig(f, format="png", dpi=110)
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_trace(data: dict, path: Path) -> None:
+    """Depth error against seconds per frame, accelerated and brute force, one point per scene and size."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for kind, marker in (("accelerated", "o"), ("brute_force", "x")):
+        for r in data["results"]:
+            a = r[kind]
+            err = a.get("depth_err_mean", a.get("depth_err_mean_sphere"))
+            ax.scatter(a["seconds_per_frame"], err, marker=marker, color="C0" if r["scene"] == "torus" else "C1")
+            ax.annotate(f"{r['scene']} {r['size']}²", (a["seconds_per_frame"], err), fontsize=7,
+                        xytext=(3, 3), textcoords="offset points")
+    ax.scatter([], [], marker="o", color="grey", label="accelerated")
+    ax.scatter([], [], marker="x", color="grey", label="brute force")
+    ax.set_xscale("log")
+    ax.set_xlabel("seconds per frame (log)")
+    ax.set_ylabel("mean depth error (world units)")
+    ax.set_title("sphere tracing: error against time")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_points(data: dict, path: Path) -> None:
+    """Held-out distance (% of the diagonal) against training time, one line per recipe, a panel per dataset."""
+    plt = _plt()
+    datasets = sorted({r["dataset"] for r in data["results"]})
+    fig, axes = plt.subplots(1, len(datasets), figsize=(4.5 * len(datasets), 3.6), squeeze=False)
+    for ax, ds in zip(axes[0], datasets):
+        for r in (r for r in data["results"] if r["dataset"] == ds):
+            ev = [e for e in r["evals"] if e.get("held_out_distance_frac") is not None]
+            ax.plot([e["seconds"] for e in ev], [100 * e["held_out_distance_frac"] for e in ev], "o-", label=r["recipe"])
+        ax.set_yscale("log")
+        ax.set_title(ds)
+        ax.set_xlabel("training time (s)")
+        ax.set_ylabel("held-out distance (% of diagonal, log)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
+
+
+def plot_skips(data: dict, path: Path) -> None:
+    """Per variant: render time per view against its error (PSNR of its render against the no-skip one)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    cap = max([r["psnr_vs_no_skip"] for r in data["results"] if r["psnr_vs_no_skip"] is not None] or [60.0]) + 10
+    for i, r in enumerate(data["results"]):
+        y = cap if r["psnr_vs_no_skip"] is None else r["psnr_vs_no_skip"]
+        ax.scatter(r["render_seconds_per_view"], y)
+        # variants of equal fidelity sit side by side: stagger their labels
+        ax.annotate(r["variant"], (r["render_seconds_per_view"], y), fontsize=7, xytext=(3, 3 - 9 * (i % 3)),
+                    textcoords="offset points")
+    ax.axhline(cap, color="grey", ls=":", lw=0.8)
+    ax.set_xlabel("render seconds per view")
+    ax.set_ylabel("PSNR vs the no-skip render (dB; top line: identical)")
+    ax.set_title("volume-rendering skips: time against fidelity")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    _save(fig, path)
+    plt.close(fig)
 
 
 def _meta(m: dict) -> str:
@@ -32,7 +115,7 @@ def trace(data: dict) -> list[str]:
         out.append(f"| {r['scene']} | {r['size']}² | {a['seconds_per_frame']:.4f} | {b['seconds_per_frame']:.3f} | "
                    f"{r['speedup']:.1f}× | {a['rays_per_second'] / 1e6:.3f} | {a['mean_iterations']:.2f} | "
                    f"{a['hit_rate']:.3f} | {err:.2e} | {tgt} |")
-    return out + [""]
+    return out + ["", f"![Depth error against seconds per frame]({IMG['prefix']}/trace.png)", ""]
 
 
 def points(data: dict) -> list[str]:
@@ -52,7 +135,7 @@ def points(data: dict) -> list[str]:
     t = data["meta"].get("targets", {})
     if t:
         out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]
-    return out + [""]
+    return out + ["", f"![Held-out distance against training time]({IMG['prefix']}/points.png)", ""]
 
 
 def volsdf(data: dict) -> list[str]:
@@ -76,8 +159,8 @@ def volsdf(data: dict) -> list[str]:
     t = data["meta"].get("targets", {})
     if t:
         out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]
-    if (HERE / "results" / "volsdf.png").is_file():
-        out += ["", "![PSNR against training time](results/volsdf.png)"]
+    if (IMG["dir"] / "volsdf.png").is_file():
+        out += ["", f"![PSNR against training time]({IMG['prefix']}/volsdf.png)"]
     return out + [""]
 
 
@@ -97,7 +180,7 @@ def skips(data: dict) -> list[str]:
                    f"{r['psnr_gt']:.2f} | {fid} |")
     if data["meta"].get("peak_rss_mib"):
         out += ["", f"Peak memory of the benchmark process: {data['meta']['peak_rss_mib']:.0f} MiB."]
-    return out + [""]
+    return out + ["", f"![Render time against fidelity per skip]({IMG['prefix']}/skips.png)", ""]
 
 
 def stress(data: dict) -> list[str]:
@@ -137,15 +220,23 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--results", type=Path, default=HERE / "results")
     ap.add_argument("--out", type=Path, default=HERE / "BENCHMARKS.md")
     args = ap.parse_args(argv)
+    import os
+
+    IMG["dir"] = args.results
+    IMG["prefix"] = Path(os.path.relpath(args.results.resolve(), args.out.resolve().parent)).as_posix()
     sections = {"trace.json": trace, "points.json": points, "volsdf.json": volsdf, "skips.json": skips,
                 "service.json": service, "stress.json": stress}
     lines = ["# Benchmarks", "", f"Generated by `python benchmarks/report.py` from `{args.results.relative_to(HERE.parent) if args.results.is_relative_to(HERE.parent) else args.results}/*.json`; "
              "rerun `make bench` (about 50 min) or `make bench-quick` (about 3 min, into results/quick) to refresh. "
              "All figures on the 2-core CPU machine described in each section.", ""]
+    plots = {"trace.json": plot_trace, "points.json": plot_points, "skips.json": plot_skips}
     for name, fn in sections.items():
         path = args.results / name
         if path.is_file():
-            lines += fn(json.loads(path.read_text()))
+            data = json.loads(path.read_text())
+            lines += fn(data)
+            if name in plots:  # error against time, next to the JSON it comes from
+                plots[name](data, path.with_suffix(".png"))
     from sdfrecon.runs import atomic_write_text
 
     atomic_write_text(args.out, "\n".join(lines) + "\n")

@@ -125,3 +125,10 @@ def test_report_renders_tables(tmp_path, monkeypatch):
         assert "| complex | 256² |" in text
     if (results / "volsdf.json").is_file():
         assert "| lego | default | 600 |" in text
+    # error-against-time plots next to the JSON they come from, linked relative to the report
+    for name in ("trace", "points", "skips"):
+        if (results / f"{name}.json").is_file():
+            assert (results / f"{name}.png").stat().st_size > 1000
+            assert f"](results/{name}.png)" in text
+    if (results / "volsdf.json").is_file():
+        assert "hash grid against the dense grids" in text
