@@ -132,3 +132,4 @@ def test_report_renders_tables(tmp_path, monkeypatch):
             assert f"](results/{name}.png)" in text
     if (results / "volsdf.json").is_file():
         assert "hash grid against the dense grids" in text
+        assert (results / "volsdf_geometry.png").stat().st_size > 1000  # torus Chamfer against time
