@@ -5,9 +5,9 @@ on the synthetic torus (PSNR, SSIM on its evaluation views; Chamfer-L1 and F-sco
 diagonal against the exact surface), for the assignment's setting (``+experiment=images_assignment``:
 128 stratified samples a ray, 1024 rays a step, α = 10, β = 0.05, the reference networks) and the
 project's default (``task=fit_images``) and, on lego for the first minute, the default with the
-hash-grid encoding (``model/sdf=hashgrid``) in place of its dense grids, training is paused at equal training times (evaluation
-excluded; lego at 15 s ... 10 min, the torus from 100 views at 1, 2, 5 min) to evaluate. Prints a table, writes JSON and plots PSNR
-against time into a PNG.
+hash-grid encoding (``model/sdf=hashgrid``) in place of its dense grids, training is paused at
+equal training times (evaluation excluded; lego at 15 s ... 10 min, the torus from 100 views at
+1, 2, 5 min) to evaluate. Prints a table, writes JSON and plots PSNR against time into a PNG.
 
     python benchmarks/bench_volsdf.py --out benchmarks/results/volsdf.json    (make bench-volsdf)
 """

@@ -54,49 +54,43 @@ def plot_trace(data: dict, path: Path) -> None:
     plt.close(fig)
 
 
-def plot_points(data: dict, path: Path) -> None:
-    """Held-out distance (% of the diagonal) against training time, one line per recipe, a panel per dataset."""
+def _plot_curves(cases: list[dict], metric: str, label: str, path: Path, *, ylabel: str, title: str,
+                 minutes: bool = False, targets: dict[str, float] | None = None) -> None:
+    """One panel per dataset: ``100·metric`` (log axis) against training time, one line per
+    ``case[label]``, a dashed line at a dataset's target (in %)."""
     plt = _plt()
-    datasets = sorted({r["dataset"] for r in data["results"]})
-    fig, axes = plt.subplots(1, len(datasets), figsize=(4.5 * len(datasets), 3.6), squeeze=False)
+    datasets = sorted({r["dataset"] for r in cases})
+    fig, axes = plt.subplots(1, len(datasets), figsize=(4.8 * len(datasets), 3.6), squeeze=False)
     for ax, ds in zip(axes[0], datasets):
-        for r in (r for r in data["results"] if r["dataset"] == ds):
-            ev = [e for e in r["evals"] if e.get("held_out_distance_frac") is not None]
-            ax.plot([e["seconds"] for e in ev], [100 * e["held_out_distance_frac"] for e in ev], "o-", label=r["recipe"])
+        for r in (r for r in cases if r["dataset"] == ds):
+            ev = [e for e in r["evals"] if e.get(metric) is not None]
+            ax.plot([e["seconds"] / (60 if minutes else 1) for e in ev], [100 * e[metric] for e in ev], "o-",
+                    label=r[label])
+        if targets and ds in targets:
+            ax.axhline(targets[ds], color="grey", ls="--", lw=0.8, label=f"target {targets[ds]}%")
         ax.set_yscale("log")
-        ax.set_title(ds)
-        ax.set_xlabel("training time (s)")
-        ax.set_ylabel("held-out distance (% of diagonal, log)")
+        ax.set_title(title.format(ds))
+        ax.set_xlabel(f"training time ({'min' if minutes else 's'})")
+        ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         ax.legend()
     fig.tight_layout()
     _save(fig, path)
     plt.close(fig)
+
+
+def plot_points(data: dict, path: Path) -> None:
+    """Held-out distance (% of the diagonal) against training time, one line per recipe, a panel per dataset."""
+    _plot_curves(data["results"], "held_out_distance_frac", "recipe", path,
+                 ylabel="held-out distance (% of diagonal, log)", title="{}")
 
 
 def plot_volsdf_geometry(data: dict, path: Path) -> None:
     """Chamfer-L1 (% of the diagonal) against training time where a dataset has an exact surface."""
-    plt = _plt()
     cases = [r for r in data["results"] if any(e.get("chamfer_l1_frac") is not None for e in r["evals"])]
-    if not cases:
-        return
-    datasets = sorted({r["dataset"] for r in cases})
-    fig, axes = plt.subplots(1, len(datasets), figsize=(5 * len(datasets), 3.6), squeeze=False)
-    for ax, ds in zip(axes[0], datasets):
-        for r in (r for r in cases if r["dataset"] == ds):
-            ev = [e for e in r["evals"] if e.get("chamfer_l1_frac") is not None]
-            ax.plot([e["seconds"] / 60 for e in ev], [100 * e["chamfer_l1_frac"] for e in ev], "o-", label=r["setting"])
-        if ds == "torus100":
-            ax.axhline(0.5, color="grey", ls="--", lw=0.8, label="target 0.5%")
-        ax.set_yscale("log")
-        ax.set_title(f"{ds}: geometry")
-        ax.set_xlabel("training time (min)")
-        ax.set_ylabel("Chamfer-L1 (% of diagonal, log)")
-        ax.grid(alpha=0.3)
-        ax.legend()
-    fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
+    if cases:
+        _plot_curves(cases, "chamfer_l1_frac", "setting", path, ylabel="Chamfer-L1 (% of diagonal, log)",
+                     title="{}: geometry", minutes=True, targets={"torus100": 0.5})
 
 
 def plot_skips(data: dict, path: Path) -> None:

@@ -1,7 +1,8 @@
 # @package _global_
 # The assignment's VolSDF setting: the reference networks (SDF 3->39, 5x128 ReLU; colour net the
 # same with a sigmoid head), 128 stratified samples per ray in the bounding sphere (from the first
-# step: no coarse phase), 1024 rays a step, alpha = 10 and beta = 0.05 fixed, lr 5e-4, sphere pre-training, eikonal 0.02, off-surface 0.1.
+# step: no coarse phase), 1024 rays a step, alpha = 10 and beta = 0.05 fixed, lr 5e-4, sphere
+# pre-training, eikonal 0.02, off-surface 0.1.
 #   python -m sdfrecon task=fit_images +experiment=images_assignment dataset=lego
 defaults:
   - override /model/sdf: assignment

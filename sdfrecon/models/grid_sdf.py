@@ -19,8 +19,10 @@ features are zero and its grid is neither read nor given a gradient. The finest 
 than the rest of a step together on a CPU (a 128³×4 grid is 32 MiB: every lookup a cache miss,
 and a dense gradient to zero, accumulate and step with Adam), while early in training the
 coarse levels learn as fast per step without it (make bench-volsdf); the fitter tells the
-network its step (:meth:`set_step`), and the step is a buffer, so a checkpoint restores it. Everything is differentiable twice (eikonal losses), and points
-outside the box read the grids' border values (``padding_mode="border"``).
+network its step (:meth:`set_step`), and the step is a buffer, so a checkpoint restores it.
+
+Everything is differentiable twice (eikonal losses), and points outside the box read the grids'
+border values (``padding_mode="border"``).
 """
 from __future__ import annotations
 
@@ -33,15 +35,20 @@ from torch import Tensor, nn
 from sdfrecon.errors import ConfigError
 
 
+def check_int(name: str, value: Any, minimum: int) -> None:
+    """Raise a ConfigError naming ``model.sdf.<name>`` unless ``value`` is an integer ≥ ``minimum``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(f"model.sdf.{name}", f"must be an integer ≥ {minimum}, got {value!r}")
+
+
 class EncodedSDF(nn.Module):
     """The part the grid SDFs share: a feature encoding (subclasses define :meth:`encode`), a
     ReLU MLP on [features, x] and the sphere term. ``d(x) = ‖x‖ − r₀ + h₀(x)``, features ``h₁:(x)``;
     the head starts at zero for the distance, so the network starts as the sphere's SDF."""
 
     def _build_mlp(self, d_enc: int, hidden: int, n_layers: int, init_radius: float, n_features: int) -> None:
-        for name, v, lo in (("hidden", hidden, 1), ("n_layers", n_layers, 1)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ConfigError(f"model.sdf.{name}", f"must be an integer ≥ {lo}, got {v!r}")
+        check_int("hidden", hidden, 1)
+        check_int("n_layers", n_layers, 1)
         if not init_radius > 0:
             raise ConfigError("model.sdf.init_radius", f"must be positive, got {init_radius!r}")
         self.init_radius = float(init_radius)
@@ -102,8 +109,7 @@ class GridSDF(EncodedSDF):
         # whose step is 0); a buffer, so checkpoints carry it
         self.register_buffer("step", torch.tensor(0, dtype=torch.long))
         self._step = 0  # the same as a Python int: no device sync per lookup
-        if isinstance(channels, bool) or not isinstance(channels, int) or channels < 1:
-            raise ConfigError("model.sdf.channels", f"must be an integer ≥ 1, got {channels!r}")
+        check_int("channels", channels, 1)
         self.resolutions = res
         self.grids = nn.ParameterList(
             [nn.Parameter(torch.randn(1, channels, r, r, r) * float(init_std)) for r in res])

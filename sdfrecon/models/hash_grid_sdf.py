@@ -28,7 +28,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from sdfrecon.errors import ConfigError
-from sdfrecon.models.grid_sdf import EncodedSDF
+from sdfrecon.models.grid_sdf import EncodedSDF, check_int
 
 # Instant-NGP's hash primes (the first is 1: the x coordinate keeps its cache coherence)
 _PRIMES = (1, 2654435761, 805459861)
@@ -47,8 +47,7 @@ class HashGridSDF(EncodedSDF):
         for name, v, lo in (("n_levels", n_levels, 1), ("n_features_per_level", n_features_per_level, 1),
                             ("log2_table_size", log2_table_size, 4), ("base_resolution", base_resolution, 2),
                             ("max_resolution", max_resolution, 2)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ConfigError(f"model.sdf.{name}", f"must be an integer ≥ {lo}, got {v!r}")
+            check_int(name, v, lo)
         if log2_table_size > 26:
             raise ConfigError("model.sdf.log2_table_size", f"at most 26 (2^26 rows a level), got {log2_table_size}")
         if max_resolution < base_resolution:

@@ -55,6 +55,13 @@ COARSE_PHASE_KEYS = {"steps", "n_coarse", "n_fine"}
 OCCUPANCY_KEYS = {"enabled", "resolution", "update_every", "band_scale", "lipschitz", "dilate"}
 
 
+def _known_keys(cfg: dict, keys: set[str], where: str) -> None:
+    """Raise a ConfigError naming ``where`` when ``cfg`` has keys outside ``keys``."""
+    unknown = set(cfg) - keys
+    if unknown:
+        raise ConfigError(where, f"unknown option(s) {sorted(unknown)}; expected {sorted(keys)}")
+
+
 def _int(cfg: dict, key: str, where: str, minimum: int = 0) -> int:
     v = cfg.get(key)
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
@@ -103,17 +110,13 @@ class ImageFitter(CheckpointMixin):
         for k, v in t.get("weights", {}).items():
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
                 raise ConfigError(f"task.train.weights.{k}", f"must be a non-negative number, got {v!r}")
-        unknown = set(r) - RENDER_KEYS
-        if unknown:
-            raise ConfigError("renderer", f"unknown option(s) {sorted(unknown)}; expected {sorted(RENDER_KEYS)}")
+        _known_keys(r, RENDER_KEYS, "renderer")
         if r.get("name", "volume") != "volume":
             raise ConfigError("renderer", f"task=fit_images needs renderer=volume, got {r.get('name')!r}")
         _int(r, "n_coarse", "renderer", 1)
         _int(r, "n_fine", "renderer", 0)
         cp = r.get("coarse_phase") or {}
-        if set(cp) - COARSE_PHASE_KEYS:
-            raise ConfigError("renderer.coarse_phase", f"unknown option(s) {sorted(set(cp) - COARSE_PHASE_KEYS)}; "
-                              f"expected {sorted(COARSE_PHASE_KEYS)}")
+        _known_keys(cp, COARSE_PHASE_KEYS, "renderer.coarse_phase")
         if cp:
             _int(cp, "steps", "renderer.coarse_phase", 0)
             _int(cp, "n_coarse", "renderer.coarse_phase", 1)
@@ -121,9 +124,7 @@ class ImageFitter(CheckpointMixin):
         ds = self.split.full
         self.field = SurfaceField.from_config(self.model_cfg, ds.bound_center.float(), ds.bound_radius).to(self.device)
         oc = r.get("occupancy") or {}
-        if set(oc) - OCCUPANCY_KEYS:
-            raise ConfigError("renderer.occupancy", f"unknown option(s) {sorted(set(oc) - OCCUPANCY_KEYS)}; "
-                              f"expected {sorted(OCCUPANCY_KEYS)}")
+        _known_keys(oc, OCCUPANCY_KEYS, "renderer.occupancy")
         self.occupancy: OccupancyGrid | None = None
         self.occupancy_step = -1  # the step the grid was last rebuilt at
         if oc.get("enabled", False):
