@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-skips bench-service serve clean help
+.PHONY: setup run render test stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
@@ -15,7 +15,8 @@ help:
 	@echo "make bench-skips  what each volume-rendering skip buys on lego (render and step time, fidelity)"
 	@echo "make bench-trace  sphere-tracing benchmark: accelerated vs brute force"
 	@echo "make bench-points neural SDF from points: error vs training time, assignment vs default recipe"
-	@echo "make bench-volsdf volume rendering (lego 128², torus from 100 views): error vs time, assignment vs default, hash grid (~41 min)"
+	@echo "make bench-volsdf volume rendering (lego 128², torus from 100 views): error vs time, assignment vs default (~31 min)"
+	@echo "make bench-hashgrid the optional hash-grid encoding against the default's dense grids, lego, first minute (~6 min)"
 	@echo "make serve        results service on http://127.0.0.1:8000/ (PORT=..., RUNS=...)"
 	@echo "make bench-service  load benchmark of the results service (500 runs, 2000 requests)"
 
@@ -58,6 +59,10 @@ bench-points: setup
 
 bench-volsdf: setup
 	$(PY) benchmarks/bench_volsdf.py --out benchmarks/results/volsdf.json
+
+# not in `make bench`: the hash grid is optional and loses on this CPU (BENCHMARKS.md keeps its section)
+bench-hashgrid: setup
+	$(PY) benchmarks/bench_volsdf.py --datasets lego --settings default,hashgrid --marks 15,20,30,45,60 --out benchmarks/results/hashgrid.json
 
 RUNS ?= runs
 PORT ?= 8000

@@ -3,8 +3,9 @@
 For the torus and the complex scene (158 primitives) at 256² and 512²: seconds per frame after
 warm-up, rays per second, mean iterations per traced ray, hit rate and depth error against exact
 intersections (the torus's quartic; the spheres and tori of the complex scene), for the
-accelerated tracer (ray compaction + primitive culling) and for a brute-force tracer (every ray
-for every iteration, every primitive), with their ratio measured in the same run.
+accelerated tracer (ray compaction + primitive culling) and, at 256² (``--brute-sizes``), for a
+brute-force tracer (every ray for every iteration, every primitive), with their ratio measured in
+the same run.
 
     python benchmarks/bench_trace.py --out benchmarks/results/trace.json   (make bench-trace)
 """
@@ -109,6 +110,8 @@ def main() -> None:
     ap.add_argument("--scenes", default="torus,complex")
     ap.add_argument("--frames", type=int, default=3, help="timed frames per accelerated case")
     ap.add_argument("--brute-frames", type=int, default=1, help="timed frames per brute-force case")
+    ap.add_argument("--brute-sizes", default="256", help="sizes at which the brute force runs too ('all': "
+                    "every size); its cost grows with pixels × primitives: 2 min a 512² frame of the complex scene")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = ap.parse_args()
     if args.threads:
@@ -128,17 +131,18 @@ def main() -> None:
                 case["mean_candidates"] = grid.mean_candidates
             case["n_primitives"] = len(scene)
             case["accelerated"] = measure(scene, cams, SurfaceRenderOptions(), args.frames)
+            brute = args.brute_sizes == "all" or size in map(int, args.brute_sizes.split(","))
             case["brute_force"] = measure(build_scene(scfg), cams,
                                           SurfaceRenderOptions(compaction=False, culling=False),
-                                          args.brute_frames)
+                                          args.brute_frames) if brute else None
             a, b = case["accelerated"], case["brute_force"]
-            case["speedup"] = b["seconds_per_frame"] / a["seconds_per_frame"]
+            case["speedup"] = None if b is None else b["seconds_per_frame"] / a["seconds_per_frame"]
             target = TARGETS.get((name, size))
             case["target_seconds_per_frame"] = target
             case["meets_target"] = None if target is None else a["seconds_per_frame"] <= target
             results.append(case)
             err = a.get("depth_err_mean", a.get("depth_err_mean_sphere", float("nan")))
-            rows.append((name, f"{size}²", a["seconds_per_frame"], b["seconds_per_frame"], case["speedup"],
+            rows.append((name, f"{size}²", a["seconds_per_frame"], b and b["seconds_per_frame"], case["speedup"],
                          a["rays_per_second"] / 1e6, a["mean_iterations"], a["hit_rate"], err,
                          "-" if target is None else ("yes" if case["meets_target"] else "NO")))
             print(f"  done {name} {size}²: {a['seconds_per_frame']:.3f} s/frame", file=sys.stderr)
@@ -148,7 +152,9 @@ def main() -> None:
     print("\nSphere tracing (accelerated = compaction + culling; brute = all rays × all iterations × all primitives)")
     print(" | ".join(f"{h:>13}" for h in hdr))
     for r in rows:
-        print(" | ".join([f"{r[0]:>13}", f"{r[1]:>13}", f"{r[2]:13.4f}", f"{r[3]:13.3f}", f"{r[4]:12.1f}×",
+        print(" | ".join([f"{r[0]:>13}", f"{r[1]:>13}", f"{r[2]:13.4f}",
+                          f"{'—':>13}" if r[3] is None else f"{r[3]:13.3f}",
+                          f"{'—':>13}" if r[4] is None else f"{r[4]:12.1f}×",
                           f"{r[5]:13.3f}", f"{r[6]:13.2f}", f"{r[7]:13.3f}", f"{r[8]:13.2e}", f"{r[9]:>13}"]))
     meta = {"benchmark": "trace", "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "python": platform.python_version(),
             "torch": torch.__version__, "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),

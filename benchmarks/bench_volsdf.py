@@ -4,12 +4,15 @@ On lego at 128×128 (all 90 training views; the 10 held-out frames scored by PSN
 on the synthetic torus (PSNR, SSIM on its evaluation views; Chamfer-L1 and F-score at 1% of the
 diagonal against the exact surface), for the assignment's setting (``+experiment=images_assignment``:
 128 stratified samples a ray, 1024 rays a step, α = 10, β = 0.05, the reference networks) and the
-project's default (``task=fit_images``) and, on lego for the first minute, the default with the
-hash-grid encoding (``model/sdf=hashgrid``) in place of its dense grids, training is paused at
-equal training times (evaluation excluded; lego at 15 s ... 10 min, the torus from 100 views at
-1, 2, 5 min) to evaluate. Prints a table, writes JSON and plots PSNR against time into a PNG.
+project's default (``task=fit_images``), training is paused at equal training times (evaluation
+excluded; lego at 15 s ... 10 min, the torus from 100 views at 1, 2, 5 min) to evaluate. The
+``hashgrid`` setting (the default with the hash-grid encoding, ``model/sdf=hashgrid``, in place of
+its dense grids; lego, its first minute) runs beside the default when asked for (make
+bench-hashgrid). Prints a table, writes JSON and plots PSNR against time into a PNG.
 
     python benchmarks/bench_volsdf.py --out benchmarks/results/volsdf.json    (make bench-volsdf)
+    python benchmarks/bench_volsdf.py --datasets lego --settings default,hashgrid --marks 15,20,30,45,60 \
+        --out benchmarks/results/hashgrid.json                                (make bench-hashgrid)
 """
 from __future__ import annotations
 
@@ -166,7 +169,7 @@ def main() -> None:
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/volsdf.json"))
     ap.add_argument("--plot", default=None, help="PNG of PSNR against time (default: next to --out)")
     ap.add_argument("--datasets", default="lego,torus100")
-    ap.add_argument("--settings", default="assignment,default,hashgrid")
+    ap.add_argument("--settings", default="assignment,default", help="of " + ",".join(SETTINGS))
     ap.add_argument("--hashgrid-datasets", default="lego", help="datasets the hashgrid setting runs on")
     ap.add_argument("--hashgrid-max", type=float, default=60.0, help="the hashgrid setting's last mark (s)")
     ap.add_argument("--assignment-marks", default=None, help="marks of the assignment setting (default: --marks "

@@ -37,6 +37,8 @@ def plot_trace(data: dict, path: Path) -> None:
     for kind, marker in (("accelerated", "o"), ("brute_force", "x")):
         for r in data["results"]:
             a = r[kind]
+            if a is None:  # the brute force did not run at this size
+                continue
             err = a.get("depth_err_mean", a.get("depth_err_mean_sphere"))
             ax.scatter(a["seconds_per_frame"], err, marker=marker, color="C0" if r["scene"] == "torus" else "C1")
             ax.annotate(f"{r['scene']} {r['size']}²", (a["seconds_per_frame"], err), fontsize=7,
@@ -122,7 +124,7 @@ def _meta(m: dict) -> str:
 def trace(data: dict) -> list[str]:
     out = ["## Sphere tracing (`make bench-trace`)", "", _meta(data["meta"]), "",
            "Accelerated = ray compaction + primitive culling; brute force = every ray for every "
-           "iteration, every primitive. Depth error against exact intersections (torus: quartic; "
+           "iteration, every primitive (— where it was not run: `--brute-sizes`). Depth error against exact intersections (torus: quartic; "
            "complex scene: its spheres).", "",
            "| scene | size | s/frame | brute s/frame | speed-up | Mrays/s | mean iterations | hit rate | depth error (mean) | target |",
            "|---|---|---|---|---|---|---|---|---|---|"]
@@ -131,8 +133,10 @@ def trace(data: dict) -> list[str]:
         err = a.get("depth_err_mean", a.get("depth_err_mean_sphere"))
         tgt = "—" if r.get("target_seconds_per_frame") is None else \
             f"≤ {r['target_seconds_per_frame']} s: {'met' if r['meets_target'] else 'MISSED'}"
-        out.append(f"| {r['scene']} | {r['size']}² | {a['seconds_per_frame']:.4f} | {b['seconds_per_frame']:.3f} | "
-                   f"{r['speedup']:.1f}× | {a['rays_per_second'] / 1e6:.3f} | {a['mean_iterations']:.2f} | "
+        bs = "—" if b is None else f"{b['seconds_per_frame']:.3f}"
+        sp = "—" if r.get("speedup") is None else f"{r['speedup']:.1f}×"
+        out.append(f"| {r['scene']} | {r['size']}² | {a['seconds_per_frame']:.4f} | {bs} | "
+                   f"{sp} | {a['rays_per_second'] / 1e6:.3f} | {a['mean_iterations']:.2f} | "
                    f"{a['hit_rate']:.3f} | {err:.2e} | {tgt} |")
     return out + ["", f"![Depth error against seconds per frame]({IMG['prefix']}/trace.png)", ""]
 
@@ -157,11 +161,12 @@ def points(data: dict) -> list[str]:
     return out + ["", f"![Held-out distance against training time]({IMG['prefix']}/points.png)", ""]
 
 
-def volsdf(data: dict) -> list[str]:
-    out = ["## Volume rendering, VolSDF (`make bench-volsdf`)", "", _meta(data["meta"]), "",
+def volsdf(data: dict, stem: str = "volsdf",
+           title: str = "Volume rendering, VolSDF (`make bench-volsdf`)", intro: str = "") -> list[str]:
+    out = [f"## {title}", "", _meta(data["meta"]), "", intro +
            "Held-out PSNR/SSIM on full evaluation views (lego: the 10 held-out frames at 128×128, trained on "
            "the other 90); torus geometry against its exact SDF (Chamfer-L1 as % of the bbox diagonal, F-score "
-           "at 1%). Training time excludes evaluation. Plot: `benchmarks/results/volsdf.png`.", "",
+           f"at 1%). Training time excludes evaluation. Plot: `benchmarks/results/{stem}.png`.", "",
            "| dataset | setting | train s | steps | PSNR dB | SSIM | β (or NeuS s) | Chamfer-L1 % | F-score @1% |",
            "|---|---|---|---|---|---|---|---|---|"]
     for r in data["results"]:
@@ -178,11 +183,18 @@ def volsdf(data: dict) -> list[str]:
     t = data["meta"].get("targets", {})
     if t:
         out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]
-    if (IMG["dir"] / "volsdf.png").is_file():
-        out += ["", f"![PSNR against training time]({IMG['prefix']}/volsdf.png)"]
+    if (IMG["dir"] / f"{stem}.png").is_file():
+        out += ["", f"![PSNR against training time]({IMG['prefix']}/{stem}.png)"]
     if any(e.get("chamfer_l1_frac") is not None for r in data["results"] for e in r["evals"]):
         out += ["", f"![Chamfer-L1 against training time]({IMG['prefix']}/volsdf_geometry.png)"]
     return out + [""]
+
+
+def hashgrid(data: dict) -> list[str]:
+    return volsdf(data, "hashgrid", "Hash-grid encoding against the dense grids (`make bench-hashgrid`)",
+                  "The default model with its dense multi-resolution grids against `model/sdf=hashgrid` (the "
+                  "Instant-NGP hash encoding in pure PyTorch, a small MLP; all else the default's), lego, equal "
+                  "training time, one run. Not part of `make bench`: the hash grid is optional. ")
 
 
 def skips(data: dict) -> list[str]:
@@ -245,7 +257,8 @@ def main(argv: list[str] | None = None) -> None:
 
     IMG["dir"] = args.results
     IMG["prefix"] = Path(os.path.relpath(args.results.resolve(), args.out.resolve().parent)).as_posix()
-    sections = {"trace.json": trace, "points.json": points, "volsdf.json": volsdf, "skips.json": skips,
+    sections = {"trace.json": trace, "points.json": points, "volsdf.json": volsdf, "hashgrid.json": hashgrid,
+                "skips.json": skips,
                 "service.json": service, "stress.json": stress}
     lines = ["# Benchmarks", "", f"Generated by `python benchmarks/report.py` from `{args.results.relative_to(HERE.parent) if args.results.is_relative_to(HERE.parent) else args.results}/*.json`; "
              "rerun `make bench` (about 50 min) or `make bench-quick` (about 3 min, into results/quick) to refresh. "

@@ -11,7 +11,8 @@ perturb: true              # jitter samples while training (evaluation never jit
 chunk: 65536               # rays rendered at once (bounds memory at any image size)
 eval_n_coarse: null        # evaluation sample counts (null: the training ones)
 eval_n_fine: null
-eval_chunk: 4096
+eval_chunk: null           # rays rendered at once in evaluation (null: eval_chunk_samples // samples per ray)
+eval_chunk_samples: 65536  # samples per evaluation chunk: 64k keeps the MLP's activations near the cache
 weight_threshold: 1.0e-4   # the colour net skips samples of smaller weight
 skip_opacity: 1.0e-3       # rays whose coarse opacity is at most this are background, no fine pass
 stop_transmittance: 1.0e-3 # samples past the point where the light falls below this are skipped

@@ -50,7 +50,7 @@ from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_opt
 LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask")
 RENDER_KEYS = {"name", "n_coarse", "n_fine", "chunk", "weight_threshold", "skip_opacity",
                "stop_transmittance", "perturb", "conservative", "eval_n_coarse", "eval_n_fine", "eval_chunk",
-               "occupancy", "sampler", "surface_width", "trace_iters", "coarse_phase"}
+               "eval_chunk_samples", "occupancy", "sampler", "surface_width", "trace_iters", "coarse_phase"}
 COARSE_PHASE_KEYS = {"steps", "n_coarse", "n_fine"}
 OCCUPANCY_KEYS = {"enabled", "resolution", "update_every", "band_scale", "lipschitz", "dilate"}
 
@@ -115,6 +115,9 @@ class ImageFitter(CheckpointMixin):
             raise ConfigError("renderer", f"task=fit_images needs renderer=volume, got {r.get('name')!r}")
         _int(r, "n_coarse", "renderer", 1)
         _int(r, "n_fine", "renderer", 0)
+        for k in ("eval_chunk", "eval_chunk_samples"):
+            if r.get(k) is not None:
+                _int(r, k, "renderer", 1)
         cp = r.get("coarse_phase") or {}
         _known_keys(cp, COARSE_PHASE_KEYS, "renderer.coarse_phase")
         if cp:
@@ -167,7 +170,13 @@ class ImageFitter(CheckpointMixin):
             # early on the field is blurry (β large, the finest grid not yet in use): fewer samples
             # resolve it as well per step, and a step costs less
             nc, nf = min(nc, int(cp["n_coarse"])), min(nf, int(cp["n_fine"]))
-        chunk = int(r.get("chunk", 65536) if training else r.get("eval_chunk") or r.get("chunk", 4096))
+        if training:
+            chunk = int(r.get("chunk", 65536))
+        else:
+            # a full view is rendered a chunk of rays at a time; a chunk of about 64k samples keeps
+            # each MLP layer's activations (64k × 128 floats, 32 MiB) near the cache: 2× faster on
+            # this CPU than 4096 rays of 128 samples (make bench-volsdf's eval_render_seconds)
+            chunk = int(r.get("eval_chunk") or max(1, int(r.get("eval_chunk_samples") or 65536) // max(nc + nf, 1)))
         self.refresh_occupancy()
         return render_rays(f.sdf, f.color, f.density, o, d, near, far, n_coarse=nc, n_fine=nf,
                            chunk=chunk, background=self.background,

@@ -23,12 +23,16 @@ def _run(script: str, *args: str) -> None:
 
 def test_bench_trace_quick(tmp_path):
     path = tmp_path / "trace.json"
-    _run("bench_trace.py", "--sizes", "32", "--frames", "1", "--out", str(path))
+    _run("bench_trace.py", "--sizes", "32,40", "--brute-sizes", "32", "--frames", "1", "--out", str(path))
     data = json.loads(path.read_text())
     cases = {(r["scene"], r["size"]) for r in data["results"]}
-    assert cases == {("torus", 32), ("complex", 32)}
+    assert cases == {("torus", 32), ("complex", 32), ("torus", 40), ("complex", 40)}
     for r in data["results"]:
-        assert r["speedup"] > 0 and r["accelerated"]["hit_rate"] > 0
+        if r["size"] == 40:  # the brute force only where asked
+            assert r["brute_force"] is None and r["speedup"] is None
+        else:
+            assert r["speedup"] > 0 and abs(r["brute_force"]["hit_rate"] - r["accelerated"]["hit_rate"]) < 0.02
+        assert r["accelerated"]["hit_rate"] > 0
         err = r["accelerated"].get("depth_err_mean", r["accelerated"].get("depth_err_mean_sphere"))
         assert err is not None and err < 1e-3
     assert data["meta"]["torch"].startswith("2.13")
@@ -114,7 +118,8 @@ def test_report_renders_tables(tmp_path, monkeypatch):
 
     results = tmp_path / "results"
     results.mkdir()
-    for name in ("trace.json", "points.json", "volsdf.json", "service.json", "skips.json", "stress.json"):
+    for name in ("trace.json", "points.json", "volsdf.json", "hashgrid.json", "service.json", "skips.json",
+                 "stress.json"):
         src = REPO / "benchmarks" / "results" / name
         if src.is_file():
             (results / name).write_text(src.read_text())
@@ -130,6 +135,8 @@ def test_report_renders_tables(tmp_path, monkeypatch):
         if (results / f"{name}.json").is_file():
             assert (results / f"{name}.png").stat().st_size > 1000
             assert f"](results/{name}.png)" in text
-    if (results / "volsdf.json").is_file():
+    if (results / "hashgrid.json").is_file():  # its own section, from make bench-hashgrid
+        assert "## Hash-grid encoding against the dense grids" in text
         assert "hash grid against the dense grids" in text
+    if (results / "volsdf.json").is_file():
         assert (results / "volsdf_geometry.png").stat().st_size > 1000  # torus Chamfer against time

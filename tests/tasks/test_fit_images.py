@@ -209,3 +209,31 @@ def test_coarse_phase_uses_fewer_samples_first(monkeypatch):
         build_fitter(cfg_for("+renderer.coarse_phase.bogus=1"), torch.device("cpu"))
     with pytest.raises(ConfigError, match="renderer.coarse_phase.n_coarse"):
         build_fitter(cfg_for("renderer.coarse_phase.n_coarse=0"), torch.device("cpu"))
+
+
+def test_evaluation_chunk_follows_the_sample_count_and_leaves_the_image_unchanged(monkeypatch):
+    import sdfrecon.tasks.fit_images as fi
+
+    chunks = []
+    real = fi.render_rays
+
+    def spy(*args, **kw):
+        chunks.append(kw["chunk"])
+        return real(*args, **kw)
+
+    monkeypatch.setattr(fi, "render_rays", spy)
+    torch.manual_seed(0)
+    f = build_fitter(cfg_for("task.train.steps=10", "renderer.eval_chunk_samples=240"), torch.device("cpu"))
+    for _ in range(10):
+        f.step()
+    cam = f.split.eval.cameras[0]
+    small = f.render_camera(cam)  # 240 samples // (16 + 8) a ray = 10 rays a chunk: 58 chunks
+    assert chunks[-1] == 10
+    f.render_cfg["eval_chunk"] = 4096  # an explicit ray count wins: the whole 24×24 view at once
+    whole = f.render_camera(cam)
+    assert chunks[-1] == 4096 and chunks[0] == 65536  # training keeps its own chunk
+    # rays are rendered independently: the chunking changes nothing but the time
+    assert torch.allclose(small.rgb, whole.rgb, atol=1e-5) and torch.allclose(small.depth, whole.depth, atol=1e-4)
+    for bad in ("renderer.eval_chunk_samples=0", "renderer.eval_chunk=-4"):
+        with pytest.raises(ConfigError, match=bad.split("=")[0].replace(".", r"\.")):
+            build_fitter(cfg_for(bad), torch.device("cpu"))
