@@ -10,7 +10,7 @@ help:
 	@echo "make test         set up and run the test suite"
 	@echo "make stress       long stress cases: properties, extreme training, CLI fuzz, kills (~25 min)"
 	@echo "make sweeps-quick the four sweeps (beta, s, views, density) on torus + lego, quick profile (~40 min)"
-	@echo "make bench        all benchmarks (tables + JSON in benchmarks/results/, BENCHMARKS.md; ~50 min)"
+	@echo "make bench        all benchmarks (tables + JSON in benchmarks/results/, BENCHMARKS.md; ~37 min)"
 	@echo "make bench-quick  every benchmark at a small size (~3 min, benchmarks/results/quick/)"
 	@echo "make bench-skips  what each volume-rendering skip buys on lego (render and step time, fidelity)"
 	@echo "make bench-trace  sphere-tracing benchmark: accelerated vs brute force"

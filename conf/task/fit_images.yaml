@@ -37,6 +37,8 @@ task:
       off_surface: 0.0        # the assignment's exp(-100|d|) on uniform samples
       mask: 0.01              # opacity vs coverage (alpha / hit masks): no background-coloured solids
     mask_loss: bce            # bce (in optical depth: carves thick solids) | l1
+    mask_edge_px: 1           # the mask term skips pixels this close to a coverage edge (0: none):
+                              # there a grazing ray's opacity pulls the surface in by a few β
     n_eik_uniform: 512        # eikonal points uniform in the network's box
     n_eik_near: 512           # eikonal points drawn from the samples the renderer evaluated
     off_surface_scale: 100.0

@@ -69,6 +69,23 @@ def _int(cfg: dict, key: str, where: str, minimum: int = 0) -> int:
     return v
 
 
+def mask_keep(masks: Tensor, edge_px: int) -> Tensor:
+    """Per pixel of coverage ``masks`` (N, H, W): 1.0 where the mask term applies, 0.0 within
+    ``edge_px`` pixels (Chebyshev) of a coverage edge (a step of at least 0.5); all ones for 0.
+
+    A binary mask decides an edge pixel by its centre alone, while a volume-rendered ray that
+    grazes a surface gathers opacity from a band a few β wide: matching such rays to 0 or 1 pulls
+    the surface inward by a few β (−0.5% of the diagonal on the torus at 5 min). The silhouette is
+    left to the photometric term there; the mask term still carves blobs away from the edges."""
+    if edge_px <= 0:
+        return torch.ones_like(masks)
+    k = 2 * int(edge_px) + 1
+    m = masks.float().unsqueeze(1)
+    hi = torch.nn.functional.max_pool2d(m, k, stride=1, padding=edge_px)
+    lo = -torch.nn.functional.max_pool2d(-m, k, stride=1, padding=edge_px)
+    return ((hi - lo) < 0.5).float().squeeze(1)
+
+
 @dataclass
 class ViewRender:
     """A full rendered view: ``rgb`` (H, W, 3), ``depth`` (H, W) world units along the ray,
@@ -100,6 +117,8 @@ class ImageFitter(CheckpointMixin):
             _int(t, k, "task.train", 1)
         for k in ("n_eik_uniform", "n_eik_near", "pretrain_sphere_steps"):
             _int(t, k, "task.train", 0)
+        if "mask_edge_px" in t:
+            _int(t, "mask_edge_px", "task.train", 0)
         if t.get("mask_loss", "bce") not in ("bce", "l1"):
             raise ConfigError("task.train.mask_loss", f"expected bce or l1, got {t.get('mask_loss')!r}")
         if t.get("photometric", "l1") not in ("l1", "mse"):
@@ -146,7 +165,8 @@ class ImageFitter(CheckpointMixin):
         mask = tr.masks.reshape(-1).to(self.device) if tr.masks is not None else \
             ((rgb - self.background).abs().amax(-1) > 1e-3).float()
         self.rays = {"o": o[hit], "d": d[hit], "rgb": rgb[hit], "near": near[hit], "far": far[hit],
-                     "mask": mask[hit]}
+                     "mask": mask[hit], "mask_keep": mask_keep(mask.reshape(tr.images.shape[:3]),
+                                                               int(t.get("mask_edge_px", 0))).reshape(-1)[hit]}
         self.n_rays_total = int(o.shape[0])
         if not int(hit.sum()):
             raise ConfigError("dataset.bound_radius", "no training ray meets the bounding sphere")
@@ -258,9 +278,9 @@ class ImageFitter(CheckpointMixin):
             if t.get("mask_loss", "bce") == "bce":
                 tau = out.optical_depth.clamp(max=50.0)
                 miss = -torch.log(out.opacity.clamp_min(1e-4))
-                losses["mask"] = (m * miss + (1 - m) * tau).mean()
+                losses["mask"] = ((m * miss + (1 - m) * tau) * b["mask_keep"]).mean()
             else:
-                losses["mask"] = (out.opacity - m).abs().mean()
+                losses["mask"] = ((out.opacity - m).abs() * b["mask_keep"]).mean()
         net = self.field.sdf_net
         n_uni, n_near = int(t.get("n_eik_uniform", 0)), int(t.get("n_eik_near", 0))
         pts = []

@@ -14,7 +14,7 @@ from hydra import compose, initialize_config_dir
 
 from sdfrecon.config import register_resolvers
 from sdfrecon.errors import ConfigError
-from sdfrecon.tasks.fit_images import build_fitter
+from sdfrecon.tasks.fit_images import build_fitter, mask_keep
 from sdfrecon.train import TrainingError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -121,6 +121,7 @@ def test_nan_steps_are_skipped_then_abort():
     ("renderer.n_coarse=0", "renderer.n_coarse"),
     ("+renderer.bogus=1", "renderer"),
     ("model.density.beta=-1.0", "model.density.beta"),
+    ("task.train.mask_edge_px=-1", "task.train.mask_edge_px"),
 ])
 def test_bad_options_name_the_field(override, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
@@ -237,3 +238,25 @@ def test_evaluation_chunk_follows_the_sample_count_and_leaves_the_image_unchange
     for bad in ("renderer.eval_chunk_samples=0", "renderer.eval_chunk=-4"):
         with pytest.raises(ConfigError, match=bad.split("=")[0].replace(".", r"\.")):
             build_fitter(cfg_for(bad), torch.device("cpu"))
+
+
+def test_mask_term_skips_pixels_next_to_a_coverage_edge():
+    m = torch.zeros(1, 8, 8)
+    m[0, 2:6, 2:6] = 1.0  # a 4×4 square
+    keep = mask_keep(m, 1)
+    assert keep.shape == m.shape and set(keep.unique().tolist()) <= {0.0, 1.0}
+    # within one pixel of the square's edge, on either side, the mask term is off ...
+    ring = torch.zeros(8, 8, dtype=torch.bool)
+    ring[1:7, 1:7] = True
+    ring[3:5, 3:5] = False
+    assert torch.equal(keep[0] == 0, ring)
+    # ... deep inside and far outside it applies; a soft step under 0.5 is no edge
+    assert keep[0, 3, 3] == 1 and keep[0, 0, 0] == 1
+    assert torch.equal(mask_keep(m * 0.4, 1), torch.ones_like(m))
+    assert torch.equal(mask_keep(m, 0), torch.ones_like(m))
+    assert int((mask_keep(m, 2)[0] == 0).sum()) == 64  # two pixels around the square: the whole 8×8 view
+    # the fitter keeps one flag per training ray, from the dataset's masks
+    f = build_fitter(cfg_for("task.train.mask_edge_px=1"), torch.device("cpu"))
+    k = f.rays["mask_keep"]
+    assert k.shape == f.rays["mask"].shape and 0 < float(k.mean()) < 1
+    assert float(build_fitter(cfg_for("task.train.mask_edge_px=0"), torch.device("cpu")).rays["mask_keep"].mean()) == 1.0
