@@ -114,6 +114,10 @@ def main() -> None:
                     "every size); its cost grows with pixels × primitives: 2 min a 512² frame of the complex scene")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     args = ap.parse_args()
+    try:
+        brute_sizes = None if args.brute_sizes == "all" else {int(s) for s in args.brute_sizes.split(",")}
+    except ValueError:
+        ap.error(f"--brute-sizes: expected comma-separated sizes or 'all', got {args.brute_sizes!r}")
     if args.threads:
         torch.set_num_threads(args.threads)
 
@@ -131,7 +135,7 @@ def main() -> None:
                 case["mean_candidates"] = grid.mean_candidates
             case["n_primitives"] = len(scene)
             case["accelerated"] = measure(scene, cams, SurfaceRenderOptions(), args.frames)
-            brute = args.brute_sizes == "all" or size in map(int, args.brute_sizes.split(","))
+            brute = brute_sizes is None or size in brute_sizes
             case["brute_force"] = measure(build_scene(scfg), cams,
                                           SurfaceRenderOptions(compaction=False, culling=False),
                                           args.brute_frames) if brute else None

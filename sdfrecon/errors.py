@@ -12,3 +12,11 @@ class ConfigError(SdfreconError, ValueError):
     def __init__(self, field: str, message: str):
         self.field = field
         super().__init__(f"{field}: {message}")
+
+
+def require_int(field: str, value: object, minimum: int) -> int:
+    """Return ``value`` if it is an integer (not a bool) ≥ ``minimum``; else raise a ConfigError
+    naming ``field``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ConfigError(field, f"must be an integer ≥ {minimum}, got {value!r}")
+    return value

@@ -16,14 +16,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.errors import ConfigError, require_int
 from sdfrecon.models.embedding import HarmonicEmbedding
-
-
-def _int(value: Any, field: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ConfigError(field, f"must be an integer ≥ {minimum}, got {value!r}")
-    return value
 
 
 class ColorNet(nn.Module):
@@ -34,9 +28,9 @@ class ColorNet(nn.Module):
                  n_features: int = 0, use_normals: bool = False, use_view_dirs: bool = False,
                  view_frequencies: int = 4):
         super().__init__()
-        hidden = _int(hidden, "model.color.hidden", 1)
-        n_layers = _int(n_layers, "model.color.n_layers", 1)
-        self.n_features = _int(n_features, "model.color.n_features", 0)
+        hidden = require_int("model.color.hidden", hidden, 1)
+        n_layers = require_int("model.color.n_layers", n_layers, 1)
+        self.n_features = require_int("model.color.n_features", n_features, 0)
         for name, v in (("use_normals", use_normals), ("use_view_dirs", use_view_dirs)):
             if not isinstance(v, bool):
                 raise ConfigError(f"model.color.{name}", f"must be true or false, got {v!r}")

@@ -32,13 +32,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError
-
-
-def check_int(name: str, value: Any, minimum: int) -> None:
-    """Raise a ConfigError naming ``model.sdf.<name>`` unless ``value`` is an integer ≥ ``minimum``."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ConfigError(f"model.sdf.{name}", f"must be an integer ≥ {minimum}, got {value!r}")
+from sdfrecon.errors import ConfigError, require_int
 
 
 class EncodedSDF(nn.Module):
@@ -47,8 +41,8 @@ class EncodedSDF(nn.Module):
     the head starts at zero for the distance, so the network starts as the sphere's SDF."""
 
     def _build_mlp(self, d_enc: int, hidden: int, n_layers: int, init_radius: float, n_features: int) -> None:
-        check_int("hidden", hidden, 1)
-        check_int("n_layers", n_layers, 1)
+        require_int("model.sdf.hidden", hidden, 1)
+        require_int("model.sdf.n_layers", n_layers, 1)
         if not init_radius > 0:
             raise ConfigError("model.sdf.init_radius", f"must be positive, got {init_radius!r}")
         self.init_radius = float(init_radius)
@@ -109,7 +103,7 @@ class GridSDF(EncodedSDF):
         # whose step is 0); a buffer, so checkpoints carry it
         self.register_buffer("step", torch.tensor(0, dtype=torch.long))
         self._step = 0  # the same as a Python int: no device sync per lookup
-        check_int("channels", channels, 1)
+        require_int("model.sdf.channels", channels, 1)
         self.resolutions = res
         self.grids = nn.ParameterList(
             [nn.Parameter(torch.randn(1, channels, r, r, r) * float(init_std)) for r in res])

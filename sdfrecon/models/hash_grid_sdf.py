@@ -27,8 +27,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError
-from sdfrecon.models.grid_sdf import EncodedSDF, check_int
+from sdfrecon.errors import ConfigError, require_int
+from sdfrecon.models.grid_sdf import EncodedSDF
 
 # Instant-NGP's hash primes (the first is 1: the x coordinate keeps its cache coherence)
 _PRIMES = (1, 2654435761, 805459861)
@@ -47,7 +47,7 @@ class HashGridSDF(EncodedSDF):
         for name, v, lo in (("n_levels", n_levels, 1), ("n_features_per_level", n_features_per_level, 1),
                             ("log2_table_size", log2_table_size, 4), ("base_resolution", base_resolution, 2),
                             ("max_resolution", max_resolution, 2)):
-            check_int(name, v, lo)
+            require_int(f"model.sdf.{name}", v, lo)
         if log2_table_size > 26:
             raise ConfigError("model.sdf.log2_table_size", f"at most 26 (2^26 rows a level), got {log2_table_size}")
         if max_resolution < base_resolution:

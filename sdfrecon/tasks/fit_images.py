@@ -34,7 +34,7 @@ from sdfrecon.cameras import Camera, orbit_poses
 from sdfrecon.config import to_plain
 from sdfrecon.data.multiview import ViewSplit, load_multiview
 from sdfrecon.device import resolve_device
-from sdfrecon.errors import ConfigError
+from sdfrecon.errors import ConfigError, require_int
 from sdfrecon.losses import eikonal_loss, off_surface_loss
 from sdfrecon.mesh import Mesh
 from sdfrecon.meshing import MeshingError, extract_mesh
@@ -63,10 +63,7 @@ def _known_keys(cfg: dict, keys: set[str], where: str) -> None:
 
 
 def _int(cfg: dict, key: str, where: str, minimum: int = 0) -> int:
-    v = cfg.get(key)
-    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
-        raise ConfigError(f"{where}.{key}", f"must be an integer ≥ {minimum}, got {v!r}")
-    return v
+    return require_int(f"{where}.{key}", cfg.get(key), minimum)
 
 
 def mask_keep(masks: Tensor, edge_px: int) -> Tensor:
@@ -196,7 +193,7 @@ class ImageFitter(CheckpointMixin):
             # a full view is rendered a chunk of rays at a time; a chunk of about 64k samples keeps
             # each MLP layer's activations (64k × 128 floats, 32 MiB) near the cache: 2× faster on
             # this CPU than 4096 rays of 128 samples (make bench-volsdf's eval_render_seconds)
-            chunk = int(r.get("eval_chunk") or max(1, int(r.get("eval_chunk_samples") or 65536) // max(nc + nf, 1)))
+            chunk = r.get("eval_chunk") or max(1, (r.get("eval_chunk_samples") or 65536) // (nc + nf))
         self.refresh_occupancy()
         return render_rays(f.sdf, f.color, f.density, o, d, near, far, n_coarse=nc, n_fine=nf,
                            chunk=chunk, background=self.background,
