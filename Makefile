@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service serve clean help
+.PHONY: setup run render test stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
@@ -16,6 +16,7 @@ help:
 	@echo "make bench-trace  sphere-tracing benchmark: accelerated vs brute force"
 	@echo "make bench-points neural SDF from points: error vs training time, assignment vs default recipe"
 	@echo "make bench-volsdf volume rendering (lego 128², torus from 100 views): error vs time, assignment vs default (~31 min)"
+	@echo "make bench-geometry surfaces from VTK views of meshes (cow, hex nut, thin plane) + torus: error vs time"
 	@echo "make bench-hashgrid the optional hash-grid encoding against the default's dense grids, lego, first minute (~6 min)"
 	@echo "make serve        results service on http://127.0.0.1:8000/ (PORT=..., RUNS=...)"
 	@echo "make bench-service  load benchmark of the results service (500 runs, 2000 requests)"
@@ -38,7 +39,7 @@ stress: setup
 sweeps-quick: setup
 	rc=0; for s in beta s views density; do $(PY) -m sdfrecon +sweep=$$s +profile=quick || rc=1; done; exit $$rc
 
-bench: bench-trace bench-points bench-volsdf bench-skips bench-service
+bench: bench-trace bench-points bench-volsdf bench-geometry bench-skips bench-service
 	$(PY) benchmarks/report.py
 
 # every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
@@ -47,6 +48,7 @@ bench-quick: setup
 	$(PY) benchmarks/bench_trace.py --sizes 256 --frames 1 --out $(Q)/trace.json
 	$(PY) benchmarks/bench_points.py --datasets bunny --marks 10 --resolution 128 --out $(Q)/points.json
 	$(PY) benchmarks/bench_volsdf.py --datasets torus --marks 15,30 --assignment-marks 30 --resolution 96 --out $(Q)/volsdf.json
+	$(PY) benchmarks/bench_geometry.py --datasets hex_nut --marks 20 --resolution 128 --no-merge --out $(Q)/geometry.json
 	$(PY) benchmarks/bench_skips.py --dataset torus --train-seconds 15 --views 2 --steps 5 --out $(Q)/skips.json
 	$(PY) benchmarks/bench_service.py --runs 100 --requests 300 --out $(Q)/service.json
 	$(PY) benchmarks/report.py --results $(Q) --out $(Q)/BENCHMARKS.md
@@ -59,6 +61,12 @@ bench-points: setup
 
 bench-volsdf: setup
 	$(PY) benchmarks/bench_volsdf.py --out benchmarks/results/volsdf.json
+
+# surfaces against training time on VTK views of meshes (cow, hex nut, thin plane) and the torus;
+# the default recipe at 60/120/300/600 s, the baseline and each switch off (nut, plane) at 60/120 s
+bench-geometry: setup
+	$(PY) benchmarks/bench_geometry.py --settings default --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --datasets hex_nut,plane --settings baseline,no_numerical,no_curvature,no_hit_rays,no_starve_guard --marks 60,120 --out benchmarks/results/geometry.json
 
 # not in `make bench`: the hash grid is optional and loses on this CPU (BENCHMARKS.md keeps its section)
 bench-hashgrid: setup

@@ -89,8 +89,9 @@ def run_case(overrides: list[str], marks: list[float], geometry: bool, resolutio
                "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
         if geometry:
             _, g = fitter.evaluate_geometry(resolution, mesh_cfg, metrics_cfg, 50000)
-            row.update({k: g.get(k) for k in ("chamfer_l1_frac", "chamfer_l1", "fscore", "normal_consistency",
-                                              "components", "mesh_error")})
+            row.update({k: g.get(k) for k in ("chamfer_l1_frac", "chamfer_l1", "accuracy_frac", "completeness_frac",
+                                              "fscore", "fscore_05", "normal_consistency", "components",
+                                              "surface_bias_frac", "mesh_error")})
         rows.append(row)
         geo = "" if not geometry else (f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%"
                                        f"  F {row['fscore'] or float('nan'):.4f}")

@@ -71,9 +71,9 @@ def look_at(eye: Sequence[float] | Tensor, target: Sequence[float] | Tensor = (0
     return c2w
 
 
-def _up_frame(up: str) -> tuple[Tensor, Tensor, Tensor]:
+def _up_frame(up: str | Sequence[float]) -> tuple[Tensor, Tensor, Tensor]:
     """Return an orthonormal frame ``(a, b, up)`` (float64 3-vectors): a and b span the plane
-    perpendicular to the ``up`` axis (rings of cameras lie in it)."""
+    perpendicular to the ``up`` axis (an axis name or a 3-vector; rings of cameras lie in it)."""
     up_v = axis_vector(up)
     helper = torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64)
     if abs(float(up_v @ helper)) > 0.9:
@@ -102,13 +102,19 @@ def orbit_poses(n_views: int, radius: float, elevation_deg: float = 30.0, up: st
     return torch.stack(poses)
 
 
-def sphere_poses(n_views: int, radius: float, min_elevation_deg: float = -10.0,
-                 max_elevation_deg: float = 70.0, up: str = "z",
-                 target: Sequence[float] = (0.0, 0.0, 0.0)) -> Tensor:
-    """Return ``n_views`` OpenCV camera-to-world matrices (n×4×4, float64) spread evenly over the
-    band of a sphere of ``radius`` around ``target`` between two elevations (a Fibonacci spiral:
-    equal-area spacing, a fixed function of its arguments), all looking at ``target``."""
-    if int(n_views) < 1:
+def fibonacci_poses(n_views: int, radius: float, min_elevation_deg: float = -90.0,
+                    max_elevation_deg: float = 90.0, up: str | Sequence[float] = "z",
+                    target: Sequence[float] = (0.0, 0.0, 0.0)) -> Tensor:
+    """Return ``n_views`` OpenCV camera-to-world matrices (n×4×4, float64) on a Fibonacci spiral
+    over the sphere of ``radius`` (world units) around ``target``, all looking at ``target`` with
+    the image's up as close to ``up`` (an axis name or a 3-vector) as possible.
+
+    Elevations are measured from the plane perpendicular to ``up`` (degrees, +90 along ``up``);
+    the cameras are restricted to the band ``min_elevation_deg … max_elevation_deg`` (the whole
+    sphere by default). View i sits at height ``z_i = z0 + (z1 − z0)·(i + ½)/n`` along ``up``
+    (``z = sin(elevation)``: uniform in height is uniform in area) and azimuth ``i·π(3 − √5)``
+    (the golden angle), so the spacing is near-equal-area and a fixed function of the arguments."""
+    if isinstance(n_views, bool) or int(n_views) < 1:
         raise ConfigError("camera.n_views", f"must be at least 1, got {n_views}")
     if not radius > 0:
         raise ConfigError("camera.radius", f"must be positive, got {radius}")
@@ -128,6 +134,16 @@ def sphere_poses(n_views: int, radius: float, min_elevation_deg: float = -10.0,
         eye = tgt + radius * (rho * (math.cos(az) * a + math.sin(az) * b) + z * up_v)
         poses.append(look_at(eye, tgt, up_v.tolist()))
     return torch.stack(poses)
+
+
+def sphere_poses(n_views: int, radius: float, min_elevation_deg: float = -10.0,
+                 max_elevation_deg: float = 70.0, up: str = "z",
+                 target: Sequence[float] = (0.0, 0.0, 0.0)) -> Tensor:
+    """Return ``n_views`` OpenCV camera-to-world matrices (n×4×4, float64) spread evenly over the
+    band of a sphere of ``radius`` around ``target`` between two elevations (a Fibonacci spiral:
+    equal-area spacing, a fixed function of its arguments), all looking at ``target``: the
+    :func:`fibonacci_poses` with a band from −10° to 70° by default."""
+    return fibonacci_poses(n_views, radius, min_elevation_deg, max_elevation_deg, up, target)
 
 
 @dataclass
@@ -249,7 +265,8 @@ def cameras_from_config(cfg: Any) -> list[Camera]:
 
     ``kind: orbit`` places ``n_views`` cameras on a ring (``radius``, ``elevation_deg``, ``up``,
     ``target``, ``start_azimuth_deg``); ``kind: sphere`` spreads them over a band of elevations
-    (``min_elevation_deg``, ``max_elevation_deg``; :func:`sphere_poses`); ``kind: look_at`` places one at ``eye``. Intrinsics come
+    (``min_elevation_deg``, ``max_elevation_deg``; :func:`sphere_poses`); ``kind: fibonacci`` is
+    the same spiral over the whole sphere unless a band is given (:func:`fibonacci_poses`); ``kind: look_at`` places one at ``eye``. Intrinsics come
     from ``focal`` (pixels) when set, else from ``fov_deg`` (horizontal).
     """
     get = cfg.get if hasattr(cfg, "get") else (lambda k, d=None: getattr(cfg, k, d))
@@ -266,13 +283,17 @@ def cameras_from_config(cfg: Any) -> list[Camera]:
         poses = sphere_poses(get("n_views", 1), float(get("radius", 3.0)),
                              float(get("min_elevation_deg", -10.0)), float(get("max_elevation_deg", 70.0)),
                              str(get("up", "z")), list(get("target", (0.0, 0.0, 0.0))))
+    elif kind == "fibonacci":
+        poses = fibonacci_poses(get("n_views", 1), float(get("radius", 3.0)),
+                                float(get("min_elevation_deg", -90.0)), float(get("max_elevation_deg", 90.0)),
+                                str(get("up", "z")), list(get("target", (0.0, 0.0, 0.0))))
     elif kind == "look_at":
         eye = get("eye")
         if eye is None or len(list(eye)) != 3:
             raise ConfigError("camera.eye", f"look_at needs a 3-vector eye, got {eye!r}")
         poses = look_at(list(eye), list(get("target", (0.0, 0.0, 0.0))), str(get("up", "z")))[None]
     else:
-        raise ConfigError("camera.kind", f"unknown camera kind {kind!r}; expected orbit, sphere or look_at")
+        raise ConfigError("camera.kind", f"unknown camera kind {kind!r}; expected orbit, sphere, fibonacci or look_at")
     focal = get("focal")
     if focal is not None:
         return [Camera.from_focal(width, height, float(focal), p) for p in poses]

@@ -13,10 +13,19 @@ from sdfrecon.errors import ConfigError
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 
 
+def stem(path: Any) -> str:
+    """A dataset's default name from its path: the file name without directory and suffix
+    (``../shared/data/cow.obj`` → ``cow``), or the name of a procedural mesh
+    (``procedural:hex_nut`` → ``hex_nut``)."""
+    s = str(path)
+    return s[len("procedural:"):] if s.startswith("procedural:") else Path(s).stem
+
+
 def register_resolvers() -> None:
-    """Register ``${stem:path}`` (a file name without directory and suffix)."""
+    """Register ``${stem:path}`` (:func:`stem`: a file name without directory and suffix, or a
+    procedural mesh's name)."""
     if not OmegaConf.has_resolver("stem"):
-        OmegaConf.register_new_resolver("stem", lambda p: Path(str(p)).stem)
+        OmegaConf.register_new_resolver("stem", stem)
 
 
 def to_plain(cfg: Any) -> Any:

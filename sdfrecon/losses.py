@@ -25,3 +25,37 @@ def normal_loss(grad: Tensor, normals: Tensor) -> Tensor:
     """Mean 1 − cos(∇f, n) at surface points with known unit normals."""
     g = grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-8)
     return (1.0 - (g * normals).sum(-1)).mean()
+
+
+# the six axis offsets of central differences, in the order +x, −x, +y, −y, +z, −z
+_AXES = torch.tensor([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=torch.float32)
+
+
+def finite_differences(sdf, x: Tensor, h: float, laplacian: bool = False
+                       ) -> tuple[Tensor, Tensor | None]:
+    """Central-difference gradient (N, 3) of ``sdf`` (points (M, 3) → distances (M,)) at points
+    ``x`` (N, 3), step ``h`` (the points' units), and with ``laplacian`` also Δf (N,) from the same
+    six samples plus the centre (else None); differentiable in the network's parameters.
+
+    Neuralangelo's numerical gradients: a step of one grid cell spreads each sample's gradient
+    over the cells around it (autograd's reaches only the 8 vertices of its own cell), so the
+    eikonal term constrains the grid between the points it sees and a grid-cell-sized bump
+    costs; Δf penalises curvature at the same scale."""
+    offs = _AXES.to(x) * float(h)
+    pts = (x[:, None, :] + offs[None]).reshape(-1, 3)
+    if laplacian:
+        pts = torch.cat([pts, x])
+    d = sdf(pts).reshape(-1)
+    d6 = d[: 6 * x.shape[0]].reshape(-1, 3, 2)
+    grad = (d6[..., 0] - d6[..., 1]) / (2.0 * float(h))
+    lap = None
+    if laplacian:
+        d0 = d[6 * x.shape[0]:]
+        lap = (d6.sum(-1) - 2.0 * d0[:, None]).sum(-1) / float(h) ** 2
+    return grad, lap
+
+
+def curvature_loss(lap: Tensor) -> Tensor:
+    """Mean |Δf| (Neuralangelo's mean-curvature term): for an SDF, Δf is twice the mean
+    curvature of its level set, so flat faces cost nothing and bumps do."""
+    return lap.abs().mean()

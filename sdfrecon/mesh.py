@@ -2,7 +2,9 @@
 
 Kept free of torch so that meshing, metrics and the service can share it. Coordinates are
 whatever the producer says (marching cubes returns the network's normalised coordinates; tasks
-map them back to the input's original coordinates before saving).
+map them back to the input's original coordinates before saving). Vertex colours, when a mesh has
+them, are 8-bit RGB in the colour space of the images they came from (sRGB for photographs and
+the synthetic renders), written to PLY as ``red green blue`` uchar vertex properties.
 """
 from __future__ import annotations
 
@@ -17,11 +19,17 @@ from sdfrecon.runs import atomic_file
 
 @dataclass
 class Mesh:
-    """Vertices (V, 3) float64, triangles (F, 3) int64, optional unit vertex normals (V, 3)."""
+    """Vertices (V, 3) float64, triangles (F, 3) int64, optional unit vertex normals (V, 3) and
+    optional vertex colours (V, 3) uint8 RGB."""
 
     vertices: np.ndarray
     faces: np.ndarray
     normals: np.ndarray | None = None
+    colors: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        if self.colors is not None:
+            self.colors = _as_colors(self.colors, len(self.vertices))
 
     @property
     def n_vertices(self) -> int:
@@ -47,8 +55,22 @@ class Mesh:
         return float(self.face_areas().sum())
 
     def bbox_diagonal(self) -> float:
-        """Length of the axis-aligned bounding box's diagonal."""
+        """Length of the axis-aligned bounding box's diagonal (0 for a mesh without vertices)."""
+        if self.n_vertices == 0:
+            return 0.0
         return float(np.linalg.norm(self.vertices.max(0) - self.vertices.min(0)))
+
+    def vertex_normals(self) -> np.ndarray:
+        """Return unit vertex normals (V, 3): the stored ones, else the area-weighted mean of the
+        adjacent triangles' normals (by their winding; zero for a vertex no triangle uses)."""
+        if self.normals is not None:
+            return np.asarray(self.normals, dtype=np.float64)
+        v = self.vertices[self.faces]
+        fn = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])  # length = twice the area: area-weighted
+        acc = np.zeros((self.n_vertices, 3))
+        for k in range(3):
+            np.add.at(acc, self.faces[:, k], fn)
+        return acc / np.maximum(np.linalg.norm(acc, axis=1, keepdims=True), 1e-30)
 
     def sample(self, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Return ``n`` points uniformly distributed over the surface (area-weighted) and the
@@ -101,11 +123,13 @@ class Mesh:
         faces = self.faces[keep]
         used, inv = np.unique(faces.reshape(-1), return_inverse=True)
         normals = self.normals[used] if self.normals is not None else None
-        return Mesh(self.vertices[used], inv.reshape(-1, 3).astype(np.int64), normals)
+        colors = self.colors[used] if self.colors is not None else None
+        return Mesh(self.vertices[used], inv.reshape(-1, 3).astype(np.int64), normals, colors)
 
     def transformed(self, scale: float, offset: np.ndarray) -> "Mesh":
-        """Return the mesh with vertices ``v·scale + offset`` (normals unchanged for scale > 0)."""
-        return Mesh(self.vertices * scale + offset, self.faces, self.normals)
+        """Return the mesh with vertices ``v·scale + offset`` (normals unchanged for scale > 0;
+        colours kept)."""
+        return Mesh(self.vertices * scale + offset, self.faces, self.normals, self.colors)
 
     def to_pyvista(self):
         """Return a ``pyvista.PolyData`` of the mesh (imports pyvista)."""
@@ -118,17 +142,26 @@ class Mesh:
         return poly
 
     def save_ply(self, path: str | os.PathLike) -> Path:
-        """Write a binary little-endian PLY (vertices, normals if any, faces) atomically."""
+        """Write a binary little-endian PLY (vertices; normals ``nx ny nz`` float and colours
+        ``red green blue`` uchar if any; faces) atomically."""
         path = Path(path)
-        has_n = self.normals is not None
         header = ["ply", "format binary_little_endian 1.0", f"element vertex {self.n_vertices}",
                   "property float x", "property float y", "property float z"]
-        if has_n:
+        fields: list[tuple[str, str, tuple[int]]] = [("xyz", "<f4", (3,))]
+        if self.normals is not None:
             header += ["property float nx", "property float ny", "property float nz"]
+            fields.append(("n", "<f4", (3,)))
+        colors = _as_colors(self.colors, self.n_vertices) if self.colors is not None else None
+        if colors is not None:
+            header += ["property uchar red", "property uchar green", "property uchar blue"]
+            fields.append(("rgb", "u1", (3,)))
         header += [f"element face {self.n_faces}", "property list uchar int vertex_indices", "end_header"]
-        vert = self.vertices.astype("<f4")
-        if has_n:
-            vert = np.hstack([vert, self.normals.astype("<f4")])
+        vert = np.empty(self.n_vertices, dtype=fields)  # packed: PLY rows have no padding
+        vert["xyz"] = self.vertices
+        if self.normals is not None:
+            vert["n"] = self.normals
+        if colors is not None:
+            vert["rgb"] = colors
         face = np.empty(self.n_faces, dtype=[("n", "u1"), ("idx", "<i4", (3,))])
         face["n"], face["idx"] = 3, self.faces
         blob = ("\n".join(header) + "\n").encode("ascii") + vert.tobytes() + face.tobytes()
@@ -137,9 +170,47 @@ class Mesh:
         return path
 
 
+def _as_colors(colors: np.ndarray, n_vertices: int) -> np.ndarray:
+    """Return ``colors`` as a (V, 3) uint8 array; integers in [0, 255] of another dtype are cast.
+    Raise ValueError for another shape, fractional or out-of-range values."""
+    c = np.asarray(colors)
+    if c.shape != (n_vertices, 3):
+        raise ValueError(f"mesh colours must be (V, 3) = ({n_vertices}, 3) RGB, got shape {c.shape}")
+    if c.dtype == np.uint8:
+        return c
+    if not np.issubdtype(c.dtype, np.integer) or (c.size and (c.min() < 0 or c.max() > 255)):
+        raise ValueError(f"mesh colours must be uint8 RGB (integers 0-255), got {c.dtype} "
+                         f"in [{c.min() if c.size else 0}, {c.max() if c.size else 0}]")
+    return c.astype(np.uint8)
+
+
+# point-data arrays pyvista's readers give vertex colours under (PLY: "RGB" or "RGBA")
+COLOR_ARRAYS = ("RGB", "RGBA", "Colors", "colors")
+
+
+def _colors_of(poly, path: Path) -> np.ndarray | None:
+    """The vertex colours (V, 3) uint8 a pyvista mesh carries, if any (alpha dropped; float
+    colours in [0, 1] scaled to 0-255)."""
+    for name in COLOR_ARRAYS:
+        if name not in poly.point_data:
+            continue
+        c = np.asarray(poly.point_data[name])
+        if c.ndim != 2 or c.shape[1] not in (3, 4) or len(c) != poly.n_points:
+            continue
+        c = c[:, :3]
+        if np.issubdtype(c.dtype, np.floating):
+            if not np.isfinite(c).all():
+                raise ValueError(f"{path}: the mesh has NaN or Inf vertex colours")
+            scale = 255.0 if c.max(initial=0.0) <= 1.0 else 1.0
+            c = np.rint(np.clip(c * scale, 0, 255))
+        return np.clip(c, 0, 255).astype(np.uint8)
+    return None
+
+
 def load_mesh(path: str | os.PathLike) -> Mesh:
     """Read a triangle mesh (.ply, .obj, .stl, .vtk, .vtp, .off via pyvista); polygons are
-    triangulated. Raise ValueError naming the file when it cannot be read or has no faces."""
+    triangulated, vertex colours (a PLY's ``red green blue``) kept. Raise ValueError naming the
+    file when it cannot be read or has no faces."""
     import pyvista as pv
 
     path = Path(path)
@@ -158,7 +229,7 @@ def load_mesh(path: str | os.PathLike) -> Mesh:
     verts = np.asarray(poly.points, dtype=np.float64)
     if not np.isfinite(verts).all():
         raise ValueError(f"{path}: the mesh has NaN or Inf vertex coordinates")
-    return Mesh(verts, faces)
+    return Mesh(verts, faces, colors=_colors_of(poly, path))
 
 
 def point_to_mesh_distance(points: np.ndarray, mesh: Mesh) -> np.ndarray:

@@ -7,7 +7,9 @@ Definitions (P: points sampled on the predicted mesh; G: ground-truth surface po
   predicted mesh.
 * Chamfer-L1 = (mean accuracy + mean completeness) / 2; Chamfer-L2 likewise with squares.
 * F-score at τ = 2PR/(P+R), precision P = share of accuracy < τ, recall R = share of
-  completeness < τ; τ = ``tau_frac`` × the ground truth's bounding-box diagonal (default 1%).
+  completeness < τ; τ = ``tau_frac`` × the ground truth's bounding-box diagonal (default 1%);
+  also at a fixed 0.5 % of the diagonal (``precision_05``, ``recall_05``, ``fscore_05``, from the
+  same distances), a finer test of thin parts and sharp edges.
 * normal consistency: mean |cos| between predicted and nearest ground-truth normals, both ways.
 * held-out distance: mean exact distance from held-out points to the predicted mesh.
 * surface bias (analytic scenes): mean *signed* exact SDF over P; > 0 the reconstruction is
@@ -23,6 +25,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from sdfrecon.mesh import Mesh, point_to_mesh_distance
+
+TAU_05_FRAC = 0.005  # the second F-score's threshold: 0.5 % of the diagonal
 
 
 def surface_metrics(pred: Mesh, *, gt_points: np.ndarray, diagonal: float,
@@ -55,6 +59,10 @@ def surface_metrics(pred: Mesh, *, gt_points: np.ndarray, diagonal: float,
                chamfer_l2=float(0.5 * ((acc ** 2).mean() + (comp ** 2).mean())),
                precision=prec, recall=rec,
                fscore=0.0 if prec + rec == 0 else 2 * prec * rec / (prec + rec))
+    tau05 = TAU_05_FRAC * diagonal
+    p05, r05 = float((acc < tau05).mean()), float((comp < tau05).mean())
+    out.update(tau_05=float(tau05), precision_05=p05, recall_05=r05,
+               fscore_05=0.0 if p05 + r05 == 0 else 2 * p05 * r05 / (p05 + r05))
     if gt_normals is not None:
         tree_g = cKDTree(g)
         _, ig = tree_g.query(p, workers=-1)

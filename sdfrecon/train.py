@@ -23,6 +23,12 @@ class TrainingError(SdfreconError):
     """Training cannot go on (e.g. too many steps with a NaN or Inf loss)."""
 
 
+class CollapseError(TrainingError):
+    """Training ran to its end but learnt nothing usable: the fit collapsed to an empty scene,
+    no surface or a speck (``task=fit_images``' collapse rule). Raised after every output is
+    written, so the run is recorded as ``failed`` with its artifacts in place."""
+
+
 def make_optimizer(params, cfg: Any) -> torch.optim.Optimizer:
     """Return Adam with ``cfg.lr`` (and optional ``weight_decay``)."""
     lr = float(cfg.get("lr", 1e-3))

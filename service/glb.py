@@ -1,4 +1,10 @@
-"""Mesh (PLY) → GLB (binary glTF 2.0) conversion with vertex normals, cached on disk.
+"""Mesh (PLY) → GLB (binary glTF 2.0) conversion with vertex normals and colours, cached on disk.
+
+Vertex colours (a PLY's ``red green blue``, e.g. ``task=fit_images``' ``mesh.ply``) become the
+glTF attribute ``COLOR_0`` (normalised unsigned bytes, RGBA with alpha 255 unless the file has one).
+The PLY holds sRGB values, the colour space of the images they were learnt from; glTF defines
+``COLOR_0`` as linear, so they are decoded from sRGB on the way (any glTF viewer then shows them
+as the images did).
 
 trimesh is imported on the first conversion only, so the service starts fast.
 """
@@ -10,20 +16,29 @@ import tempfile
 import threading
 from pathlib import Path
 
-CACHE_VERSION = "1"  # bump to invalidate every cached GLB when the conversion changes
+CACHE_VERSION = "3"  # bump to invalidate every cached GLB when the conversion changes
 
 
 class MeshConversionError(ValueError):
     """A mesh file that cannot be read or converted."""
 
 
+def srgb_to_linear(c):
+    """sRGB-encoded values in [0, 1] (a numpy array) → linear (IEC 61966-2-1), elementwise."""
+    import numpy as np
+
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
 def mesh_to_glb(src: str | os.PathLike) -> bytes:
     """Return the GLB bytes of the mesh file ``src`` (PLY, OBJ or STL), with per-vertex normals
-    (from the file, else area-weighted face normals) and colours if any.
+    (from the file, else area-weighted face normals) and per-vertex colours (``COLOR_0``) if the
+    file has them.
 
-    A mesh without faces becomes a point cloud. Raises MeshConversionError if ``src`` is not a
-    readable mesh.
+    A mesh without faces becomes a point cloud (its colours kept). Raises MeshConversionError if
+    ``src`` is not a readable mesh.
     """
+    import numpy as np
     import trimesh
     from trimesh.exchange.gltf import export_glb
 
@@ -34,9 +49,14 @@ def mesh_to_glb(src: str | os.PathLike) -> bytes:
         raise MeshConversionError(f"{Path(src).name}: not a readable PLY mesh ({e})") from e
     if isinstance(geom, trimesh.Scene):
         geom = geom.to_geometry() if hasattr(geom, "to_geometry") else geom.dump(concatenate=True)
+    if getattr(geom, "visual", None) is not None and geom.visual.kind == "vertex":
+        c = np.asarray(geom.visual.vertex_colors, dtype=np.float64)
+        c[:, :3] = 255.0 * srgb_to_linear(c[:, :3] / 255.0)
+        geom.visual.vertex_colors = np.rint(c).astype(np.uint8)
     if isinstance(geom, trimesh.Trimesh):
         if len(geom.faces) == 0:
-            geom = trimesh.PointCloud(geom.vertices)
+            colors = geom.visual.vertex_colors if geom.visual.kind == "vertex" else None
+            geom = trimesh.PointCloud(geom.vertices, colors=colors)
         else:
             _ = geom.vertex_normals  # computed (area-weighted) unless the file had them
     elif not isinstance(geom, trimesh.PointCloud):

@@ -63,3 +63,18 @@ def test_surface_bias_has_the_sign_of_the_offset(scale: float):
                           diagonal=2.0, n_samples=2000)
     assert res["surface_bias"] == pytest.approx(scale - 1.0, rel=0.02)
     assert res["surface_bias_frac"] == pytest.approx((scale - 1.0) / 2.0, rel=0.02)
+
+
+def test_fscore_at_half_a_percent_is_reported_and_stricter():
+    """surface_metrics also gives precision/recall/F-score at 0.5 % of the diagonal, from the same
+    distances; the stricter threshold can only lower them (existing keys unchanged). A sphere
+    0.025 out from the true one (diagonal 2√3: τ = 0.035, τ_05 = 0.017) passes 1 % and fails 0.5 %."""
+    gt, pred = sphere_mesh(1.0), sphere_mesh(1.025)
+    pts, nrm = gt.sample(3000, np.random.default_rng(0))
+    res = surface_metrics(pred, gt_points=pts, gt_normals=nrm, gt_mesh=gt, diagonal=gt.bbox_diagonal(),
+                          n_samples=3000)
+    for k in ("precision", "recall", "fscore", "precision_05", "recall_05", "fscore_05", "tau_05"):
+        assert k in res
+    assert res["tau_05"] == pytest.approx(0.5 * res["tau"])
+    assert res["fscore_05"] <= res["fscore"] and res["precision_05"] <= res["precision"]
+    assert res["fscore"] > 0.95 and res["fscore_05"] < 0.05

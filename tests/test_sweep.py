@@ -22,8 +22,11 @@ from sdfrecon.sweep import concurrent_jobs, job_threads, sweep_jobs
 REPO = Path(__file__).resolve().parent.parent
 CONF = REPO / "conf"
 
-# a sweep job small enough for the suite: 16 views of 16×16, 4 steps, tiny meshes and GIFs
+# a sweep job small enough for the suite: 16 views of 16×16, 4 steps, tiny meshes and GIFs. Four
+# steps learn next to nothing (a collapse by task=fit_images' rule): such a job is recorded as
+# completed with summary.collapsed here, since these tests are about the sweep machinery
 TINY = ["dataset=synthetic", "+profile=quick", "progress=false", "device=cpu", "task.train.steps=4",
+        "task.eval.fail_on_collapse=false",
         "task.eval.every_steps=2", "dataset.camera.n_views=10", "dataset.camera.width=16",
         "dataset.camera.height=16", "dataset.eval_views=2", "dataset.n_gt_points=2000",
         "task.train.batch_rays=128", "renderer.n_coarse=16", "renderer.n_fine=8",

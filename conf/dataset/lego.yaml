@@ -6,3 +6,4 @@ defaults:
 
 name: lego
 root: ../shared/data/lego
+gt_mesh: null              # no ground-truth mesh ships with the shared lego

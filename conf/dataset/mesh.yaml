@@ -1,5 +1,6 @@
 # Points sampled on a mesh's surface (with normals); the mesh is the ground truth.
 # Any .ply, .obj, .stl, .vtk mesh:  dataset=mesh dataset.path=/path/to/model.obj
+# or a procedural one (sdfrecon/data/procedural.py): dataset.path=procedural:hex_nut|plane|rods
 name: ${stem:${.path}}
 kind: mesh
 path: ../shared/data/cow.obj

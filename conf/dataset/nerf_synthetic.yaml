@@ -15,3 +15,5 @@ view_seed: 0               # shifts which views a count picks (deterministically
 cache: true                # resized images cached under cache_dir, keyed by path, size, background
 cache_dir: null            # null: ~/.cache/sdfrecon/multiview
 up: [0.0, 0.0, 1.0]        # the up axis of turntables
+gt_mesh: null              # a ground-truth mesh (file or procedural:<name>) in the scene's world coordinates: Chamfer / F-score
+n_gt_points: 50000         # samples on gt_mesh (area-weighted)

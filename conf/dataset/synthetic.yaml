@@ -23,4 +23,5 @@ n_views: all               # training views: all, or a count
 eval_views: 5              # a count spread evenly over the views, or a list of indices
 view_seed: 0
 n_gt_points: 20000         # ground-truth surface samples for Chamfer / F-score
+gt_mesh: null              # a mesh (file or procedural:<name>) to score against instead of the scene's SDF
 up: [0.0, 0.0, 1.0]

@@ -1,15 +1,20 @@
 # @package _global_
-# The end-to-end demo behind `make run`: VolSDF reconstruction of the synthetic torus from 45
-# views of 64x64 (5 more held out), a few minutes on a 2-core CPU; prints PSNR/SSIM, Chamfer and
-# F-score against the exact torus, and the paths of the mesh and the GIFs.
+# The end-to-end demo behind `make run`: VolSDF reconstruction of the synthetic torus from 100
+# views of 64x64 (10 more held out), about 3 minutes on a 2-core CPU; prints PSNR/SSIM, Chamfer
+# and F-score against the exact torus, and the paths of the mesh and the GIFs.
 #   python -m sdfrecon +experiment=demo
 defaults:
   - override /task: fit_images
   - override /dataset: synthetic
   - override /scene: torus
 
+dataset:
+  camera:
+    n_views: 110   # a 64² pixel is 1.5% of the torus' diagonal: 100 views pin the surface to a
+  eval_views: 10   # fraction of it (45 views left it 0.8% inside at 800 steps)
+
 task:
   train:
-    steps: 800
+    steps: 900
   eval:
-    every_steps: 200
+    every_steps: 300

@@ -33,6 +33,9 @@ task:
       eikonal: 0.02
       off_surface: 0.1
       mask: 0.0
+      curvature: 0.0
+    gradient: autograd   # the assignment's eikonal: autograd gradients of its MLP
+    hit_fraction: null   # rays uniform over the pixels
     n_eik_uniform: 1024
     n_eik_near: 0
     pretrain_sphere_steps: 1000

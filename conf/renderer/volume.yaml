@@ -27,3 +27,5 @@ occupancy:                 # evaluate the SDF only in cells that may hold densit
   band_scale: 10.0         # keep cells within lipschitz·(half diagonal) + band_scale·β (or /s) of the surface
   lipschitz: 1.5           # the SDF's assumed slope bound (an eikonal-trained net is near 1)
   dilate: 1                # grow the kept region by this many cells (the surface moves between rebuilds)
+  never_starve: true       # training rays whose target shows a surface but whose kept cells hold almost
+                           # no opacity are evaluated everywhere: a carved-away part can grow back

@@ -23,6 +23,9 @@ task:
     steps: 3500               # ~10 min on lego 128² on a 2-core CPU (make bench-volsdf)
     max_seconds: null         # stop after this much training time (evaluation excluded)
     batch_rays: 1024
+    hit_fraction: 0.3         # at least this share of each batch from rays whose pixel shows the object
+                              # (mask ≥ 0.5; extra draws only where it covers less; null: uniform): thin
+                              # parts covering a few % of the pixels keep their signal and are not carved
     photometric: l1           # l1 | mse
     lr: 3.0e-3                # the grids learn at lr × model.sdf.lr_factor
     weight_decay: 0.0
@@ -36,9 +39,14 @@ task:
       eikonal: 0.1
       off_surface: 0.0        # the assignment's exp(-100|d|) on uniform samples
       mask: 0.01              # opacity vs coverage (alpha / hit masks): no background-coloured solids
+      curvature: 5.0e-4       # mean |Δf| near the surface (needs gradient=numerical): flat faces stay flat
     mask_loss: bce            # bce (in optical depth: carves thick solids) | l1
     mask_edge_px: 1           # the mask term skips pixels this close to a coverage edge (0: none):
                               # there a grazing ray's opacity pulls the surface in by a few β
+    gradient: numerical       # eikonal (and curvature) by central differences one finest-grid cell
+                              # wide (Neuralangelo: a cell-sized bump costs), or autograd
+    fd_step: null             # the difference step in network units (null: the finest grid cell in use)
+    curvature_decay: null     # [start, end] steps: the curvature weight falls linearly to 0 (null: constant)
     n_eik_uniform: 512        # eikonal points uniform in the network's box
     n_eik_near: 512           # eikonal points drawn from the samples the renderer evaluated
     off_surface_scale: 100.0
@@ -54,6 +62,16 @@ task:
     geometry: true            # Chamfer / F-score of a mesh where the dataset has an exact surface
     resolution: 96
     n_samples: 20000
+    # collapse rule, applied after every output is written: held-out PSNR below the empty scene's
+    # + collapse_margin_db, no mesh, or a speck of a mesh (bounding-box diagonal below
+    # collapse_min_extent × the bounding sphere's diameter, or, where the dataset has an exact
+    # surface, under collapse_min_recall of it within collapse_recall_tau_frac of the diagonal of
+    # the mesh) → summary.collapsed and, if fail_on_collapse, the run fails (CollapseError)
+    fail_on_collapse: true
+    collapse_margin_db: 1.0
+    collapse_min_extent: 0.1
+    collapse_min_recall: 0.05
+    collapse_recall_tau_frac: 0.1
 
   mesh:
     resolution: 192
@@ -61,6 +79,7 @@ task:
     block: 8
     skip_factor: 1.5
     largest_component: false
+    vertex_colors: true       # colour mesh.ply's vertices by the colour net, seen head-on from outside
 
   metrics:
     tau_frac: 0.01

@@ -1,4 +1,5 @@
-"""Multi-view image datasets: NeRF-synthetic (Blender) scenes and renders of analytic scenes.
+"""Multi-view image datasets: NeRF-synthetic (Blender) scenes and renders of analytic scenes
+(and of triangle meshes, by VTK: :mod:`sdfrecon.data.mesh_views`, ``kind: mesh_views``).
 
 :class:`MultiViewDataset` holds N views as float32 images (N, H, W, 3) in [0, 1], one
 :class:`~sdfrecon.cameras.Camera` per view (OpenCV convention, intrinsics for the stored size) and
@@ -44,6 +45,7 @@ from torch import Tensor
 
 from sdfrecon.cameras import Camera
 from sdfrecon.errors import ConfigError
+from sdfrecon.mesh import Mesh
 from sdfrecon.runs import atomic_file
 
 CACHE_VERSION = 1
@@ -434,7 +436,9 @@ class ViewSplit:
     """A dataset with its views split for training: ``train`` and ``eval`` hold the chosen views
     (as :meth:`MultiViewDataset.subset`), ``train_idx``/``eval_idx`` their indices in ``full``
     and ``gt_points`` ground-truth surface points (K, 3, world) where the dataset has an exact
-    surface (synthetic scenes), for Chamfer and F-score."""
+    surface (synthetic scenes, rendered meshes, or any dataset given ``gt_mesh``), for Chamfer and
+    F-score; ``gt_mesh`` the ground-truth mesh (world coordinates) where there is one, for exact
+    point-to-mesh accuracy, and ``gt_mesh_source`` where it came from."""
 
     full: MultiViewDataset
     train: MultiViewDataset
@@ -443,6 +447,8 @@ class ViewSplit:
     eval_idx: list[int]
     gt_points: np.ndarray | None = None
     gt_normals: np.ndarray | None = None
+    gt_mesh: Mesh | None = None
+    gt_mesh_source: str | None = None
 
     def describe(self) -> dict[str, Any]:
         """JSON-friendly summary of the split (for ``run.json``)."""
@@ -452,16 +458,23 @@ class ViewSplit:
                 "train_names": self.train.names, "eval_names": self.eval.names,
                 "size": [self.full.height, self.full.width],
                 "bound_center": self.full.bound_center.tolist(), "bound_radius": self.full.bound_radius,
-                "background": list(self.full.background), "has_geometry": self.gt_points is not None}
+                "background": list(self.full.background), "has_geometry": self.gt_points is not None,
+                "gt_mesh": self.gt_mesh_source}
 
 
 def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
-    """Load the multi-view dataset of a ``dataset`` config (``kind: nerf_synthetic`` or
-    ``synthetic``) and split its views (``n_views``, ``eval_views``: a count, a list of indices,
-    or ``holdout`` for the dataset's own held-out frames). ``scene_cfg`` is the scene a
-    ``synthetic`` dataset renders. Errors name the field."""
+    """Load the multi-view dataset of a ``dataset`` config (``kind: nerf_synthetic``,
+    ``synthetic`` or ``mesh_views``) and split its views (``n_views``, ``eval_views``: a count, a
+    list of indices, or ``holdout`` for the dataset's own held-out frames). ``scene_cfg`` is the
+    scene a ``synthetic`` dataset renders. A ``mesh_views`` dataset's mesh is its ground truth;
+    any dataset may name one as ``gt_mesh`` (a mesh file or ``procedural:<name>``, in the
+    dataset's world coordinates), which then replaces it: ``n_gt_points`` (default 50000)
+    area-weighted samples of it, with their face normals (seeded by ``seed``), become
+    ``gt_points``/``gt_normals``. Errors name the field."""
     kind = cfg.get("kind")
     gt_points = gt_normals = None
+    gt_mesh: Mesh | None = None
+    gt_src: str | None = None
     if kind == "nerf_synthetic":
         size = cfg.get("size", 128)
         ds = load_nerf_synthetic(cfg.get("root"), str(cfg.get("split", "train")), size,
@@ -493,9 +506,27 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
         pc = load_point_cloud({"kind": "scene", "name": ds.name, "n_points": n_gt, "n_held_out": 1},
                               scene_cfg, seed=seed)
         gt_points, gt_normals = pc.points, pc.normals
+    elif kind == "mesh_views":
+        from sdfrecon.data.mesh_views import mesh_views_from_config
+
+        mv = mesh_views_from_config(cfg)
+        ds, gt_mesh, gt_src = mv.dataset, mv.mesh, mv.source
     else:
         raise ConfigError("dataset.kind", f"unknown multi-view dataset kind {kind!r}; expected "
-                          "nerf_synthetic or synthetic")
+                          "nerf_synthetic, synthetic or mesh_views")
+    if cfg.get("gt_mesh") is not None:
+        from sdfrecon.data.procedural import load_mesh_source
+
+        gt_mesh, gt_src = load_mesh_source(str(cfg.get("gt_mesh")), "dataset.gt_mesh")
+    if gt_mesh is not None:
+        n_gt = cfg.get("n_gt_points", 50000)
+        if isinstance(n_gt, bool) or not isinstance(n_gt, (int, np.integer)) or n_gt < 1:
+            raise ConfigError("dataset.n_gt_points", f"must be a positive integer, got {n_gt!r}")
+        try:
+            gt_points, gt_normals = gt_mesh.sample(int(n_gt), np.random.default_rng(seed))
+        except ValueError as e:
+            raise ConfigError("dataset.gt_mesh" if cfg.get("gt_mesh") is not None else "dataset.path",
+                              f"{gt_src}: {e}") from e
     ev = cfg.get("eval_views", 10)
     if ev == "holdout":
         if not ds.holdout:
@@ -508,4 +539,4 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
     if not eval_idx:
         raise ConfigError("dataset.eval_views", "no evaluation views: PSNR/SSIM need at least one")
     return ViewSplit(ds, ds.subset(train_idx), ds.subset(eval_idx), train_idx, eval_idx,
-                     gt_points, gt_normals)
+                     gt_points, gt_normals, gt_mesh, gt_src)

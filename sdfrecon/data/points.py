@@ -180,15 +180,21 @@ def load_point_cloud(cfg: Mapping[str, Any], scene_cfg: Any = None, seed: int = 
         if len(tr) < MIN_POINTS:
             raise ConfigError("dataset.split", f"{path}: only {len(tr)} training points after the split")
         return PointCloud(name, tr, trn, ho, hon, source=str(path))
-    if kind == "mesh":
-        path = _resolve(cfg.get("path"))
-        if path.suffix.lower() not in MESH_SUFFIXES:
-            raise ConfigError("dataset.path", f"{path}: unsupported mesh type {path.suffix!r}; "
-                              f"expected one of {MESH_SUFFIXES}")
-        try:
-            mesh = load_mesh(path)
-        except (ValueError, FileNotFoundError) as e:
-            raise ConfigError("dataset.path", str(e)) from e
+    if kind == "mesh":  # a mesh file, or procedural:<name> (sdfrecon.data.procedural)
+        from sdfrecon.data.procedural import PREFIX, load_mesh_source
+
+        spec = cfg.get("path")
+        if isinstance(spec, str) and spec.strip().startswith(PREFIX):
+            mesh, path = load_mesh_source(spec, "dataset.path")
+        else:
+            path = _resolve(spec)
+            if path.suffix.lower() not in MESH_SUFFIXES:
+                raise ConfigError("dataset.path", f"{path}: unsupported mesh type {path.suffix!r}; "
+                                  f"expected one of {MESH_SUFFIXES}")
+            try:
+                mesh = load_mesh(path)
+            except (ValueError, FileNotFoundError) as e:
+                raise ConfigError("dataset.path", str(e)) from e
         n = int(cfg.get("n_points", 5000))
         if n < MIN_POINTS:
             raise ConfigError("dataset.n_points", f"must be at least {MIN_POINTS}, got {n}")

@@ -11,13 +11,18 @@ network's [-1, 1]³ and the eikonal constraint ‖∇d‖ = 1 holds in both fram
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Any, Sequence
 
 import torch
 from torch import Tensor, nn
 
 from sdfrecon.models.color_net import ColorNet
 from sdfrecon.models.sdf_net import SDFNet
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from sdfrecon.mesh import Mesh
 
 
 class SurfaceField(nn.Module):
@@ -95,3 +100,36 @@ class SurfaceField(nn.Module):
         """Whether the colour network takes the SDF's normal (then rendering needs the spatial
         gradient of every sample, a double backward when training)."""
         return bool(self.color_net.use_normals)
+
+
+@torch.no_grad()
+def vertex_colors(field: SurfaceField, mesh: "Mesh", device: torch.device, chunk: int = 65536) -> "np.ndarray":
+    """Return 8-bit RGB (V, 3) for the vertices of ``mesh`` (world coordinates) from ``field``'s
+    colour network, seen along the outward vertex normal from outside (view direction −n).
+
+    The field is evaluated ``chunk`` vertices at a time in eval mode and put back in train mode
+    after. Where the colour network takes the SDF's normal, it gets the SDF's spatial gradient at
+    the vertex (normalised), as in rendering."""
+    import numpy as np
+
+    if chunk < 1:
+        raise ValueError(f"chunk must be positive, got {chunk}")
+    normals = mesh.vertex_normals()
+    out = np.zeros((mesh.n_vertices, 3), dtype=np.uint8)
+    was_training = field.training
+    field.eval()
+    try:
+        for i in range(0, mesh.n_vertices, chunk):
+            x = torch.as_tensor(mesh.vertices[i:i + chunk], dtype=torch.float32, device=device)
+            n = torch.as_tensor(normals[i:i + chunk], dtype=torch.float32, device=device)
+            _, features = field.sdf(x)
+            sdf_normals = None
+            if field.needs_normals:
+                _, g = field.sdf_net.sdf_and_gradient(field.to_net(x), create_graph=False)
+                sdf_normals = g / g.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+            features = features if features is not None and features.shape[-1] else None
+            rgb = field.color(x, sdf_normals, -n, features)
+            out[i:i + chunk] = np.rint(rgb.clamp(0, 1).cpu().numpy() * 255.0).astype(np.uint8)
+    finally:
+        field.train(was_training)
+    return out

@@ -131,6 +131,11 @@ class GridSDF(EncodedSDF):
         """Which levels the network reads at its current step."""
         return [self._step >= k for k in self.level_steps]
 
+    def cell_size(self) -> float:
+        """The vertex spacing of the finest level in use (network units: the box is [−1, 1]³),
+        the finite-difference step of numerical gradients (it shrinks as levels join)."""
+        return 2.0 / (max(r for r, on in zip(self.resolutions, self.active_levels()) if on) - 1)
+
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
         # checkpoints from before coarse-to-fine had no step: their networks used every level
         state_dict.setdefault(prefix + "step", torch.tensor(max(self.level_steps), dtype=torch.long))

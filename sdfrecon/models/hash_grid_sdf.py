@@ -73,6 +73,11 @@ class HashGridSDF(EncodedSDF):
             raise ConfigError("model.sdf", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys | {'lr_factor'})}")
         return cls(n_features=n_features, **{k: cfg[k] for k in keys if k in cfg})
 
+    def cell_size(self) -> float:
+        """The finest level's vertex spacing (network units), the finite-difference step of
+        numerical gradients."""
+        return 2.0 / (max(self.resolutions) - 1)
+
     def grid_parameters(self) -> list[nn.Parameter]:
         """The tables (they want a larger learning rate than the MLP, as the dense grids do)."""
         return list(self.tables)

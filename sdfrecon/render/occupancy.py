@@ -46,13 +46,17 @@ class OccupancyGrid:
     (world coordinates), all cells occupied until the first :meth:`update`."""
 
     def __init__(self, center: Sequence[float] | Tensor, radius: float, resolution: int = 64,
-                 lipschitz: float = 1.5, dilate: int = 1, device: torch.device | str = "cpu"):
+                 lipschitz: float = 1.5, dilate: int = 1, device: torch.device | str = "cpu",
+                 never_starve: bool = True):
         if isinstance(resolution, bool) or not isinstance(resolution, int) or not 4 <= resolution <= 512:
             raise ConfigError("renderer.occupancy.resolution", f"must be an integer in [4, 512], got {resolution!r}")
         if not (isinstance(lipschitz, (int, float)) and lipschitz >= 1.0 and math.isfinite(lipschitz)):
             raise ConfigError("renderer.occupancy.lipschitz", f"must be a number ≥ 1, got {lipschitz!r}")
         if isinstance(dilate, bool) or not isinstance(dilate, int) or dilate < 0:
             raise ConfigError("renderer.occupancy.dilate", f"must be an integer ≥ 0, got {dilate!r}")
+        # training rays whose target shows a surface but whose kept cells hold almost no opacity
+        # are evaluated everywhere (the renderer reads this): see render/volume_renderer.py
+        self.never_starve = bool(never_starve)
         self.device = torch.device(device)
         self.center = torch.as_tensor(center, dtype=torch.float32, device=self.device).reshape(3)
         self.radius = float(radius)

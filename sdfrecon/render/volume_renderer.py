@@ -91,6 +91,12 @@ def _composite(density: DensityFn, d: Tensor, t: Tensor, deltas: Tensor) -> Comp
     return composite_weights(density(d), deltas)
 
 
+def _guards(occupancy: OccupancyFn | None) -> bool:
+    """Whether ``occupancy`` lets starved rays through (an OccupancyGrid's ``never_starve``;
+    any other callable: yes)."""
+    return occupancy is not None and bool(getattr(occupancy, "never_starve", True))
+
+
 def _stop_distance(t_c: Tensor, comp_c, threshold: float) -> Tensor:
     """Return per ray (R,) the distance after which the coarse pass's transmittance stays below
     ``threshold``: the first coarse sample that the light reaches with T < threshold, pushed one
@@ -182,8 +188,10 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
         if skip_opacity > 0:  # no crossing: an empty ray (training: only where the target is empty)
             empty = missed if skippable is None else (missed & skippable)
             live &= ~empty[:, None]
+        # a ray that should show a surface but meets none is not left to the grid (see below)
+        starved = None if not _guards(occupancy) or skippable is None else (missed & ~skippable)
         return _final_pass(sdf_fn, color_fn, density, o, v, near, far, t, live, bg, weight_threshold,
-                           normals, occupancy)
+                           normals, occupancy, starved)
     # coarse pass: stratified samples, distances only, never a graph
     t_c = stratified_samples(near, far, n_coarse, perturb, generator)
     with torch.no_grad():
@@ -197,6 +205,22 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
                 d_c[occ] = _split(sdf_fn(pts_c[occ]))[0].to(d_c.dtype)
         deltas_c = sample_deltas(t_c, near, far)
         comp_c = _composite(density, d_c.reshape(t_c.shape), t_c, deltas_c)
+        starved = None
+        if _guards(occupancy) and skippable is not None:
+            # no starving: a training ray whose target shows a surface (not skippable) but whose
+            # occupied cells hold almost no opacity -- a thin part carved away, or a field that
+            # collapsed -- is evaluated everywhere, so its gradient can grow the surface back.
+            # Left to the grid its samples would all be EMPTY_DISTANCE: no density, no gradient,
+            # and the scene stays empty for good
+            starved = ~skippable & (comp_c.opacity < 0.5)
+            if starved.any():
+                d_full = d_c.reshape(t_c.shape).clone()
+                pts_s = (o[starved, None, :] + t_c[starved][..., None] * v[starved, None, :]).reshape(-1, 3)
+                d_full[starved] = _split(sdf_fn(pts_s))[0].to(d_c.dtype).reshape(-1, t_c.shape[1])
+                d_c = d_full.reshape(-1)
+                comp_c = _composite(density, d_full, t_c, deltas_c)
+            else:
+                starved = None
         if conservative:
             # a 1-Lipschitz SDF can dip to d − δ/2 between samples: a thin surface the stratified
             # samples straddle still gets weight (and fine samples), and its ray is not skipped
@@ -221,18 +245,22 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
     if stop_transmittance > 0:
         live &= t <= _stop_distance(t_c, comp_c, stop_transmittance)[:, None]
     return _final_pass(sdf_fn, color_fn, density, o, v, near, far, t, live, bg, weight_threshold,
-                       normals, occupancy)
+                       normals, occupancy, starved)
 
 
 def _final_pass(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tensor, v: Tensor, near: Tensor,
                 far: Tensor, t: Tensor, live: Tensor, bg: Tensor, weight_threshold: float, normals: bool,
-                occupancy: OccupancyFn | None) -> VolumeRender:
+                occupancy: OccupancyFn | None, starved: Tensor | None = None) -> VolumeRender:
     """Evaluate the ``live`` samples ``t`` (R, S) (with gradients when training), composite them
-    (the others are empty space), and run the colour net only where the weight matters."""
+    (the others are empty space), and run the colour net only where the weight matters.
+    ``starved`` (R,) bool: rays the occupancy grid does not restrict."""
     r, s = t.shape
     pts_all = (o[:, None, :] + t[..., None] * v[:, None, :]).reshape(-1, 3)
     if occupancy is not None:
-        live &= occupancy(pts_all).reshape(r, s)
+        occ = occupancy(pts_all).reshape(r, s)
+        if starved is not None:
+            occ |= starved[:, None]
+        live &= occ
     flat = live.reshape(-1).nonzero().squeeze(-1)
     pts = pts_all[flat]
     training = torch.is_grad_enabled()

@@ -35,7 +35,7 @@ from sdfrecon.config import to_plain
 from sdfrecon.data.multiview import ViewSplit, load_multiview
 from sdfrecon.device import resolve_device
 from sdfrecon.errors import ConfigError, require_int
-from sdfrecon.losses import eikonal_loss, off_surface_loss
+from sdfrecon.losses import curvature_loss, eikonal_loss, finite_differences, off_surface_loss
 from sdfrecon.mesh import Mesh
 from sdfrecon.meshing import MeshingError, extract_mesh
 from sdfrecon.metrics import psnr, ssim, surface_metrics
@@ -47,12 +47,12 @@ from sdfrecon.runs import RunRecord
 from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_optimizer,
                             make_scheduler, seed_everything, start_training, train_loop)
 
-LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask")
+LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask", "curvature")
 RENDER_KEYS = {"name", "n_coarse", "n_fine", "chunk", "weight_threshold", "skip_opacity",
                "stop_transmittance", "perturb", "conservative", "eval_n_coarse", "eval_n_fine", "eval_chunk",
                "eval_chunk_samples", "occupancy", "sampler", "surface_width", "trace_iters", "coarse_phase"}
 COARSE_PHASE_KEYS = {"steps", "n_coarse", "n_fine"}
-OCCUPANCY_KEYS = {"enabled", "resolution", "update_every", "band_scale", "lipschitz", "dilate"}
+OCCUPANCY_KEYS = {"enabled", "resolution", "update_every", "band_scale", "lipschitz", "dilate", "never_starve"}
 
 
 def _known_keys(cfg: dict, keys: set[str], where: str) -> None:
@@ -118,6 +118,18 @@ class ImageFitter(CheckpointMixin):
             _int(t, "mask_edge_px", "task.train", 0)
         if t.get("mask_loss", "bce") not in ("bce", "l1"):
             raise ConfigError("task.train.mask_loss", f"expected bce or l1, got {t.get('mask_loss')!r}")
+        self.numerical = t.get("gradient", "autograd") == "numerical"
+        if t.get("gradient", "autograd") not in ("autograd", "numerical"):
+            raise ConfigError("task.train.gradient", f"expected autograd or numerical, got {t.get('gradient')!r}")
+        fd = t.get("fd_step")
+        if fd is not None and (isinstance(fd, bool) or not isinstance(fd, (int, float)) or not 0 < fd < 1):
+            raise ConfigError("task.train.fd_step", f"must be a step in (0, 1) network units (or null: the "
+                              f"finest grid cell), got {fd!r}")
+        decay = t.get("curvature_decay")
+        if decay is not None and (not isinstance(decay, (list, tuple)) or len(decay) != 2 or any(
+                isinstance(v, bool) or not isinstance(v, int) or v < 0 for v in decay) or decay[1] < decay[0]):
+            raise ConfigError("task.train.curvature_decay", f"expected [start, end] steps, 0 ≤ start ≤ end "
+                              f"(or null: constant), got {decay!r}")
         if t.get("photometric", "l1") not in ("l1", "mse"):
             raise ConfigError("task.train.photometric", f"expected l1 or mse, got {t.get('photometric')!r}")
         unknown = set(t.get("weights", {})) - set(LOSS_TERMS)
@@ -148,7 +160,8 @@ class ImageFitter(CheckpointMixin):
         self.occupancy_step = -1  # the step the grid was last rebuilt at
         if oc.get("enabled", False):
             self.occupancy = OccupancyGrid(ds.bound_center, ds.bound_radius, oc.get("resolution", 64),
-                                           oc.get("lipschitz", 1.5), oc.get("dilate", 1), self.device)
+                                           oc.get("lipschitz", 1.5), oc.get("dilate", 1), self.device,
+                                           bool(oc.get("never_starve", True)))
             self.occupancy_every = _int({"update_every": oc.get("update_every", 16)}, "update_every",
                                         "renderer.occupancy", 1)
             self.occupancy_band_scale = float(oc.get("band_scale", 10.0))
@@ -165,6 +178,17 @@ class ImageFitter(CheckpointMixin):
                      "mask": mask[hit], "mask_keep": mask_keep(mask.reshape(tr.images.shape[:3]),
                                                                int(t.get("mask_edge_px", 0))).reshape(-1)[hit]}
         self.n_rays_total = int(o.shape[0])
+        hf = t.get("hit_fraction")
+        if hf is not None and (isinstance(hf, bool) or not isinstance(hf, (int, float)) or not 0 <= hf <= 1):
+            raise ConfigError("task.train.hit_fraction", f"must be a share in [0, 1] (or null: uniform), got {hf!r}")
+        # the training rays whose pixel is (mostly) covered by the object, and the share of each
+        # batch drawn from them beside the uniform draws, so that hit rays make up at least
+        # ``hit_fraction`` of it: nothing where the object covers that much of the rays already
+        self.hit_rays = (self.rays["mask"] >= 0.5).nonzero().squeeze(-1) if hf else \
+            torch.zeros(0, dtype=torch.long, device=self.device)
+        self.coverage = self.hit_rays.numel() / max(int(self.rays["mask"].shape[0]), 1)
+        self.hit_draw = max(0.0, (float(hf or 0.0) - self.coverage) / max(1.0 - self.coverage, 1e-9)) \
+            if self.hit_rays.numel() else 0.0
         if not int(hit.sum()):
             raise ConfigError("dataset.bound_radius", "no training ray meets the bounding sphere")
         lr_factor = float((self.model_cfg.get("sdf") or {}).get("lr_factor", 1.0))
@@ -172,6 +196,29 @@ class ImageFitter(CheckpointMixin):
         self.sched = make_scheduler(self.opt, t, int(t["steps"]))
         self.guard = NanGuard(int(t.get("max_nan_steps", 20)))
         self.last_losses: dict[str, float] = {}
+
+    def fd_step(self) -> float:
+        """The finite-difference step of numerical gradients, network units: ``task.train.fd_step``
+        or the SDF's finest grid cell in use."""
+        fd = self.train_cfg.get("fd_step")
+        if fd is not None:
+            return float(fd)
+        cell = getattr(self.field.sdf_net, "cell_size", None)
+        if cell is None:
+            raise ConfigError("task.train.fd_step", f"model.sdf={self.model_cfg['sdf'].get('name')} has no grid "
+                              "to take the step from: give task.train.fd_step or use gradient=autograd")
+        return float(cell())
+
+    def curvature_factor(self) -> float:
+        """The curvature weight's schedule: 1 until ``curvature_decay[0]``, then linear to 0 at
+        ``curvature_decay[1]`` (constant 1 without one): smooth early, let detail in late."""
+        decay = self.train_cfg.get("curvature_decay")
+        if not decay:
+            return 1.0
+        a, b = int(decay[0]), int(decay[1])
+        if self.step_count <= a:
+            return 1.0
+        return 0.0 if self.step_count >= b else 1.0 - (self.step_count - a) / max(b - a, 1)
 
     # -- rendering ----------------------------------------------------------------------------
     def render(self, o: Tensor, d: Tensor, near: Tensor, far: Tensor, training: bool,
@@ -256,9 +303,18 @@ class ImageFitter(CheckpointMixin):
         for m in self.field.modules():  # coarse-to-fine networks use more levels as steps pass
             if hasattr(m, "set_step"):
                 m.set_step(self.step_count)
-        w = {"rgb": 1.0, "eikonal": 0.1, "off_surface": 0.0, "mask": 0.0, **t.get("weights", {})}
+        w = {"rgb": 1.0, "eikonal": 0.1, "off_surface": 0.0, "mask": 0.0, "curvature": 0.0, **t.get("weights", {})}
+        w["curvature"] *= self.curvature_factor()
         n = self.rays["o"].shape[0]
-        idx = torch.randint(0, n, (min(int(t["batch_rays"]), n),), device=self.device)
+        k = min(int(t["batch_rays"]), n)
+        k_hit = int(round(self.hit_draw * k)) if self.hit_rays.numel() else 0
+        idx = torch.randint(0, n, (k - k_hit,), device=self.device)
+        if k_hit:
+            # rays whose pixel shows the object, drawn apart: an object covering a few percent of
+            # the pixels (thin parts) would otherwise get a few percent of the photometric signal
+            # and be carved away with the empty space around it
+            pick = torch.randint(0, self.hit_rays.numel(), (k_hit,), device=self.device)
+            idx = torch.cat([idx, self.hit_rays[pick]])
         b = {k: v[idx] for k, v in self.rays.items()}
         # only rays whose target is pure background may be left to the background untrained
         out = self.render(b["o"], b["d"], b["near"], b["far"], training=True, skippable=b["mask"] <= 0.0)
@@ -274,7 +330,9 @@ class ImageFitter(CheckpointMixin):
             m = b["mask"].clamp(0.0, 1.0)
             if t.get("mask_loss", "bce") == "bce":
                 tau = out.optical_depth.clamp(max=50.0)
-                miss = -torch.log(out.opacity.clamp_min(1e-4))
+                # + 1e-4, not a clamp: a ray that should hit but sees (almost) nothing keeps a
+                # gradient (bounded by 1e4) that grows the surface back; a clamp would zero it
+                miss = -torch.log((out.opacity + 1e-4) / (1.0 + 1e-4))  # 0 at opacity 1
                 losses["mask"] = ((m * miss + (1 - m) * tau) * b["mask_keep"]).mean()
             else:
                 losses["mask"] = ((out.opacity - m).abs() * b["mask_keep"]).mean()
@@ -286,14 +344,25 @@ class ImageFitter(CheckpointMixin):
         if n_near and out.points is not None and out.points.shape[0]:
             k = torch.randint(0, out.points.shape[0], (n_near,), device=self.device)
             pts.append(self.field.to_net(out.points[k].detach()))
-        if pts and (w["eikonal"] > 0 or w["off_surface"] > 0):
+        if pts and (w["eikonal"] > 0 or w["off_surface"] > 0 or w["curvature"] > 0):
             x = torch.cat(pts)
-            if w["eikonal"] > 0:
+            if self.numerical:
+                # central differences one finest-grid cell wide (Neuralangelo): the step shrinks
+                # as finer levels join, and curvature comes from the same six samples
+                g, lap = finite_differences(net, x, self.fd_step(), laplacian=w["curvature"] > 0)
+                if w["eikonal"] > 0:
+                    losses["eikonal"] = eikonal_loss(g)
+                if w["curvature"] > 0:
+                    # on the points near the surface only: far from it an SDF's level sets (and
+                    # Δf) are those of whatever surface is nearest, uniform points teach nothing
+                    losses["curvature"] = curvature_loss(lap[n_uni:] if lap.shape[0] > n_uni else lap)
+                dist = net(x[:n_uni]) if w["off_surface"] > 0 and n_uni else None
+            elif w["eikonal"] > 0:
                 dist, g = net.sdf_and_gradient(x)
                 losses["eikonal"] = eikonal_loss(g)
             else:
                 dist = net(x)
-            if w["off_surface"] > 0 and n_uni:
+            if w["off_surface"] > 0 and n_uni and dist is not None:
                 losses["off_surface"] = off_surface_loss(dist[:n_uni], float(t.get("off_surface_scale", 100.0)))
         total = sum(w[k] * v for k, v in losses.items())
         self.opt.zero_grad(set_to_none=True)
@@ -342,8 +411,11 @@ class ImageFitter(CheckpointMixin):
 
     def evaluate_geometry(self, resolution: int, mesh_cfg: dict, metrics_cfg: dict,
                           n_samples: int | None = None) -> tuple[Mesh | None, dict[str, Any]]:
-        """Mesh the SDF and, where the dataset has an exact surface, score it (Chamfer, F-score,
-        normal consistency); a failed extraction is reported as ``mesh_error``."""
+        """Mesh the SDF and, where the dataset has an exact surface, score it (Chamfer, F-score at
+        1 % and 0.5 % of the diagonal, normal consistency); a failed extraction is reported as
+        ``mesh_error``. With a ground-truth mesh (``split.gt_mesh``) accuracy is the exact
+        point-to-mesh distance and the diagonal is that of the mesh's bounding box; otherwise the
+        diagonal is that of the ground-truth points' box."""
         try:
             m, stats = self.mesh(resolution, mesh_cfg)
         except MeshingError as e:
@@ -351,9 +423,11 @@ class ImageFitter(CheckpointMixin):
         res: dict[str, Any] = {"mesh_seconds": stats.seconds, "mesh_vertices": m.n_vertices}
         s = self.split
         if s.gt_points is not None:
-            diag = float(np.linalg.norm(s.gt_points.max(0) - s.gt_points.min(0)))
+            gt_mesh = s.gt_mesh
+            diag = (gt_mesh.bbox_diagonal() if gt_mesh is not None
+                    else float(np.linalg.norm(s.gt_points.max(0) - s.gt_points.min(0))))
             res.update(surface_metrics(m, gt_points=s.gt_points, gt_normals=s.gt_normals,
-                                       gt_sdf=s.full.gt_sdf, diagonal=diag,
+                                       gt_mesh=gt_mesh, gt_sdf=s.full.gt_sdf, diagonal=diag,
                                        tau_frac=float(metrics_cfg.get("tau_frac", 0.01)),
                                        n_samples=int(n_samples or metrics_cfg.get("n_samples", 50000))))
         return m, res
@@ -408,15 +482,29 @@ def _side_by_side(gt: Tensor, out: ViewRender) -> np.ndarray:
 
 
 def run(cfg: DictConfig, record: RunRecord) -> None:
-    """Fit, evaluate during training, and write the final mesh, metrics, images and GIFs."""
+    """Fit, evaluate during training, and write the final mesh (with vertex colours when
+    ``task.mesh.vertex_colors``), metrics, images and GIFs. Then, with everything written, apply
+    the collapse rule (:mod:`sdfrecon.collapse`): a collapsed fit is recorded as
+    ``summary.collapsed`` with its ``collapse_reason`` and, when ``task.eval.fail_on_collapse``,
+    raises :class:`~sdfrecon.train.CollapseError` (the run is recorded as failed)."""
+    from sdfrecon.collapse import CollapseRule, collapse_message
+    from sdfrecon.models.field import vertex_colors
+    from sdfrecon.train import CollapseError
     from sdfrecon.viz import save_gif, save_png, to_uint8, turntable_frames
 
+    ev = to_plain(cfg.task.eval)
+    mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
+    # options read here are checked before any training time is spent
+    for where, block, key in (("task.mesh", mesh_cfg, "vertex_colors"), ("task.eval", ev, "fail_on_collapse")):
+        if not isinstance(block.get(key, True), bool):
+            raise ConfigError(f"{where}.{key}", f"must be true or false, got {block.get(key)!r}")
+    colour_mesh = bool(mesh_cfg.get("vertex_colors", True))
+    fail_on_collapse = bool(ev.get("fail_on_collapse", True))
+    rule = CollapseRule.from_config(ev)
     device = resolve_device(cfg.device)
     seed_everything(int(cfg.seed))
     fitter = build_fitter(cfg, device)
     t = fitter.train_cfg
-    ev = to_plain(cfg.task.eval)
-    mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
     out_dir = Path(record.dir)
     ckpt_path = out_dir / CHECKPOINT_NAME
     split = fitter.split
@@ -451,24 +539,30 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
         record.add_artifact(save_png(out_dir / "eval" / f"{name}.png", _side_by_side(gt, out)), "image")
     final: dict[str, Any] = {k: v for k, v in views.items()}
     # did it learn anything? the PSNR of an empty scene (the background everywhere) is the floor
-    # a diverged run (e.g. a learning rate far too high, without NaNs) sits at: say so, not silently
+    # a diverged run (e.g. a learning rate far too high, without NaNs) sits at (the collapse rule)
     ev_imgs = fitter.split.eval.images
     empty = float(np.mean([psnr(fitter.background.cpu().expand_as(img), img) for img in ev_imgs]))
     final["psnr_empty_scene"] = empty
-    if views["psnr"] < empty + 1.0:
-        print(f"warning: held-out PSNR {views['psnr']:.2f} dB is no better than an empty scene's "
-              f"({empty:.2f} dB): the model did not learn (task.train.lr too high? the density too "
-              f"sharp to start from?)", file=sys.stderr)
     mesh, geo = fitter.evaluate_geometry(int(mesh_cfg.get("resolution", 256)), mesh_cfg, metrics_cfg)
+    if mesh is not None and colour_mesh:
+        # the colour net as seen head-on from outside, per vertex (in the images' colour space)
+        mesh.colors = vertex_colors(fitter.field, mesh, device)
     final.update(geo)
     record.log_metrics(step=fitter.step_count, kind="eval", at="final", train_seconds=fitter.train_seconds,
                        **fitter.field.density.log_values(),
                        **{k: v for k, v in final.items() if not k.endswith("_views")})
     if mesh is not None:
         record.add_artifact(mesh.save_ply(out_dir / "mesh.ply"), "mesh")
+    coarse = {}
+    if mesh is not None and mesh.n_faces and split.gt_points is not None:
+        coarse["collapse_recall"] = rule.coarse_recall(mesh, split.gt_points)
+    reasons = rule.reasons(views["psnr"], empty, mesh, geo.get("mesh_error"), split.full.bound_radius,
+                           coarse.get("collapse_recall"))
+    record.data["summary"].pop("collapse_reason", None)  # a resumed run's earlier verdict is stale
     record.update_summary(steps=fitter.step_count, train_seconds=fitter.train_seconds,
                           nan_steps=fitter.guard.count, **fitter.field.density.log_values(),
-                          **final)
+                          **final, **coarse, collapsed=bool(reasons),
+                          **({"collapse_reason": "; ".join(reasons)} if reasons else {}))
     gif = to_plain(cfg.task.gif)
     if int(gif.get("frames", 0)) > 1:
         up = cfg.dataset.get("up", (0.0, 0.0, 1.0))
@@ -482,5 +576,13 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                                       up=tuple(float(u) for u in up))
             record.add_artifact(save_gif(out_dir / "turntable_geometry.gif", frames,
                                          fps=float(gif.get("fps", 12))), "gif")
+    # every output is written: only now may a collapsed fit stop the run
+    if reasons:
+        message = collapse_message(reasons, fitter.field.density.log_values(),
+                                   fitter.occupancy.fraction() if fitter.occupancy is not None else None,
+                                   fitter.step_count, mesh, failing=fail_on_collapse)
+        if fail_on_collapse:
+            raise CollapseError(message)
+        print(f"warning: {message}", file=sys.stderr)
     if mesh is None:
         raise MeshingError(f"final mesh: {geo['mesh_error']}")

@@ -46,10 +46,11 @@ function load(url) {
   new GLTFLoader().load(url, gltf => {
     if (current) scene.remove(current);
     current = gltf.scene;
-    let triangles = 0, vertices = 0;
+    let triangles = 0, vertices = 0, anyColored = false;
     current.traverse(o => {
       if (o.isMesh) {
         const colored = !!o.geometry.getAttribute("color");
+        anyColored = anyColored || colored;
         o.material = new THREE.MeshStandardMaterial({ color: colored ? 0xffffff : 0xd9773a, vertexColors: colored,
                                                       roughness: 0.55, metalness: 0.05, side: THREE.DoubleSide });
         const pos = o.geometry.getAttribute("position");
@@ -60,9 +61,10 @@ function load(url) {
     scene.add(current);
     frame(current);
     renderer.render(scene, camera);
-    msg.textContent = `${vertices} vertices, ${Math.round(triangles)} triangles`;
+    msg.textContent = `${vertices} vertices, ${Math.round(triangles)} triangles${anyColored ? ", vertex colours" : ""}`;
     box.dataset.state = "ready";
     box.dataset.triangles = String(Math.round(triangles));
+    box.dataset.colored = String(anyColored);
   }, undefined, err => {
     box.dataset.state = "error";
     msg.textContent = "could not load the mesh: " + (err && err.message ? err.message : err);

@@ -103,3 +103,12 @@ def test_level_steps_are_checked():
     net = GridSDF.from_config({"name": "grid", "resolutions": [4, 8], "channels": 1, "hidden": 4, "n_layers": 1,
                                "level_steps": [0, 3]})
     assert net.level_steps == [0, 3]
+
+
+def test_the_cell_size_is_the_finest_level_in_use():
+    net = GridSDF(resolutions=(5, 9, 17), channels=1, hidden=4, n_layers=1, level_steps=[0, 10, 20])
+    sizes = []
+    for step in (0, 10, 20):
+        net.set_step(step)
+        sizes.append(net.cell_size())
+    assert sizes == [0.5, 0.25, 0.125]  # 2 / (R − 1): the box [−1, 1] has R − 1 cells a side

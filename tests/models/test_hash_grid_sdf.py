@@ -101,3 +101,9 @@ def test_config_errors_and_the_field():
     groups = field.param_groups(1e-3, 10.0)
     assert [g["lr"] for g in groups] == [1e-3, 1e-2]
     assert sum(len(g["params"]) for g in groups) == len(list(field.parameters()))
+
+
+def test_the_cell_size_is_the_finest_level():
+    net = HashGridSDF(n_levels=4, n_features_per_level=1, log2_table_size=10, base_resolution=4,
+                      max_resolution=33, hidden=4, n_layers=1)
+    assert net.cell_size() == pytest.approx(2.0 / (max(net.resolutions) - 1))

@@ -83,3 +83,31 @@ def test_rendering_through_the_grid_changes_no_pixel_and_saves_evaluations(densi
     assert (fast.opacity - full.opacity).abs().max() < 2e-3
     assert psnr(fast.rgb, full.rgb) > 50.0
     assert fast.sdf_evals < 0.6 * full.sdf_evals  # measured ≈ 0.3-0.4: most of the ray is empty
+
+
+def test_a_starved_ray_keeps_its_gradient_unless_the_guard_is_off():
+    """The field shrank to a small sphere and the grid kept only its cells; training rays whose
+    target shows a surface where the field has none (here: rays passing 0.5 or more from it) must
+    still be evaluated (never_starve), or their opacity has no gradient and the missing part can
+    never grow back."""
+    cam = Camera.from_fov(16, 16, 60.0, look_at((0.0, 0.0, 2.5), (0.0, 0.0, 0.0), "y"))
+    o, d = cam.rays()
+    b = (o * d).sum(-1)
+    off = (o - b[:, None] * d).norm(dim=-1) > 0.5  # far from the kept cells
+    o, d = o[off], d[off]
+    near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
+    density = VolSDFDensity(beta=0.02, learn_beta=False)
+    grads = {}
+    for guard in (True, False):
+        grid = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=32, dilate=0, never_starve=guard)
+        grid.update(lambda p: p.norm(dim=-1) - 0.05, density_band(density, 10.0))
+        r = torch.tensor(0.05, requires_grad=True)
+        out = render_rays(lambda p: p.norm(dim=-1) - r, shaded, density, o, d, near, far, n_coarse=32,
+                          n_fine=8, normals=False, skip_opacity=1e-3, occupancy=grid,
+                          skippable=torch.zeros(o.shape[0], dtype=torch.bool))
+        # every ray "should hit": the mask term's miss part, −log(opacity)
+        loss = (-torch.log(out.opacity + 1e-4)).mean()
+        grads[guard] = torch.autograd.grad(loss, r, allow_unused=True)[0] if loss.requires_grad else None
+    assert off.sum() > 50
+    assert grads[True] is not None and grads[True] < 0  # a larger sphere would cover them: grow it
+    assert grads[False] is None or grads[False] == 0  # left to the grid: no gradient at all

@@ -100,6 +100,58 @@ def test_viewer_mesh_is_the_converted_glb(server, real_run, browser):
     assert any("/vendor/three/build/three.module.js" in u for u in urls)
 
 
+def test_viewer_shows_vertex_colours(server, real_run, browser, tmp_path):
+    """A mesh with vertex colours (as task=fit_images writes it) is drawn in its colours: a red
+    torus on the viewer's grey-blue background; the uncoloured one keeps the orange material."""
+    import io
+
+    import numpy as np
+    import pyvista as pv
+    from PIL import Image
+
+    from sdfrecon.mesh import Mesh
+
+    root, run_id = real_run
+    (run_dir,) = list(runs.scan_run_dirs(root))
+    poly = pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.25).triangulate()
+    v = np.asarray(poly.points, float)
+    Mesh(v, poly.faces.reshape(-1, 4)[:, 1:].astype(np.int64),
+         colors=np.tile(np.array([[200, 20, 20]], np.uint8), (len(v), 1))).save_ply(run_dir / "colored.ply")
+    rec = runs.RunRecord(run_dir, runs.read_record(run_dir))
+    rec.add_artifact("colored.ply", kind="mesh", description="red torus")
+
+    def draw(name: str) -> tuple[str, np.ndarray]:
+        browser.goto(f"{server.url}/runs/{run_id}")
+        browser.wait_for("document.getElementById('viewer').dataset.state === 'ready'", 60)
+        browser.evaluate(f"(() => {{ const s = document.getElementById('mesh-select');"
+                         f" s.value = [...s.options].find(o => o.value.endsWith('/{name}.glb')).value;"
+                         f" s.dispatchEvent(new Event('change')); }})()")
+        browser.wait_for(f"(() => {{ const v = document.getElementById('viewer');"
+                         f" return v.dataset.state === 'ready' && v.querySelector('.viewer-msg').textContent"
+                         f".includes('vertices') && performance.getEntriesByType('resource')"
+                         f".some(e => e.name.endsWith('/{name}.glb')) }})()", 60)
+        browser.evaluate("document.getElementById('viewer').scrollIntoView()")
+        browser.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+        rect = browser.evaluate("(() => { const r = document.getElementById('viewer-canvas').getBoundingClientRect();"
+                                " return [r.x, r.y, r.width, r.height] })()")
+        png = browser.screenshot()
+        (tmp_path / f"{name}.png").write_bytes(png)
+        x, y, w, h = (int(round(c)) for c in rect)
+        crop = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(float)[max(0, y):y + h, max(0, x):x + w]
+        drawn = crop[np.abs(crop - crop[2, 2]).sum(-1) > 30]  # pixels unlike the background
+        return browser.evaluate("document.getElementById('viewer').dataset.colored"), drawn
+
+    colored, px = draw("colored")
+    assert colored == "true" and len(px) > 1000
+    r, g, b = np.median(px, axis=0)
+    assert r > 2 * g and r > 2 * b, (r, g, b)  # red, not the orange material (high green)
+    colored, px = draw("mesh")
+    assert colored == "false" and len(px) > 1000
+    r, g, b = np.median(px, axis=0)
+    assert r > b and g > 1.5 * b, (r, g, b)  # the orange material
+    assert browser.console_errors() == []
+
+
 @pytest.mark.parametrize("page,ready", [
     ("/", None),
     ("/sweeps", None),

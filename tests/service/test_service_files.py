@@ -138,6 +138,61 @@ def test_meshes_as_ply_and_glb(tmp_path, fresh_tree, sphere_ply):
         assert c.get(f"{MESHES}/mesh.ply").status_code == 404
 
 
+def _coloured_sphere_ply(path):
+    """A sphere whose vertex colours are a function of position (red above z = 0, blue below),
+    saved by Mesh.save_ply as task=fit_images writes mesh.ply; returns (path, mesh)."""
+    import numpy as np
+    import pyvista as pv
+
+    from sdfrecon.mesh import Mesh
+
+    poly = pv.Sphere(theta_resolution=24, phi_resolution=24).triangulate()
+    v = np.asarray(poly.points, float)
+    colors = np.where(v[:, 2:] > 0, [230, 40, 20], [20, 60, 200]).astype(np.uint8)
+    mesh = Mesh(v, poly.faces.reshape(-1, 4)[:, 1:].astype(np.int64), colors=colors)
+    return mesh.save_ply(path), mesh
+
+
+def test_glb_of_a_coloured_ply_carries_its_vertex_colours(tmp_path, sphere_ply):
+    import io
+
+    import numpy as np
+    import trimesh
+
+    from service.glb import mesh_to_glb, srgb_to_linear
+
+    path, mesh = _coloured_sphere_ply(tmp_path / "coloured.ply")
+    data = mesh_to_glb(path)
+    gltf = glb_json(data)
+    attrs = gltf["meshes"][0]["primitives"][0]["attributes"]
+    assert {"POSITION", "NORMAL", "COLOR_0"} <= set(attrs)
+    color = gltf["accessors"][attrs["COLOR_0"]]
+    assert color["count"] == gltf["accessors"][attrs["POSITION"]]["count"] == mesh.n_vertices
+    assert color["componentType"] == 5121 and color["normalized"]  # unsigned bytes
+    back = trimesh.load(io.BytesIO(data), file_type="glb", process=False)
+    (geom,) = back.geometry.values()
+    assert geom.visual.kind == "vertex"
+    rgba = np.asarray(geom.visual.vertex_colors)
+    # vertices are matched by position (the export keeps their order, but say what matters)
+    order = {tuple(np.round(x, 5)): i for i, x in enumerate(mesh.vertices)}
+    idx = [order[tuple(np.round(x, 5))] for x in np.asarray(geom.vertices, float)]
+    # glTF's COLOR_0 is linear: the PLY's sRGB values decoded (230 → 202, 40 → 5, 200 → 147)
+    linear = np.rint(255 * srgb_to_linear(mesh.colors[idx] / 255.0))
+    assert np.abs(rgba[:, :3] - linear).max() <= 1 and (rgba[:, 3] == 255).all()
+    assert srgb_to_linear(np.array([0.0, 1.0])).tolist() == [0.0, 1.0]
+    # a mesh without colours gets none
+    plain = glb_json(mesh_to_glb(sphere_ply))["meshes"][0]["primitives"][0]["attributes"]
+    assert "COLOR_0" not in plain and "NORMAL" in plain
+
+
+def test_coloured_mesh_served_as_glb(tmp_path, fresh_tree):
+    _coloured_sphere_ply(fresh_tree / "render/torus/20260101-000000-000001/mesh.ply")
+    with make_client(fresh_tree, tmp_path / "cache") as c:
+        r = c.get(f"{MESHES}/mesh.glb")
+        assert r.status_code == 200
+        assert "COLOR_0" in glb_json(r.content)["meshes"][0]["primitives"][0]["attributes"]
+
+
 class LinkParser(HTMLParser):
     """Collects every src/href of script, link, img and a tags."""
 

@@ -14,7 +14,10 @@ from hydra import compose, initialize_config_dir
 
 from sdfrecon.config import register_resolvers
 from sdfrecon.errors import ConfigError
+from sdfrecon.mesh import load_mesh
 from sdfrecon.tasks.fit_images import build_fitter, mask_keep
+from sdfrecon.collapse import CollapseRule
+from sdfrecon.models.field import vertex_colors
 from sdfrecon.train import TrainingError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -117,7 +120,10 @@ def test_nan_steps_are_skipped_then_abort():
     ("task.train.batch_rays=0", "task.train.batch_rays"),
     ("task.train.photometric=l3", "task.train.photometric"),
     ("task.train.mask_loss=dice", "task.train.mask_loss"),
-    ("+task.train.weights.curvature=1.0", "task.train.weights"),
+    ("+task.train.weights.smoothness=1.0", "task.train.weights"),
+    ("task.train.gradient=forward", "task.train.gradient"),
+    ("task.train.fd_step=0", "task.train.fd_step"),
+    ("task.train.curvature_decay=[100,10]", "task.train.curvature_decay"),
     ("renderer.n_coarse=0", "renderer.n_coarse"),
     ("+renderer.bogus=1", "renderer"),
     ("model.density.beta=-1.0", "model.density.beta"),
@@ -145,6 +151,12 @@ def test_cli_end_to_end_writes_every_output(tmp_path):
     for k in ("psnr", "ssim", "chamfer_l1", "chamfer_l1_frac", "fscore", "beta", "steps", "train_seconds"):
         assert k in s, k
     assert s["steps"] == 30 and 0 < s["ssim"] <= 1 and s["psnr"] > 5
+    assert s["collapsed"] is False and "collapse_reason" not in s and s["collapse_recall"] > 0.5
+    # the mesh carries the colour net's colours: the sphere is red (0.9, 0.2, 0.2)
+    colors = load_mesh(run_dir / "mesh.ply").colors
+    assert colors is not None and colors.shape[1] == 3
+    mean = colors.astype(float).mean(0)
+    assert mean[0] > 2 * mean[1] and mean[0] > 2 * mean[2], mean
     v = s["views"]
     assert v["n_train"] == 14 and v["n_eval"] == 2 and not set(v["train_views"]) & set(v["eval_views"])
     for f in ("mesh.ply", "turntable_color.gif", "turntable_geometry.gif", "checkpoint.pt"):
@@ -168,6 +180,8 @@ def test_cli_end_to_end_writes_every_output(tmp_path):
     (["dataset=nerf_synthetic"], False, "dataset.root"),
     (["dataset.eval_views=0"], True, "dataset.eval_views"),
     (["dataset.n_views=0"], True, "dataset.n_views"),
+    (["task.eval.fail_on_collapse=sometimes"], True, "task.eval.fail_on_collapse"),
+    (["task.mesh.vertex_colors=3"], True, "task.mesh.vertex_colors"),
 ])
 def test_cli_bad_input_fails_clearly(tmp_path, args, small, match):
     p = _cli(tmp_path, "task.train.steps=2", *args, small=small)
@@ -175,16 +189,121 @@ def test_cli_bad_input_fails_clearly(tmp_path, args, small, match):
     assert match in p.stderr, p.stderr[-2000:]
 
 
-def test_a_run_that_learns_nothing_says_so(tmp_path):
-    """A learning rate 10⁴× too high (no NaN, just divergence) cannot beat an empty scene: stderr
-    warns that the model did not learn, and the summary keeps the empty-scene floor."""
-    out = _cli(tmp_path, "task.train.steps=4", "task.eval.every_steps=0", "task.train.lr=30.0")
-    assert "did not learn" in out.stderr
-    # it then stops at the mesh, whose SDF has no zero left: a failed record naming why
-    assert out.returncode == 2 and "no surface" in out.stderr
+def _only_run(tmp_path: Path) -> tuple[Path, dict]:
     (run,) = [p.parent for p in tmp_path.rglob("run.json")]
-    s = json.loads((run / "run.json").read_text())["summary"]
-    assert s["psnr"] < s["psnr_empty_scene"] + 1.0
+    return run, json.loads((run / "run.json").read_text())
+
+
+def test_a_run_that_learns_nothing_fails_as_collapsed(tmp_path):
+    """A learning rate 10⁴× too high (no NaN, just divergence) cannot beat an empty scene and
+    leaves an SDF with no zero: the run fails as collapsed, says why with the figures and what to
+    try, and keeps every output it could write and the empty-scene floor in the summary."""
+    out = _cli(tmp_path, "task.train.steps=4", "task.eval.every_steps=0", "task.train.lr=30.0")
+    assert out.returncode == 2, out.stderr[-2000:]
+    assert out.stderr.startswith("error: the fit collapsed after 4 steps") and "Traceback" not in out.stderr
+    for text in ("no better than the empty scene", "no mesh could be extracted", "no surface", "beta ",
+                 "task.train.lr", "model.sdf.init_radius", "renderer.occupancy.enabled=false"):
+        assert text in out.stderr, text
+    run, rec = _only_run(tmp_path)
+    assert rec["status"] == "failed" and rec["error"]["type"] == "CollapseError"
+    assert "collapsed" in rec["error"]["message"]
+    s = rec["summary"]
+    assert s["psnr"] < s["psnr_empty_scene"] + 1.0 and s["steps"] == 4
+    assert s["collapsed"] is True and "no mesh" in s["collapse_reason"]
+    # nothing lost: evaluation images, the colour turntable and the checkpoint are there
+    assert len(list((run / "eval").glob("*.png"))) == 2
+    for f in ("turntable_color.gif", "checkpoint.pt"):
+        assert (run / f).is_file(), f
+    assert not (run / "mesh.ply").exists()
+
+
+SPECK = ["task.train.steps=2", "task.eval.every_steps=0", "model.sdf.init_radius=0.05",
+         "task.mesh.vertex_colors=false"]
+
+
+def test_a_speck_of_a_mesh_fails_as_collapsed_with_its_outputs_written(tmp_path):
+    """Started as a sphere 5% of the bounding sphere's size and barely trained, the fit leaves a
+    speck: failed as collapsed, with its (uncoloured, as asked) mesh and both GIFs written."""
+    out = _cli(tmp_path, *SPECK)
+    assert out.returncode == 2 and "collapsed" in out.stderr, out.stderr[-2000:]
+    assert "speck" in out.stderr and "misses the true surface" in out.stderr and "vertices spanning" in out.stderr
+    run, rec = _only_run(tmp_path)
+    assert rec["status"] == "failed" and rec["error"]["type"] == "CollapseError"
+    s = rec["summary"]
+    assert s["collapsed"] is True and "speck" in s["collapse_reason"] and s["collapse_recall"] < 0.05
+    for f in ("mesh.ply", "turntable_color.gif", "turntable_geometry.gif", "checkpoint.pt"):
+        assert (run / f).is_file(), f
+    assert {a["path"] for a in rec["artifacts"]} >= {"mesh.ply", "turntable_geometry.gif"}
+    assert load_mesh(run / "mesh.ply").colors is None  # task.mesh.vertex_colors=false
+
+
+def test_fail_on_collapse_false_completes_with_a_warning(tmp_path):
+    out = _cli(tmp_path, *SPECK, "task.eval.fail_on_collapse=false")
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "warning: the fit collapsed" in out.stderr
+    _, rec = _only_run(tmp_path)
+    assert rec["status"] == "completed" and rec["summary"]["collapsed"] is True
+    assert "speck" in rec["summary"]["collapse_reason"]
+
+
+def test_collapse_rule():
+    from sdfrecon.mesh import Mesh
+    import numpy as np
+    import pyvista as pv
+
+    rule = CollapseRule()
+    poly = pv.Sphere(radius=0.6).triangulate()
+    ball = Mesh(np.asarray(poly.points, float), poly.faces.reshape(-1, 4)[:, 1:].astype(np.int64))
+    assert rule.reasons(20.0, 9.0, ball, None, bound_radius=0.7) == []
+    assert rule.coarse_recall(ball, ball.vertices) == 1.0
+    assert "no better" in rule.reasons(9.5, 9.0, ball, None, 0.7)[0]  # within the 1 dB margin
+    assert "no better" in rule.reasons(float("nan"), 9.0, ball, None, 0.7)[0]
+    assert "no mesh" in rule.reasons(20.0, 9.0, None, "no surface", 0.7)[0]
+    speck = ball.transformed(0.05, np.zeros(3))
+    assert "speck" in rule.reasons(20.0, 9.0, speck, None, 0.7)[0]
+    # a mesh of the right size away from the true surface: its coarse recall gives it away
+    away = ball.transformed(1.0, np.array([3.0, 0.0, 0.0]))
+    assert rule.coarse_recall(away, ball.vertices) == 0.0
+    (why,) = rule.reasons(20.0, 9.0, away, None, 0.7, recall=0.0)
+    assert "misses the true surface" in why
+    assert CollapseRule.from_config({"collapse_margin_db": 3}).margin_db == 3.0
+    for bad in ({"collapse_margin_db": -1}, {"collapse_min_extent": "big"}, {"collapse_min_recall": True}):
+        with pytest.raises(ConfigError, match=f"task.eval.{next(iter(bad))}"):
+            CollapseRule.from_config(bad)
+
+
+@pytest.mark.parametrize("use_normals", [False, True])
+def test_vertex_colors_are_the_colour_net_seen_head_on(use_normals):
+    """Each vertex gets the colour net at the vertex, looking along −normal, with the SDF's
+    features (and its normal where the net takes one); the field is left in train mode."""
+    import numpy as np
+
+    f = build_fitter(cfg_for("task.train.steps=2", f"model.color.use_normals={str(use_normals).lower()}"),
+                     torch.device("cpu"))
+    f.step()
+    mesh, _ = f.mesh(32, {})
+    colors = vertex_colors(f.field, mesh, torch.device("cpu"), chunk=100)  # several chunks
+    assert colors.shape == (mesh.n_vertices, 3) and colors.dtype == np.uint8
+    assert f.field.training
+    i = torch.tensor([0, mesh.n_vertices // 2, mesh.n_vertices - 1])
+    x = torch.as_tensor(mesh.vertices, dtype=torch.float32)[i]
+    n = torch.as_tensor(mesh.normals, dtype=torch.float32)[i]
+    f.field.eval()
+    with torch.no_grad():
+        _, feat = f.field.sdf(x)
+        sdf_n = None
+        if use_normals:
+            _, g = f.field.sdf_net.sdf_and_gradient(f.field.to_net(x), create_graph=False)
+            sdf_n = g / g.norm(dim=-1, keepdim=True)
+        want = f.field.color(x, sdf_n, -n, feat)
+    f.field.train()
+    assert np.abs(colors[i.numpy()].astype(int) - np.rint(want.numpy() * 255)).max() <= 1
+    # the view direction matters to the default colour net: looking from inside differs
+    with torch.no_grad():
+        f.field.eval()
+        other = f.field.color(x, sdf_n, n, feat)
+        f.field.train()
+    assert not torch.allclose(other, want)
 
 
 def test_coarse_phase_uses_fewer_samples_first(monkeypatch):
@@ -260,3 +379,26 @@ def test_mask_term_skips_pixels_next_to_a_coverage_edge():
     k = f.rays["mask_keep"]
     assert k.shape == f.rays["mask"].shape and 0 < float(k.mean()) < 1
     assert float(build_fitter(cfg_for("task.train.mask_edge_px=0"), torch.device("cpu")).rays["mask_keep"].mean()) == 1.0
+
+
+def test_numerical_gradients_step_with_the_finest_grid_cell_and_a_curvature_term():
+    torch.manual_seed(0)
+    f = build_fitter(cfg_for("task.train.gradient=numerical", "task.train.weights.curvature=1e-3",
+                             "task.train.curvature_decay=[2,4]", "model.sdf.level_steps=[0,0,3]"),
+                     torch.device("cpu"))
+    steps, cells, factors = [], [], []
+    for _ in range(6):
+        steps.append(f.step())
+        cells.append(f.fd_step())
+        factors.append(f.curvature_factor())
+    assert all("eikonal" in s and math.isfinite(s["eikonal"]) for s in steps)
+    assert "curvature" in steps[0] and steps[0]["curvature"] > 0
+    # the step is the finest level in use: 2/(64−1) before the 128³ grid joins at step 3, then 2/127
+    assert cells[0] == pytest.approx(2 / 63) and cells[-1] == pytest.approx(2 / 127)
+    assert factors == [1.0, 1.0, 0.5, 0.0, 0.0, 0.0]  # linear from step 2 to 4
+    # a model without a grid needs an explicit step
+    with pytest.raises(ConfigError, match=r"task\.train\.fd_step"):
+        build_fitter(cfg_for("task.train.gradient=numerical", "model/sdf=geometric"), torch.device("cpu")).step()
+    g = build_fitter(cfg_for("task.train.gradient=numerical", "model/sdf=geometric", "task.train.fd_step=0.01"),
+                     torch.device("cpu"))
+    assert math.isfinite(g.step()["eikonal"])

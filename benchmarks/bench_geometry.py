@@ -1,0 +1,152 @@
+"""Benchmark of reconstructed geometry: surface error against training time, on meshes this project
+did not render itself.
+
+Views of meshes rendered off-screen by VTK (``dataset=mesh_views``: Phong shading with a specular
+term, 60 training views of 128² on a Fibonacci sphere, 10 held out): the shared cow, a hex nut
+(flat faces, sharp edges, a hole: ``procedural:hex_nut``) and an aircraft whose wings and tail are
+plates about 1% of the diagonal thick (``procedural:plane``); and the analytic torus from 100 views
+of the project's own tracer (its exact SDF as ground truth). Training is paused at each mark
+(training time, evaluation excluded) to mesh the SDF (marching cubes at ``--resolution``) and score
+it: Chamfer-L1, accuracy and completeness (% of the bounding-box diagonal), F-score at 0.5% and 1%,
+normal consistency, connected components, and held-out PSNR.
+
+Settings (each a set of overrides of ``task=fit_images``; rows of one run, so they compare as
+ratios): ``default`` (the project's recipe), ``baseline`` (the recipe before the geometry work:
+autograd eikonal, no curvature term, rays uniform over the pixels, occupancy that may starve a ray),
+and one ablation per switch (``no_numerical``, ``no_curvature``, ``no_hit_rays``,
+``no_starve_guard``): the default with that switch alone turned off.
+
+    python benchmarks/bench_geometry.py --out benchmarks/results/geometry.json    (make bench-geometry)
+    python benchmarks/bench_geometry.py --datasets hex_nut --settings default,no_curvature --marks 60,120
+
+Results: ``results[]`` as in volsdf.json (``dataset``, ``setting``, ``overrides``, ``evals[]`` with
+``seconds``, ``steps``, ``psnr``, ``chamfer_l1_frac``, ``accuracy_frac``, ``completeness_frac``,
+``fscore``, ``fscore_05``, ``normal_consistency``, ``components``), merged into ``--out`` by
+(dataset, setting) so that parts may be run separately; the points part of the benchmark adds rows
+with ``dataset = points:<mesh>``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from bench_volsdf import run_case  # noqa: E402
+from common import machine_meta  # noqa: E402
+from sdfrecon.runs import atomic_write_json  # noqa: E402
+
+SHARED = ROOT.parent / "shared" / "data"
+DATASETS = {
+    "cow": ["dataset=mesh_views", f"dataset.path={SHARED / 'cow.obj'}"],
+    "hex_nut": ["dataset=mesh_views", "dataset.path=procedural:hex_nut"],
+    "plane": ["dataset=mesh_views", "dataset.path=procedural:plane"],
+    "rods": ["dataset=mesh_views", "dataset.path=procedural:rods"],
+    # 100 training views (+10 held out) of 64², the project's own tracer (as bench-volsdf's torus100)
+    "torus100": ["dataset=synthetic", "scene=torus", "dataset.camera.n_views=110", "dataset.eval_views=10"],
+}
+MARKS = {"cow": "60,120,300,600", "hex_nut": "60,120,300,600", "plane": "60,120,300,600",
+         "rods": "60,120,300,600", "torus100": "60,120,300"}
+# the recipe before this benchmark's regularisers, and each regulariser switched off alone
+SETTINGS = {
+    "default": [],
+    "baseline": ["task.train.gradient=autograd", "task.train.weights.curvature=0", "task.train.hit_fraction=null",
+                 "renderer.occupancy.never_starve=false"],
+    "no_numerical": ["task.train.gradient=autograd"],
+    "no_curvature": ["task.train.weights.curvature=0"],
+    "no_hit_rays": ["task.train.hit_fraction=null"],
+    "no_starve_guard": ["renderer.occupancy.never_starve=false"],
+}
+TARGETS = {
+    "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",
+    "hex_nut": "flat faces: NC ≥ 0.97",
+    "plane": "thin parts reconstructed: F@1% ≥ 0.8, never empty",
+    "torus100": "Chamfer-L1 ≤ 0.25% at 300 s",
+}
+KEYS = ("psnr", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore", "fscore_05",
+        "normal_consistency", "components")
+
+
+def _pct(v: float | None, digits: int = 3) -> str:
+    return "—" if v is None else f"{100 * v:.{digits}f}"
+
+
+def _num(v: float | None, fmt: str) -> str:
+    return "—" if v is None else format(v, fmt)
+
+
+def table(results: list[dict]) -> list[str]:
+    """The results as text rows (one per evaluation)."""
+    hdr = ("dataset", "setting", "train s", "steps", "PSNR", "CD-L1 %", "acc %", "comp %", "F@0.5%", "F@1%",
+           "NC", "comp.")
+    rows = [" | ".join(f"{h:>10}" for h in hdr)]
+    for r in results:
+        for e in r["evals"]:
+            rows.append(" | ".join(f"{c:>10}" for c in (
+                r["dataset"], r["setting"], f"{e['seconds']:.0f}", str(e["steps"]), f"{e['psnr']:.2f}",
+                _pct(e.get("chamfer_l1_frac")), _pct(e.get("accuracy_frac")), _pct(e.get("completeness_frac")),
+                _num(e.get("fscore_05"), ".3f"), _num(e.get("fscore"), ".3f"),
+                _num(e.get("normal_consistency"), ".4f"), _num(e.get("components"), ".0f"))))
+    return rows
+
+
+def merge(path: Path, new: list[dict]) -> list[dict]:
+    """The rows of ``path`` (if any) with ``new`` replacing those of the same (dataset, setting)."""
+    old: list[dict] = []
+    if path.is_file():
+        try:
+            old = json.loads(path.read_text()).get("results", [])
+        except (json.JSONDecodeError, OSError):
+            old = []
+    keys = {(r["dataset"], r["setting"]) for r in new}
+    return [r for r in old if (r["dataset"], r["setting"]) not in keys] + new
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(ROOT / "benchmarks/results/geometry.json"))
+    ap.add_argument("--datasets", default="cow,hex_nut,plane,torus100", help="of " + ",".join(DATASETS))
+    ap.add_argument("--settings", default="default", help="of " + ",".join(SETTINGS))
+    ap.add_argument("--marks", default=None, help="training seconds at which to evaluate (default per dataset: "
+                    + "; ".join(f"{k} {v}" for k, v in MARKS.items()) + ")")
+    ap.add_argument("--resolution", type=int, default=256, help="marching-cubes resolution of each evaluation")
+    ap.add_argument("--extra", default="", help="extra Hydra overrides for every case, ';'-separated")
+    ap.add_argument("--no-merge", action="store_true", help="replace --out instead of merging into it")
+    args = ap.parse_args(argv)
+    extra = [e for e in args.extra.split(";") if e]
+    for name, known in (("datasets", DATASETS), ("settings", SETTINGS)):
+        bad = [x for x in getattr(args, name).split(",") if x not in known]
+        if bad:
+            ap.error(f"--{name}: unknown {bad}; expected some of {sorted(known)}")
+    results = []
+    for ds in args.datasets.split(","):
+        marks = [float(x) for x in (args.marks or MARKS[ds]).split(",")]
+        for st in args.settings.split(","):
+            ov = ["task=fit_images"] + DATASETS[ds] + SETTINGS[st] + extra
+            print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
+            evals = run_case(ov, marks, True, args.resolution, None)
+            results.append({"dataset": ds, "setting": st, "overrides": ov,
+                            "evals": [{k: v for k, v in e.items()} for e in evals]})
+    print("\nGeometry from images: surface error against training time (evaluation excluded)")
+    for line in table(results):
+        print(line)
+    print("targets:", "; ".join(f"{k}: {v}" for k, v in TARGETS.items()))
+    out = Path(args.out)
+    merged = results if args.no_merge else merge(out, results)
+    meta = machine_meta("geometry", TARGETS)
+    meta["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    atomic_write_json(out, {"meta": meta, "results": merged})
+    png = out.with_suffix(".png")
+    from report import plot_geometry
+
+    plot_geometry({"results": merged}, png)
+    print(f"\nwrote {out} and {png}")
+
+
+if __name__ == "__main__":
+    main()

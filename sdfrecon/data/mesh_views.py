@@ -1,0 +1,425 @@
+"""Multi-view images of a triangle mesh, rendered off-screen by VTK (pyvista), with exact cameras.
+
+:func:`render_mesh_views` renders a :class:`~sdfrecon.mesh.Mesh` from
+:class:`~sdfrecon.cameras.Camera` poses into a :class:`~sdfrecon.data.multiview.MultiViewDataset`
+whose pixels line up exactly with :meth:`Camera.rays` (tested against analytic ray–sphere coverage).
+
+Shading. Phong (``ambient``, ``diffuse``, ``specular``, ``specular_power``) under two directional
+lights fixed in the world (VTK *scene lights*, the same in every view; they do not move with the
+camera): a key light from ``light_dir`` and a weaker fill light from the opposite side, both given
+in the frame ``(a, b, up)`` of the ``up`` axis so a y-up mesh is lit like a z-up one. The specular
+term makes the radiance view-dependent, on purpose. Surfaces take the material ``color`` or the
+mesh's vertex colours (``Mesh.colors``, 8-bit RGB) when it has them and ``vertex_colors`` is on; ``smooth_shading=False`` (the default)
+shades every triangle flat so flat faces look flat.
+
+Cameras. A camera (OpenCV convention: +x right, +y down, +z forward; pixel centres at
+``(u + ½, v + ½)``) becomes a VTK camera at the same centre looking along its +z, with view-up
+−y and vertical view angle ``2·atan(H / (2·fy))``; VTK's perspective projection has its principal
+point at the image centre and square pixels, so ``cx = W/2``, ``cy = H/2`` and ``fx = fy`` are
+required (a clear :class:`ConfigError` otherwise). Near/far planes bracket the mesh's bounding
+sphere. VTK's images start at the bottom row; pyvista's screenshot and depth readers flip them
+to the top-row-first order of :meth:`Camera.rays`.
+
+Anti-aliasing and soft masks. Each view is rendered with multisampling off at ``supersample``
+(s, default 3) times its size; the high-resolution coverage is where the depth buffer holds
+geometry (pyvista's ``get_image_depth`` gives NaN on the background), the colour is composited
+onto ``background`` there, and both are box-averaged over s×s blocks: the stored mask is the
+share of each pixel's s² sub-samples the mesh covers, and the image is ``mask·colour + (1 −
+mask)·background``, the same supersampling the analytic coverage of :meth:`Camera.rays` at s× size
+gives.
+
+Cache. Renders are cached as ``.npz`` (``cache_dir``, default ``~/.cache/sdfrecon/multiview``)
+under a SHA-256 key of the mesh's vertex, face and colour bytes, every render option, every
+camera (size, intrinsics, pose) and the VTK version; written atomically.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import torch
+
+from sdfrecon.cameras import Camera, _up_frame, fibonacci_poses, orbit_poses
+from sdfrecon.data.multiview import DEFAULT_CACHE_DIR, MultiViewDataset, _background
+from sdfrecon.errors import ConfigError
+from sdfrecon.mesh import Mesh
+from sdfrecon.runs import atomic_file
+
+CACHE_VERSION = 1
+CAMERA_KINDS = ("fibonacci", "ring")
+
+
+@dataclass
+class MeshRenderOptions:
+    """How :func:`render_mesh_views` shades a mesh. ``color``: material RGB in [0, 1] (ignored
+    where the mesh has vertex colours and ``vertex_colors`` is on); Phong coefficients
+    ``ambient``, ``diffuse``, ``specular`` (white highlights) and ``specular_power``;
+    ``light_dir``: direction *towards* the key light in the ``(a, b, up)`` frame of ``up`` (see
+    ``cameras._up_frame``; (0.4, 0.3, 1.0): from above), ``fill_intensity``: the opposite fill
+    light's intensity (the key's is 1); ``smooth_shading``: interpolate point normals (else flat
+    triangles); ``supersample``: sub-samples per pixel side; ``background``: RGB in [0, 1];
+    ``up``: the up axis (name or 3-vector)."""
+
+    color: tuple[float, float, float] = (0.8, 0.55, 0.35)
+    ambient: float = 0.2
+    diffuse: float = 0.8
+    specular: float = 0.3
+    specular_power: float = 20.0
+    light_dir: tuple[float, float, float] = (0.4, 0.3, 1.0)
+    fill_intensity: float = 0.5
+    smooth_shading: bool = False
+    vertex_colors: bool = True
+    supersample: int = 3
+    background: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        self.color = _rgb(self.color, "dataset.color")
+        self.background = _background(self.background)
+        for name in ("ambient", "diffuse", "specular", "fill_intensity"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= float(v) <= 10.0:
+                raise ConfigError(f"dataset.{name}", f"expected a number in [0, 10], got {v!r}")
+            setattr(self, name, float(v))
+        sp = self.specular_power
+        if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0.0 < float(sp) <= 1000.0:
+            raise ConfigError("dataset.specular_power", f"expected a number in (0, 1000], got {sp!r}")
+        self.specular_power = float(sp)
+        ss = self.supersample
+        if isinstance(ss, bool) or not isinstance(ss, (int, np.integer)) or not 1 <= int(ss) <= 8:
+            raise ConfigError("dataset.supersample", f"expected an integer in [1, 8], got {ss!r}")
+        self.supersample = int(ss)
+        self.light_dir = _vec3(self.light_dir, "dataset.light_dir")
+        self.up = _vec3(self.up, "dataset.up")
+        self.smooth_shading, self.vertex_colors = bool(self.smooth_shading), bool(self.vertex_colors)
+
+
+def _rgb(v: Any, where: str) -> tuple[float, float, float]:
+    try:
+        c = tuple(float(x) for x in v)
+        ok = len(c) == 3 and all(0.0 <= x <= 1.0 for x in c)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ConfigError(where, f"expected an RGB triple in [0, 1], got {v!r}")
+    return c  # type: ignore[return-value]
+
+
+def _vec3(v: Any, where: str) -> tuple[float, float, float]:
+    """A non-zero finite 3-vector, or an axis name (``x``, ``-y``, …) turned into one."""
+    if isinstance(v, str):
+        from sdfrecon.cameras import axis_vector
+
+        try:
+            return tuple(axis_vector(v).tolist())  # type: ignore[return-value]
+        except ConfigError as e:
+            raise ConfigError(where, str(e)[len(e.field) + 2:]) from e
+    try:
+        a = np.asarray(list(v), dtype=np.float64)
+        ok = a.shape == (3,) and bool(np.isfinite(a).all()) and float(np.linalg.norm(a)) > 0
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ConfigError(where, f"expected a non-zero 3-vector or an axis name, got {v!r}")
+    return tuple(float(x) for x in a)  # type: ignore[return-value]
+
+
+# -- cameras --------------------------------------------------------------------------------------
+
+def bounding_sphere(mesh: Mesh) -> tuple[np.ndarray, float]:
+    """Return the centre (3,) of the mesh's axis-aligned bounding box and half its diagonal."""
+    lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
+    return (lo + hi) / 2.0, float(np.linalg.norm(hi - lo)) / 2.0
+
+
+def mesh_view_cameras(cam_cfg: Any, center: Sequence[float], half_diagonal: float,
+                      up: Sequence[float] | str = (0.0, 0.0, 1.0), field_prefix: str = "dataset.camera"
+                      ) -> list[Camera]:
+    """Return the cameras of a ``dataset.camera`` block around a mesh's bounding sphere (centre
+    ``center``, radius ``half_diagonal``, world units), all looking at the centre from distance
+    ``radius_factor × half_diagonal`` (default 3: with ``fov_deg`` 40 the bounding sphere just
+    fits the frame) with horizontal field of view ``fov_deg`` over ``width × height`` pixels.
+
+    ``kind: fibonacci`` — ``n_views`` on a Fibonacci spiral (:func:`~sdfrecon.cameras.fibonacci_poses`)
+    within ``min_elevation_deg … max_elevation_deg`` (degrees from the plane perpendicular to
+    ``up``; −90 … 90 by default); ``kind: ring`` — ``n_views`` evenly in azimuth at one
+    ``elevation_deg`` (default 30) starting at ``start_azimuth_deg``. Errors name the field."""
+    get = cam_cfg.get if hasattr(cam_cfg, "get") else (lambda k, d=None: getattr(cam_cfg, k, d))
+    kind = get("kind", "fibonacci")
+    if kind not in CAMERA_KINDS:
+        raise ConfigError(f"{field_prefix}.kind", f"unknown camera kind {kind!r}; expected one of {CAMERA_KINDS}")
+    n = get("n_views", 70)
+    for name, v in (("n_views", n), ("width", get("width", 128)), ("height", get("height", 128))):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise ConfigError(f"{field_prefix}.{name}", f"must be a positive integer, got {v!r}")
+    nums = {}
+    for name, default in (("fov_deg", 40.0), ("radius_factor", 3.0), ("min_elevation_deg", -90.0),
+                          ("max_elevation_deg", 90.0), ("elevation_deg", 30.0), ("start_azimuth_deg", 0.0)):
+        v = get(name, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{field_prefix}.{name}", f"expected a finite number, got {v!r}")
+        nums[name] = float(v)
+    if not 0.0 < nums["fov_deg"] < 180.0:
+        raise ConfigError(f"{field_prefix}.fov_deg", f"must be in (0, 180) degrees, got {nums['fov_deg']}")
+    if nums["radius_factor"] <= 1.0:
+        raise ConfigError(f"{field_prefix}.radius_factor", "must exceed 1 (the cameras must be outside the "
+                          f"bounding sphere), got {nums['radius_factor']}")
+    if not -90.0 <= nums["elevation_deg"] <= 90.0:
+        raise ConfigError(f"{field_prefix}.elevation_deg", f"must be in [-90, 90], got {nums['elevation_deg']}")
+    lo, hi = nums["min_elevation_deg"], nums["max_elevation_deg"]
+    if not -90.0 <= lo <= hi <= 90.0:
+        raise ConfigError(f"{field_prefix}.min_elevation_deg", f"need -90 ≤ min_elevation_deg ≤ "
+                          f"max_elevation_deg ≤ 90, got {lo}, {hi}")
+    if not half_diagonal > 0:
+        raise ConfigError("dataset.path", "the mesh has an empty bounding box")
+    up_v = list(_vec3(up, "dataset.up"))
+    dist = nums["radius_factor"] * float(half_diagonal)
+    tgt = [float(c) for c in center]
+    if kind == "fibonacci":
+        poses = fibonacci_poses(int(n), dist, lo, hi, up_v, tgt)
+    else:
+        poses = orbit_poses(int(n), dist, nums["elevation_deg"], up_v, tgt,  # type: ignore[arg-type]
+                            nums["start_azimuth_deg"])
+    w, h = int(get("width", 128)), int(get("height", 128))
+    return [Camera.from_fov(w, h, nums["fov_deg"], p) for p in poses]
+
+
+def _check_camera(cam: Camera, i: int, field_prefix: str) -> None:
+    """Raise unless VTK's camera model can reproduce ``cam`` exactly (see the module docstring)."""
+    if abs(cam.cx - cam.width / 2.0) > 1e-6 * cam.width or abs(cam.cy - cam.height / 2.0) > 1e-6 * cam.height:
+        raise ConfigError(f"{field_prefix}.cx/cy", f"view {i}: principal point ({cam.cx:g}, {cam.cy:g}) is "
+                          f"not the image centre ({cam.width / 2:g}, {cam.height / 2:g}); the VTK renderer "
+                          "needs a centred principal point")
+    if abs(cam.fx - cam.fy) > 1e-6 * cam.fy:
+        raise ConfigError(f"{field_prefix}.fx/fy", f"view {i}: fx = {cam.fx:g} ≠ fy = {cam.fy:g}; the VTK "
+                          "renderer needs square pixels")
+    r = cam.c2w[:3, :3].double()
+    if not torch.allclose(r.T @ r, torch.eye(3, dtype=torch.float64), atol=1e-6) or float(torch.det(r)) < 0:
+        raise ConfigError(f"{field_prefix}.c2w", f"view {i}: the rotation is not orthonormal and "
+                          "right-handed")
+
+
+# -- rendering ------------------------------------------------------------------------------------
+
+def _poly(mesh: Mesh, opts: MeshRenderOptions):
+    """The pyvista PolyData to draw: no normals for flat shading (VTK then shades per triangle),
+    the mesh's own normals (or none, pyvista computes them) for smooth shading; vertex colours as
+    uint8 ``rgb`` point data when used."""
+    import pyvista as pv
+
+    faces = np.hstack([np.full((mesh.n_faces, 1), 3, dtype=np.int64), mesh.faces]).reshape(-1)
+    poly = pv.PolyData(np.asarray(mesh.vertices, dtype=np.float64), faces)
+    if opts.smooth_shading and mesh.normals is not None:
+        poly.point_data["Normals"] = np.asarray(mesh.normals, dtype=np.float32)
+        poly.point_data.active_normals_name = "Normals"
+    colors = mesh.colors
+    if opts.vertex_colors and colors is not None:
+        c = np.asarray(colors)[:, :3]
+        if c.dtype != np.uint8:  # Mesh keeps uint8 RGB; accept floats in [0, 1] too
+            c = np.rint(np.clip(c.astype(np.float64) * (255.0 if c.max(initial=0) <= 1.0 else 1.0), 0, 255))
+        poly.point_data["rgb"] = c.astype(np.uint8)
+    return poly
+
+
+def _lights(pv: Any, center: np.ndarray, radius: float, opts: MeshRenderOptions) -> list:
+    """The key and fill directional lights, fixed in world coordinates (VTK scene lights)."""
+    a, b, up = (t.numpy() for t in _up_frame(list(opts.up)))
+    k = np.asarray(opts.light_dir)
+    key = k[0] * a + k[1] * b + k[2] * up
+    key /= np.linalg.norm(key)
+    fill = -key  # straight opposite the key: views from below are not lit by the ambient term alone
+    out = []
+    for d, intensity in ((key, 1.0), (fill, opts.fill_intensity)):
+        if intensity <= 0:
+            continue
+        out.append(pv.Light(position=tuple(center + 10.0 * radius * d), focal_point=tuple(center),
+                            light_type="scene light", intensity=float(intensity), positional=False))
+    return out
+
+
+def _block_mean(a: np.ndarray, s: int) -> np.ndarray:
+    """Box-average an (H·s, W·s[, C]) array over s×s blocks → (H, W[, C])."""
+    if s == 1:
+        return a
+    h, w = a.shape[0] // s, a.shape[1] // s
+    return a.reshape(h, s, w, s, *a.shape[2:]).mean(axis=(1, 3))
+
+
+def _render_arrays(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOptions, center: np.ndarray,
+                   radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """Render every camera; return images (N, H, W, 3) and coverage masks (N, H, W), float32."""
+    from sdfrecon.viz import _pyvista
+
+    pv = _pyvista()
+    cam0 = cameras[0]
+    s = opts.supersample
+    ws, hs = cam0.width * s, cam0.height * s
+    bg = np.asarray(opts.background, np.float32)
+    pl = pv.Plotter(off_screen=True, window_size=[ws, hs], lighting="none")
+    try:
+        pl.ren_win.SetMultiSamples(0)  # binary sub-samples: coverage comes from our own averaging
+        pl.disable_anti_aliasing()
+        pl.set_background(tuple(opts.background))
+        for light in _lights(pv, center, radius, opts):
+            pl.add_light(light)
+        poly = _poly(mesh, opts)
+        kw: dict[str, Any] = dict(ambient=opts.ambient, diffuse=opts.diffuse, specular=opts.specular,
+                                  specular_power=opts.specular_power, smooth_shading=opts.smooth_shading,
+                                  show_scalar_bar=False, lighting=True)
+        if "rgb" in poly.point_data:
+            kw.update(scalars="rgb", rgb=True)
+        else:
+            kw.update(color=tuple(opts.color))
+        pl.add_mesh(poly, **kw)
+        imgs, masks = [], []
+        for cam in cameras:
+            c2w = cam.c2w.double().numpy()
+            pos, down, fwd = c2w[:3, 3], c2w[:3, 1], c2w[:3, 2]
+            dist = float(np.linalg.norm(center - pos))
+            focus = pos + fwd * max(float(np.dot(center - pos, fwd)), 1e-3 * max(dist, 1e-9))
+            pl.camera_position = [tuple(pos), tuple(focus), tuple(-down)]
+            pl.camera.view_angle = math.degrees(2.0 * math.atan(0.5 * cam.height / cam.fy))
+            near = max(dist - 1.02 * radius, 1e-4 * max(dist, radius))
+            pl.camera.clipping_range = (near, dist + 1.02 * radius)
+            pl.render()  # screenshot() alone reuses the last rendered frame (first frame: it renders)
+            rgb = np.asarray(pl.screenshot(return_img=True))[..., :3].astype(np.float32) / 255.0
+            depth = np.asarray(pl.get_image_depth(fill_value=np.nan, reset_camera_clipping_range=False))
+            if rgb.shape[:2] != (hs, ws) or depth.shape[:2] != (hs, ws):
+                raise RuntimeError(f"VTK returned a {rgb.shape[1]}×{rgb.shape[0]} image for a "
+                                   f"{ws}×{hs} window")
+            cov = np.isfinite(depth).astype(np.float32)
+            rgb = rgb * cov[..., None] + bg * (1.0 - cov[..., None])
+            imgs.append(_block_mean(rgb, s))
+            masks.append(_block_mean(cov, s))
+    finally:
+        pl.close()
+    return np.clip(np.stack(imgs), 0.0, 1.0).astype(np.float32), np.stack(masks).astype(np.float32)
+
+
+def _cache_key(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOptions, center: np.ndarray,
+               radius: float) -> str:
+    import vtk
+
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(mesh.vertices, dtype=np.float64).tobytes())
+    h.update(np.ascontiguousarray(mesh.faces, dtype=np.int64).tobytes())
+    if mesh.colors is not None:
+        h.update(b"colors" + np.ascontiguousarray(mesh.colors, dtype=np.float64).tobytes())
+    if opts.smooth_shading and mesh.normals is not None:
+        h.update(b"normals" + np.ascontiguousarray(mesh.normals, dtype=np.float64).tobytes())
+    for c in cameras:
+        h.update(np.asarray([c.width, c.height, c.fx, c.fy, c.cx, c.cy], np.float64).tobytes())
+        h.update(np.ascontiguousarray(c.c2w.double().numpy()).tobytes())
+    h.update(json.dumps({"v": CACHE_VERSION, "opts": asdict(opts), "center": center.tolist(),
+                         "radius": radius, "vtk": vtk.vtkVersion.GetVTKVersion()}, sort_keys=True).encode())
+    return h.hexdigest()[:24]
+
+
+def render_mesh_views(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOptions | None = None, *,
+                      name: str = "mesh", source: str = "", bound_margin: float = 1.15, cache: bool = False,
+                      cache_dir: str | os.PathLike | None = None, field_prefix: str = "dataset"
+                      ) -> MultiViewDataset:
+    """Render ``mesh`` (world coordinates = its own) from ``cameras`` with VTK and return the views:
+    images (N, H, W, 3) float32 in [0, 1] composited on ``opts.background``, soft coverage masks
+    (N, H, W) in [0, 1], names ``view_000 …``, the bounding sphere centred on the mesh's bounding
+    box with radius ``bound_margin`` × half its diagonal, ``source`` ``mesh:<source>`` and no
+    ``gt_sdf``. All cameras must share one size, have a centred principal point and square pixels
+    (:class:`ConfigError` naming ``<field_prefix>.camera…`` otherwise). With ``cache`` the arrays
+    are read from / written to ``cache_dir`` (see the module docstring)."""
+    opts = opts or MeshRenderOptions()
+    if not cameras:
+        raise ConfigError(f"{field_prefix}.camera.n_views", "no cameras to render")
+    sizes = {(c.width, c.height) for c in cameras}
+    if len(sizes) != 1:
+        raise ConfigError(f"{field_prefix}.camera", f"all views must share one image size, got {sorted(sizes)}")
+    for i, c in enumerate(cameras):
+        _check_camera(c, i, f"{field_prefix}.camera")
+    if mesh.n_faces == 0:
+        raise ConfigError(f"{field_prefix}.path", "the mesh has no triangles")
+    if isinstance(bound_margin, bool) or not isinstance(bound_margin, (int, float)) or not bound_margin >= 1.0:
+        raise ConfigError(f"{field_prefix}.bound_margin", f"must be a number ≥ 1, got {bound_margin!r}")
+    center, half = bounding_sphere(mesh)
+    if not half > 0:
+        raise ConfigError(f"{field_prefix}.path", "the mesh has an empty bounding box")
+    imgs = masks = None
+    path = None
+    if cache:
+        key = _cache_key(mesh, cameras, opts, center, half)
+        safe = "".join(ch if ch.isalnum() or ch in "-_." else "_" for ch in name) or "mesh"
+        path = Path(cache_dir if cache_dir is not None else DEFAULT_CACHE_DIR).expanduser() / \
+            f"mesh_views-{safe}-{key}.npz"
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                imgs, masks = z["rgb"], z["mask"]
+            if imgs.shape[0] != len(cameras) or masks.shape != imgs.shape[:3]:
+                imgs = masks = None
+        except Exception:  # missing, truncated or foreign: render again
+            imgs = masks = None
+    if imgs is None:
+        imgs, masks = _render_arrays(mesh, cameras, opts, center, half)
+        if path is not None:
+            try:
+                with atomic_file(path) as f:
+                    np.savez(f, rgb=imgs, mask=masks)
+            except OSError:
+                pass  # the cache is only an optimisation; a read-only location must not break loading
+    return MultiViewDataset(
+        name=name, images=torch.from_numpy(np.ascontiguousarray(imgs)), cameras=list(cameras),
+        names=[f"view_{i:03d}" for i in range(len(cameras))],
+        bound_center=torch.as_tensor(center, dtype=torch.float64),
+        bound_radius=half * float(bound_margin), masks=torch.from_numpy(np.ascontiguousarray(masks)),
+        background=tuple(opts.background), source=f"mesh:{source}" if source else "mesh")
+
+
+# -- from config ----------------------------------------------------------------------------------
+
+@dataclass
+class MeshViews:
+    """What :func:`mesh_views_from_config` returns: the rendered views, the mesh they show (the
+    ground truth) and its source (``procedural:<name>`` or the resolved file path), and the seconds
+    :func:`render_mesh_views` took (rendering, or reading the cache on a hit)."""
+
+    dataset: MultiViewDataset
+    mesh: Mesh
+    source: str
+    seconds: float = field(default=0.0)
+
+
+def mesh_views_from_config(cfg: Any) -> MeshViews:
+    """Render the views a ``dataset`` config of ``kind: mesh_views`` describes (``path``,
+    ``name``, ``camera``, ``color``, ``ambient``/``diffuse``/``specular``/``specular_power``,
+    ``light_dir``, ``fill_intensity``, ``smooth_shading``, ``vertex_colors``, ``supersample``,
+    ``background``, ``bound_margin``, ``cache``, ``cache_dir``, ``up``; see
+    ``conf/dataset/mesh_views.yaml``). Errors name the field."""
+    from sdfrecon.data.procedural import load_mesh_source, source_name
+
+    get = cfg.get
+    spec = get("path")
+    if spec is None or spec == "???":
+        raise ConfigError("dataset.path", "missing: a mesh file (.ply/.obj/.stl/.vtk) or procedural:<name>")
+    mesh, src = load_mesh_source(str(spec), "dataset.path")
+    up = get("up", (0.0, 0.0, 1.0))
+    opts = MeshRenderOptions(
+        color=get("color", (0.8, 0.55, 0.35)), ambient=get("ambient", 0.2), diffuse=get("diffuse", 0.8),
+        specular=get("specular", 0.3), specular_power=get("specular_power", 20.0),
+        light_dir=get("light_dir", (0.4, 0.3, 1.0)), fill_intensity=get("fill_intensity", 0.5),
+        smooth_shading=bool(get("smooth_shading", False)), vertex_colors=bool(get("vertex_colors", True)),
+        supersample=get("supersample", 3), background=get("background", (1.0, 1.0, 1.0)), up=up)
+    cam_cfg = get("camera")
+    if cam_cfg is None:
+        raise ConfigError("dataset.camera", "missing: the cameras to render the mesh from")
+    center, half = bounding_sphere(mesh)
+    cams = mesh_view_cameras(cam_cfg, center, half, opts.up)
+    name = get("name") or source_name(str(spec))
+    t0 = time.perf_counter()
+    ds = render_mesh_views(mesh, cams, opts, name=str(name), source=src,
+                           bound_margin=get("bound_margin", 1.15), cache=bool(get("cache", True)),
+                           cache_dir=get("cache_dir"))
+    return MeshViews(ds, mesh, src, time.perf_counter() - t0)
