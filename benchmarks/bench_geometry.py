@@ -49,9 +49,11 @@ DATASETS = {
     "rods": ["dataset=mesh_views", "dataset.path=procedural:rods"],
     # 100 training views (+10 held out) of 64², the project's own tracer (as bench-volsdf's torus100)
     "torus100": ["dataset=synthetic", "scene=torus", "dataset.camera.n_views=110", "dataset.eval_views=10"],
+    # no true surface: the images must not get worse for the geometry (held-out PSNR only)
+    "lego": ["dataset=lego"],
 }
 MARKS = {"cow": "60,120,300,600", "hex_nut": "60,120,300,600", "plane": "60,120,300,600",
-         "rods": "60,120,300,600", "torus100": "60,120,300"}
+         "rods": "60,120,300,600", "torus100": "60,120,300", "lego": "60,300,600"}
 # the recipe before this benchmark's regularisers, and each regulariser switched off alone
 SETTINGS = {
     "default": [],
@@ -61,12 +63,17 @@ SETTINGS = {
     "no_curvature": ["task.train.weights.curvature=0"],
     "no_hit_rays": ["task.train.hit_fraction=null"],
     "no_starve_guard": ["renderer.occupancy.never_starve=false"],
+    # a floor of half the batch from hit rays (the default is a quarter): extra draws on the
+    # torus, the nut and lego too, whose steps then cost about twice as much
+    "hit0.5": ["task.train.hit_fraction=0.5"],
+    "no_curvature_hit0.5": ["task.train.weights.curvature=0", "task.train.hit_fraction=0.5"],
 }
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",
     "hex_nut": "flat faces: NC ≥ 0.97",
     "plane": "thin parts reconstructed: F@1% ≥ 0.8, never empty",
     "torus100": "Chamfer-L1 ≤ 0.25% at 300 s",
+    "lego": "held-out PSNR ≥ 27.5 dB at 600 s (128², 90 views)",
 }
 KEYS = ("psnr", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore", "fscore_05",
         "normal_consistency", "components")

@@ -23,7 +23,7 @@ task:
     steps: 3500               # ~10 min on lego 128² on a 2-core CPU (make bench-volsdf)
     max_seconds: null         # stop after this much training time (evaluation excluded)
     batch_rays: 1024
-    hit_fraction: 0.3         # at least this share of each batch from rays whose pixel shows the object
+    hit_fraction: 0.25        # at least this share of each batch from rays whose pixel shows the object
                               # (mask ≥ 0.5; extra draws only where it covers less; null: uniform): thin
                               # parts covering a few % of the pixels keep their signal and are not carved
     photometric: l1           # l1 | mse

@@ -306,9 +306,9 @@ class ImageFitter(CheckpointMixin):
         w = {"rgb": 1.0, "eikonal": 0.1, "off_surface": 0.0, "mask": 0.0, "curvature": 0.0, **t.get("weights", {})}
         w["curvature"] *= self.curvature_factor()
         n = self.rays["o"].shape[0]
-        k = min(int(t["batch_rays"]), n)
-        k_hit = int(round(self.hit_draw * k)) if self.hit_rays.numel() else 0
-        idx = torch.randint(0, n, (k - k_hit,), device=self.device)
+        n_batch = min(int(t["batch_rays"]), n)
+        k_hit = int(round(self.hit_draw * n_batch)) if self.hit_rays.numel() else 0
+        idx = torch.randint(0, n, (n_batch - k_hit,), device=self.device)
         if k_hit:
             # rays whose pixel shows the object, drawn apart: an object covering a few percent of
             # the pixels (thin parts) would otherwise get a few percent of the photometric signal

@@ -142,24 +142,35 @@ def test_report_renders_tables(tmp_path, monkeypatch):
         assert (results / "volsdf_geometry.png").stat().st_size > 1000  # torus Chamfer against time
 
 
-def test_bench_geometry_quick_merges_its_rows(tmp_path):
+def test_bench_geometry_quick(tmp_path):
     path = tmp_path / "geometry.json"
     extra = ";".join(["dataset.camera.width=24", "dataset.camera.height=24", "dataset.camera.n_views=8",
                       "dataset.eval_views=2", "dataset.n_gt_points=2000", "dataset.supersample=1",
                       "task.train.batch_rays=128", "renderer.n_coarse=8", "renderer.n_fine=8",
                       f"dataset.cache_dir={tmp_path / 'cache'}"])
-    for setting in ("default", "baseline", "default"):
-        _run("bench_geometry.py", "--datasets", "hex_nut", "--settings", setting, "--marks", "1",
-             "--resolution", "32", "--extra", extra, "--out", str(path))
+    _run("bench_geometry.py", "--datasets", "hex_nut", "--settings", "default,baseline", "--marks", "1",
+         "--resolution", "32", "--extra", extra, "--out", str(path))
     data = json.loads(path.read_text())
-    # the second default run replaced the first; the baseline row stayed
-    assert sorted((r["dataset"], r["setting"]) for r in data["results"]) == [("hex_nut", "baseline"),
-                                                                            ("hex_nut", "default")]
+    assert sorted(r["setting"] for r in data["results"]) == ["baseline", "default"]
     for r in data["results"]:
         (ev,) = r["evals"]
-        assert ev["steps"] > 0 and 0 <= ev["fscore_05"] <= ev["fscore"] <= 1
+        assert r["dataset"] == "hex_nut" and ev["steps"] > 0 and 0 <= ev["fscore_05"] <= ev["fscore"] <= 1
         for k in ("chamfer_l1_frac", "accuracy_frac", "completeness_frac", "normal_consistency", "components",
                   "psnr"):
             assert ev[k] is not None, k
     assert "gradient=autograd" in " ".join(next(r for r in data["results"] if r["setting"] == "baseline")["overrides"])
     assert (tmp_path / "geometry.png").is_file()
+
+
+def test_bench_geometry_merges_rows_by_dataset_and_setting(tmp_path):
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from bench_geometry import merge
+
+    path = tmp_path / "geometry.json"
+    row = lambda ds, st, v: {"dataset": ds, "setting": st, "evals": [{"seconds": 1, "psnr": v}]}  # noqa: E731
+    path.write_text(json.dumps({"results": [row("cow", "default", 1.0), row("cow", "baseline", 2.0)]}))
+    merged = merge(path, [row("cow", "default", 3.0), row("points:cow", "default", 4.0)])
+    assert {(r["dataset"], r["setting"]): r["evals"][0]["psnr"] for r in merged} == {
+        ("cow", "baseline"): 2.0, ("cow", "default"): 3.0, ("points:cow", "default"): 4.0}
+    path.write_text("not json")
+    assert merge(path, [row("cow", "default", 5.0)]) == [row("cow", "default", 5.0)]  # a bad file is replaced

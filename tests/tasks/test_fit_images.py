@@ -123,6 +123,7 @@ def test_nan_steps_are_skipped_then_abort():
     ("+task.train.weights.smoothness=1.0", "task.train.weights"),
     ("task.train.gradient=forward", "task.train.gradient"),
     ("task.train.fd_step=0", "task.train.fd_step"),
+    ("task.train.hit_fraction=1.5", "task.train.hit_fraction"),
     ("task.train.curvature_decay=[100,10]", "task.train.curvature_decay"),
     ("renderer.n_coarse=0", "renderer.n_coarse"),
     ("+renderer.bogus=1", "renderer"),
@@ -402,3 +403,24 @@ def test_numerical_gradients_step_with_the_finest_grid_cell_and_a_curvature_term
     g = build_fitter(cfg_for("task.train.gradient=numerical", "model/sdf=geometric", "task.train.fd_step=0.01"),
                      torch.device("cpu"))
     assert math.isfinite(g.step()["eikonal"])
+
+
+def test_hit_rays_fill_each_batch_up_to_the_floor(monkeypatch):
+    f = build_fitter(cfg_for("task.train.hit_fraction=0.9"), torch.device("cpu"))
+    c = f.coverage  # the sphere covers part of the rays in its bounding sphere
+    assert 0 < c < 0.9 and f.hit_draw == pytest.approx((0.9 - c) / (1 - c))
+    seen = []
+    real = f.render
+
+    def spy(o, d, near, far, training, normals=None, skippable=None):
+        seen.append(float((~skippable).float().mean()))
+        return real(o, d, near, far, training, normals, skippable)
+
+    monkeypatch.setattr(f, "render", spy)
+    torch.manual_seed(0)
+    for _ in range(3):
+        f.step()
+    assert min(seen) > 0.8  # about 0.9 of each batch shows the sphere (uniform: about c)
+    # an object that covers more than the floor is drawn uniformly; null turns it off
+    assert build_fitter(cfg_for("task.train.hit_fraction=0.01"), torch.device("cpu")).hit_draw == 0.0
+    assert build_fitter(cfg_for("task.train.hit_fraction=null"), torch.device("cpu")).hit_draw == 0.0
