@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry serve clean help
+.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-threads serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
@@ -10,7 +10,8 @@ help:
 	@echo "make test         set up and run the test suite"
 	@echo "make stress       long stress cases: properties, extreme training, CLI fuzz, kills (~25 min)"
 	@echo "make sweeps-quick the four sweeps (beta, s, views, density) on torus + lego, quick profile (~40 min)"
-	@echo "make bench        all benchmarks (tables + JSON in benchmarks/results/, BENCHMARKS.md; ~37 min)"
+	@echo "make status       where the runs of a sweep stand, from their records (DIR=runs/sweeps/<name>/<time>)"
+	@echo "make bench        all benchmarks (tables + JSON in benchmarks/results/, BENCHMARKS.md; ~3 h)"
 	@echo "make bench-quick  every benchmark at a small size (~3 min, benchmarks/results/quick/)"
 	@echo "make bench-skips  what each volume-rendering skip buys on lego (render and step time, fidelity)"
 	@echo "make bench-trace  sphere-tracing benchmark: accelerated vs brute force"
@@ -31,7 +32,11 @@ render: setup
 	$(PY) -m sdfrecon task=render scene=torus
 
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider
+	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile
+
+# where the runs of a sweep (or of runs/) stand, from their records: make status DIR=runs/sweeps/<name>/<time>
+status: setup
+	$(PY) -m sdfrecon.status $(or $(DIR),runs)
 
 stress: setup
 	$(PY) benchmarks/stress.py --out benchmarks/results/stress.json
@@ -39,7 +44,7 @@ stress: setup
 sweeps-quick: setup
 	rc=0; for s in beta s views density; do $(PY) -m sdfrecon +sweep=$$s +profile=quick || rc=1; done; exit $$rc
 
-bench: bench-trace bench-points bench-volsdf bench-geometry bench-skips bench-service
+bench: bench-trace bench-points bench-volsdf bench-geometry bench-skips bench-service bench-threads
 	$(PY) benchmarks/report.py
 
 # every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
@@ -65,8 +70,13 @@ bench-volsdf: setup
 # surfaces against training time on VTK views of meshes (cow, hex nut, thin plane) and the torus;
 # the default recipe at 60/120/300/600 s, the baseline and each switch off (nut, plane) at 60/120 s
 bench-geometry: setup
-	$(PY) benchmarks/bench_geometry.py --settings default --out benchmarks/results/geometry.json
-	$(PY) benchmarks/bench_geometry.py --datasets hex_nut,plane --settings baseline,no_numerical,no_curvature,no_hit_rays,no_starve_guard --marks 60,120 --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --settings default,no_curvature --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --datasets lego --settings default,no_curvature --marks 300,600 --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --datasets hex_nut,plane --settings baseline,no_numerical,no_hit_rays,no_starve_guard --marks 60,120 --out benchmarks/results/geometry.json
+
+# two fits sharing the cores: step rates alone and side by side, OpenMP waiters spinning or sleeping
+bench-threads: setup
+	$(PY) benchmarks/bench_threads.py --out benchmarks/results/threads.json
 
 # not in `make bench`: the hash grid is optional and loses on this CPU (BENCHMARKS.md keeps its section)
 bench-hashgrid: setup

@@ -28,6 +28,7 @@ with ``dataset = points:<mesh>``.
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import resource
 import sys
@@ -51,9 +52,14 @@ DATASETS = {
     "torus100": ["dataset=synthetic", "scene=torus", "dataset.camera.n_views=110", "dataset.eval_views=10"],
     # no true surface: the images must not get worse for the geometry (held-out PSNR only)
     "lego": ["dataset=lego"],
+    # the torus over a textured environment, without masks: the learned directional background
+    # (model.background.kind=auto) must explain what the masks no longer separate (issue 16)
+    "torus_sky": ["dataset=synthetic", "scene=torus", "dataset.camera.n_views=110", "dataset.eval_views=10",
+                  "dataset.environment=sky", "dataset.use_masks=false"],
 }
 MARKS = {"cow": "60,120,300,600", "hex_nut": "60,120,300,600", "plane": "60,120,300,600",
-         "rods": "60,120,300,600", "torus100": "60,120,300", "lego": "60,300,600"}
+         "rods": "60,120,300,600", "torus100": "60,120,300", "lego": "60,300,600",
+         "torus_sky": "60,120,300,600"}
 # the recipe before this benchmark's regularisers, and each regulariser switched off alone
 SETTINGS = {
     "default": [],
@@ -67,6 +73,9 @@ SETTINGS = {
     # torus, the nut and lego too, whose steps then cost about twice as much
     "hit0.5": ["task.train.hit_fraction=0.5"],
     "no_curvature_hit0.5": ["task.train.weights.curvature=0", "task.train.hit_fraction=0.5"],
+    # the curvature term held constant (the default decays it from step 200 to 0 at step 1200):
+    # it costs lego's fine detail several dB
+    "curvature_constant": ["task.train.curvature_decay=null"],
 }
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",
@@ -74,6 +83,7 @@ TARGETS = {
     "plane": "thin parts reconstructed: F@1% ≥ 0.8, never empty",
     "torus100": "Chamfer-L1 ≤ 0.25% at 300 s",
     "lego": "held-out PSNR ≥ 27.5 dB at 600 s (128², 90 views)",
+    "torus_sky": "unmasked, over a textured background: Chamfer-L1 ≤ 1% at 600 s",
 }
 KEYS = ("psnr", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore", "fscore_05",
         "normal_consistency", "components")
@@ -138,6 +148,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
             evals = run_case(ov, marks, True, args.resolution, None)
             results.append({"dataset": ds, "setting": st, "overrides": ov,
+                            "measured": datetime.date.today().isoformat(),  # rows merge across runs
                             "evals": [{k: v for k, v in e.items()} for e in evals]})
     print("\nGeometry from images: surface error against training time (evaluation excluded)")
     for line in table(results):

@@ -148,7 +148,9 @@ def sphere_poses(n_views: int, radius: float, min_elevation_deg: float = -10.0,
 
 @dataclass
 class Camera:
-    """A pinhole camera: intrinsics in pixels and an OpenCV camera-to-world pose (4×4)."""
+    """A pinhole camera: intrinsics in pixels and an OpenCV camera-to-world pose (4×4), with
+    optional lens distortion ``(k1, k2, p1, p2)`` of OpenCV's radial-tangential model (applied to
+    normalised image coordinates, so it survives resizing); rays go through the distortion model."""
 
     width: int
     height: int
@@ -157,6 +159,7 @@ class Camera:
     cx: float
     cy: float
     c2w: Tensor
+    distortion: tuple[float, float, float, float] | None = None
 
     def __post_init__(self) -> None:
         if int(self.width) < 1 or int(self.height) < 1:
@@ -170,6 +173,11 @@ class Camera:
             raise ConfigError("camera.c2w", f"expected a 4×4 matrix, got shape {tuple(self.c2w.shape)}")
         if not torch.isfinite(self.c2w).all():
             raise ConfigError("camera.c2w", "camera-to-world matrix contains NaN or Inf")
+        if self.distortion is not None:
+            d = tuple(float(v) for v in self.distortion)
+            if len(d) != 4 or not all(math.isfinite(v) for v in d):
+                raise ConfigError("camera.distortion", f"expected four finite numbers (k1, k2, p1, p2), got {d}")
+            self.distortion = None if not any(d) else d  # type: ignore[assignment]
 
     @staticmethod
     def focal_from_fov(size: int, fov_deg: float) -> float:
@@ -222,8 +230,10 @@ class Camera:
         u = torch.arange(self.width, dtype=torch.float64) + 0.5
         v = torch.arange(self.height, dtype=torch.float64) + 0.5
         vv, uu = torch.meshgrid(v, u, indexing="ij")
-        d_cam = torch.stack([(uu - self.cx) / self.fx, (vv - self.cy) / self.fy,
-                             torch.ones_like(uu)], dim=-1).reshape(-1, 3)
+        x, y = (uu - self.cx) / self.fx, (vv - self.cy) / self.fy
+        if self.distortion is not None:
+            x, y = undistort(x, y, self.distortion)
+        d_cam = torch.stack([x, y, torch.ones_like(uu)], dim=-1).reshape(-1, 3)
         d_world = d_cam @ self.c2w[:3, :3].T
         d_world = d_world / d_world.norm(dim=-1, keepdim=True)
         origins = self.center.expand_as(d_world)
@@ -234,8 +244,35 @@ class Camera:
         """Return pixel coordinates (N, 2) of world points (N, 3); the inverse of :meth:`rays`."""
         w2c = torch.linalg.inv(self.c2w).to(points)
         p = points @ w2c[:3, :3].T + w2c[:3, 3]
-        return torch.stack([self.fx * p[:, 0] / p[:, 2] + self.cx,
-                            self.fy * p[:, 1] / p[:, 2] + self.cy], dim=-1)
+        x, y = p[:, 0] / p[:, 2], p[:, 1] / p[:, 2]
+        if self.distortion is not None:
+            x, y = distort(x, y, self.distortion)
+        return torch.stack([self.fx * x + self.cx, self.fy * y + self.cy], dim=-1)
+
+
+def distort(x: Tensor, y: Tensor, k: Sequence[float]) -> tuple[Tensor, Tensor]:
+    """OpenCV's radial-tangential model on normalised image coordinates (z = 1):
+    ``x' = x·(1 + k1 r² + k2 r⁴) + 2 p1 x y + p2 (r² + 2x²)``, likewise for y."""
+    k1, k2, p1, p2 = k
+    r2 = x * x + y * y
+    radial = 1.0 + k1 * r2 + k2 * r2 * r2
+    return (x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+            y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y)
+
+
+def undistort(xd: Tensor, yd: Tensor, k: Sequence[float], iters: int = 30) -> tuple[Tensor, Tensor]:
+    """Invert :func:`distort` by fixed-point iteration (as OpenCV's ``undistortPoints``, with
+    more iterations; float64 in, float64 out): exact to ~1e-12 for the moderate distortion of
+    real lenses inside the image."""
+    k1, k2, p1, p2 = k
+    x, y = xd.clone(), yd.clone()
+    for _ in range(iters):
+        r2 = x * x + y * y
+        radial = 1.0 + k1 * r2 + k2 * r2 * r2
+        dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x)
+        dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y
+        x, y = (xd - dx) / radial, (yd - dy) / radial
+    return x, y
 
 
 def ray_sphere_interval(origins: Tensor, directions: Tensor, center: Tensor, radius: float

@@ -126,6 +126,20 @@ class Mesh:
         colors = self.colors[used] if self.colors is not None else None
         return Mesh(self.vertices[used], inv.reshape(-1, 3).astype(np.int64), normals, colors)
 
+    def similarity(self, matrix: np.ndarray) -> "Mesh":
+        """Return the mesh through a 4×4 similarity ``[[s·R, t], [0, 1]]`` (vertices ``s·R·v + t``,
+        normals ``R·n``; faces flipped where ``det R < 0`` so they keep facing out; colours kept)."""
+        m = np.asarray(matrix, dtype=np.float64)
+        a = m[:3, :3]
+        det = float(np.linalg.det(a))
+        s = abs(det) ** (1.0 / 3.0)
+        if m.shape != (4, 4) or not s > 0 or not np.allclose(a.T @ a, s * s * np.eye(3), atol=1e-6 * s * s):
+            raise ValueError("expected a 4×4 similarity (a scaled rotation and a shift)")
+        v = self.vertices @ a.T + m[:3, 3]
+        n = None if self.normals is None else self.normals @ (a / s).T
+        f = self.faces if det > 0 else self.faces[:, ::-1].copy()
+        return Mesh(v, f, n, self.colors)
+
     def transformed(self, scale: float, offset: np.ndarray) -> "Mesh":
         """Return the mesh with vertices ``v·scale + offset`` (normals unchanged for scale > 0;
         colours kept)."""

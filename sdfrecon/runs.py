@@ -18,6 +18,7 @@ import os
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 import traceback as tb
@@ -59,14 +60,32 @@ def _sanitize(obj: Any) -> Any:
     return obj
 
 
+def current_umask() -> int:
+    """The process's file-mode creation mask, read without changing it where Linux says it
+    (``/proc/self/status``); elsewhere by setting and restoring it."""
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    old = os.umask(0o022)
+    os.umask(old)
+    return old
+
+
 @contextlib.contextmanager
 def atomic_file(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO[Any]]:
     """Open a temporary file beside ``path`` for writing; on success fsync it and rename it over
-    ``path``, on any error remove it. A reader sees the old file or the new one, never a part."""
+    ``path``, on any error remove it. A reader sees the old file or the new one, never a part.
+    The file gets the mode a plain ``open`` would give it (0666 less the umask), not mkstemp's
+    0600, so a driver, a service or a colleague under another account can read records."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
+        os.fchmod(fd, 0o666 & ~current_umask())
         with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as f:
             yield f
             f.flush()
@@ -102,6 +121,21 @@ def check_writable(run_dir: str | os.PathLike, min_free_mb: float = 512.0, probe
     if free_mb < min_free_mb:
         raise ConfigError("runs_dir", f"{d}: only {free_mb:.0f} MB free on its file system, need at least "
                           f"{min_free_mb:.0f} MB (min_free_mb) for checkpoints, meshes and images")
+
+
+def ray_node() -> dict[str, str] | None:
+    """The Ray node this process runs on (``id``, ``ip``) when it is a Ray worker — several nodes
+    of one cluster may share a host name — else None. Ray is never imported here."""
+    ray = sys.modules.get("ray")
+    if ray is None:
+        return None
+    try:
+        if not ray.is_initialized():
+            return None
+        ctx = ray.get_runtime_context()
+        return {"id": str(ctx.get_node_id()), "ip": str(ray.util.get_node_ip_address())}
+    except Exception:  # an old or partial Ray: the host name still says where it ran
+        return None
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
@@ -169,6 +203,7 @@ class RunRecord:
             "sweep": dict(sweep) if sweep else None,
             "git": git_revision(),
             "host": socket.gethostname(),
+            "node": ray_node(),
             "pid": os.getpid(),
             "started_at": utc_now(),
             "heartbeat_at": utc_now(),
@@ -237,6 +272,13 @@ class RunRecord:
             entry["description"] = description
         self.data["artifacts"] = [a for a in self.data["artifacts"] if a["path"] != entry["path"]]
         self.data["artifacts"].append(entry)
+        self.save()
+
+    def remove_artifact(self, path: str | os.PathLike) -> None:
+        """Drop a file from the artifacts (the file itself is the caller's to delete)."""
+        p = Path(path)
+        rel = (p.resolve().relative_to(self.dir.resolve()) if p.is_absolute() else p).as_posix()
+        self.data["artifacts"] = [a for a in self.data["artifacts"] if a["path"] != rel]
         self.save()
 
     def finish(self, status: str = "completed", error: BaseException | str | None = None) -> None:

@@ -165,18 +165,65 @@ class CheckpointMixin:
                 "scheduler": self.sched.state_dict(), "nan_steps": self.guard.count, "rng": rng_state(),
                 "model_cfg": self.model_cfg, **self.extra_state()}
 
+    def weights_state(self) -> dict[str, Any]:
+        """What a completed run keeps by default (``keep_checkpoint=weights``): the model, the
+        counters and :meth:`extra_state`, without the optimiser's moments (twice the model's size)
+        or the RNG."""
+        return {"weights_only": True, "step": self.step_count, "train_seconds": self.train_seconds,
+                "pretrained": self.pretrained, "model": self.module().state_dict(), "nan_steps": self.guard.count,
+                "model_cfg": self.model_cfg, **self.extra_state()}
+
     def load_state(self, st: dict[str, Any]) -> None:
-        """Restore a :meth:`state`; a checkpoint of another model config is refused."""
+        """Restore a :meth:`state` exactly; a :meth:`weights_state` restores the model and the
+        counters, fast-forwards the schedule and starts the optimiser afresh (with a warning: the
+        continuation is not bit-exact). A checkpoint of another model config is refused."""
         if st.get("model_cfg") != self.model_cfg:
             raise ConfigError("resume", "the checkpoint was made with a different model config")
         self.module().load_state_dict(st["model"])
-        self.opt.load_state_dict(st["optimizer"])
-        self.sched.load_state_dict(st["scheduler"])
         self.step_count = int(st["step"])
         self.train_seconds = float(st["train_seconds"])
         self.pretrained = bool(st["pretrained"])
         self.guard.count = int(st["nan_steps"])
+        if st.get("weights_only"):
+            import warnings
+
+            with warnings.catch_warnings():  # "scheduler.step() before optimizer.step()": on purpose
+                warnings.simplefilter("ignore", UserWarning)
+                for _ in range(self.step_count):
+                    self.sched.step()
+            print(f"warning: resuming from a weights-only checkpoint (step {self.step_count}): the "
+                  "optimiser's moments restart, so the continuation is close to but not exactly an "
+                  "uninterrupted run's (task.train.keep_checkpoint=full keeps everything)", file=sys.stderr)
+            return
+        self.opt.load_state_dict(st["optimizer"])
+        self.sched.load_state_dict(st["scheduler"])
         set_rng_state(st["rng"])
+
+
+KEEP_CHECKPOINT = ("full", "weights", "none")
+
+
+def check_keep_checkpoint(value: Any) -> str:
+    """Validate ``task.train.keep_checkpoint`` (full, weights or none) before any work."""
+    if value not in KEEP_CHECKPOINT:
+        raise ConfigError("task.train.keep_checkpoint", f"expected one of {KEEP_CHECKPOINT}, got {value!r}")
+    return str(value)
+
+
+def keep_checkpoint(fitter: Any, record: Any, path: Path, keep: str) -> None:
+    """Shrink a completed run's checkpoint to what ``keep`` says: ``full`` (everything: exact
+    continuation), ``weights`` (:meth:`CheckpointMixin.weights_state`: about a third of the size for
+    Adam-trained grids) or ``none`` (removed, and from the record's artifacts). Interrupted and
+    failed runs never get here: their last full checkpoint stays for an exact resume."""
+    keep = check_keep_checkpoint(keep)
+    if keep == "full":
+        return
+    if keep == "none":
+        path.unlink(missing_ok=True)
+        record.remove_artifact(path)
+        return
+    save_checkpoint(path, **fitter.weights_state())
+    record.add_artifact(path, "checkpoint", "model weights and counters (keep_checkpoint=weights)")
 
 
 def timed_step(fitter: Any, device: torch.device | None = None) -> dict[str, float]:

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 import threading
 from pathlib import Path
+
+from sdfrecon.runs import atomic_file
 
 CACHE_VERSION = "3"  # bump to invalidate every cached GLB when the conversion changes
 
@@ -101,14 +102,8 @@ class GlbCache:
                 return out
             data = mesh_to_glb(src)
             self.dir.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{key}.", suffix=".tmp", dir=self.dir)
-            try:
-                with os.fdopen(fd, "wb") as f:
-                    f.write(data)
-                os.replace(tmp, out)
-            except BaseException:
-                Path(tmp).unlink(missing_ok=True)
-                raise
+            with atomic_file(out) as f:
+                f.write(data)
             self.conversions += 1
         with self._guard:
             self._locks.pop(key, None)

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, Callable
 from urllib.parse import quote, urlencode
 
 from fastapi import APIRouter, Query, Request
@@ -16,6 +17,7 @@ from service import queries as q
 from service.deps import IndexDep, StateDep
 from service.files import IMAGE_SUFFIXES
 from service.index import as_number, flatten
+from sdfrecon.headline import HEADLINES, group_metrics, headline, metrics_for
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parent / "templates"))
 router = APIRouter(include_in_schema=False)
@@ -37,6 +39,21 @@ def _fmt(v: Any) -> str:
 
 
 TEMPLATES.env.filters["fmt"] = _fmt
+
+
+@dataclass(frozen=True)
+class Column:
+    """A metric column of the runs list: flattened summary ``key``, header ``label``, cell format."""
+
+    key: str
+    label: str
+    show: Callable[[Any], str] = _fmt
+
+    @classmethod
+    def of(cls, key: str) -> "Column":
+        """A headline metric's column where ``key`` is one, else the key as it is."""
+        m = next((m for ms in HEADLINES.values() for m in ms if m.key == key), None)
+        return cls(key, m.label, m.format) if m else cls(key, key)
 TEMPLATES.env.filters["short_time"] = lambda s: (s or "—")[:19].replace("T", " ")
 
 
@@ -54,6 +71,7 @@ def runs_page(request: Request, index: IndexDep,
               sweep: Annotated[list[str] | None, Query()] = None,
               param: Annotated[list[str] | None, Query()] = None,
               q_: Annotated[str | None, Query(alias="q")] = None,
+              col: Annotated[list[str] | None, Query()] = None,
               sort: str = "started_at", order: str = "desc",
               limit: Annotated[int, Query(ge=1, le=1000)] = 100,
               offset: Annotated[int, Query(ge=0)] = 0) -> HTMLResponse:
@@ -71,9 +89,19 @@ def runs_page(request: Request, index: IndexDep,
     counts: Counter[str] = Counter()
     for e, _ in pairs:
         counts.update(k for k, v in flatten(e.summary).items() if as_number(v) is not None)
-    columns = [k for k, _ in counts.most_common(5)]
-    if sort not in q.BUILTIN_SORTS and sort not in columns:
-        columns.insert(0, sort)
+    # the headline metrics of the listed tasks that some listed run has (sdfrecon/headline.py), or
+    # the columns asked for (col=…); a summary key sorted by is always shown
+    picked = clean(col)
+    if picked:
+        columns = [Column.of(k) for k in picked]
+    else:
+        columns = [Column(m.key, m.label, m.format) for m in metrics_for(sorted({e.task for e, _ in pairs
+                                                                                   if e.task}))
+                   if counts[m.key]]
+        if not columns:  # tasks without a headline: the most common numeric keys
+            columns = [Column.of(k) for k, _ in counts.most_common(5)]
+    if sort not in q.BUILTIN_SORTS and sort not in {c.key for c in columns}:
+        columns.insert(0, Column.of(sort))
     page = pairs[offset: offset + limit]
     rows = [(e, s, q.run_summary(e, s), flatten(e.summary)) for e, s in page]
 
@@ -90,8 +118,8 @@ def runs_page(request: Request, index: IndexDep,
         "sweeps": sorted({e.sweep_id for e in snap.entries if e.sweep_id}),
         "statuses": STATUSES, "sel": {"task": clean(task), "scene": clean(scene),
                                       "status": clean(status), "sweep": clean(sweep)},
-        "params": list(clean(param)), "q": q_ or "",
-        "sort_options": list(q.BUILTIN_SORTS) + sorted(counts),
+        "params": list(clean(param)), "q": q_ or "", "picked": list(picked),
+        "sort_options": list(q.BUILTIN_SORTS) + sorted(counts), "metric_keys": sorted(counts),
     })
 
 
@@ -105,12 +133,16 @@ def run_page(request: Request, state: StateDep, run_id: str) -> HTMLResponse:
     images = [a for a in d.artifacts if Path(a.path).suffix.lower() in IMAGE_SUFFIXES and a.exists]
     gifs = [a for a in images if a.path.lower().endswith(".gif")]
     stills = [a for a in images if a not in gifs]
+    flat = flatten(d.summary)
+    eval_strip = sorted((a for a in stills if a.path.startswith("eval/")), key=lambda a: a.path)
     return TEMPLATES.TemplateResponse(request, "run.html", {
-        "run": d, "summary": flatten(d.summary), "stills": stills, "gifs": gifs,
+        "run": d, "summary": flat, "headline": headline(d.task, flat), "eval_strip": eval_strip[:4],
+        "stills": [a for a in stills if a not in eval_strip[:4]], "gifs": gifs,
         "meshes": [mm for mm in d.meshes if mm.exists and mm.glb_url],
         "config_json": json.dumps(d.config, indent=2, sort_keys=False),
         "three_ok": (state.settings.web_modules / "three" / "package.json").is_file(),
         "metrics_base": f"/api/runs/{quote(e.id, safe='')}/metrics/",
+        "metric_groups": group_metrics([k for k in d.metric_keys if k not in ("step", "time")]),
     })
 
 
@@ -126,8 +158,14 @@ def sweep_page(request: Request, index: IndexDep, sweep_id: str) -> HTMLResponse
     s = q.sweep_detail(index, sweep_id)
     if s is None:
         return error_page(request, 404, f"no sweep {sweep_id!r}")
+    tasks = sorted({e.task for e in (index.get(j.run_id) for j in s.jobs) if e is not None and e.task})
+    heads = [mm for mm in metrics_for(tasks) if mm.key in s.metrics]
     return TEMPLATES.TemplateResponse(request, "sweep.html", {
-        "sweep": s, "api_url": f"/api/sweeps/{quote(s.id, safe='')}"})
+        "sweep": s, "api_url": f"/api/sweeps/{quote(s.id, safe='')}",
+        # the parallel-coordinates axes beside the parameters: the tasks' headline metrics it has
+        "headline_keys": [mm.key for mm in heads], "better": {mm.key: mm.better for mm in heads},
+        "labels": {mm.key: mm.label + (" %" if mm.scale == 100.0 else "") for mm in heads},
+        "scales": {mm.key: mm.scale for mm in heads}})
 
 
 @router.get("/compare", response_class=HTMLResponse)

@@ -5,6 +5,7 @@ Everything here is CPU-only and small (images of at most 64×64) so the suite st
 from __future__ import annotations
 
 import copy
+import os
 import sys
 from pathlib import Path
 from typing import Callable
@@ -27,6 +28,10 @@ from sdfrecon.scenes.scene import Scene  # noqa: E402
 # 2-core machine they oversubscribe the CPU and slow every kernel down by ~50×. One thread keeps
 # the suite's run time predictable; results do not depend on it.
 torch.set_num_threads(1)
+# and the same for the command lines the tests start: with one test process per core (make test:
+# pytest -n auto), a child with a thread per core would oversubscribe the machine
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 _SCENE_CACHE: dict[str, dict] = {}
 

@@ -1,6 +1,8 @@
 """Run records (sdfrecon/runs.py): the on-disk contract that the results service reads back."""
 from __future__ import annotations
 
+import os
+
 import json
 import math
 import subprocess
@@ -138,6 +140,31 @@ def test_atomic_writes_leave_no_temp_files(record):
     record.finish()
     assert _leftover_temps(record.dir) == []
     assert sorted(p.name for p in record.dir.iterdir()) == ["run.json"]
+
+
+@pytest.mark.parametrize("umask,want", [(0o022, 0o644), (0o002, 0o664), (0o077, 0o600)])
+def test_atomic_files_get_the_mode_the_umask_gives(tmp_path, umask, want):
+    """Records and artifacts are readable as a plain open() would make them (not mkstemp's 0600),
+    so a driver or a service under another account can read them; the umask still rules."""
+    from sdfrecon.runs import atomic_file, current_umask
+
+    old = os.umask(umask)
+    try:
+        assert current_umask() == umask
+        atomic_write_json(tmp_path / "run.json", {"status": "running"})
+        with atomic_file(tmp_path / "mesh.ply") as f:
+            f.write(b"ply")
+    finally:
+        os.umask(old)
+    for name in ("run.json", "mesh.ply"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == want, name
+
+
+def test_remove_artifact(record):
+    record.add_artifact("checkpoint.pt", "checkpoint")
+    record.add_artifact("mesh.ply")
+    record.remove_artifact(record.dir / "checkpoint.pt")
+    assert [a["path"] for a in read_record(record.dir)["artifacts"]] == ["mesh.ply"]
 
 
 def test_atomic_write_failure_keeps_old_file_and_cleans_up(tmp_path):

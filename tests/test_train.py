@@ -1,6 +1,8 @@
 """Training utilities (sdfrecon/train.py): schedules, NaN guard, atomic checkpoints."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 import torch
 
@@ -71,3 +73,50 @@ def test_checkpoint_round_trip(tmp_path):
         load_checkpoint(path)
     with pytest.raises(ConfigError, match="no checkpoint"):
         load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_keep_checkpoint_weights_and_none(tmp_path, capsys):
+    """A completed run keeps the model weights only (a fraction of the full state for Adam), or
+    nothing; resuming from weights restores the model and counters, fast-forwards the schedule
+    and says the continuation is not exact."""
+    from hydra import compose, initialize_config_dir
+
+    from sdfrecon.config import register_resolvers, to_plain
+    from sdfrecon.runs import RunRecord, read_record
+    from sdfrecon.tasks.fit_points import build_fitter
+    from sdfrecon.train import KEEP_CHECKPOINT, keep_checkpoint
+
+    def compose_cfg(overrides):
+        register_resolvers()
+        conf = Path(__file__).resolve().parents[1] / "conf"
+        with initialize_config_dir(config_dir=str(conf), version_base="1.3"):
+            return compose("config", overrides=overrides)
+
+    assert KEEP_CHECKPOINT == ("full", "weights", "none")
+    cfg = compose_cfg(["task=fit_points", "task.train.steps=20", "task.train.batch_points=200",
+                       "task.train.n_uniform=64", "task.train.n_near=64"])
+    f = build_fitter(cfg, torch.device("cpu"))
+    for _ in range(5):
+        f.step()
+    rec = RunRecord.create(tmp_path / "run", task="fit_points", runs_root=tmp_path, config=to_plain(cfg))
+    path = rec.dir / "checkpoint.pt"
+    save_checkpoint(path, **f.state())
+    rec.add_artifact(path, "checkpoint")
+    full = path.stat().st_size
+    keep_checkpoint(f, rec, path, "weights")
+    st = load_checkpoint(path)
+    assert st["weights_only"] and "optimizer" not in st and path.stat().st_size < 0.5 * full
+    assert [a["path"] for a in read_record(rec.dir)["artifacts"]] == ["checkpoint.pt"]
+    g = build_fitter(cfg, torch.device("cpu"))
+    g.load_state(st)
+    assert g.step_count == 5 and g.sched.get_last_lr() == pytest.approx(f.sched.get_last_lr())
+    for a, b in zip(f.model.parameters(), g.model.parameters()):
+        assert torch.equal(a, b)
+    assert "weights-only checkpoint" in capsys.readouterr().err
+    g.step()  # and it trains on
+    keep_checkpoint(f, rec, path, "none")
+    assert not path.exists() and read_record(rec.dir)["artifacts"] == []
+    with pytest.raises(ConfigError, match="task.train.keep_checkpoint"):
+        keep_checkpoint(f, rec, path, "optimizer")
+    with pytest.raises(ConfigError, match="task.train.keep_checkpoint"):
+        build_fitter(compose_cfg(["task=fit_points", "task.train.keep_checkpoint=all"]), torch.device("cpu"))

@@ -3,10 +3,11 @@
 name: ${stem:${.root}}
 kind: nerf_synthetic
 root: ???                  # relative to the working directory or the project root
-split: train               # the split trained on (and split for evaluation when no test split exists)
+split: train               # the split trained on
 size: 128                  # images resized to size×size (area averaging); null keeps the original
 background: [1.0, 1.0, 1.0]  # alpha composited onto this
-holdout_every: 10          # without transforms_val/test.json: frames 0, k, 2k, ... are held out
+eval_split: auto           # auto (transforms_test.json if present, else holdout), test, val, or holdout
+holdout_every: 10          # eval_split=holdout or no test split: frames 0, k, 2k, ... of train are held out
 bound_center: [0.0, 0.0, 0.0]
 bound_radius: 1.5          # the Blender scenes fit in [-1.5, 1.5]^3
 n_views: all               # training views: all, or a count chosen evenly among the non-eval views

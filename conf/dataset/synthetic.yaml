@@ -18,6 +18,9 @@ camera:                    # cameras spread over a band of the view sphere (came
 light_dir: [0.4, 0.3, 1.0]
 ambient: 0.3
 background: [1.0, 1.0, 1.0]
+environment: null          # null: the constant background; sky: a textured environment at infinity
+                           # (a smooth pattern of the ray direction, the same from every view)
+use_masks: true            # false: drop the tracer's hit masks (an unmasked capture)
 bound_margin: 1.15         # the bounding sphere, widened by this, bounds the rays
 n_views: all               # training views: all, or a count
 eval_views: 5              # a count spread evenly over the views, or a list of indices

@@ -14,6 +14,13 @@ model:
   sdf:
     init_radius: 0.9          # start as a sphere holding the whole scene (radius in bounding-sphere
                               # radii): carving from outside leaves solids, growing leaves shells
+  background:                 # beyond the bounding sphere (sdfrecon/models/background.py)
+    kind: auto                # auto: directional exactly when the dataset has no masks; constant
+                              # (the dataset's background colour); directional (learned from the
+                              # ray's direction: an environment at infinity, for unmasked captures)
+    n_frequencies: 4
+    hidden: 32
+    n_layers: 2
 
 task:
   name: fit_images
@@ -46,7 +53,9 @@ task:
     gradient: numerical       # eikonal (and curvature) by central differences one finest-grid cell
                               # wide (Neuralangelo: a cell-sized bump costs), or autograd
     fd_step: null             # the difference step in network units (null: the finest grid cell in use)
-    curvature_decay: null     # [start, end] steps: the curvature weight falls linearly to 0 (null: constant)
+    curvature_decay: [200, 1200]  # [start, end] steps: the curvature weight falls linearly to 0 (null:
+                              # constant): smooth while the shape forms, then let detail in (lego
+                              # 128² at 600 s: 28.6 dB without the term, 24 dB with it constant)
     n_eik_uniform: 512        # eikonal points uniform in the network's box
     n_eik_near: 512           # eikonal points drawn from the samples the renderer evaluated
     off_surface_scale: 100.0
@@ -54,11 +63,14 @@ task:
     pretrain_radius: 0.5
     max_nan_steps: 20
     checkpoint_every: 250
+    keep_checkpoint: weights  # a completed run keeps: full (exact continuation), weights (model only) or none;
+                              # an interrupted or failed run always keeps its last full checkpoint
 
   eval:
     every_steps: 500          # PSNR/SSIM on the eval views (+ geometry) into metrics.jsonl; 0: never
     at_seconds: []            # also evaluate when training time passes these marks
-    n_views: null             # evaluate on the first n eval views (null: all)
+    n_views: 25               # evaluate on at most n eval views, evenly spaced (a Blender test split has
+                              # 200: 90 s at 128²); null: all. The final evaluation always uses all
     geometry: true            # Chamfer / F-score of a mesh where the dataset has an exact surface
     resolution: 96
     n_samples: 20000

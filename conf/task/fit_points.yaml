@@ -36,7 +36,9 @@ task:
     pretrain_sphere_steps: 0  # fit the SDF of a sphere first (the assignment's initialisation)
     pretrain_radius: 0.5
     max_nan_steps: 20         # steps with NaN/Inf loss are skipped; abort after this many
-    checkpoint_every: 200     # steps; the last checkpoint is always kept as checkpoint.pt
+    checkpoint_every: 200     # steps
+    keep_checkpoint: weights  # a completed run keeps: full (exact continuation), weights (model only) or none;
+                              # an interrupted or failed run always keeps its last full checkpoint
 
   eval:
     every_steps: 400          # mesh + metrics logged to metrics.jsonl (0: never during training)

@@ -15,12 +15,14 @@ NeRF-synthetic layout (``root/transforms_{split}.json``)::
 resolution, then the image is area-resampled (PIL ``BOX``: every output pixel is the mean of the
 input pixels it covers, so no ringing and values stay in [0, 1]) to ``size × size``.
 
-Splits. When ``transforms_{split}.json`` is missing but ``transforms_train.json`` exists (the
-shared lego has only training views), the train frames are split deterministically: frames
-``0, k, 2k, …`` (``k = holdout_every``, 10) are the held-out frames. ``split="val"`` or
-``"test"`` then returns exactly those; ``split="train"`` returns *all* train frames and (when there
-is no ``transforms_test.json``) records the held-out ones in :attr:`MultiViewDataset.holdout`, to
-pass to :func:`select_views` as the evaluation views so they are never trained on.
+Splits. Training on ``split="train"``, the evaluation views are chosen by ``eval_split``: with
+``"auto"`` (the default) the frames of ``transforms_test.json`` when the scene has one (as every
+official NeRF-synthetic scene), appended after the train frames under the names ``test_<frame>``
+and listed in :attr:`MultiViewDataset.holdout`; ``"test"`` / ``"val"`` require that file;
+without a split file (the shared lego has only training views) or with ``"holdout"``, frames
+``0, k, 2k, …`` of train (``k = holdout_every``, 10) are held out instead. :func:`select_views`
+takes ``holdout`` as the evaluation views, so they are never trained on. ``split="val"`` or
+``"test"`` loads that split alone (or, without its file, exactly the held-out train frames).
 
 Cache. Decoding and resizing 100 PNGs of 800² takes seconds; the resized arrays are cached as
 ``.npz`` in ``cache_dir`` (default ``~/.cache/sdfrecon/multiview``) under a key of the transforms
@@ -75,6 +77,11 @@ class MultiViewDataset:
     holdout: list[int] = field(default_factory=list)
     gt_sdf: Callable[[Any], Any] | None = field(default=None, repr=False)
     source: str = ""
+    world_from_scene: np.ndarray | None = None
+
+    # ``world_from_scene``: where a loader normalised the input (DTU's scale_mat, a COLMAP
+    # scene's bounds), the 4×4 similarity from the frame the views live in to the input's world;
+    # meshes are written through it so that they compare with the user's own ground truth
 
     def __post_init__(self) -> None:
         if self.images.ndim != 4 or self.images.shape[-1] != 3:
@@ -87,6 +94,11 @@ class MultiViewDataset:
         self.bound_center = c.reshape(3)
         if not (self.bound_radius > 0 and math.isfinite(self.bound_radius)):
             raise ConfigError("dataset.bound_radius", f"must be positive and finite, got {self.bound_radius}")
+        if self.world_from_scene is not None:
+            t = np.asarray(self.world_from_scene, dtype=np.float64)
+            if t.shape != (4, 4) or not np.isfinite(t).all():
+                raise ValueError(f"world_from_scene must be a finite 4×4 matrix, got shape {t.shape}")
+            self.world_from_scene = t
 
     def __len__(self) -> int:
         return int(self.images.shape[0])
@@ -133,7 +145,8 @@ class MultiViewDataset:
         return MultiViewDataset(
             self.name, self.images[idx], [self.cameras[i] for i in idx], [self.names[i] for i in idx],
             self.bound_center, self.bound_radius, None if self.masks is None else self.masks[idx],
-            self.background, [pos[j] for j in self.holdout if j in pos], self.gt_sdf, self.source)
+            self.background, [pos[j] for j in self.holdout if j in pos], self.gt_sdf, self.source,
+            self.world_from_scene)
 
 
 # -- view selection -----------------------------------------------------------------------------
@@ -310,23 +323,15 @@ def _resize_camera(cam: Camera, size: int | None) -> Camera:
     if size is None:
         return cam
     sx, sy = size / cam.width, size / cam.height
-    return Camera(size, size, cam.fx * sx, cam.fy * sy, cam.cx * sx, cam.cy * sy, cam.c2w)
+    return Camera(size, size, cam.fx * sx, cam.fy * sy, cam.cx * sx, cam.cy * sy, cam.c2w, cam.distortion)
 
 
-def load_nerf_synthetic(root: str | os.PathLike, split: str = "train", size: int | None = 128,
-                        background: Sequence[float] = (1.0, 1.0, 1.0),
-                        cache_dir: str | os.PathLike | None = None, cache: bool = True,
-                        bound_center: Sequence[float] = (0.0, 0.0, 0.0), bound_radius: float = 1.5,
-                        holdout_every: int = 10) -> MultiViewDataset:
-    """Load a NeRF-synthetic split as a :class:`MultiViewDataset` of ``size × size`` views (``None``:
-    the original size) with alpha composited onto ``background``; see the module docstring for
-    the layout, the fallback split and the cache. The bounding sphere defaults to radius 1.5 at the
-    origin (the Blender scenes fit in [−1.5, 1.5]³). Raises :class:`ConfigError` naming the file and
-    field of any bad input."""
+def check_common(root: str | os.PathLike, size: Any, background: Sequence[float],
+                 holdout_every: Any = 8) -> tuple[Path, tuple[float, float, float]]:
+    """Validate ``size`` (positive int or None), ``holdout_every`` (int ≥ 2) and ``background``
+    and resolve ``root`` to an existing directory; return (root, background)."""
     from sdfrecon.config import resolve_path
 
-    if split not in SPLITS:
-        raise ConfigError("dataset.split", f"expected one of {SPLITS}, got {split!r}")
     if size is not None and (isinstance(size, bool) or not isinstance(size, int) or size < 1):
         raise ConfigError("dataset.size", f"must be a positive integer (or null), got {size!r}")
     if isinstance(holdout_every, bool) or not isinstance(holdout_every, int) or holdout_every < 2:
@@ -335,14 +340,18 @@ def load_nerf_synthetic(root: str | os.PathLike, split: str = "train", size: int
     root_p = resolve_path(root)
     if not root_p.is_dir():
         raise ConfigError("dataset.root", f"{root_p}: directory not found")
-    transforms = root_p / f"transforms_{split}.json"
-    fallback = False
-    if not transforms.is_file():
-        train = root_p / "transforms_train.json"
-        if split == "train" or not train.is_file():
-            raise ConfigError("dataset.root", f"{transforms}: not found"
-                              + ("" if split == "train" else " (and no transforms_train.json to split)"))
-        transforms, fallback = train, True
+    return root_p, bg
+
+
+EVAL_SPLITS = ("auto", "test", "val", "holdout")
+
+
+def _read_split(root: Path, transforms: Path, split: str, pick: Callable[[int], list[int]], size: int | None,
+                bg: tuple[float, float, float], cache_dir: str | os.PathLike | None, cache: bool,
+                expect: tuple[int, int] | None = None
+                ) -> tuple[np.ndarray, np.ndarray, list[Camera], list[str], tuple[int, int]]:
+    """Read the frames ``pick(n_frames)`` of one transforms file: (rgb (N, S, S, 3), alpha (N, S, S),
+    cameras, names, original (W, H)); ``expect`` is the (W, H) every image must have."""
     meta = _read_json(transforms)
     angle = meta.get("camera_angle_x")
     if isinstance(angle, bool) or not isinstance(angle, (int, float)) or not 0 < angle < math.pi:
@@ -352,21 +361,19 @@ def load_nerf_synthetic(root: str | os.PathLike, split: str = "train", size: int
     if not isinstance(frames, list) or not frames:
         raise ConfigError(f"{transforms}: frames", "no frames" if isinstance(frames, list) or frames is None
                           else f"expected a list, got {type(frames).__name__}")
-    all_idx = list(range(len(frames)))
-    held = [i for i in all_idx if i % holdout_every == 0]
-    chosen = held if fallback else all_idx
+    chosen = pick(len(frames))
     where = [f"{transforms}: frames[{i}]" for i in chosen]
-    paths = [_frame_image(root_p, frames[i], w) for i, w in zip(chosen, where)]
+    paths = [_frame_image(root, frames[i], w) for i, w in zip(chosen, where)]
     mats = [_frame_matrix(frames[i], w) for i, w in zip(chosen, where)]
 
     key = _cache_key(transforms, [str(p) for p in paths], size, bg)
     cache_path = Path(cache_dir if cache_dir is not None else DEFAULT_CACHE_DIR).expanduser() / \
-        f"{root_p.name}-{split}-{key}.npz"
+        f"{root.name}-{split}-{key}.npz"
     cached = _read_cache(cache_path, len(paths)) if cache else None
-    if cached is not None:
+    if cached is not None and (expect is None or cached[2] == expect):
         rgb, alpha, wh = cached
     else:
-        rgbs, alphas, wh = [], [], None
+        rgbs, alphas, wh = [], [], expect
         for p, w in zip(paths, where):
             c, a, wh_i = _load_image(p, bg, size, w, wh)
             wh = wh or wh_i
@@ -383,12 +390,68 @@ def load_nerf_synthetic(root: str | os.PathLike, split: str = "train", size: int
         except ConfigError as e:
             raise ConfigError(f"{w}.transform_matrix", str(e)) from e
     names = [Path(frames[i]["file_path"]).name for i in chosen]
+    return rgb, alpha, cams, names, wh
+
+
+def load_nerf_synthetic(root: str | os.PathLike, split: str = "train", size: int | None = 128,
+                        background: Sequence[float] = (1.0, 1.0, 1.0),
+                        cache_dir: str | os.PathLike | None = None, cache: bool = True,
+                        bound_center: Sequence[float] = (0.0, 0.0, 0.0), bound_radius: float = 1.5,
+                        holdout_every: int = 10, eval_split: str = "auto") -> MultiViewDataset:
+    """Load a NeRF-synthetic split as a :class:`MultiViewDataset` of ``size × size`` views (``None``:
+    the original size) with alpha composited onto ``background``; see the module docstring for
+    the layout, the fallback split and the cache. The bounding sphere defaults to radius 1.5 at the
+    origin (the Blender scenes fit in [−1.5, 1.5]³).
+
+    With ``split="train"`` the evaluation views come from ``eval_split``: ``"auto"`` (the default)
+    appends the frames of ``transforms_test.json`` when it exists (named ``test_<frame>``) and
+    lists them in ``holdout``, otherwise holds out every ``holdout_every``-th train frame;
+    ``"test"`` or ``"val"`` require that split's file; ``"holdout"`` always holds out train frames.
+    Raises :class:`ConfigError` naming the file and field of any bad input."""
+    if split not in SPLITS:
+        raise ConfigError("dataset.split", f"expected one of {SPLITS}, got {split!r}")
+    if eval_split not in EVAL_SPLITS:
+        raise ConfigError("dataset.eval_split", f"expected one of {EVAL_SPLITS}, got {eval_split!r}")
+    root_p, bg = check_common(root, size, background, holdout_every)
+    transforms = root_p / f"transforms_{split}.json"
+    fallback = False
+    if not transforms.is_file():
+        train = root_p / "transforms_train.json"
+        if split == "train" or not train.is_file():
+            raise ConfigError("dataset.root", f"{transforms}: not found"
+                              + ("" if split == "train" else " (and no transforms_train.json to split)"))
+        transforms, fallback = train, True
+    # the split evaluated on, when training on train: a split file, or frames held out of train
+    eval_file: Path | None = None
+    if split == "train" and eval_split != "holdout":
+        name = "test" if eval_split == "auto" else eval_split
+        cand = root_p / f"transforms_{name}.json"
+        if cand.is_file():
+            eval_file = cand
+        elif eval_split != "auto":
+            raise ConfigError("dataset.eval_split", f"{cand}: not found (eval_split=auto or holdout evaluates "
+                              f"on every {holdout_every}th train frame instead)")
+    held_of = (lambda n: [i for i in range(n) if i % holdout_every == 0])
+    rgb, alpha, cams, names, wh = _read_split(
+        root_p, transforms, split, held_of if fallback else (lambda n: list(range(n))), size, bg, cache_dir, cache)
+    holdout: list[int] = []
+    source = str(transforms)
+    if eval_file is not None:
+        ename = eval_file.stem.split("_", 1)[1]
+        e_rgb, e_alpha, e_cams, e_names, _ = _read_split(
+            root_p, eval_file, ename, lambda n: list(range(n)), size, bg, cache_dir, cache,
+            expect=wh if size is None else None)  # resized views share a size whatever their originals
+        holdout = list(range(len(names), len(names) + len(e_names)))
+        rgb, alpha = np.concatenate([rgb, e_rgb]), np.concatenate([alpha, e_alpha])
+        cams, names = cams + e_cams, names + [f"{ename}_{n}" for n in e_names]
+        source = f"{transforms} + {eval_file.name}"
+    elif split == "train":
+        holdout = held_of(len(names))
     return MultiViewDataset(
         name=root_p.name, images=torch.from_numpy(rgb), cameras=cams, names=names,
         bound_center=torch.as_tensor(list(bound_center), dtype=torch.float64),
         bound_radius=float(bound_radius), masks=torch.from_numpy(alpha), background=bg,
-        holdout=held if split == "train" and not (root_p / "transforms_test.json").is_file() else [],
-        source=str(transforms))
+        holdout=holdout, source=source)
 
 
 # -- renders of analytic scenes -----------------------------------------------------------------
@@ -429,6 +492,36 @@ def render_synthetic_views(scene: Any, cameras: Sequence[Camera], opts: Any = No
         background=tuple(opts.background), gt_sdf=gt_sdf, source=f"scene:{scene.name}")
 
 
+def sky(d: Tensor) -> Tensor:
+    """A textured environment at infinity: smooth colour bands of the unit direction ``d`` (…, 3)
+    → RGB (…, 3) in [0.15, 0.85], the same from every camera position (multi-view consistent)."""
+    x, y, z = d.unbind(-1)
+    return 0.5 + 0.35 * torch.stack([torch.sin(3.0 * x + 1.0) * torch.cos(2.0 * y),
+                                     torch.sin(4.0 * y + 2.0 * z),
+                                     torch.cos(5.0 * z - x)], -1)
+
+
+ENVIRONMENTS: dict[str, Callable[[Tensor], Tensor]] = {"sky": sky}
+
+
+def with_environment(ds: MultiViewDataset, env: Callable[[Tensor], Tensor]) -> MultiViewDataset:
+    """``ds`` with its background replaced by ``env`` of each pixel's ray direction, blended
+    through the coverage masks (which ``ds`` must have)."""
+    if ds.masks is None:
+        raise ConfigError("dataset.environment", "needs the views' coverage masks to composite behind the object")
+    imgs = []
+    for i, cam in enumerate(ds.cameras):
+        _, d = cam.rays(dtype=torch.float64)
+        bg = env(d).float().reshape(cam.height, cam.width, 3)
+        m = ds.masks[i][..., None]
+        bgc = torch.as_tensor(ds.background, dtype=torch.float32)
+        fg = ds.images[i] - (1 - m) * bgc  # the object's share of each pixel
+        imgs.append((fg + (1 - m) * bg).clamp(0, 1))
+    out = ds.subset(range(len(ds)))
+    out.images = torch.stack(imgs)
+    return out
+
+
 # -- from config ----------------------------------------------------------------------------------
 
 @dataclass
@@ -464,11 +557,12 @@ class ViewSplit:
 
 def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
     """Load the multi-view dataset of a ``dataset`` config (``kind: nerf_synthetic``,
-    ``synthetic`` or ``mesh_views``) and split its views (``n_views``, ``eval_views``: a count, a
+    ``synthetic``, ``mesh_views``, ``dtu``, ``nerfstudio`` or ``colmap``) and split its views (``n_views``, ``eval_views``: a count, a
     list of indices, or ``holdout`` for the dataset's own held-out frames). ``scene_cfg`` is the
     scene a ``synthetic`` dataset renders. A ``mesh_views`` dataset's mesh is its ground truth;
     any dataset may name one as ``gt_mesh`` (a mesh file or ``procedural:<name>``, in the
-    dataset's world coordinates), which then replaces it: ``n_gt_points`` (default 50000)
+    input's world coordinates, mapped into the views' frame where the loader normalised it), which
+    then replaces it: ``n_gt_points`` (default 50000)
     area-weighted samples of it, with their face normals (seeded by ``seed``), become
     ``gt_points``/``gt_normals``. Errors name the field."""
     kind = cfg.get("kind")
@@ -480,7 +574,8 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
         ds = load_nerf_synthetic(cfg.get("root"), str(cfg.get("split", "train")), size,
                                  cfg.get("background", (1.0, 1.0, 1.0)), cfg.get("cache_dir"),
                                  bool(cfg.get("cache", True)), cfg.get("bound_center", (0.0, 0.0, 0.0)),
-                                 float(cfg.get("bound_radius", 1.5)), int(cfg.get("holdout_every", 10)))
+                                 float(cfg.get("bound_radius", 1.5)), int(cfg.get("holdout_every", 10)),
+                                 str(cfg.get("eval_split", "auto")))
     elif kind == "synthetic":
         from sdfrecon.cameras import cameras_from_config
         from sdfrecon.data.points import load_point_cloud
@@ -502,6 +597,13 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
                                     background=tuple(cfg.get("background", (1.0, 1.0, 1.0))))
         ds = render_synthetic_views(scene, cams, opts, name=str(cfg.get("name", scene.name)),
                                     bound_margin=float(cfg.get("bound_margin", 1.1)))
+        env = cfg.get("environment")
+        if env is not None:
+            if env not in ENVIRONMENTS:
+                raise ConfigError("dataset.environment", f"expected null or one of {sorted(ENVIRONMENTS)}, got {env!r}")
+            ds = with_environment(ds, ENVIRONMENTS[env])
+        if not cfg.get("use_masks", True):
+            ds.masks = None
         n_gt = int(cfg.get("n_gt_points", 20000))
         pc = load_point_cloud({"kind": "scene", "name": ds.name, "n_points": n_gt, "n_held_out": 1},
                               scene_cfg, seed=seed)
@@ -511,13 +613,27 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
 
         mv = mesh_views_from_config(cfg)
         ds, gt_mesh, gt_src = mv.dataset, mv.mesh, mv.source
+    elif kind == "dtu":
+        from sdfrecon.data.dtu import dtu_from_config
+
+        ds = dtu_from_config(cfg)
+    elif kind == "nerfstudio":
+        from sdfrecon.data.nerfstudio import nerfstudio_from_config
+
+        ds = nerfstudio_from_config(cfg)
+    elif kind == "colmap":
+        from sdfrecon.data.colmap import colmap_from_config
+
+        ds = colmap_from_config(cfg)
     else:
         raise ConfigError("dataset.kind", f"unknown multi-view dataset kind {kind!r}; expected "
-                          "nerf_synthetic, synthetic or mesh_views")
+                          "nerf_synthetic, synthetic, mesh_views, dtu, nerfstudio or colmap")
     if cfg.get("gt_mesh") is not None:
         from sdfrecon.data.procedural import load_mesh_source
 
         gt_mesh, gt_src = load_mesh_source(str(cfg.get("gt_mesh")), "dataset.gt_mesh")
+        if ds.world_from_scene is not None:  # given in the input's world: into the frame of the views
+            gt_mesh = gt_mesh.similarity(np.linalg.inv(ds.world_from_scene))
     if gt_mesh is not None:
         n_gt = cfg.get("n_gt_points", 50000)
         if isinstance(n_gt, bool) or not isinstance(n_gt, (int, np.integer)) or n_gt < 1:

@@ -30,18 +30,25 @@ class SurfaceField(nn.Module):
     features) -> rgb (M, 3)``; ``density(d_world) -> σ``."""
 
     def __init__(self, sdf: nn.Module, color: ColorNet, density: nn.Module,
-                 center: Sequence[float] | Tensor = (0.0, 0.0, 0.0), scale: float = 1.0):
+                 center: Sequence[float] | Tensor = (0.0, 0.0, 0.0), scale: float = 1.0,
+                 background: nn.Module | None = None):
         super().__init__()
         self.sdf_net = sdf
         self.color_net = color
         self.density = density
+        # what rays see beyond the bounding sphere, learned from their direction (None: the
+        # dataset's constant background; see sdfrecon.models.background)
+        self.background_net = background
         self.register_buffer("center", torch.as_tensor(center, dtype=torch.float32).reshape(3).clone())
         self.scale = float(scale)
 
     @classmethod
-    def from_config(cls, model_cfg: Any, center: Sequence[float] | Tensor, scale: float) -> "SurfaceField":
+    def from_config(cls, model_cfg: Any, center: Sequence[float] | Tensor, scale: float,
+                    has_masks: bool = True, background_color: Any = (1.0, 1.0, 1.0)) -> "SurfaceField":
         """Build from a ``model`` mapping with ``sdf``, ``color`` and ``density`` blocks; the SDF
-        net gets a feature head of ``model.color.n_features`` outputs."""
+        net gets a feature head of ``model.color.n_features`` outputs. ``model.background``
+        (optional) chooses the background: a learned directional one starts at
+        ``background_color``; ``auto`` learns one when the dataset ``has_masks`` not."""
         from sdfrecon.errors import ConfigError
 
         for k in ("sdf", "color", "density"):
@@ -62,9 +69,14 @@ class SurfaceField(nn.Module):
             sdf = HashGridSDF.from_config(sdf_cfg, n_features=n_feat)
         else:
             sdf = SDFNet.from_config(sdf_cfg, n_features=n_feat)
+        from sdfrecon.models.background import DirectionalBackground, background_kind
+
+        bg_cfg = model_cfg.get("background") or {}
+        bg = DirectionalBackground.from_config(bg_cfg, background_color) \
+            if background_kind(bg_cfg, has_masks) == "directional" else None
         return cls(sdf,
                    ColorNet.from_config(model_cfg["color"], n_features=n_feat),
-                   density, center, scale)
+                   density, center, scale, bg)
 
     def to_net(self, x: Tensor) -> Tensor:
         """World → network coordinates."""

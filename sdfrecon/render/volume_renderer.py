@@ -363,8 +363,12 @@ def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, origins: T
         surface = (float(surface_width), trace_iters)
     elif sampler != "hierarchical":
         raise ConfigError("renderer.sampler", f"expected hierarchical or surface, got {sampler!r}")
+    per_ray = bg.ndim == 2  # (R, 3): one background colour per ray (a learned environment)
+    if per_ray and bg.shape[0] != origins.shape[0]:
+        raise ValueError(f"render_rays: {bg.shape[0]} background colours for {origins.shape[0]} rays")
     parts = [_render_chunk(sdf_fn, color_fn, density, origins[i:i + chunk], directions[i:i + chunk],
-                           near[i:i + chunk], far[i:i + chunk], n_coarse, n_fine, bg, perturb,
+                           near[i:i + chunk], far[i:i + chunk], n_coarse, n_fine,
+                           bg[i:i + chunk] if per_ray else bg, perturb,
                            generator, float(weight_threshold), bool(normals), float(skip_opacity),
                            float(stop_transmittance), None if skippable is None else skippable[i:i + chunk],
                            bool(conservative), occupancy, surface)

@@ -44,8 +44,8 @@ from sdfrecon.render.volume import ray_sphere_near_far
 from sdfrecon.render.occupancy import OccupancyGrid, density_band
 from sdfrecon.render.volume_renderer import VolumeRender, render_rays
 from sdfrecon.runs import RunRecord
-from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_optimizer,
-                            make_scheduler, seed_everything, start_training, train_loop)
+from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, check_keep_checkpoint, keep_checkpoint,
+                            make_optimizer, make_scheduler, seed_everything, start_training, train_loop)
 
 LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask", "curvature")
 RENDER_KEYS = {"name", "n_coarse", "n_fine", "chunk", "weight_threshold", "skip_opacity",
@@ -116,6 +116,7 @@ class ImageFitter(CheckpointMixin):
             _int(t, k, "task.train", 0)
         if "mask_edge_px" in t:
             _int(t, "mask_edge_px", "task.train", 0)
+        check_keep_checkpoint(t.get("keep_checkpoint", "weights"))
         if t.get("mask_loss", "bce") not in ("bce", "l1"):
             raise ConfigError("task.train.mask_loss", f"expected bce or l1, got {t.get('mask_loss')!r}")
         self.numerical = t.get("gradient", "autograd") == "numerical"
@@ -153,7 +154,9 @@ class ImageFitter(CheckpointMixin):
             _int(cp, "n_coarse", "renderer.coarse_phase", 1)
             _int(cp, "n_fine", "renderer.coarse_phase", 0)
         ds = self.split.full
-        self.field = SurfaceField.from_config(self.model_cfg, ds.bound_center.float(), ds.bound_radius).to(self.device)
+        self.has_masks = self.split.train.masks is not None
+        self.field = SurfaceField.from_config(self.model_cfg, ds.bound_center.float(), ds.bound_radius,
+                                              self.has_masks, ds.background).to(self.device)
         oc = r.get("occupancy") or {}
         _known_keys(oc, OCCUPANCY_KEYS, "renderer.occupancy")
         self.occupancy: OccupancyGrid | None = None
@@ -171,12 +174,24 @@ class ImageFitter(CheckpointMixin):
         o, d, rgb = self.split.train.rays_of(device=self.device)
         near, far, hit = ray_sphere_near_far(o, d, ds.bound_center, ds.bound_radius)
         tr = self.split.train
-        # coverage per pixel (the dataset's alpha or hit mask); without one, "not background"
-        mask = tr.masks.reshape(-1).to(self.device) if tr.masks is not None else \
-            ((rgb - self.background).abs().amax(-1) > 1e-3).float()
-        self.rays = {"o": o[hit], "d": d[hit], "rgb": rgb[hit], "near": near[hit], "far": far[hit],
-                     "mask": mask[hit], "mask_keep": mask_keep(mask.reshape(tr.images.shape[:3]),
-                                                               int(t.get("mask_edge_px", 0))).reshape(-1)[hit]}
+        # coverage per pixel (the dataset's alpha or hit mask); without one, "not the constant
+        # background" — or, when the background is learned (an unmasked capture), unknown: every
+        # ray may hit, none is skipped, and the mask term is off
+        if tr.masks is not None:
+            mask = tr.masks.reshape(-1).to(self.device)
+        elif self.field.background_net is not None:
+            mask = torch.ones(rgb.shape[0], device=self.device)
+        else:
+            mask = ((rgb - self.background).abs().amax(-1) > 1e-3).float()
+        if self.field.background_net is not None:
+            # a learned background learns from the rays that miss the sphere too (only they see it
+            # unoccluded while the initial sphere fills the bound); they render it alone
+            use = torch.ones_like(hit)
+        else:
+            use = hit
+        self.rays = {"o": o[use], "d": d[use], "rgb": rgb[use], "near": near[use], "far": far[use],
+                     "mask": mask[use], "mask_keep": mask_keep(mask.reshape(tr.images.shape[:3]),
+                                                               int(t.get("mask_edge_px", 0))).reshape(-1)[use]}
         self.n_rays_total = int(o.shape[0])
         hf = t.get("hit_fraction")
         if hf is not None and (isinstance(hf, bool) or not isinstance(hf, (int, float)) or not 0 <= hf <= 1):
@@ -243,7 +258,7 @@ class ImageFitter(CheckpointMixin):
             chunk = r.get("eval_chunk") or max(1, (r.get("eval_chunk_samples") or 65536) // (nc + nf))
         self.refresh_occupancy()
         return render_rays(f.sdf, f.color, f.density, o, d, near, far, n_coarse=nc, n_fine=nf,
-                           chunk=chunk, background=self.background,
+                           chunk=chunk, background=self.background_of(d),
                            perturb=bool(r.get("perturb", True)) and training,
                            weight_threshold=float(r.get("weight_threshold", 1e-4)), normals=want_normals,
                            skip_opacity=float(r.get("skip_opacity", 0.0)),
@@ -251,6 +266,12 @@ class ImageFitter(CheckpointMixin):
                            conservative=bool(r.get("conservative", False)), occupancy=self.occupancy,
                            sampler=str(r.get("sampler", "hierarchical")), surface_width=r.get("surface_width"),
                            trace_iters=r.get("trace_iters", 32))
+
+    def background_of(self, d: Tensor) -> Tensor:
+        """What rays of directions ``d`` (R, 3) see beyond the bounding sphere: the learned
+        directional background (R, 3), or the dataset's constant colour (3,)."""
+        bg = self.field.background_net
+        return self.background if bg is None else bg(d)
 
     def refresh_occupancy(self, force: bool = False) -> None:
         """Rebuild the occupancy grid from the current SDF when ``update_every`` steps have passed
@@ -321,7 +342,7 @@ class ImageFitter(CheckpointMixin):
         diff = out.rgb - b["rgb"]
         mse = (diff ** 2).mean()
         losses = {"rgb": diff.abs().mean() if t.get("photometric", "l1") == "l1" else mse}
-        if w["mask"] > 0:
+        if w["mask"] > 0 and (self.has_masks or self.field.background_net is None):
             # opacity against the coverage: a surface the colour of the background (white on
             # white) is invisible to the photometric loss but not to this one. Binary cross-
             # entropy in optical depth: −log(1 − opacity) = Στ, whose gradient does not vanish
@@ -381,13 +402,13 @@ class ImageFitter(CheckpointMixin):
     # -- evaluation ---------------------------------------------------------------------------
     def evaluate_views(self, n_views: int | None = None, normals: bool = False
                        ) -> tuple[dict[str, float], list[tuple[str, Tensor, ViewRender]]]:
-        """Render the evaluation views (the first ``n_views``, all when None) and return (mean
-        ``psnr``/``ssim`` and per-view lists, [(name, ground truth (H, W, 3), render)])."""
+        """Render the evaluation views (``n_views`` of them evenly spaced, all when None) and return
+        (mean ``psnr``/``ssim`` and per-view lists, [(name, ground truth (H, W, 3), render)])."""
         ev = self.split.eval
         k = len(ev) if n_views is None else min(int(n_views), len(ev))
         ps, ss, renders = [], [], []
         t0 = time.perf_counter()
-        for i in range(k):
+        for i in (len(ev) * j // k for j in range(k)):  # a test split's views follow a path: spread them
             out = self.render_camera(ev.cameras[i], normals=normals)
             gt = ev.images[i]
             ps.append(psnr(out.rgb, gt))
@@ -540,8 +561,11 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     final: dict[str, Any] = {k: v for k, v in views.items()}
     # did it learn anything? the PSNR of an empty scene (the background everywhere) is the floor
     # a diverged run (e.g. a learning rate far too high, without NaNs) sits at (the collapse rule)
-    ev_imgs = fitter.split.eval.images
-    empty = float(np.mean([psnr(fitter.background.cpu().expand_as(img), img) for img in ev_imgs]))
+    ev_views = fitter.split.eval
+    with torch.no_grad():  # the background alone (a learned one seen along each eval ray)
+        empty = float(np.mean([psnr(fitter.background_of(c.rays(device=device)[1]).cpu().expand(
+            img.shape[0] * img.shape[1], 3).reshape(img.shape), img)
+            for c, img in zip(ev_views.cameras, ev_views.images)]))
     final["psnr_empty_scene"] = empty
     mesh, geo = fitter.evaluate_geometry(int(mesh_cfg.get("resolution", 256)), mesh_cfg, metrics_cfg)
     if mesh is not None and colour_mesh:
@@ -552,7 +576,12 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                        **fitter.field.density.log_values(),
                        **{k: v for k, v in final.items() if not k.endswith("_views")})
     if mesh is not None:
-        record.add_artifact(mesh.save_ply(out_dir / "mesh.ply"), "mesh")
+        # in the input's world coordinates (a loader's normalisation undone), for the user's own tools
+        t_world = split.full.world_from_scene
+        out_mesh = mesh if t_world is None else mesh.similarity(t_world)
+        record.add_artifact(out_mesh.save_ply(out_dir / "mesh.ply"), "mesh")
+        if t_world is not None:
+            record.update_summary(world_from_scene=t_world.tolist())
     coarse = {}
     if mesh is not None and mesh.n_faces and split.gt_points is not None:
         coarse["collapse_recall"] = rule.coarse_recall(mesh, split.gt_points)
@@ -586,3 +615,5 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
         print(f"warning: {message}", file=sys.stderr)
     if mesh is None:
         raise MeshingError(f"final mesh: {geo['mesh_error']}")
+    # completed: the checkpoint shrinks to what task.train.keep_checkpoint keeps
+    keep_checkpoint(fitter, record, ckpt_path, str(t.get("keep_checkpoint", "weights")))

@@ -28,8 +28,8 @@ from sdfrecon.meshing import MeshingError, extract_mesh
 from sdfrecon.metrics import surface_metrics
 from sdfrecon.models.sdf_net import SDFNet
 from sdfrecon.runs import RunRecord
-from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, make_optimizer,
-                            make_scheduler, seed_everything, start_training, train_loop)
+from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, check_keep_checkpoint, keep_checkpoint,
+                            make_optimizer, make_scheduler, seed_everything, start_training, train_loop)
 
 
 @dataclass
@@ -52,6 +52,7 @@ class PointFitter(CheckpointMixin):
             v = t.get(k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0 or (k in ("batch_points", "steps") and v == 0):
                 raise ConfigError(f"task.train.{k}", f"must be a {'positive' if k in ('batch_points', 'steps') else 'non-negative'} integer, got {v!r}")
+        check_keep_checkpoint(t.get("keep_checkpoint", "weights"))
         w = t.get("weights", {})
         unknown = set(w) - {"surface", "eikonal", "off_surface", "normal"}
         if unknown:
@@ -228,3 +229,5 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
         record.add_artifact(save_gif(out_dir / "turntable.gif", frames, fps=float(gif.get("fps", 12))), "gif")
         frames = turntable_frames(points=c.points, n_frames=int(gif["frames"]), size=int(gif["size"]), up=up)
         record.add_artifact(save_gif(out_dir / "points.gif", frames, fps=float(gif.get("fps", 12))), "gif")
+    # completed: the checkpoint shrinks to what task.train.keep_checkpoint keeps
+    keep_checkpoint(fitter, record, ckpt_path, str(t.get("keep_checkpoint", "weights")))

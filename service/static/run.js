@@ -11,10 +11,38 @@
     return r.json();
   }))).then(all => {
     box.innerHTML = "";
-    all.forEach(s => SdfPlot.line(box, {
-      title: s.key + (s.returned_points < s.total_points ? ` (${s.returned_points} of ${s.total_points} points)` : ""),
-      xLabel: "step", series: [{ name: s.key, x: s.steps, y: s.values }],
-    }));
+    // in groups (quality, losses, speed, other: sdfrecon/headline.py); a metric that never changes
+    // (a diagonal, a threshold) is listed, not plotted
+    const groups = JSON.parse(box.dataset.groups || "{}");
+    const byKey = Object.fromEntries(all.map(s => [s.key, s]));
+    const order = Object.keys(groups).length ? groups : { metrics: keys };
+    const constants = [];
+    Object.entries(order).forEach(([group, ks]) => {
+      const series = ks.map(k => byKey[k]).filter(s => s && s.values.length);
+      const varying = series.filter(s => {
+        const v = s.values.filter(x => x !== null);
+        if (v.length && v.every(x => x === v[0])) { constants.push(`${s.key} = ${v[0]}`); return false; }
+        return true;
+      });
+      if (!varying.length) return;
+      const h = document.createElement("h3");
+      h.className = "metric-group";
+      h.textContent = group;
+      box.appendChild(h);
+      const row = document.createElement("div");
+      row.className = "charts";
+      box.appendChild(row);
+      varying.forEach(s => SdfPlot.line(row, {
+        title: s.key + (s.returned_points < s.total_points ? ` (${s.returned_points} of ${s.total_points} points)` : ""),
+        xLabel: "step", series: [{ name: s.key, x: s.steps, y: s.values }],
+      }));
+    });
+    if (constants.length) {
+      const p = document.createElement("p");
+      p.className = "muted constants";
+      p.textContent = "constant: " + constants.join(", ");
+      box.appendChild(p);
+    }
     box.dataset.state = "ready";
   }).catch(err => {
     box.innerHTML = "";

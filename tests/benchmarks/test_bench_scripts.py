@@ -119,7 +119,7 @@ def test_report_renders_tables(tmp_path, monkeypatch):
     results = tmp_path / "results"
     results.mkdir()
     for name in ("trace.json", "points.json", "volsdf.json", "hashgrid.json", "service.json", "skips.json",
-                 "stress.json"):
+                 "stress.json", "geometry.json", "threads.json"):
         src = REPO / "benchmarks" / "results" / name
         if src.is_file():
             (results / name).write_text(src.read_text())
@@ -140,6 +140,10 @@ def test_report_renders_tables(tmp_path, monkeypatch):
         assert "hash grid against the dense grids" in text
     if (results / "volsdf.json").is_file():
         assert (results / "volsdf_geometry.png").stat().st_size > 1000  # torus Chamfer against time
+    if (results / "geometry.json").is_file():  # rows of several runs say when each was measured
+        assert "## Geometry from images" in text and "| cow | default | 2026-" in text
+    if (results / "threads.json").is_file():
+        assert "## Fits sharing the cores" in text and "| PASSIVE | beside an image fit |" in text
 
 
 def test_bench_geometry_quick(tmp_path):

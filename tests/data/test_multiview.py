@@ -176,10 +176,45 @@ def test_train_only_dataset_is_split_deterministically(tmp_path):
     assert ev == [0, 10, 20] and len(tr) == 22 and not set(tr) & set(ev)
     again = load_nerf_synthetic(tmp_path / "ds", "test", size=None, cache_dir=cache)
     assert again.names == test.names
-    # a real test split wins over the fallback, and then train has no holdout
+    # a real test split wins over the fallback: its frames follow train's and are the holdout
     make_blender(tmp_path / "ds", n=2, size=4, split="test")
     assert len(load_nerf_synthetic(tmp_path / "ds", "test", size=None, cache_dir=cache)) == 2
-    assert load_nerf_synthetic(tmp_path / "ds", "train", size=None, cache_dir=cache).holdout == []
+    both = load_nerf_synthetic(tmp_path / "ds", "train", size=None, cache_dir=cache)
+    assert len(both) == 27 and both.holdout == [25, 26] and both.names[25:] == ["test_r_0", "test_r_1"]
+    assert "transforms_test.json" in both.source
+    tr, ev = select_views(len(both), "all", both.holdout)
+    assert ev == [25, 26] and tr == list(range(25))
+    # eval_split=holdout ignores the file; eval_split=val requires its own
+    held = load_nerf_synthetic(tmp_path / "ds", "train", size=None, cache_dir=cache, eval_split="holdout")
+    assert len(held) == 25 and held.holdout == [0, 10, 20]
+    with pytest.raises(ConfigError, match=r"dataset.eval_split: .*transforms_val.json: not found"):
+        load_nerf_synthetic(tmp_path / "ds", "train", size=None, cache_dir=cache, eval_split="val")
+    with pytest.raises(ConfigError, match="dataset.eval_split"):
+        load_nerf_synthetic(tmp_path / "ds", "train", size=None, cache_dir=cache, eval_split="nope")
+
+
+def test_blender_scene_as_downloaded_trains_and_evaluates_on_its_test_split(tmp_path):
+    """An official-layout scene (train, val and test files; the test views at another original size)
+    needs no flags: dataset=nerf_synthetic evaluates on transforms_test.json, val when asked."""
+    from omegaconf import OmegaConf
+
+    from sdfrecon.data.multiview import load_multiview
+
+    make_blender(tmp_path / "ds", n=6, size=8)
+    make_blender(tmp_path / "ds", n=3, size=16, split="test")
+    make_blender(tmp_path / "ds", n=2, size=8, split="val")
+    cfg = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf/dataset/nerf_synthetic.yaml")
+    cfg.root, cfg.size, cfg.cache_dir, cfg.name = str(tmp_path / "ds"), 8, str(tmp_path / "cache"), "ds"
+    split = load_multiview(cfg)
+    assert split.train_idx == list(range(6)) and split.eval.names == ["test_r_0", "test_r_1", "test_r_2"]
+    assert split.eval.images.shape == (3, 8, 8, 3)  # resized like the train views
+    assert split.eval.cameras[0].width == 8
+    cfg.eval_split = "val"
+    assert load_multiview(cfg).eval.names == ["val_r_0", "val_r_1"]
+    # without resizing, views of another size are refused, naming the frame
+    cfg.size, cfg.eval_split = None, "auto"
+    with pytest.raises(ConfigError, match=r"transforms_test.json: frames\[0\].file_path: .*16×16"):
+        load_multiview(cfg)
 
 
 def test_rays_of_several_views_and_subset(tmp_path):

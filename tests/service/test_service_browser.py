@@ -180,3 +180,34 @@ def test_sweep_page_plots(server, browser, tmp_path_factory):
         assert browser.console_errors() == []
     finally:
         srv.stop()
+
+
+def test_sweep_parallel_coordinates_draw_brush_and_mark_the_best(server, browser, tmp_path_factory):
+    """A 20-job sweep: one line per job through its parameters and headline metrics, drawn in
+    under a second; brushing an axis dims the lines and table rows outside it; the best PSNR is bold."""
+    root = tmp_path_factory.mktemp("parallel-runs")
+    from tests.service.svc_helpers import write_run
+    for job in range(20):
+        beta = [0.005, 0.01, 0.05, 0.1, 0.5][job % 5]
+        write_run(root, f"sweeps/beta/20990101-000000-000000/{job}", task="fit_images", scene="lego",
+                  overrides=[f"model.density.beta={beta}", f"dataset.n_views={20 if job < 10 else 90}"],
+                  sweep={"name": "beta", "job": job},
+                  summary={"psnr": 20.0 + job * 0.3, "chamfer_l1_frac": 0.01 - job * 1e-4, "train_seconds": 600.0})
+    srv = LiveServer(root, tmp_path_factory.mktemp("parallel-cache") / "glb")
+    try:
+        browser.goto(f"{srv.url}/sweeps/sweeps--beta--20990101-000000-000000")
+        browser.wait_for("document.getElementById('sweep-parallel').dataset.state === 'ready'", 30)
+        q = "document.querySelectorAll('#sweep-parallel path.job{}').length"
+        assert browser.evaluate(q.format("")) == 20
+        assert browser.evaluate("document.querySelectorAll('#sweep-parallel .axis').length") >= 4
+        assert float(browser.evaluate("document.getElementById('sweep-parallel').dataset.ms")) <= 1000.0
+        best = browser.evaluate("document.querySelector('#sweep-parallel path.job.best').dataset.job")
+        assert best == "19" and browser.evaluate("document.querySelector('#sweep-table tr.best').dataset.job") == "19"
+        browser.evaluate("window.SdfParallel.brush(0, -0.01, 0.3)")  # the lowest β values only
+        dim = browser.evaluate(q.format(".dim"))
+        assert 0 < dim < 20 and browser.evaluate("document.querySelectorAll('#sweep-table tr.dim').length") == dim
+        browser.evaluate("window.SdfParallel.clear()")
+        assert browser.evaluate(q.format(".dim")) == 0
+        assert browser.console_errors() == []
+    finally:
+        srv.stop()

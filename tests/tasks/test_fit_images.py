@@ -179,6 +179,7 @@ def test_cli_end_to_end_writes_every_output(tmp_path):
 @pytest.mark.parametrize("args, small, match", [
     (["dataset=lego", "dataset.root=/nonexistent/lego"], False, "dataset.root"),
     (["dataset=nerf_synthetic"], False, "dataset.root"),
+    (["dataset=colmap", f"dataset.root={REPO / 'conf'}"], False, "dataset.sparse_dir"),
     (["dataset.eval_views=0"], True, "dataset.eval_views"),
     (["dataset.n_views=0"], True, "dataset.n_views"),
     (["task.eval.fail_on_collapse=sometimes"], True, "task.eval.fail_on_collapse"),
@@ -424,3 +425,99 @@ def test_hit_rays_fill_each_batch_up_to_the_floor(monkeypatch):
     # an object that covers more than the floor is drawn uniformly; null turns it off
     assert build_fitter(cfg_for("task.train.hit_fraction=0.01"), torch.device("cpu")).hit_draw == 0.0
     assert build_fitter(cfg_for("task.train.hit_fraction=null"), torch.device("cpu")).hit_draw == 0.0
+
+
+@pytest.fixture(scope="module")
+def sphere_reference():
+    """The sphere fitted 60 steps from its own views: (fitter, held-out PSNR, mesh, geometry)."""
+    import numpy as np
+
+    from sdfrecon.train import seed_everything
+
+    # the bounding sphere made the unit sphere (0.6 × 5/3), the frame the capture layouts train in
+    cfg = cfg_for("task.train.steps=60", "task.eval.every_steps=0", "task.gif.frames=0", "dataset.bound_margin=1.6666666666666667")
+    seed_everything(int(cfg.seed))
+    a = build_fitter(cfg, torch.device("cpu"))
+    for _ in range(60):
+        a.step()
+    mesh, geo = a.evaluate_geometry(32, {"box": 1.0}, {"n_samples": 2000})
+    return a, a.evaluate_views()[0]["psnr"], float(np.median(np.linalg.norm(mesh.vertices, axis=1))), geo
+
+
+@pytest.mark.parametrize("layout", ["dtu", "nerfstudio", "colmap"])
+def test_capture_layouts_reconstruct_like_the_scene_and_write_the_mesh_in_their_world(tmp_path, layout,
+                                                                                       sphere_reference):
+    """The sphere's views written in a capture layout under a moved, rotated and scaled world (DTU's
+    scale_mat, nerfstudio's applied_transform) train with the layout's defaults to the same result
+    as the scene itself (PSNR within 0.5 dB, Chamfer-L1 within 0.3% of the diagonal against the
+    same true sphere, given in the user's world), and mesh.ply comes out in that world."""
+    import numpy as np
+
+    from sdfrecon.data.dtu import write_dtu
+    from sdfrecon.data.nerfstudio import write_nerfstudio
+    from sdfrecon.meshing import extract_mesh
+    from sdfrecon.runs import RunRecord
+    from sdfrecon.tasks.fit_images import run
+    from tests.data.test_dtu import similarity
+
+    a, psnr_a, r_a, geo_a = sphere_reference
+    t = similarity(s=3.0)
+    extra = []
+    assert abs(a.split.full.bound_radius - 1.0) < 1e-9
+    extra = ["dataset.size=null", "dataset.eval_views=2"]
+    if layout == "dtu":
+        write_dtu(tmp_path / "scan", a.split.full, t)
+    elif layout == "nerfstudio":  # the poses are written in the applied frame: the world is its inverse
+        write_nerfstudio(tmp_path / "scan", a.split.full, applied_transform=np.linalg.inv(t))
+        extra += ["dataset.bound_center=[0,0,0]", "dataset.bound_radius=1.0"]
+    else:  # COLMAP: the cameras in the moved world itself, the bounds given there
+        from tests.data.test_colmap import write_capture
+
+        write_capture(tmp_path / "scan", a.split.full, t, "bin", masks=True)
+        extra += ["dataset.masks_dir=masks", f"dataset.bound_center=[{t[0, 3]},{t[1, 3]},{t[2, 3]}]",
+                  "dataset.bound_radius=3.0"]
+    sphere, _ = extract_mesh(lambda x: x.norm(dim=-1) - 0.6, resolution=64, lo=(-1,) * 3, hi=(1,) * 3)
+    sphere.similarity(t).save_ply(tmp_path / "gt.ply")  # the user's ground truth, in their world
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg_b = compose("config", overrides=[
+            "task=fit_images", f"dataset={layout}", f"dataset.root={tmp_path / 'scan'}", *extra,
+            f"dataset.gt_mesh={tmp_path / 'gt.ply'}", "dataset.n_gt_points=2000", f"dataset.cache_dir={tmp_path / 'c'}",
+            *[o for o in SMALL if not o.startswith("dataset.")], "task.train.steps=60", "task.eval.every_steps=0",
+            "task.gif.frames=0", "progress=false"])
+    rec = RunRecord.create(tmp_path / "run", task="fit_images", runs_root=tmp_path)
+    run(cfg_b, rec)
+    s = rec.data["summary"]
+    print(f"\n{layout}: PSNR {s['psnr']:.3f} dB (scene {psnr_a:.3f}), Chamfer-L1 {100 * s['chamfer_l1_frac']:.3f}% "
+          f"(scene {100 * geo_a['chamfer_l1_frac']:.3f}%)")  # the figures the issue asks for (pytest -s)
+    assert s["views"]["eval_views"] == a.split.eval_idx
+    assert abs(s["psnr"] - psnr_a) < 0.5, (s["psnr"], psnr_a)
+    assert abs(s["chamfer_l1_frac"] - geo_a["chamfer_l1_frac"]) < 0.003, (s["chamfer_l1_frac"], geo_a)
+    if layout == "colmap":  # COLMAP's world itself is the rotated one: only its scale and shift are undone
+        assert np.allclose(s["world_from_scene"], np.block([[3.0 * np.eye(3), t[:3, 3:]], [np.zeros((1, 3)), 1.0]]))
+    else:
+        assert np.allclose(s["world_from_scene"], t)
+    v = load_mesh(tmp_path / "run" / "mesh.ply").vertices
+    r = np.linalg.norm(v - t[:3, 3], axis=1) / 3.0  # back in the scene's units: the same sphere
+    assert abs(np.median(r) - r_a) < 0.01, (np.median(r), r_a)
+
+
+def test_unmasked_views_over_an_environment_learn_the_background():
+    """The sphere over a textured environment, without masks: ``model.background.kind=auto`` learns
+    the environment from the ray directions and beats a constant background (which can only paint
+    it with geometry) in held-out PSNR; the mask term is off (nothing to compare with)."""
+    from sdfrecon.train import seed_everything
+
+    base = ["dataset.environment=sky", "dataset.use_masks=false", "task.train.steps=80"]
+    out = {}
+    for kind in ("auto", "constant"):
+        cfg = cfg_for(*base, f"model.background.kind={kind}")
+        seed_everything(0)
+        f = build_fitter(cfg, torch.device("cpu"))
+        assert f.split.train.masks is None
+        assert (f.field.background_net is not None) == (kind == "auto")
+        for _ in range(80):
+            losses = f.step()
+        assert ("mask" in losses) == (kind == "constant")
+        out[kind] = f.evaluate_views()[0]["psnr"]
+    assert out["auto"] > out["constant"] + 2.0, out

@@ -13,6 +13,7 @@ import torch
 from hydra import compose, initialize_config_dir
 
 from sdfrecon.config import register_resolvers
+from sdfrecon.runs import current_umask
 from sdfrecon.tasks.fit_points import build_fitter
 from sdfrecon.train import TrainingError
 
@@ -129,13 +130,15 @@ def test_cli_fit_then_resume_matches_uninterrupted(tmp_path):
     assert rec["status"] == "completed" and rec["summary"]["steps"] == 40
     for name in ("mesh.ply", "turntable.gif", "points.gif", "checkpoint.pt"):
         assert (runs[0] / name).is_file()
+        assert (runs[0] / name).stat().st_mode & 0o777 == 0o666 & ~current_umask(), name  # not mkstemp's 0600
+    assert torch.load(runs[0] / "checkpoint.pt", weights_only=False)["weights_only"]  # keep_checkpoint=weights
     assert {a["path"] for a in rec["artifacts"]} >= {"mesh.ply", "turntable.gif", "points.gif"}
     rows = [json.loads(l) for l in (runs[0] / "metrics.jsonl").read_text().splitlines()]
     assert [r["step"] for r in rows if r.get("kind") == "eval"] == [10, 20, 30, 40]
     for key in ("chamfer_l1", "chamfer_l2", "fscore", "held_out_distance", "components", "chamfer_l1_frac"):
         assert key in rec["summary"]
 
-    part = _cli(*common, "task.train.steps=20")
+    part = _cli(*common, "task.train.steps=20", "task.train.keep_checkpoint=full")  # exact continuation
     assert part.returncode == 0, part.stderr[-2000:]
     run_dir = sorted((tmp_path / "runs" / "fit_points" / "sphere").iterdir())[-1]
     again = _cli(*common, "task.train.steps=40", f"resume={run_dir}")

@@ -10,5 +10,8 @@ defaults:
 ray:
   init:
     address: ${oc.env:RAY_ADDRESS,auto}
+    # present and null, so the launcher's local-instance default (75 MB) is not passed: Ray refuses
+    # object_store_memory when joining an existing cluster
+    object_store_memory: null
   remote:
     num_cpus: 4               # CPUs reserved per job (threads=auto gives it that many torch threads)
