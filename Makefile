@@ -76,7 +76,7 @@ bench-geometry: setup
 
 # two fits sharing the cores: step rates alone and side by side, OpenMP waiters spinning or sleeping
 bench-threads: setup
-	$(PY) benchmarks/bench_threads.py --out benchmarks/results/threads.json
+	$(PY) benchmarks/bench_threads.py --steps 1500 --image-steps 700 --out benchmarks/results/threads.json
 
 # not in `make bench`: the hash grid is optional and loses on this CPU (BENCHMARKS.md keeps its section)
 bench-hashgrid: setup

@@ -6,7 +6,7 @@ Each case runs ``task=fit_points dataset=bunny`` for ``--steps`` steps (and, for
 ``task=fit_images`` run on the torus started at the same moment) as separate command lines, and
 reads the training seconds from the fit's record, so start-up and evaluation are excluded.
 
-    python benchmarks/bench_threads.py --out benchmarks/results/threads.json      (make bench-threads)
+    python benchmarks/bench_threads.py --out benchmarks/results/threads.json      (make bench-threads, ~10 min)
 
 Target (issue 19): two concurrent fits on 2 cores each run at ≥ 40% of their solo step rate.
 """
@@ -70,8 +70,8 @@ def case(policy: str, paired: bool, steps: int, image_steps: int) -> dict:
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/threads.json"))
-    ap.add_argument("--steps", type=int, default=400, help="points-fit steps per case")
-    ap.add_argument("--image-steps", type=int, default=150, help="image-fit steps beside it")
+    ap.add_argument("--steps", type=int, default=1500, help="points-fit steps per case (short runs are noisy)")
+    ap.add_argument("--image-steps", type=int, default=700, help="image-fit steps beside it (it must outlast the points fit)")
     args = ap.parse_args(argv)
     rows = []
     for policy in ("ACTIVE", "PASSIVE"):

@@ -235,7 +235,7 @@ def geometry(data: dict) -> list[str]:
            "plates about 1% of the diagonal thick) and the analytic torus from 100 views; each mark meshes the "
            "SDF and scores it against the true surface. Distances in % of the bounding-box diagonal; F-score "
            "at 0.5% and 1%; NC: normal consistency. Training time excludes evaluation; settings are rows of "
-           "one run (`default`: the project's recipe; `baseline`: before the geometry work; `no_*`: the "
+           "one run, and only rows measured the same day compare (`default`: the project's recipe; `baseline`: before the geometry work; `no_*`: the "
            "default with one switch off).", "",
            "| dataset | setting | measured | train s | steps | PSNR dB | Chamfer-L1 % | accuracy % | completeness % | "
            "F@0.5% | F@1% | NC | components |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]

@@ -10,10 +10,10 @@ from __future__ import annotations
 import os
 
 # OpenMP threads that spin while they wait (libgomp's default) take the cores from every other
-# process on the machine: a points fit beside an image fit on 2 cores ran at 0.21 of its solo step
-# rate with spinning waiters and 0.43 with sleeping ones, which cost a fit alone nothing (1.01×;
-# make bench-threads). Set before torch loads its OpenMP runtime; OMP_WAIT_POLICY in the
-# environment wins.
+# process on the machine: a points fit beside an image fit on 2 cores ran at 0.26 of its solo step
+# rate with spinning waiters and 0.58 with sleeping ones (the image fit 1.5× faster too), while a
+# fit alone kept 0.94 of its rate (make bench-threads). Set before torch loads its OpenMP runtime;
+# OMP_WAIT_POLICY in the environment wins.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import contextlib  # noqa: E402
