@@ -17,6 +17,19 @@ import numpy as np
 from sdfrecon.runs import atomic_file
 
 
+def similarity_scale(m: np.ndarray) -> float | None:
+    """The scale s of a 4×4 similarity ``[[s·R, t], [0, 1]]`` (R orthogonal), or None when ``m`` is
+    not one (the loaders' world transforms, :meth:`Mesh.similarity`)."""
+    m = np.asarray(m, dtype=np.float64)
+    if m.shape != (4, 4) or not np.isfinite(m).all() or not np.allclose(m[3], [0, 0, 0, 1]):
+        return None
+    a = m[:3, :3]
+    s = abs(float(np.linalg.det(a))) ** (1.0 / 3.0)
+    if not s > 0 or not np.allclose(a.T @ a, s * s * np.eye(3), atol=1e-6 * s * s):
+        return None
+    return s
+
+
 @dataclass
 class Mesh:
     """Vertices (V, 3) float64, triangles (F, 3) int64, optional unit vertex normals (V, 3) and
@@ -130,11 +143,11 @@ class Mesh:
         """Return the mesh through a 4×4 similarity ``[[s·R, t], [0, 1]]`` (vertices ``s·R·v + t``,
         normals ``R·n``; faces flipped where ``det R < 0`` so they keep facing out; colours kept)."""
         m = np.asarray(matrix, dtype=np.float64)
+        s = similarity_scale(m)
+        if s is None:
+            raise ValueError("expected a 4×4 similarity (a scaled rotation and a shift)")
         a = m[:3, :3]
         det = float(np.linalg.det(a))
-        s = abs(det) ** (1.0 / 3.0)
-        if m.shape != (4, 4) or not s > 0 or not np.allclose(a.T @ a, s * s * np.eye(3), atol=1e-6 * s * s):
-            raise ValueError("expected a 4×4 similarity (a scaled rotation and a shift)")
         v = self.vertices @ a.T + m[:3, 3]
         n = None if self.normals is None else self.normals @ (a / s).T
         f = self.faces if det > 0 else self.faces[:, ::-1].copy()

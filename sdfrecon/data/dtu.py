@@ -37,6 +37,7 @@ from PIL import Image
 from sdfrecon.cameras import Camera
 from sdfrecon.errors import ConfigError
 from sdfrecon.data.multiview import MultiViewDataset
+from sdfrecon.mesh import similarity_scale
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg")
 
@@ -129,10 +130,7 @@ def load_dtu(root: str | os.PathLike, size: int | None = 200, background: Sequen
     for i in range(len(images)):
         world = _matrix(z, f"world_mat_{i}", npz)
         scale = _matrix(z, f"scale_mat_{i}", npz)
-        a = scale[:3, :3]
-        s = abs(np.linalg.det(a)) ** (1.0 / 3.0)
-        if not s > 0 or not np.allclose(a.T @ a, s * s * np.eye(3), atol=1e-6 * s * s) or \
-                not np.allclose(scale[3], [0, 0, 0, 1]):
+        if similarity_scale(scale) is None:
             raise ConfigError(f"{npz}: scale_mat_{i}", "expected a similarity (a scaled rotation and a shift)")
         if scale0 is None:
             scale0 = scale

@@ -36,6 +36,7 @@ from PIL import Image
 from sdfrecon.cameras import Camera, blender_to_opencv
 from sdfrecon.data.multiview import MultiViewDataset, _read_json
 from sdfrecon.errors import ConfigError
+from sdfrecon.mesh import similarity_scale
 
 CAMERA_MODELS = ("PINHOLE", "SIMPLE_PINHOLE", "OPENCV")
 INTRINSICS = ("fl_x", "fl_y", "cx", "cy", "w", "h", "k1", "k2", "k3", "k4", "p1", "p2", "camera_model")
@@ -145,9 +146,7 @@ def load_nerfstudio(root: str | os.PathLike, size: int | None = 128, background:
     t_world = None
     if meta.get("applied_transform") is not None:
         applied = _matrix(meta["applied_transform"], (4, 4), f"{tf}: applied_transform")
-        a = applied[:3, :3]
-        s = abs(np.linalg.det(a)) ** (1.0 / 3.0)
-        if not s > 0 or not np.allclose(a.T @ a, s * s * np.eye(3), atol=1e-6 * max(s * s, 1e-12)):
+        if similarity_scale(applied) is None:
             raise ConfigError(f"{tf}: applied_transform", "expected a similarity (a scaled rotation and a shift)")
         t_world = np.linalg.inv(applied)
 
