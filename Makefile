@@ -2,12 +2,13 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-threads serve clean help
+.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-threads bench-disk test-cluster serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
 	@echo "make render       sphere-trace the torus (seconds)"
 	@echo "make test         set up and run the test suite"
+	@echo "make test-cluster the Ray cluster tests alone: sweeps on loopback nodes, one killed mid-sweep (~80 s)"
 	@echo "make stress       long stress cases: properties, extreme training, CLI fuzz, kills (~25 min)"
 	@echo "make sweeps-quick the four sweeps (beta, s, views, density) on torus + lego, quick profile (~40 min)"
 	@echo "make status       where the runs of a sweep stand, from their records (DIR=runs/sweeps/<name>/<time>)"
@@ -17,10 +18,11 @@ help:
 	@echo "make bench-trace  sphere-tracing benchmark: accelerated vs brute force"
 	@echo "make bench-points neural SDF from points: error vs training time, assignment vs default recipe"
 	@echo "make bench-volsdf volume rendering (lego 128², torus from 100 views): error vs time, assignment vs default (~31 min)"
-	@echo "make bench-geometry surfaces from VTK views of meshes (cow, hex nut, thin plane) + torus: error vs time"
+	@echo "make bench-geometry surfaces from VTK views of meshes (cow, hex nut, thin plane) + torus, and from points on them: error vs time"
 	@echo "make bench-hashgrid the optional hash-grid encoding against the default's dense grids, lego, first minute (~6 min)"
 	@echo "make serve        results service on http://127.0.0.1:8000/ (PORT=..., RUNS=...)"
 	@echo "make bench-service  load benchmark of the results service (500 runs, 2000 requests)"
+	@echo "make bench-disk   disk a completed lego run keeps, by artifact, per keep_checkpoint mode (~8 min)"
 
 setup:
 	@bash scripts/setup.sh
@@ -34,6 +36,10 @@ render: setup
 test: setup
 	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile
 
+# the Ray cluster tests alone (also in `make test`): loopback nodes, a node killed mid-sweep (~80 s)
+test-cluster: setup
+	$(PY) -m pytest -q -p no:cacheprovider tests/test_cluster.py
+
 # where the runs of a sweep (or of runs/) stand, from their records: make status DIR=runs/sweeps/<name>/<time>
 status: setup
 	$(PY) -m sdfrecon.status $(or $(DIR),runs)
@@ -44,7 +50,7 @@ stress: setup
 sweeps-quick: setup
 	rc=0; for s in beta s views density; do $(PY) -m sdfrecon +sweep=$$s +profile=quick || rc=1; done; exit $$rc
 
-bench: bench-trace bench-points bench-volsdf bench-geometry bench-skips bench-service bench-threads
+bench: bench-trace bench-points bench-volsdf bench-geometry bench-skips bench-service bench-threads bench-disk
 	$(PY) benchmarks/report.py
 
 # every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
@@ -73,10 +79,18 @@ bench-geometry: setup
 	$(PY) benchmarks/bench_geometry.py --settings default,no_curvature --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets lego --settings default,no_curvature --marks 300,600 --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets hex_nut,plane --settings baseline,no_numerical,no_hit_rays,no_starve_guard --marks 60,120 --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --datasets points:cow,points:hex_nut,points:plane,points:rods --points-settings default,raw --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --datasets points:plane,points:rods --points-settings baseline --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --datasets points:plane --points-settings no_normal_term,no_free_space,raw_no_free_space,raw_constant_eikonal,grid --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --datasets points:hex_nut --points-settings curvature --out benchmarks/results/geometry.json
 
 # two fits sharing the cores: step rates alone and side by side, OpenMP waiters spinning or sleeping
 bench-threads: setup
 	$(PY) benchmarks/bench_threads.py --steps 1500 --image-steps 700 --out benchmarks/results/threads.json
+
+# the bytes a completed lego run keeps, by artifact, per task.train.keep_checkpoint mode
+bench-disk: setup
+	$(PY) benchmarks/bench_disk.py --out benchmarks/results/disk.json
 
 # not in `make bench`: the hash grid is optional and loses on this CPU (BENCHMARKS.md keeps its section)
 bench-hashgrid: setup

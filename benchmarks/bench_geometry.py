@@ -19,6 +19,13 @@ and one ablation per switch (``no_numerical``, ``no_curvature``, ``no_hit_rays``
     python benchmarks/bench_geometry.py --out benchmarks/results/geometry.json    (make bench-geometry)
     python benchmarks/bench_geometry.py --datasets hex_nut --settings default,no_curvature --marks 60,120
 
+The points part (``points:<mesh>``, issue 15): ``task=fit_points`` on 5,000 points sampled on the
+cow, the nut, the plane and the stool of thin rods (``procedural:rods``), with their normals
+(``default``) and without (``raw``, a raw scan), scored against the mesh at 10/30/60 s; its settings
+(``--points-settings``) switch one part of the recipe off each (``POINT_SETTINGS``).
+
+    python benchmarks/bench_geometry.py --datasets points:plane,points:rods --points-settings default,raw
+
 Results: ``results[]`` as in volsdf.json (``dataset``, ``setting``, ``overrides``, ``evals[]`` with
 ``seconds``, ``steps``, ``psnr``, ``chamfer_l1_frac``, ``accuracy_frac``, ``completeness_frac``,
 ``fscore``, ``fscore_05``, ``normal_consistency``, ``components``), merged into ``--out`` by
@@ -38,6 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
+from bench_points import run_case as run_points_case  # noqa: E402
 from bench_volsdf import run_case  # noqa: E402
 from common import machine_meta  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
@@ -57,7 +65,17 @@ DATASETS = {
     "torus_sky": ["dataset=synthetic", "scene=torus", "dataset.camera.n_views=110", "dataset.eval_views=10",
                   "dataset.environment=sky", "dataset.use_masks=false"],
 }
-MARKS = {"cow": "60,120,300,600", "hex_nut": "60,120,300,600", "plane": "60,120,300,600",
+# the points part (issue 15): task=fit_points on points sampled on the same meshes (5,000 for
+# training with their normals, 5,000 held out), scored against the mesh
+POINTS = {
+    "points:cow": [f"dataset.path={SHARED / 'cow.obj'}"],
+    "points:hex_nut": ["dataset.path=procedural:hex_nut"],
+    "points:plane": ["dataset.path=procedural:plane"],
+    "points:rods": ["dataset.path=procedural:rods"],
+}
+for _k, _v in POINTS.items():
+    DATASETS[_k] = ["task=fit_points", "dataset=mesh"] + _v
+MARKS = {**{k: "10,30,60" for k in POINTS}, "cow": "60,120,300,600", "hex_nut": "60,120,300,600", "plane": "60,120,300,600",
          "rods": "60,120,300,600", "torus100": "60,120,300", "lego": "60,300,600",
          "torus_sky": "60,120,300,600"}
 # the recipe before this benchmark's regularisers, and each regulariser switched off alone
@@ -77,6 +95,27 @@ SETTINGS = {
     # it costs lego's fine detail several dB
     "curvature_constant": ["task.train.curvature_decay=null"],
 }
+# settings of the points part: the default recipe uses the normals the input has; ``raw`` drops
+# them (a raw scan); ablations switch one part of the recipe off
+POINT_SETTINGS = {
+    "default": [],
+    "raw": ["dataset.use_normals=false"],
+    # the recipe before issue 15: the normals the input has left unused, no free-space term, the
+    # eikonal weight constant
+    "baseline": ["task.train.weights.normal=0", "task.train.weights.free_space=0", "task.train.eikonal_raw=null"],
+    "no_normal_term": ["task.train.weights.normal=0"],
+    "no_free_space": ["task.train.weights.free_space=0"],
+    "raw_no_free_space": ["dataset.use_normals=false", "task.train.weights.free_space=0"],
+    "raw_constant_eikonal": ["dataset.use_normals=false", "task.train.eikonal_raw=null"],
+    # encodings that can represent thin detail: the dense multi-resolution grids of fit_images
+    # (more uniform samples: every grid cell of free space needs a gradient now and then)
+    "grid": ["model/sdf=grid", "task.train.n_uniform=4096"],
+    "raw_grid": ["dataset.use_normals=false", "model/sdf=grid", "task.train.n_uniform=4096"],
+    # a curvature penalty (mean |Δf| near the surface) for flat faces
+    "curvature": ["task.train.weights.curvature=1e-3"],
+    # sign-agnostic distance regression (SAL) on the near samples, for raw scans
+    "raw_unsigned": ["dataset.use_normals=false", "task.train.weights.unsigned=1"],
+}
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",
     "hex_nut": "flat faces: NC ≥ 0.97",
@@ -84,6 +123,10 @@ TARGETS = {
     "torus100": "Chamfer-L1 ≤ 0.25% at 300 s",
     "lego": "held-out PSNR ≥ 27.5 dB at 600 s (128², 90 views)",
     "torus_sky": "unmasked, over a textured background: Chamfer-L1 ≤ 1% at 600 s",
+    "points:plane": "thin plates, at 60 s: accuracy ≤ 0.5%, F@1% ≥ 0.9",
+    "points:rods": "thin rods, at 60 s: F@1% ≥ 0.85",
+    "points:hex_nut": "flat faces, at 60 s: NC ≥ 0.97",
+    "points:cow": "F@1% ≥ 0.95, 1 component",
 }
 KEYS = ("psnr", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore", "fscore_05",
         "normal_consistency", "components")
@@ -105,7 +148,7 @@ def table(results: list[dict]) -> list[str]:
     for r in results:
         for e in r["evals"]:
             rows.append(" | ".join(f"{c:>10}" for c in (
-                r["dataset"], r["setting"], f"{e['seconds']:.0f}", str(e["steps"]), f"{e['psnr']:.2f}",
+                r["dataset"], r["setting"], f"{e['seconds']:.0f}", str(e["steps"]), _num(e.get("psnr"), ".2f"),
                 _pct(e.get("chamfer_l1_frac")), _pct(e.get("accuracy_frac")), _pct(e.get("completeness_frac")),
                 _num(e.get("fscore_05"), ".3f"), _num(e.get("fscore"), ".3f"),
                 _num(e.get("normal_consistency"), ".4f"), _num(e.get("components"), ".0f"))))
@@ -129,6 +172,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/geometry.json"))
     ap.add_argument("--datasets", default="cow,hex_nut,plane,torus100", help="of " + ",".join(DATASETS))
     ap.add_argument("--settings", default="default", help="of " + ",".join(SETTINGS))
+    ap.add_argument("--points-settings", default="default,raw", help="for the points:* datasets, of "
+                    + ",".join(POINT_SETTINGS))
     ap.add_argument("--marks", default=None, help="training seconds at which to evaluate (default per dataset: "
                     + "; ".join(f"{k} {v}" for k, v in MARKS.items()) + ")")
     ap.add_argument("--resolution", type=int, default=256, help="marching-cubes resolution of each evaluation")
@@ -136,17 +181,26 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--no-merge", action="store_true", help="replace --out instead of merging into it")
     args = ap.parse_args(argv)
     extra = [e for e in args.extra.split(";") if e]
-    for name, known in (("datasets", DATASETS), ("settings", SETTINGS)):
-        bad = [x for x in getattr(args, name).split(",") if x not in known]
-        if bad:
-            ap.error(f"--{name}: unknown {bad}; expected some of {sorted(known)}")
+    bad = [x for x in args.datasets.split(",") if x not in DATASETS]
+    if bad:
+        ap.error(f"--datasets: unknown {bad}; expected some of {sorted(DATASETS)}")
     results = []
     for ds in args.datasets.split(","):
         marks = [float(x) for x in (args.marks or MARKS[ds]).split(",")]
-        for st in args.settings.split(","):
-            ov = ["task=fit_images"] + DATASETS[ds] + SETTINGS[st] + extra
-            print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
-            evals = run_case(ov, marks, True, args.resolution, None)
+        points = ds in POINTS
+        settings = POINT_SETTINGS if points else SETTINGS
+        names = args.points_settings if points else args.settings
+        for st in names.split(","):
+            if st not in settings:
+                ap.error(f"{ds}: unknown setting {st!r}; expected one of {sorted(settings)}")
+            if points:
+                ov = DATASETS[ds] + settings[st] + extra
+                print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
+                evals = [{"psnr": None, **e} for e in run_points_case(ov, marks, args.resolution)]  # no images
+            else:
+                ov = ["task=fit_images"] + DATASETS[ds] + settings[st] + extra
+                print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
+                evals = run_case(ov, marks, True, args.resolution, None)
             results.append({"dataset": ds, "setting": st, "overrides": ov,
                             "measured": datetime.date.today().isoformat(),  # rows merge across runs
                             "evals": [{k: v for k, v in e.items()} for e in evals]})

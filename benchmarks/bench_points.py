@@ -45,8 +45,8 @@ def run_case(overrides: list[str], marks: list[float], resolution: int) -> list[
         train_until(fitter, mark, max_steps=steps)  # a recipe may finish early
         _, m = fitter.evaluate(resolution, mesh_cfg, metrics_cfg)
         row = {"seconds": mark, "train_seconds": fitter.train_seconds, "steps": fitter.step_count, **{k: m.get(k) for k in (
-            "held_out_distance_frac", "chamfer_l1_frac", "fscore", "components", "mesh_error",
-            "normal_consistency", "mesh_seconds")}}
+            "held_out_distance_frac", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore", "fscore_05",
+            "components", "mesh_error", "normal_consistency", "mesh_seconds")}}
         rows.append(row)
         print(f"    {mark:5.0f}s  steps {fitter.step_count:5d}  held-out {100 * (row['held_out_distance_frac'] or float('nan')):.3f}%"
               f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%  F {row['fscore'] or float('nan'):.4f}"

@@ -95,11 +95,26 @@ def plot_volsdf_geometry(data: dict, path: Path) -> None:
                      title="{}: geometry", minutes=True, targets={"torus100": 0.5})
 
 
+def is_points_row(r: dict) -> bool:
+    """A row of bench-geometry's points part (``dataset`` = ``points:<mesh>``)."""
+    return str(r["dataset"]).startswith("points:")
+
+
 def plot_geometry(data: dict, path: Path) -> None:
+    """bench-geometry's figures: the image rows into ``path``, the points rows (if any) into
+    ``<stem>_points.png`` beside it."""
+    rows = data["results"]
+    _plot_geometry([r for r in rows if not is_points_row(r)], path)
+    points = [r for r in rows if is_points_row(r)]
+    if points:
+        _plot_geometry(points, path.with_name(path.stem + "_points.png"))
+
+
+def _plot_geometry(results: list[dict], path: Path) -> None:
     """Chamfer-L1 and normal consistency against training time, one line per setting, a panel
-    pair per dataset (bench-geometry)."""
+    pair per dataset."""
     plt = _plt()
-    cases = [r for r in data["results"] if any(e.get("chamfer_l1_frac") is not None for e in r["evals"])]
+    cases = [r for r in results if any(e.get("chamfer_l1_frac") is not None for e in r["evals"])]
     datasets = sorted({r["dataset"] for r in cases})
     if not datasets:
         return
@@ -229,6 +244,18 @@ def geometry(data: dict) -> list[str]:
     def num(e: dict, k: str, fmt: str) -> str:
         return "—" if e.get(k) is None else format(e[k], fmt)
 
+    def table(results: list[dict]) -> list[str]:
+        rows = ["| dataset | setting | measured | train s | steps | PSNR dB | Chamfer-L1 % | accuracy % | "
+                "completeness % | F@0.5% | F@1% | NC | components |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in results:
+            for e in r["evals"]:
+                rows.append(f"| {r['dataset']} | {r['setting']} | {r.get('measured', '—')} | {e['seconds']:.0f} | "
+                            f"{e.get('steps', '—')} | "
+                            f"{num(e, 'psnr', '.2f')} | {pct(e, 'chamfer_l1_frac')} | {pct(e, 'accuracy_frac')} | "
+                            f"{pct(e, 'completeness_frac')} | {num(e, 'fscore_05', '.3f')} | {num(e, 'fscore', '.3f')} | "
+                            f"{num(e, 'normal_consistency', '.4f')} | {num(e, 'components', '.0f')} |")
+        return rows
+
     out = ["## Geometry from images (`make bench-geometry`)", "", _meta(data["meta"]), "",
            "Views of meshes rendered by VTK (`dataset=mesh_views`: 60 training views of 128² on a Fibonacci "
            "sphere, 10 held out; the shared cow, a hex nut with flat faces and sharp edges, an aircraft with "
@@ -236,21 +263,30 @@ def geometry(data: dict) -> list[str]:
            "SDF and scores it against the true surface. Distances in % of the bounding-box diagonal; F-score "
            "at 0.5% and 1%; NC: normal consistency. Training time excludes evaluation; settings are rows of "
            "one run, and only rows measured the same day compare (`default`: the project's recipe; `baseline`: before the geometry work; `no_*`: the "
-           "default with one switch off).", "",
-           "| dataset | setting | measured | train s | steps | PSNR dB | Chamfer-L1 % | accuracy % | completeness % | "
-           "F@0.5% | F@1% | NC | components |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in data["results"]:
-        for e in r["evals"]:
-            out.append(f"| {r['dataset']} | {r['setting']} | {r.get('measured', '—')} | {e['seconds']:.0f} | "
-                       f"{e.get('steps', '—')} | "
-                       f"{num(e, 'psnr', '.2f')} | {pct(e, 'chamfer_l1_frac')} | {pct(e, 'accuracy_frac')} | "
-                       f"{pct(e, 'completeness_frac')} | {num(e, 'fscore_05', '.3f')} | {num(e, 'fscore', '.3f')} | "
-                       f"{num(e, 'normal_consistency', '.4f')} | {num(e, 'components', '.0f')} |")
-    t = data["meta"].get("targets", {})
+           "default with one switch off).", ""]
+    images = [r for r in data["results"] if not is_points_row(r)]
+    points = [r for r in data["results"] if is_points_row(r)]
+    out += table(images)
+    t = {k: v for k, v in data["meta"].get("targets", {}).items() if not k.startswith("points:")}
     if t:
         out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]
     if (IMG["dir"] / "geometry.png").is_file():
         out += ["", f"![Chamfer-L1 and normal consistency against training time]({IMG['prefix']}/geometry.png)"]
+    if points:
+        out += ["", "## Geometry from points (`make bench-geometry`, points part)", "",
+                "`task=fit_points` on 5,000 points sampled on the same meshes and on a stool of thin rods "
+                "(`procedural:rods`, rods 1.5% of the diagonal across), with the mesh's normals (`default`) "
+                "and without them (`raw`, a raw scan); scored against the mesh (256³ marching cubes) at 10, "
+                "30 and 60 s of training. `baseline`: the recipe before issue 15 (normals unused, no "
+                "free-space term); `no_*`: the default with one term off; `grid`: the dense grids of "
+                "fit_images for the MLP; `raw_unsigned`: sign-agnostic distance regression (SAL) added.", ""]
+        out += table(points)
+        t = {k: v for k, v in data["meta"].get("targets", {}).items() if k.startswith("points:")}
+        if t:
+            out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]
+        if (IMG["dir"] / "geometry_points.png").is_file():
+            out += ["", f"![Points: Chamfer-L1 and normal consistency against training time]"
+                        f"({IMG['prefix']}/geometry_points.png)"]
     return out + [""]
 
 
@@ -269,6 +305,46 @@ def threads(data: dict) -> list[str]:
                    f"{'—' if img is None else format(img, '.2f')} |")
     out += ["", f"Alone, PASSIVE runs at {data['solo_passive_over_active']:.2f}× ACTIVE's rate. Target: two fits "
             "on 2 cores each at ≥ 40% of their solo rate.", ""]
+    return out
+
+
+def disk(data: dict) -> list[str]:
+    rows = data["results"]
+    jobs = [r for r in rows if r.get("run") is None and not r.get("derived_from")]
+    runs = [r for r in rows if r not in jobs]
+    how = []
+    if jobs:
+        how.append(f"the {jobs[0]['steps']}-step columns are jobs of their own, one per mode (only the mesh "
+                   "and the metrics log depend on the steps)")
+    for r in runs:
+        if not r.get("derived_from"):
+            psnr = "" if r.get("psnr") is None else f", {r['psnr']:.2f} dB"
+            how.append(f"the {r['steps']}-step ones a completed run ({r['mode']}{psnr}) as it lies"
+                       + (" and what `weights` and `none` leave of it (its checkpoint shrunk as a completed "
+                          "run's is)" if any(x.get("derived_from") == r["run"] for x in runs) else ""))
+    out = ["## Disk per job (`make bench-disk`)", "",
+           _meta(data["meta"]) + (f", CPU {data['cpu']}" if data.get("cpu") else ""), "",
+           "What a completed `task=fit_images dataset=lego` run keeps (128², the default model, mesh, evaluation "
+           "and GIF settings) per `task.train.keep_checkpoint` mode: " + "; ".join(how) +
+           ". MB = 10⁶ bytes; a folder is the sum of its files.", "",
+           "| artifact | " + " | ".join(f"`{r['mode']}`, {r['steps']} steps" for r in rows) + " |",
+           "|---|" + "---|" * len(rows)]
+    names = sorted({k for r in rows for k in r["by_artifact"]},
+                   key=lambda k: -max(r["by_artifact"].get(k, 0) for r in rows))
+    for k in names:
+        out.append(f"| {k} | " + " | ".join("—" if r["by_artifact"].get(k) is None else
+                                           f"{r['by_artifact'][k] / 1e6:.2f}" for r in rows) + " |")
+    out.append("| **total** | " + " | ".join(f"**{r['total_bytes'] / 1e6:.2f}**" for r in rows) + " |")
+    errs = [(r["steps"], r["half_precision_error"]) for r in rows if r.get("half_precision_error")]
+    if errs:
+        out += ["", "`weights` keeps the dense grids in float16. Against the exact weights of the `full` runs, that "
+                "moves the SDF (world units) by at most " + "; ".join(
+                    f"{e['surface']['max']:.1e} at the mesh's vertices (mean {e['surface']['mean']:.0e}) and "
+                    f"{e['uniform']['max']:.1e} anywhere in the bounding cube after {n} steps" for n, e in errs)
+                + f" — about {max(e['surface']['max_over_cell'] for _, e in errs):.0e} of a marching-cubes cell."]
+    verdict = data.get("target_met")
+    out += ["", "Target: a completed lego run keeps ≤ 40 MB with the default mode (`weights`)"
+            + ("" if verdict is None else f": {'met' if verdict else 'MISSED'}") + ".", ""]
     return out
 
 
@@ -341,7 +417,7 @@ def main(argv: list[str] | None = None) -> None:
     IMG["prefix"] = Path(os.path.relpath(args.results.resolve(), args.out.resolve().parent)).as_posix()
     sections = {"trace.json": trace, "points.json": points, "volsdf.json": volsdf, "geometry.json": geometry,
                 "hashgrid.json": hashgrid,
-                "skips.json": skips, "threads.json": threads,
+                "skips.json": skips, "threads.json": threads, "disk.json": disk,
                 "service.json": service, "stress.json": stress}
     lines = ["# Benchmarks", "", f"Generated by `python benchmarks/report.py` from `{args.results.relative_to(HERE.parent) if args.results.is_relative_to(HERE.parent) else args.results}/*.json`; "
              "rerun `make bench` (about 3 h; the hash grid: `make bench-hashgrid`, about 6 min) or `make bench-quick` (about 3 min, into results/quick) to refresh. "

@@ -32,10 +32,14 @@ from omegaconf import DictConfig, OmegaConf
 from sdfrecon.config import register_resolvers
 from sdfrecon.errors import SdfreconError
 from sdfrecon.runs import RunRecord
-from sdfrecon.sweep import FAILED_JOBS, concurrent_jobs, job_threads
+from sdfrecon.sweep import FAILED_JOBS, concurrent_jobs, job_threads, previous_attempts
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 register_resolvers()
+# Hydra takes launchers from the hydra_plugins namespace only; the checkout's (the Ray launcher
+# that survives a lost node) must be found from any working directory, not only the repository's
+if str(CONF_DIR.parent) not in sys.path and (CONF_DIR.parent / "hydra_plugins").is_dir():
+    sys.path.append(str(CONF_DIR.parent))
 
 
 def _config_dict(cfg: DictConfig) -> tuple[dict, Exception | None]:
@@ -83,8 +87,14 @@ def run_task(cfg: DictConfig) -> None:
     if cfg.get("resume") and (run_dir / "run.json").is_file():
         record = RunRecord.reopen(run_dir, overrides=list(hc.overrides.task))
     else:
+        # a sweep job's directory holds a record already when Ray retries the job after its node
+        # or worker died: start afresh, keeping where the earlier attempts ran
+        attempts = previous_attempts(run_dir) if multirun else []
         record = RunRecord.create(run_dir, task=task_name, scene=scene_name, runs_root=cfg.runs_dir,
                                   overrides=list(hc.overrides.task), config=config, sweep=sweep)
+        if attempts:
+            record.data["attempts"] = attempts
+            record.save()
     try:
         if resolve_error is not None:
             raise resolve_error

@@ -105,3 +105,79 @@ def group_metrics(keys: Sequence[str]) -> dict[str, list[str]]:
     for k in keys:
         out[metric_group(k)].append(k)
     return {g: ks for g, ks in out.items() if ks}
+
+
+_LOWER = ("chamfer", "distance", "error", "loss", "seconds", "bias", "accuracy", "completeness", "nan_steps")
+
+
+def better_of(key: str) -> str:
+    """Whether a higher or lower value of metric ``key`` is better (``higher`` | ``lower`` |
+    ``none``): a headline metric's own direction, else read off its name (distances, errors, losses
+    and times are better low; PSNR, SSIM, F-scores, precision and recall high; others none)."""
+    for ms in HEADLINES.values():
+        for m in ms:
+            if m.key == key:
+                return m.better
+    k = key.lower()  # the whole dotted key: vertex_error.p95 is an error
+    if "psnr_empty" in k:
+        return "none"
+    if any(t in k for t in _LOWER):
+        return "lower"
+    if any(t in k for t in ("psnr", "ssim", "fscore", "precision", "recall", "normal_consistency", "hit_rate")):
+        return "higher"
+    return "none"
+
+
+def best_index(values: Sequence[Any], better: str) -> int | None:
+    """The index of the best of ``values`` (numbers, None or others ignored) by ``better``, or None
+    when fewer than two are finite numbers, the direction is ``none`` or they all tie."""
+    nums = [(i, float(v)) for i, v in enumerate(values)
+            if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)]
+    if better not in ("higher", "lower") or len(nums) < 2 or len({v for _, v in nums}) < 2:
+        return None
+    return (max if better == "higher" else min)(nums, key=lambda iv: iv[1])[0]
+
+
+@dataclass
+class PairRow:
+    """One configuration of a sweep at each value of a parameter (e.g. 20 views and all): the
+    other swept parameters' values (``group``) and, per value (as text), the job and its metrics."""
+
+    group: dict[str, Any]
+    jobs: dict[str, Any]
+    metrics: dict[str, Mapping[str, Any]]
+
+
+def _text(v: Any) -> str:
+    if isinstance(v, float) and v.is_integer():
+        return str(int(v))
+    return str(v)
+
+
+def pair_table(jobs: Sequence[tuple[Any, Mapping[str, Any], Mapping[str, Any]]], key: str,
+               params: Sequence[str]) -> tuple[list[str], list[PairRow]]:
+    """Pair the jobs of a sweep that differ only in parameter ``key`` (``dataset.n_views``: the
+    writeup's 20 views against all). ``jobs`` are (job id, parameters, metrics); ``params`` the swept
+    parameters. Returns the values of ``key`` in order (numbers ascending, then the others, e.g.
+    ``all``, as first seen) and one row per configuration that has at least two of them."""
+    others = [p for p in params if p != key]
+    rows: dict[str, PairRow] = {}
+    seen: dict[str, None] = {}
+    for job, ps, ms in jobs:
+        if key not in ps:
+            continue
+        value = _text(ps[key])
+        seen.setdefault(value)
+        group = {p: ps.get(p) for p in others}
+        row = rows.setdefault(repr(sorted((k, _text(v)) for k, v in group.items())), PairRow(group, {}, {}))
+        if value not in row.jobs:  # a repeated configuration: the first job stands for it
+            row.jobs[value], row.metrics[value] = job, ms
+
+    def order(v: str) -> tuple[int, float, int]:
+        try:
+            return (0, float(v), 0)
+        except ValueError:
+            return (1, 0.0, list(seen).index(v))
+
+    values = sorted(seen, key=order)
+    return values, [r for r in rows.values() if len(r.jobs) >= 2]

@@ -21,10 +21,29 @@ def off_surface_loss(d: Tensor, scale: float = 100.0) -> Tensor:
     return torch.exp(-scale * d.abs()).mean()
 
 
-def normal_loss(grad: Tensor, normals: Tensor) -> Tensor:
-    """Mean 1 − cos(∇f, n) at surface points with known unit normals."""
+def free_space_loss(d: Tensor, data_distance: Tensor, margin: float) -> Tensor:
+    """Mean relu(δ(x) − margin − |f(x)|) at points x with distance δ(x) to the nearest data point.
+
+    The surface passes within about the sampling spacing of the data, so a point farther than
+    ``margin`` from every data point is at least δ − margin from the surface: |f| below that is
+    surface (or a near-surface) where there is no data, the bulge that wraps thin parts in a blob.
+    Sign-agnostic, so it holds for raw scans without normals; zero on a correct SDF."""
+    return torch.relu(data_distance - margin - d.abs()).mean()
+
+
+def unsigned_distance_loss(d: Tensor, data_distance: Tensor) -> Tensor:
+    """Mean | |f(x)| − δ(x) | at points near the data, δ their distance to the nearest data point:
+    sign-agnostic distance regression (SAL, Atzmon & Lipman 2020), which tightens the surface
+    around thin parts of a raw scan where the surface term alone lets it balloon."""
+    return (d.abs() - data_distance).abs().mean()
+
+
+def normal_loss(grad: Tensor, normals: Tensor, oriented: bool = True) -> Tensor:
+    """Mean 1 − cos(∇f, n) at surface points with known unit normals; with ``oriented=False``
+    1 − |cos| (normals known up to sign, e.g. estimated from the points)."""
     g = grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-8)
-    return (1.0 - (g * normals).sum(-1)).mean()
+    c = (g * normals).sum(-1)
+    return (1.0 - (c if oriented else c.abs())).mean()
 
 
 # the six axis offsets of central differences, in the order +x, −x, +y, −y, +z, −z

@@ -7,13 +7,18 @@ Reads the run records of a sweep directory (``<sweep dir>/<job>/run.json``, ``me
 
 * ``report.md`` -- the table of the swept parameters against the final metrics (PSNR, SSIM,
   Chamfer-L1 and the surface's signed bias as % of the ground truth's diagonal, F-score at 1%,
-  training and wall time), failed jobs with their error, the best job per dataset, the figures;
+  training and wall time; the best job of each dataset by its task's first headline metric of
+  :mod:`sdfrecon.headline` starred), the 20-views-against-all pairs (``dataset.n_views``) side by
+  side with their change, failed jobs with their error, the best job per dataset, the figures;
 * ``report.csv`` and ``report.json`` -- the same table for other tools;
 * ``metrics.png`` -- PSNR and Chamfer of every job side by side;
 * ``vs_beta.png`` / ``vs_s.png`` -- PSNR, Chamfer and surface bias against VolSDF's beta / NeuS's
   s (log axis; a run that learns the parameter is drawn at its final learnt value, as a star);
 * ``psnr_vs_time.png`` -- held-out PSNR against training time for each job;
 * ``views.png`` -- the jobs that differ in the number of training views, side by side;
+* ``parallel.png`` -- parallel coordinates: each job a line through its swept parameters and
+  headline metrics, coloured by the ranking metric, the best jobs bold;
+* ``vs_params.png`` -- the ranking metric (and Chamfer-L1) against each other swept parameter;
 * ``contact_sheet.png`` -- per job: its first evaluation render (ground truth | prediction |
   depth | normals) and a thumbnail of its mesh.
 
@@ -33,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Sequence
 
+from sdfrecon.headline import Metric, best_index, metrics_for, pair_table
 from sdfrecon.runs import atomic_file, atomic_write_json, atomic_write_text
 from sdfrecon.sweep import sweep_jobs
 
@@ -65,6 +71,8 @@ class Job:
     curve: list[tuple[float, float]] = field(default_factory=list)  # (train s, held-out PSNR)
     eval_image: Path | None = None
     mesh_thumb: Path | None = None
+    task: str | None = None
+    summary: dict[str, Any] = field(default_factory=dict)  # the flattened summary (headline.py keys)
 
     def get(self, key: str, default: Any = None) -> Any:
         return self.params.get(key, default)
@@ -144,7 +152,8 @@ def load_jobs(sweep_dir: str | Path, records: Sequence[dict[str, Any]] | None = 
         jobs.append(Job(num=str(sweep.get("job", d.name)), dir=d, status=str(rec.get("status", "missing")),
                         params=flatten(rec.get("config") or {}), metrics=m, error=_error_line(rec),
                         curve=_curve(d), eval_image=evals[0] if evals else None,
-                        mesh_thumb=gif if gif.is_file() else None))
+                        mesh_thumb=gif if gif.is_file() else None, task=rec.get("task"),
+                        summary={k: v for k, v in flatten(s).items() if _number(v) is not None}))
     return jobs
 
 
@@ -211,12 +220,71 @@ def job_label(job: Job, keys: Sequence[str], skip: Sequence[str] = ()) -> str:
 
 # -- the table -----------------------------------------------------------------------------------
 
+def score_metric(jobs: Sequence[Job]) -> Metric | None:
+    """The metric that ranks the jobs: the first headline metric (sdfrecon/headline.py) of their
+    tasks with a direction that at least two completed jobs have (PSNR for fit_images)."""
+    ok = [j for j in jobs if j.status == "completed"]
+    for m in metrics_for(sorted({j.task or "fit_images" for j in jobs})):
+        if m.better != "none" and sum(m.key in j.summary for j in ok) >= 2:
+            return m
+    return None
+
+
+def best_jobs(jobs: Sequence[Job]) -> set[str]:
+    """The numbers of the best completed job of each dataset by :func:`score_metric`."""
+    m = score_metric(jobs)
+    if m is None:
+        return set()
+    by_ds: dict[str, list[Job]] = {}
+    for j in jobs:
+        if j.status == "completed":
+            by_ds.setdefault(str(j.params.get("dataset.name", "?")), []).append(j)
+    out = set()
+    for js in by_ds.values():
+        i = best_index([j.summary.get(m.key) for j in js], m.better)
+        if i is not None:
+            out.add(js[i].num)
+    return out
+
+
+def pairs_markdown(jobs: Sequence[Job], keys: Sequence[str], key: str = "dataset.n_views") -> str | None:
+    """The jobs that differ only in ``key`` (20 training views against all) side by side: per
+    configuration the headline metrics at each value and their change Δ (last − first value);
+    None when the sweep has no such pairs."""
+    if key not in keys:
+        return None
+    ok = [j for j in jobs if j.status == "completed"]
+    values, rows = pair_table([(j.num, {k: j.params.get(k) for k in keys}, j.summary) for j in ok], key, keys)
+    metrics = [m for m in metrics_for(sorted({j.task or "fit_images" for j in ok}))
+               if m.better != "none" and any(m.key in j.summary for j in ok)][:4]
+    if not rows or not metrics:
+        return None
+    best, score = best_jobs(jobs), score_metric(jobs)
+    others = [k for k in keys if k != key]
+    header = [short(k) for k in others]
+    for m in metrics:
+        header += [f"{m.label} @{v}" for v in values] + [f"{m.label} Δ"]
+    lines = []
+    for r in rows:
+        cells = [fmt(r.group.get(k)) for k in others]
+        for m in metrics:
+            vals = [r.metrics[v].get(m.key) if v in r.metrics else None for v in values]
+            star = score is not None and m.key == score.key  # the best job, starred where it ranks
+            cells += [m.format(x) + (" ★" if star and r.jobs[v] in best else "") if v in r.jobs else "—"
+                      for v, x in zip(values, vals)]
+            a, b = _number(vals[0]), _number(vals[-1])
+            cells.append("—" if a is None or b is None else ("+" if b >= a else "−") + m.format(abs(b - a)))
+        lines.append(cells)
+    return markdown_table(header, lines)
+
+
 def table_rows(jobs: Sequence[Job], keys: Sequence[str]) -> tuple[list[str], list[list[str]]]:
     """Return the header and the rows (strings) of the report table; empty metric columns are
-    dropped."""
+    dropped; the best job of each dataset (:func:`best_jobs`) is starred."""
     used = [(c, h, f) for c, h, f in METRICS if any(j.metrics.get(c) is not None for j in jobs)]
     header = ["job", "status", *[short(k) for k in keys], *[h for _, h, _ in used]]
-    rows = [[j.num, j.status, *[fmt(j.params.get(k)) for k in keys],
+    best = best_jobs(jobs)
+    rows = [[j.num + (" ★" if j.num in best else ""), j.status, *[fmt(j.params.get(k)) for k in keys],
              *[fmt(j.metrics.get(c), f) for c, _, f in used]] for j in jobs]
     return header, rows
 
@@ -414,6 +482,118 @@ def plot_views(jobs: Sequence[Job], keys: Sequence[str], path: Path) -> Path | N
     return _save(fig, path)
 
 
+def _axis_positions(values: Sequence[Any]) -> tuple[list[float | None], list[tuple[float, str]]]:
+    """Positions in [0, 1] of one parallel-coordinates axis and its tick labels: numbers linear
+    (log when positive and spanning > 20×), anything else as evenly spaced categories."""
+    nums = [_number(v) for v in values]
+    present = [v for v in values if v is not None]
+    if present and all(_number(v) is not None for v in present):
+        xs = [n for n in nums if n is not None]
+        lo, hi = min(xs), max(xs)
+        log = lo > 0 and hi / lo > 20
+        f = math.log10 if log else (lambda x: x)
+        a, b = f(lo), f(hi)
+        if a == b:
+            a, b = a - 0.5, b + 0.5
+        pos = [None if n is None else (f(n) - a) / (b - a) for n in nums]
+        return pos, [((f(lo) - a) / (b - a), f"{lo:.3g}"), ((f(hi) - a) / (b - a), f"{hi:.3g}")]
+    cats = list(dict.fromkeys(str(v) for v in values))
+    step = 1.0 / (len(cats) - 1) if len(cats) > 1 else 0.0
+    where = {c: (i * step if len(cats) > 1 else 0.5) for i, c in enumerate(cats)}
+    return [where[str(v)] for v in values], [(where[c], c) for c in cats]
+
+
+def plot_parallel(jobs: Sequence[Job], keys: Sequence[str], path: Path) -> Path | None:
+    """Parallel coordinates: each completed job a line through its swept parameters and headline
+    metrics (those that vary), coloured by :func:`score_metric`, the best job of each dataset bold."""
+    ok = [j for j in jobs if j.status == "completed"]
+    if len(ok) < 2 or not keys:
+        return None
+    heads = [m for m in metrics_for(sorted({j.task or "fit_images" for j in ok}))
+             if len({j.summary.get(m.key) for j in ok if m.key in j.summary}) > 1]
+    axes = [(short(k), [j.params.get(k) for j in ok]) for k in keys]
+    axes += [(m.label + (" %" if m.scale == 100.0 else ""),
+              [j.summary[m.key] * m.scale if m.key in j.summary else None for j in ok]) for m in heads]
+    if len(axes) < 2:
+        return None
+    plt = _plt()
+    score, best = score_metric(ok), best_jobs(jobs)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.7 * len(axes)), 3.8))
+    cols = [_axis_positions(vals) for _, vals in axes]
+    svals = [j.summary.get(score.key) if score else None for j in ok]
+    lo = min((v for v in svals if v is not None), default=0.0)
+    hi = max((v for v in svals if v is not None), default=1.0)
+    cmap = plt.get_cmap("viridis")
+    for i, j in enumerate(ok):
+        pts = [(x, c[0][i]) for x, c in enumerate(cols) if c[0][i] is not None]
+        if len(pts) < 2:
+            continue
+        t = 0.5 if svals[i] is None or hi == lo else (svals[i] - lo) / (hi - lo)
+        if score is not None and score.better == "lower":
+            t = 1 - t  # yellow is the good end either way
+        bold = j.num in best
+        ax.plot(*zip(*pts), "-", color="k" if bold else cmap(t), lw=2.6 if bold else 1.2,
+                alpha=1.0 if bold else 0.75, zorder=3 if bold else 2, label=f"★ job {j.num}" if bold else None)
+    for x, ((name, _), (_, ticks)) in enumerate(zip(axes, cols)):
+        ax.axvline(x, color="0.3", lw=0.8)
+        for p, label in ticks:
+            ax.text(x + 0.04, p, label, fontsize=7, va="center", color="0.25")
+    ax.set_xticks(range(len(axes)), [n for n, _ in axes], fontsize=8, rotation=15, ha="right")
+    ax.set_yticks([])
+    ax.set_xlim(-0.2, len(axes) - 0.6)
+    ax.set_ylim(-0.05, 1.05)
+    for s in ("left", "right", "top"):
+        ax.spines[s].set_visible(False)
+    title = "each job a line through its parameters and metrics"
+    if score is not None:
+        title += f"; colour: {score.label} (yellow best), ★ best per dataset"
+    ax.set_title(title, fontsize=9)
+    if best:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    return _save(fig, path)
+
+
+def plot_vs_params(jobs: Sequence[Job], keys: Sequence[str], path: Path,
+                   skip: Sequence[str] = ("model.density.beta", "model.density.s")) -> Path | None:
+    """The ranking metric (:func:`score_metric`) and Chamfer-L1 against each swept parameter (β and
+    s have their own figures), one point per job, the best job of each dataset starred."""
+    ok = [j for j in jobs if j.status == "completed"]
+    params = [k for k in keys if k not in skip]
+    score = score_metric(ok)
+    if not params or score is None or len(ok) < 2:
+        return None
+    metrics = [score] + [m for m in metrics_for(sorted({j.task or "fit_images" for j in ok}))
+                         if m.key == "chamfer_l1_frac" and m.key != score.key and any(m.key in j.summary for j in ok)]
+    plt = _plt()
+    best = best_jobs(jobs)
+    fig, axes = plt.subplots(len(metrics), len(params), figsize=(3.6 * len(params) + 0.6, 2.8 * len(metrics)),
+                             squeeze=False)
+    for c, k in enumerate(params):
+        pos, ticks = _axis_positions([j.params.get(k) for j in ok])
+        numeric = all(_number(j.params.get(k)) is not None for j in ok)
+        for r, m in enumerate(metrics):
+            ax = axes[r][c]
+            xs = [_number(j.params.get(k)) if numeric else pos[i] for i, j in enumerate(ok)]
+            ys = [j.summary.get(m.key) for j in ok]
+            pts = [(x, y * m.scale, j) for x, y, j in zip(xs, ys, ok) if x is not None and y is not None]
+            ax.plot([p[0] for p in pts], [p[1] for p in pts], "o", color="tab:blue", ms=5)
+            for x, y, j in pts:
+                if j.num in best:
+                    ax.plot([x], [y], "*", ms=14, color="gold", markeredgecolor="k", zorder=3)
+            if numeric:
+                if all(x > 0 for x, _, _ in pts) and max(p[0] for p in pts) / min(p[0] for p in pts) > 20:
+                    ax.set_xscale("log")
+            else:
+                ax.set_xticks([p for p, _ in ticks], [t for _, t in ticks], fontsize=8)
+                ax.set_xlim(-0.2, 1.2)
+            ax.set_xlabel(short(k), fontsize=8)
+            ax.set_ylabel(m.label + (" %" if m.scale == 100.0 else (f" {m.unit}" if m.unit else "")), fontsize=8)
+            ax.grid(alpha=0.3)
+    fig.suptitle("against each swept parameter (★ best job of its dataset by " + score.label + ")", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
 def contact_sheet(jobs: Sequence[Job], keys: Sequence[str], path: Path, height: int = 128) -> Path | None:
     """One row per job: its label and metrics, its first evaluation render (ground truth |
     prediction | depth | normals) and the first frame of its mesh turntable; a failed job shows
@@ -498,6 +678,8 @@ def write_report(sweep_dir: str | Path, jobs: Sequence[dict[str, Any]] | None = 
                              "final_s", "s", root / "vs_s.png"),
         "psnr_vs_time": plot_curves(js, keys, root / "psnr_vs_time.png"),
         "views": plot_views(js, keys, root / "views.png"),
+        "parallel": plot_parallel(js, keys, root / "parallel.png"),
+        "vs_params": plot_vs_params(js, keys, root / "vs_params.png"),
         "contact_sheet": contact_sheet(js, keys, root / "contact_sheet.png"),
     }
     counts: dict[str, int] = {}
@@ -505,7 +687,8 @@ def write_report(sweep_dir: str | Path, jobs: Sequence[dict[str, Any]] | None = 
         counts[j.status] = counts.get(j.status, 0) + 1
     captions = {"metrics": "Final metrics of every job", "vs_beta": "Against VolSDF's β",
                 "vs_s": "Against NeuS's s", "psnr_vs_time": "Held-out PSNR against training time",
-                "views": "20 views against all", "contact_sheet": "Contact sheet: evaluation render "
+                "views": "20 views against all", "parallel": "Parallel coordinates",
+                "vs_params": "Against each swept parameter", "contact_sheet": "Contact sheet: evaluation render "
                 "(ground truth | prediction | depth | normals) and mesh of each job"}
     md = [f"# Sweep report: {root}", "",
           f"{len(js)} jobs: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) + ".",
@@ -514,6 +697,14 @@ def write_report(sweep_dir: str | Path, jobs: Sequence[dict[str, Any]] | None = 
           "F-score at 1% and the surface's signed bias (mean exact SDF on the mesh) against the exact "
           "surface where the dataset has one, as % of its bounding-box diagonal.", "",
           markdown_table(header, rows), ""]
+    score = score_metric(js)
+    if score is not None and best_jobs(js):
+        md += [f"★ the best job of its dataset by {score.label} ({score.better} is better).", ""]
+    pairs = pairs_markdown(js, keys)
+    if pairs:
+        md += ["## 20 views against all", "",
+               "Each configuration at each number of training views (`dataset.n_views`); Δ = the last "
+               "count's value minus the first's.", "", pairs, ""]
     f = findings(js, keys)
     if f:
         md += ["## Findings", "", *[f"- {x}" for x in f], ""]

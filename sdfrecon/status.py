@@ -7,8 +7,10 @@ their records alone (no torch, no service), so it works from the driver, a login
 One line per run: its directory, status (a ``running`` record whose heartbeat is older than
 ``--stale-after`` seconds shows as ``stale`` — its process is gone or its node lost), the host it
 ran on, steps, training seconds, PSNR, Chamfer-L1 (% of the diagonal) and, for a failed run, the
-first line of its error; then the counts by status and by host. Exit status 0 when every run
-completed, 1 when any failed, is stale or has an unreadable record, 3 while some still run.
+first line of its error (a job lost with its node: "Ray lost the job: NodeDiedError ..."); a
+column ``tries`` where Ray retried a job after a lost node; then the counts by status and by host.
+Exit status 0 when every run completed, 1 when any failed, is stale or has an unreadable record, 3
+while some still run.
 """
 from __future__ import annotations
 
@@ -61,6 +63,7 @@ def collect(root: str | Path, stale_after_s: float = DEFAULT_STALE_AFTER_S, now:
                      "host": rec.get("host"),
                      "steps": s.get("steps"), "train_seconds": s.get("train_seconds"), "psnr": s.get("psnr"),
                      "chamfer_pct": None if cd is None else 100.0 * float(cd),
+                     "tries": 1 + len(rec.get("attempts") or []),  # > 1: Ray retried it after a lost node
                      "error": str(err).splitlines()[0][:160] if err else None})
     return rows
 
@@ -71,9 +74,12 @@ def _fmt(v: Any, spec: str) -> str:
 
 def render(rows: Sequence[dict[str, Any]]) -> str:
     """The rows as an aligned text table, then counts by status and by host."""
-    head = ("run", "status", "host", "steps", "train s", "PSNR", "CD-L1 %", "error")
+    head: tuple[str, ...] = ("run", "status", "host", "steps", "train s", "PSNR", "CD-L1 %", "error")
     body = [(r["run"], r["status"], r["host"] or "—", _fmt(r["steps"], "d"), _fmt(r["train_seconds"], ".0f"),
              _fmt(r["psnr"], ".2f"), _fmt(r["chamfer_pct"], ".3f"), r["error"] or "") for r in rows]
+    if any(r.get("tries", 1) > 1 for r in rows):  # a column only where a job was retried
+        head = (*head[:2], "tries", *head[2:])
+        body = [(*b[:2], str(r.get("tries", 1)), *b[2:]) for b, r in zip(body, rows)]
     widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip() for row in [head, *body]]
     by_status: dict[str, int] = {}

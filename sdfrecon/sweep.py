@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+from datetime import datetime
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -97,6 +98,62 @@ def sweep_jobs(sweep_dir: str | os.PathLike) -> list[dict[str, Any]]:
     return out
 
 
+#: what a job's record keeps of each earlier attempt (one whose process died: Ray retried the job)
+ATTEMPT_FIELDS = ("host", "node", "pid", "started_at", "heartbeat_at", "status")
+
+
+def previous_attempts(run_dir: str | os.PathLike) -> list[dict[str, Any]]:
+    """Return the earlier attempts of the sweep job in ``run_dir`` — its own ``attempts`` plus the
+    record left there, if any (a job directory holds a record before the job starts when Ray
+    retries the job after its worker or node died, or a sweep is rerun into the same directory) —
+    and drop that attempt's metrics, which the fresh attempt logs again from step 0. Empty for a
+    first attempt."""
+    from sdfrecon.runs import METRICS_NAME, read_metrics, read_record
+
+    d = Path(run_dir)
+    try:
+        old = read_record(d)
+    except FileNotFoundError:
+        return []
+    except ValueError:  # torn by the death of its writer: what it says is lost, the attempt is not
+        old = {"status": "unreadable"}
+    attempt = {k: old.get(k) for k in ATTEMPT_FIELDS}
+    steps = [r["step"] for r in read_metrics(d) if isinstance(r.get("step"), int)]
+    attempt["last_step"] = max(steps, default=None)  # how far it got before it died
+    (d / METRICS_NAME).unlink(missing_ok=True)
+    return [*(old.get("attempts") or []), attempt]
+
+
+def mark_lost(run_dir: str | os.PathLike, reason: str, *, runs_root: str, overrides: list[str],
+              sweep: Mapping[str, Any]) -> tuple[bool, str]:
+    """Record, from the driver, a sweep job whose process died with its node or worker and that
+    Ray will not retry: a record still ``running`` (or missing, or torn) becomes ``failed`` with
+    ``reason`` (error type ``NodeLost``), keeping what the job had written (summary, artifacts,
+    last heartbeat). A record that already ended (``completed`` is the job's last write, after
+    all its artifacts; ``failed``/``interrupted`` name their own cause) is left as it is. Return
+    (whether the record was marked, the status it now has)."""
+    from sdfrecon.runs import RunRecord, atomic_write_json, read_record, utc_now
+
+    d = Path(run_dir)
+    try:
+        data = read_record(d)
+    except (FileNotFoundError, ValueError):  # never started, or died while creating its record
+        rec = RunRecord.create(d, task="unknown", runs_root=runs_root, overrides=overrides,
+                               config={}, sweep=sweep)
+        data = rec.data
+        data.update(host=None, node=None, pid=None)  # create() filled in the driver's
+    if data.get("status") in ("completed", "failed", "interrupted"):
+        return False, str(data["status"])
+    now = utc_now()
+    data["status"] = "failed"
+    data["ended_at"] = now
+    started = datetime.fromisoformat(str(data.get("started_at") or now))
+    data["wall_time_s"] = (datetime.fromisoformat(now) - started).total_seconds()
+    data["error"] = {"type": "NodeLost", "message": reason, "traceback": None}
+    atomic_write_json(d / "run.json", data)
+    return True, "failed"
+
+
 class SweepReportCallback(Callback):
     """At the end of a multirun: read every job's record, note the failed ones (so the process
     exits non-zero whatever launcher ran them) and write the sweep report into the sweep
@@ -115,6 +172,13 @@ class SweepReportCallback(Callback):
             d = str(Path(j["_dir"]).resolve())
             if j.get("status") in ("failed", "missing", "interrupted") and d not in FAILED_JOBS:
                 FAILED_JOBS.append(d)
+            if j.get("attempts"):  # Ray retried it after its node or worker died
+                lost = ", ".join(str((a.get("node") or {}).get("id") or a.get("host") or "?")[:12]
+                                 for a in j["attempts"])
+                n = len(j["attempts"])
+                print(f"note: sweep job {Path(j['_dir']).name} ran {n + 1} times: "
+                      f"{'an earlier attempt' if n == 1 else f'{n} earlier attempts'} on node {lost} died; "
+                      f"it ended {j.get('status')}", file=sys.stderr)
         if not self.enabled:
             return
         try:

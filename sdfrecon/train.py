@@ -146,6 +146,21 @@ class NanGuard:
         return False
 
 
+#: a weights-only checkpoint stores floating tensors at least this large (the dense feature grids:
+#: lego's 64³ and 128³ levels) in float16 — half their bytes, lego's weights 38.6 → ~20 MB, so a
+#: completed run keeps ≤ 40 MB — and loading casts them back. Rounding moves a grid feature by
+#: ≤ 2⁻¹¹ of itself, the SDF by far less than a marching-cubes cell; smaller tensors (the MLPs)
+#: stay exact. Continuing from weights is not exact anyway (fresh optimiser moments).
+HALF_MIN_NUMEL = 1 << 20
+
+
+def compact_weights(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """``state`` (a state dict) with its float32 tensors of ≥ :data:`HALF_MIN_NUMEL` elements in
+    float16."""
+    return {k: v.half() if isinstance(v, torch.Tensor) and v.dtype == torch.float32
+            and v.numel() >= HALF_MIN_NUMEL else v for k, v in state.items()}
+
+
 class CheckpointMixin:
     """Exact checkpoints for a fitter: it has ``opt``, ``sched``, ``guard``, ``model_cfg``,
     ``step_count``, ``train_seconds``, ``pretrained`` and a trained :meth:`module`; subclasses
@@ -166,11 +181,12 @@ class CheckpointMixin:
                 "model_cfg": self.model_cfg, **self.extra_state()}
 
     def weights_state(self) -> dict[str, Any]:
-        """What a completed run keeps by default (``keep_checkpoint=weights``): the model, the
-        counters and :meth:`extra_state`, without the optimiser's moments (twice the model's size)
-        or the RNG."""
+        """What a completed run keeps by default (``keep_checkpoint=weights``): the model (its large
+        grids in float16: :func:`compact_weights`), the counters and :meth:`extra_state`, without
+        the optimiser's moments (twice the model's size) or the RNG."""
         return {"weights_only": True, "step": self.step_count, "train_seconds": self.train_seconds,
-                "pretrained": self.pretrained, "model": self.module().state_dict(), "nan_steps": self.guard.count,
+                "pretrained": self.pretrained, "model": compact_weights(self.module().state_dict()),
+                "nan_steps": self.guard.count,
                 "model_cfg": self.model_cfg, **self.extra_state()}
 
     def load_state(self, st: dict[str, Any]) -> None:
@@ -179,7 +195,10 @@ class CheckpointMixin:
         continuation is not bit-exact). A checkpoint of another model config is refused."""
         if st.get("model_cfg") != self.model_cfg:
             raise ConfigError("resume", "the checkpoint was made with a different model config")
-        self.module().load_state_dict(st["model"])
+        own = self.module().state_dict()
+        # a weights-only checkpoint's float16 grids back to the model's dtypes
+        self.module().load_state_dict({k: v.to(own[k].dtype) if k in own and isinstance(v, torch.Tensor) else v
+                                       for k, v in st["model"].items()})
         self.step_count = int(st["step"])
         self.train_seconds = float(st["train_seconds"])
         self.pretrained = bool(st["pretrained"])

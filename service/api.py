@@ -165,7 +165,9 @@ def get_sweep(index: IndexDep, sweep_id: str) -> m.SweepDetail:
 def compare(index: IndexDep,
             run: Annotated[list[str], Query(min_length=1, max_length=50, description="run ids")],
             metric: Annotated[list[str] | None, Query(description="metrics (default: all)")] = None,
-            max_points: MaxPoints = None) -> m.Comparison:
+            max_points: MaxPoints = None,
+            x: Annotated[str | None, Query(min_length=1, description="plot against this metric instead of the "
+                                           "step, e.g. train_seconds (rows holding both)")] = None) -> m.Comparison:
     """Return, for each run, the final values and histories of the metrics (404 for an unknown run)."""
     entries, seen = [], set()
     for rid in run:
@@ -176,7 +178,7 @@ def compare(index: IndexDep,
         if e is None:
             raise HTTPException(status_code=404, detail=f"no run {rid!r}")
         entries.append(e)
-    return q.compare(index, entries, metric or [], max_points)
+    return q.compare(index, entries, metric or [], max_points, x)
 
 
 def add_head_routes() -> None:

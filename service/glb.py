@@ -52,8 +52,9 @@ def mesh_to_glb(src: str | os.PathLike) -> bytes:
         geom = geom.to_geometry() if hasattr(geom, "to_geometry") else geom.dump(concatenate=True)
     if getattr(geom, "visual", None) is not None and geom.visual.kind == "vertex":
         c = np.asarray(geom.visual.vertex_colors, dtype=np.float64)
-        c[:, :3] = 255.0 * srgb_to_linear(c[:, :3] / 255.0)
-        geom.visual.vertex_colors = np.rint(c).astype(np.uint8)
+        if c.ndim == 2 and c.shape[1] >= 3:  # a PLY without faces (a point cloud) may have none
+            c[:, :3] = 255.0 * srgb_to_linear(c[:, :3] / 255.0)
+            geom.visual.vertex_colors = np.rint(c).astype(np.uint8)
     if isinstance(geom, trimesh.Trimesh):
         if len(geom.faces) == 0:
             colors = geom.visual.vertex_colors if geom.visual.kind == "vertex" else None

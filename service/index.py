@@ -131,6 +131,10 @@ def _str_or_none(v: Any) -> str | None:
 
 
 # -- entries ------------------------------------------------------------------------------------
+MESH_KINDS = ("mesh", "gt_mesh")
+"""Artifact kinds served as meshes (PLY, and GLB for the viewer)."""
+
+
 @dataclass(frozen=True)
 class Artifact:
     """An artifact entry of a record, normalised."""
@@ -184,8 +188,9 @@ class RunEntry:
 
     @property
     def meshes(self) -> tuple[Artifact, ...]:
-        """Return the artifacts of kind ``mesh``."""
-        return tuple(a for a in self.artifacts if a.kind == "mesh")
+        """Return the mesh artifacts: kind ``mesh`` (reconstructions) and ``gt_mesh`` (their
+        ground truth, :mod:`sdfrecon.mesh_error`)."""
+        return tuple(a for a in self.artifacts if a.kind in MESH_KINDS)
 
     def param(self, key: str) -> tuple[bool, Any]:
         """Return ``(found, value)`` of a parameter: an override, else a config value."""

@@ -48,6 +48,14 @@ class MeshOut(BaseModel):
     format: str | None = Field(None, description="stored format: ply, glb, obj or stl")
     url: str = Field(description="the mesh as stored")
     glb_url: str | None = Field(None, description="the mesh as binary glTF with normals")
+    role: Literal["prediction", "ground_truth"] = Field(
+        "prediction", description="a reconstruction (artifact kind mesh) or a ground truth (gt_mesh)")
+    error_url: str | None = Field(
+        None, description="float32 .npy: each vertex's distance to the ground truth, as a fraction "
+                          "of its bounding-box diagonal (written at evaluation; same vertex order)")
+    error_to: str | None = Field(None, description="what error_url measures to: mesh, sdf or points")
+    gt_name: str | None = Field(None, description="the mesh (role ground_truth) this one was scored against")
+    gt_glb_url: str | None = Field(None, description="that ground truth as binary glTF")
 
 
 class ErrorInfo(BaseModel):
@@ -185,6 +193,7 @@ class Comparison(BaseModel):
 
     metrics: list[str]
     runs: list[CompareRun]
+    x: str = Field("step", description="what the series' steps are: the step, or the metric asked for as x")
 
 
 class ErrorOut(BaseModel):

@@ -12,12 +12,14 @@ from urllib.parse import quote, urlencode
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
+from markupsafe import Markup, escape
 
 from service import queries as q
 from service.deps import IndexDep, StateDep
 from service.files import IMAGE_SUFFIXES
-from service.index import as_number, flatten
-from sdfrecon.headline import HEADLINES, group_metrics, headline, metrics_for
+from service.index import as_number, flatten, lookup
+from sdfrecon.headline import (HEADLINES, best_index, better_of, group_metrics, headline, metrics_for,
+                               pair_table)
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parent / "templates"))
 router = APIRouter(include_in_schema=False)
@@ -39,6 +41,26 @@ def _fmt(v: Any) -> str:
 
 
 TEMPLATES.env.filters["fmt"] = _fmt
+
+
+def up_of(config: Any) -> str | None:
+    """A run's up axis for pictures (its config's ``dataset.up``, three numbers) as ``"x,y,z"``."""
+    up = lookup(config, "dataset.up") if isinstance(config, dict) else None
+    if isinstance(up, (list, tuple)) and len(up) == 3 and all(as_number(u) is not None for u in up):
+        return ",".join(str(as_number(u)) for u in up)
+    return None
+
+
+def viewer_attrs(mesh: Any, config: Any = None) -> Markup:
+    """The data attributes the mesh viewer (static/viewer.js) reads for a mesh (a MeshOut) of a run
+    with ``config``: its GLB, per-vertex error (.npy) and what that is measured to, its ground
+    truth's GLB and the data's up axis."""
+    attrs = {"data-src": mesh.glb_url, "data-error": mesh.error_url, "data-error-to": mesh.error_to,
+             "data-gt": mesh.gt_glb_url, "data-up": up_of(config) if config is not None else None}
+    return Markup(" ".join(f'{k}="{escape(v)}"' for k, v in attrs.items() if v))
+
+
+TEMPLATES.env.globals["viewer_attrs"] = viewer_attrs
 
 
 @dataclass(frozen=True)
@@ -123,6 +145,13 @@ def runs_page(request: Request, index: IndexDep,
     })
 
 
+def _viewable(meshes: list[Any]) -> list[Any]:
+    """The meshes a viewer offers: the reconstructions (their ground truth is an overlay), or the
+    ground-truth meshes where a run has nothing else."""
+    ok = [mm for mm in meshes if mm.exists and mm.glb_url]
+    return [mm for mm in ok if mm.role == "prediction"] or ok
+
+
 @router.get("/runs/{run_id}", response_class=HTMLResponse)
 def run_page(request: Request, state: StateDep, run_id: str) -> HTMLResponse:
     """Return a run's page: record, metric curves, renders and GIFs, 3-D mesh viewer."""
@@ -135,10 +164,12 @@ def run_page(request: Request, state: StateDep, run_id: str) -> HTMLResponse:
     stills = [a for a in images if a not in gifs]
     flat = flatten(d.summary)
     eval_strip = sorted((a for a in stills if a.path.startswith("eval/")), key=lambda a: a.path)
+    lead_gifs = gifs[:2] if not eval_strip else []  # no evaluation views (fit_points): the turntables lead
     return TEMPLATES.TemplateResponse(request, "run.html", {
         "run": d, "summary": flat, "headline": headline(d.task, flat), "eval_strip": eval_strip[:4],
-        "stills": [a for a in stills if a not in eval_strip[:4]], "gifs": gifs,
-        "meshes": [mm for mm in d.meshes if mm.exists and mm.glb_url],
+        "stills": [a for a in stills if a not in eval_strip[:4]], "lead_gifs": lead_gifs,
+        "gifs": [a for a in gifs if a not in lead_gifs],
+        "meshes": _viewable(d.meshes),
         "config_json": json.dumps(d.config, indent=2, sort_keys=False),
         "three_ok": (state.settings.web_modules / "three" / "package.json").is_file(),
         "metrics_base": f"/api/runs/{quote(e.id, safe='')}/metrics/",
@@ -152,6 +183,22 @@ def sweeps_page(request: Request, index: IndexDep) -> HTMLResponse:
     return TEMPLATES.TemplateResponse(request, "sweeps.html", {"sweeps": q.list_sweeps(index).items})
 
 
+PAIR_KEYS = ("dataset.n_views",)  # parameters whose values a sweep page sets side by side (20 views vs all)
+
+
+def _delta(m: Any, a: Any, b: Any) -> tuple[str, str]:
+    """``b − a`` for headline metric ``m`` as shown (with its unit) and whether it is a gain
+    (``good``), a loss (``bad``) or neither (``""``)."""
+    x, y = as_number(a), as_number(b)
+    if x is None or y is None:
+        return "—", ""
+    d = y - x
+    text = m.format(abs(d))
+    sign = "+" if d > 0 else ("−" if d < 0 else "±")
+    kind = "" if d == 0 or m.better == "none" else ("good" if (d > 0) == (m.better == "higher") else "bad")
+    return sign + text, kind
+
+
 @router.get("/sweeps/{sweep_id}", response_class=HTMLResponse)
 def sweep_page(request: Request, index: IndexDep, sweep_id: str) -> HTMLResponse:
     """Return a sweep's page: the parameter table and plots of a metric against each parameter."""
@@ -160,19 +207,79 @@ def sweep_page(request: Request, index: IndexDep, sweep_id: str) -> HTMLResponse
         return error_page(request, 404, f"no sweep {sweep_id!r}")
     tasks = sorted({e.task for e in (index.get(j.run_id) for j in s.jobs) if e is not None and e.task})
     heads = [mm for mm in metrics_for(tasks) if mm.key in s.metrics]
+    # the metrics to pick from: the headline first (the first one scores the best job), then the rest
+    head_keys = [mm.key for mm in heads if mm.better != "none"]
+    ordered = head_keys + [k for k in s.metrics if k not in head_keys]
+    columns = [mm.key for mm in heads] + [k for k in s.metrics if k not in {mm.key for mm in heads}]
+    better = {k: better_of(k) for k in s.metrics}
+    score = next((k for k in ordered if better[k] != "none"), None)
+    best = best_index([j.metrics.get(score) for j in s.jobs], better[score]) if score else None
+    pairs = None
+    for key in PAIR_KEYS:
+        if key in s.params:
+            values, rows = pair_table([(j.job, j.params, j.metrics) for j in s.jobs], key, s.params)
+            shown = [mm for mm in heads if mm.better != "none"][:4]
+            if rows and shown:
+                pairs = {"key": key, "values": values, "rows": rows, "metrics": shown,
+                         "others": [p for p in s.params if p != key]}
+            break
     return TEMPLATES.TemplateResponse(request, "sweep.html", {
-        "sweep": s, "api_url": f"/api/sweeps/{quote(s.id, safe='')}",
+        "sweep": s, "api_url": f"/api/sweeps/{quote(s.id, safe='')}", "ordered": ordered,
+        "all_better": better, "best_job": None if best is None else s.jobs[best].job, "score": score,
+        "score_label": next((mm.label for mm in heads if mm.key == score), score),
+        "pairs": pairs, "delta": _delta, "columns": columns,
+        "column_labels": {mm.key: mm.label + (" %" if mm.scale == 100.0 else "") for mm in heads},
+        "column_metric": {mm.key: mm for mm in heads},
         # the parallel-coordinates axes beside the parameters: the tasks' headline metrics it has
         "headline_keys": [mm.key for mm in heads], "better": {mm.key: mm.better for mm in heads},
         "labels": {mm.key: mm.label + (" %" if mm.scale == 100.0 else "") for mm in heads},
         "scales": {mm.key: mm.scale for mm in heads}})
 
 
+SIDE_BY_SIDE = 4  # runs shown in columns (headline, images, meshes); histories overlay them all
+# overrides that say where or how a run was kept, not what it computed: not shown as differences
+BOOKKEEPING = ("runs_dir", "progress", "sweep", "profile", "threads", "min_free_mb", "resume", "hydra", "task.gif")
+
+
+def _param_text(v: Any) -> Any:
+    """A parameter's value for a table cell: a config group (a dict) by its name, other
+    containers as short JSON."""
+    if isinstance(v, dict):
+        return v.get("name", json.dumps(v)[:40] + "…")
+    if isinstance(v, list):
+        text = json.dumps(v)
+        return text if len(text) <= 40 else text[:39] + "…"
+    return v
+# plotted against training time where logged: key → (axis title, scale of the shown value)
+TIME_METRICS = {"psnr": ("PSNR (dB)", 1.0), "chamfer_l1_frac": ("Chamfer-L1 (% of the diagonal)", 100.0),
+                "held_out_distance_frac": ("held-out distance (% of the diagonal)", 100.0)}
+
+
+def best_shown(m: Any, values: list[Any]) -> int | None:
+    """The index of the best of ``values`` by headline metric ``m`` (:func:`best_index`), None
+    where the best looks like another as shown (11 s against 11 s is no win to mark)."""
+    i = best_index(values, m.better)
+    if i is None:
+        return None
+    shown = m.format(values[i])
+    return None if any(j != i and m.format(v) == shown for j, v in enumerate(values)) else i
+
+
+def _eval_images(d: Any) -> dict[str, Any]:
+    """A run's evaluation images by view name (``eval/<view>.png`` → ``<view>``)."""
+    return {Path(a.path).stem: a for a in d.artifacts
+            if a.path.startswith("eval/") and a.exists and Path(a.path).suffix.lower() in IMAGE_SUFFIXES}
+
+
 @router.get("/compare", response_class=HTMLResponse)
-def compare_page(request: Request, index: IndexDep,
+def compare_page(request: Request, state: StateDep,
                  run: Annotated[list[str] | None, Query()] = None,
                  metric: Annotated[list[str] | None, Query()] = None) -> HTMLResponse:
-    """Return the compare page: pick runs and metrics; their histories are overlaid."""
+    """Return the compare page: 2–4 runs side by side (headline table with the best marked, the
+    parameters that differ, evaluation images aligned by view, synchronised mesh viewers) and the
+    histories of every chosen run overlaid (the headline quality against training time, then the
+    picked metrics against the step)."""
+    index = state.index
     chosen = [r for r in dict.fromkeys(run or ()) if r]
     found = {r: index.get(r) for r in chosen}
     entries = [e for e in found.values() if e is not None]
@@ -180,12 +287,35 @@ def compare_page(request: Request, index: IndexDep,
     keys: dict[str, None] = {}
     for e in entries:
         keys.update(dict.fromkeys(index.metric_table(e).keys))
-    selected = [mk for mk in (metric or ()) if mk] or list(keys)[:6]
-    api_url = "/api/compare?" + urlencode([("run", e.id) for e in entries] +
-                                          [("metric", mk) for mk in selected] + [("max_points", 400)])
+    selected = [mk for mk in (metric or ()) if mk] or [k for k in keys if k not in ("step", "time")][:6]
+    runs_q = [("run", e.id) for e in entries]
+    api_url = "/api/compare?" + urlencode(runs_q + [("metric", mk) for mk in selected] + [("max_points", 400)])
+    time_keys = [k for k in TIME_METRICS if k in keys]
+    time_url = ("/api/compare?" + urlencode(runs_q + [("metric", k) for k in time_keys] +
+                                            [("x", "train_seconds"), ("max_points", 400)])) \
+        if time_keys and "train_seconds" in keys else None
     recent = [e for e, _ in q.select_runs(index, q.RunFilter())[:50]]
+    side = entries[:SIDE_BY_SIDE]
+    details = [q.run_detail(index, e) for e in side]
+    flats = [flatten(e.summary) for e in side]
+    rows = []
+    for mm in metrics_for([e.task for e in side]):
+        vals = [f.get(mm.key) for f in flats]
+        if any(as_number(v) is not None for v in vals):
+            rows.append((mm, vals, best_shown(mm, vals)))
+    differs = [k for k in (q.varying_params(side) if len(side) > 1 else [])
+               if not k.lstrip("+~").startswith(BOOKKEEPING)]
+    params = [(k, [_param_text(e.param(k)[1]) for e in side]) for k in differs[:8]]
+    images = [_eval_images(d) for d in details]
+    views = sorted(set().union(*images)) if images else []
+    shared = [v for v in views if all(v in im for im in images)] or views
+    meshes = [(_viewable(d.meshes) or [None])[0] for d in details]
     return TEMPLATES.TemplateResponse(request, "compare.html", {
         "entries": entries, "unknown": unknown, "metric_keys": list(keys), "selected": selected,
-        "api_url": api_url if entries else None, "recent": recent, "chosen": [e.id for e in entries],
-        "recent_ids": {e.id for e in recent},
+        "api_url": api_url if entries else None, "time_url": time_url if entries else None,
+        "time_axes": {k: {"title": TIME_METRICS[k][0], "scale": TIME_METRICS[k][1]} for k in time_keys},
+        "recent": recent, "chosen": [e.id for e in entries], "recent_ids": {e.id for e in recent},
+        "side": side, "more": len(entries) - len(side), "headline_rows": rows, "params": params,
+        "views": shared[:4], "n_views": len(shared), "images": images, "meshes": meshes,
+        "three_ok": (state.settings.web_modules / "three" / "package.json").is_file(),
     })

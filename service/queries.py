@@ -11,6 +11,7 @@ from urllib.parse import quote
 from service import models as m
 from service.files import MESH_SUFFIXES, media_type_for, safe_path
 from service.index import (
+    MESH_KINDS,
     RunEntry,
     RunIndex,
     as_number,
@@ -173,23 +174,48 @@ def _file_info(e: RunEntry, rel: str) -> tuple[bool, int | None]:
         return False, None
 
 
+def _error_links(e: RunEntry, stem: str, by_path: dict[str, Any]) -> dict[str, Any]:
+    """The per-vertex error and ground truth of mesh ``<stem>.<ext>`` of ``e`` where its record lists
+    them (``<stem>_error.npy``, kind vertex_error; ``gt_<stem>.ply``, kind gt_mesh: the naming of
+    :mod:`sdfrecon.mesh_error`) and the files exist; MeshOut's error/ground-truth fields."""
+    head, _, base = stem.rpartition("/")
+    pre = head + "/" if head else ""
+    out: dict[str, Any] = {}
+    err = by_path.get(f"{stem}_error.npy")
+    if err is not None and err.kind == "vertex_error" and _file_info(e, err.path)[0]:
+        out["error_url"] = file_url(e.id, err.path)
+        ve = e.summary.get("vertex_error") if isinstance(e.summary, dict) else None
+        if isinstance(ve, dict) and ve.get("file") == err.path and ve.get("to") in ("mesh", "sdf", "points"):
+            out["error_to"] = ve["to"]
+    gt = next((a for p, a in by_path.items() if a.kind == "gt_mesh" and _split_suffix(p)[0] == f"{pre}gt_{base}"), None)
+    if gt is not None and _file_info(e, gt.path)[0]:
+        gt_name = mesh_name(gt.path)
+        out.update(gt_name=gt_name, gt_glb_url=mesh_url(e.id, gt_name, "glb"))
+    return out
+
+
 def run_detail(index: RunIndex, e: RunEntry) -> m.RunDetail:
     """Return the full model of run ``e``: record, artifacts (with existence), meshes, metric keys."""
     status = index.status_of(e)
     rec = e.record or {}
     artifacts, meshes = [], []
+    by_path = {a.path: a for a in e.artifacts}
     for a in e.artifacts:
         exists, size = _file_info(e, a.path)
         artifacts.append(m.ArtifactOut(path=a.path, kind=a.kind, description=a.description,
                                        url=file_url(e.id, a.path), exists=exists, size=size,
                                        media_type=media_type_for(a.path)))
-        if a.kind == "mesh":
+        if a.kind in MESH_KINDS:
             name = mesh_name(a.path)
-            stored = _split_suffix(a.path)[1]
+            stem, stored = _split_suffix(a.path)
+            extra: dict[str, Any] = {}
+            if a.kind == "mesh" and stored:
+                extra = _error_links(e, stem, by_path)
             meshes.append(m.MeshOut(name=name, path=a.path, exists=exists, size=size,
                                     format=stored or None,
                                     url=mesh_url(e.id, name, stored) if stored else file_url(e.id, a.path),
-                                    glb_url=mesh_url(e.id, name, "glb") if stored else None))
+                                    glb_url=mesh_url(e.id, name, "glb") if stored else None,
+                                    role="ground_truth" if a.kind == "gt_mesh" else "prediction", **extra))
     err = rec.get("error")
     error = None
     if isinstance(err, dict):
@@ -235,13 +261,23 @@ def history(index: RunIndex, e: RunEntry, keys: Sequence[str] | None, max_points
                             series={k: [as_number(rows[i].get(k)) for i in idx] for k in chosen})
 
 
-def series(index: RunIndex, e: RunEntry, key: str, max_points: int | None) -> m.SeriesOut | None:
-    """Return ``e``'s history of ``key`` (LTTB-downsampled to ``max_points``), or None if absent."""
+def series(index: RunIndex, e: RunEntry, key: str, max_points: int | None,
+           x: str | None = None) -> m.SeriesOut | None:
+    """Return ``e``'s history of ``key`` (LTTB-downsampled to ``max_points``), or None if absent.
+
+    The x of each point is its row's step, or with ``x`` (e.g. ``train_seconds``) that column's
+    value: only rows holding both are kept, in increasing x."""
     t = index.metric_table(e)
-    if key not in t.keys:
+    if key not in t.keys or (x is not None and x not in t.keys):
         return None
     rows, xs = t.rows, t.steps
     ys = [as_number(r.get(key)) for r in rows]
+    if x is not None:
+        pairs = sorted((xv, y) for xv, y in ((as_number(r.get(x)), y) for r, y in zip(rows, ys))
+                       if xv is not None and y is not None)
+        if not pairs:
+            return None
+        xs, ys = [p[0] for p in pairs], [p[1] for p in pairs]
     idx = lttb_indices(xs, ys, max_points)
     return m.SeriesOut(total_points=sum(y is not None for y in ys),
                        steps=[xs[i] for i in idx], values=[ys[i] for i in idx])
@@ -357,8 +393,9 @@ def sweep_detail(index: RunIndex, sid: str) -> m.SweepDetail | None:
 
 # -- comparisons --------------------------------------------------------------------------------------
 def compare(index: RunIndex, entries: Sequence[RunEntry], metrics: Sequence[str],
-            max_points: int | None) -> m.Comparison:
-    """Return histories of ``metrics`` (all numeric metrics of the runs if empty) for each run."""
+            max_points: int | None, x: str | None = None) -> m.Comparison:
+    """Return histories of ``metrics`` (all numeric metrics of the runs if empty) for each run,
+    against the step or, with ``x``, against that metric (see :func:`series`)."""
     if not metrics:
         names: dict[str, None] = {}
         for e in entries:
@@ -369,9 +406,9 @@ def compare(index: RunIndex, entries: Sequence[RunEntry], metrics: Sequence[str]
         fm = final_metrics(index, e)
         ser = {}
         for key in metrics:
-            s = series(index, e, key, max_points)
+            s = series(index, e, key, max_points, x)
             if s is not None:
                 ser[key] = s
         out.append(m.CompareRun(run_id=e.id, task=e.task, scene=e.scene, status=index.status_of(e),
                                 final={k: fm.get(k) for k in metrics}, series=ser))
-    return m.Comparison(metrics=list(metrics), runs=out)
+    return m.Comparison(metrics=list(metrics), runs=out, x=x or "step")

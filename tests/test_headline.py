@@ -25,3 +25,22 @@ def test_metric_groups_of_a_run_page():
                                       "train_seconds", "lr", "sdf_evals_per_ray", "beta", "nan_steps")] == \
         ["quality", "quality", "losses", "losses", "losses", "losses", "speed", "speed", "speed", "other", "other"]
     assert list(group_metrics(["beta", "rgb", "psnr"])) == ["quality", "losses", "other"]
+
+
+def test_better_best_and_pairs():
+    from sdfrecon.headline import best_index, better_of, pair_table
+
+    assert [better_of(k) for k in ("psnr", "chamfer_l1_frac", "components", "vertex_error.p95", "fscore_05",
+                                   "psnr_empty_scene", "beta", "train_seconds")] == \
+        ["higher", "lower", "none", "lower", "higher", "none", "none", "lower"]
+    assert best_index([20.0, None, 23.5, "x"], "higher") == 2 and best_index([0.3, 0.1], "lower") == 1
+    assert best_index([1.0, 1.0], "higher") is None and best_index([2.0], "higher") is None
+    assert best_index([1.0, 2.0], "none") is None
+    jobs = [(0, {"d": "volsdf", "n": 20}, {"psnr": 20.0}), (1, {"d": "volsdf", "n": "all"}, {"psnr": 23.0}),
+            (2, {"d": "neus", "n": 20.0}, {"psnr": 21.0}), (3, {"d": "neus", "n": "all"}, {"psnr": 24.0}),
+            (4, {"d": "neus_naive", "n": 5}, {"psnr": 15.0})]  # alone in its configuration: no pair
+    values, rows = pair_table(jobs, "n", ["d", "n"])
+    assert values == ["5", "20", "all"]  # numbers ascending (20 and 20.0 alike), then the rest
+    assert [(r.group, r.jobs) for r in rows] == [({"d": "volsdf"}, {"20": 0, "all": 1}),
+                                                 ({"d": "neus"}, {"20": 2, "all": 3})]
+    assert rows[1].metrics["all"]["psnr"] == 24.0

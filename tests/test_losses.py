@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sdfrecon.losses import curvature_loss, eikonal_loss, finite_differences
+from sdfrecon.losses import curvature_loss, eikonal_loss, finite_differences, free_space_loss, normal_loss
 
 
 def sphere(r: float):
@@ -53,3 +53,27 @@ def test_the_step_sets_the_scale_of_the_difference(h):
     x = torch.tensor([[0.7, 0.0, 0.0]])
     g, _ = finite_differences(sphere(0.5), x, h)
     assert torch.allclose(g, torch.tensor([[1.0, 0.0, 0.0]]), atol=1e-4)
+
+
+def test_free_space_is_zero_for_the_true_sdf_and_penalises_surface_far_from_the_data():
+    """Data: points on the plane z = 0 (spacing 0.05). The true SDF (z) satisfies the bound at
+    every sample; a spurious sheet at z = 0.5, far from every point, is charged ~(δ − margin)."""
+    g = torch.linspace(-1, 1, 41)
+    data = torch.stack(torch.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
+    data = torch.cat([data, torch.zeros(len(data), 1)], 1)
+    x = torch.rand(500, 3) * 2 - 1
+    x[:, :2] *= 0.9  # inside the data's extent: the nearest point lies below
+    delta = torch.cdist(x, data).min(1).values
+    margin = 2 * 0.05
+    assert float(free_space_loss(x[:, 2], delta, margin)) == 0.0
+    sheet = torch.cat([x[:, :2], torch.full((500, 1), 0.5)], 1)
+    d_sheet = torch.cdist(sheet, data).min(1).values
+    loss = free_space_loss(torch.zeros(500), d_sheet, margin)  # f = 0 on the sheet: surface there
+    assert abs(float(loss) - float((d_sheet - margin).mean())) < 1e-6 and float(loss) > 0.35
+
+
+def test_normal_loss_oriented_and_up_to_sign():
+    grad = torch.tensor([[0.0, 0.0, 2.0], [0.0, 0.0, -1.0]])
+    n = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    assert float(normal_loss(grad, n)) == pytest.approx(1.0)  # (0 + 2) / 2
+    assert float(normal_loss(grad, n, oriented=False)) == pytest.approx(0.0)

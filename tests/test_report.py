@@ -117,3 +117,30 @@ def test_cli(beta_sweep, tmp_path, capsys):
     assert main([str(empty)]) == 2
     assert "no sweep jobs" in capsys.readouterr().err
     assert main([str(tmp_path / "nope")]) == 2
+
+
+def test_views_pairs_table_best_job_and_parallel_coordinates(tmp_path):
+    """A views sweep (two densities × 20 / all views): the pairs table puts each density's two jobs
+    side by side with their change, the best job by PSNR (headline.py's first fit_images metric) is
+    starred, and the parallel-coordinates and against-parameter figures are drawn."""
+    sweep = tmp_path / "views"
+    n = 0
+    for dens in ("volsdf", "neus"):
+        for nv in (20, "all"):
+            write_job(sweep, n, config("torus", dens, n_views=nv), psnr=20 + 2 * (nv == "all") + (dens == "neus"),
+                      chamfer=0.02 - 0.01 * (nv == "all"))
+            n += 1
+    (sweep / "0" / "run.json").write_text((sweep / "0" / "run.json").read_text().replace('"status": "completed"',
+                                                                                       '"task": "fit_images", "status": "completed"'))
+    paths = write_report(sweep)
+    md = paths["markdown"].read_text()
+    assert "| 3 ★ | completed | neus | all |" in md  # neus with all views: 23 dB, the best
+    assert "★ the best job of its dataset by PSNR" in md
+    section = md[md.index("## 20 views against all"):]
+    assert "| density.name | PSNR @20 | PSNR @all | PSNR Δ | SSIM @20 | SSIM @all | SSIM Δ | Chamfer-L1 @20 |" in section
+    assert "| volsdf | 20.00 dB | 22.00 dB | +2.00 dB | 0.800 | 0.800 | +0.000 | 2.000% | 1.000% | −1.000% |" in section
+    assert "| neus | 21.00 dB | 23.00 dB ★ | +2.00 dB | 0.800 | 0.800 | +0.000 |" in section
+    for k in ("parallel", "vs_params"):
+        img = np.asarray(Image.open(paths[k]).convert("L"), float)
+        assert img.std() > 10, k  # drawn, not blank
+        assert f"]({paths[k].name})" in md

@@ -43,3 +43,16 @@ def test_status_table_counts_and_exit_codes(tmp_path, capsys):
     live.finish()
     assert main([str(root)]) == 0
     assert main([str(tmp_path / "nope")]) == 2
+
+
+def test_a_retried_job_shows_its_tries(tmp_path):
+    root = tmp_path / "sweep"
+    RunRecord.create(root / "0", task="fit_images", runs_root=root).finish()
+    retried = RunRecord.create(root / "1", task="fit_images", runs_root=root)
+    retried.data["attempts"] = [{"node": {"id": "ab" * 28}, "status": "running", "last_step": 40}]
+    retried.finish()
+    rows = collect(root)
+    assert [r["tries"] for r in rows] == [1, 2]
+    head, first, second = render(rows).splitlines()[:3]
+    assert head.split()[:3] == ["run", "status", "tries"] and second.split()[:3] == ["1", "completed", "2"]
+    assert "tries" not in render(rows[:1])  # no column where nothing was retried

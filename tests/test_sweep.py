@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -170,7 +171,9 @@ def test_quick_two_job_sweep_completes_and_its_report_lists_both(tmp_path):
     assert all(j["metrics"]["psnr"] is not None and j["metrics"]["chamfer_l1_pct"] is not None
                for j in report["jobs"])
     md = (sweep / "report.md").read_text()
-    assert "| 0 | completed | 0.01 | False |" in md and "| 1 | completed | 0.05 | True |" in md
+    # (★ marks the best job of its dataset)
+    assert re.search(r"\| 0( ★)? \| completed \| 0\.01 \| False \|", md), md
+    assert re.search(r"\| 1( ★)? \| completed \| 0\.05 \| True \|", md), md
     for png in ("metrics.png", "vs_beta.png", "psnr_vs_time.png", "contact_sheet.png"):
         assert (sweep / png).stat().st_size > 1000, png
     assert f"sweep report: {sweep / 'report.md'}" in proc.stdout
@@ -201,3 +204,59 @@ def test_two_job_sweep_through_the_ray_launcher_on_a_local_instance(tmp_path):
     assert [r["config"]["model"]["density"]["name"] for r in recs] == ["volsdf", "neus"]
     report = json.loads((sweep / "report.json").read_text())
     assert report["counts"] == {"completed": 2} and report["swept"][0] == "model.density.name"
+
+
+# -- jobs lost with their node (sdfrecon/ray_launcher.py; the real cluster is tests/test_cluster.py) --
+
+def test_a_retried_job_keeps_its_earlier_attempt_and_drops_its_metrics(tmp_path):
+    from sdfrecon.runs import RunRecord
+    from sdfrecon.sweep import previous_attempts
+
+    assert previous_attempts(tmp_path) == []  # a first attempt
+    rec = RunRecord.create(tmp_path, task="fit_images", runs_root=tmp_path.parent)
+    rec.log_metrics(step=10, kind="train")
+    rec.log_metrics(step=20, kind="train")
+    attempts = previous_attempts(tmp_path)
+    assert [(a["status"], a["pid"], a["last_step"]) for a in attempts] == [("running", os.getpid(), 20)]
+    assert not (tmp_path / "metrics.jsonl").exists()  # the retry logs from step 0 again
+    rec2 = RunRecord.create(tmp_path, task="fit_images", runs_root=tmp_path.parent)
+    rec2.data["attempts"] = attempts
+    rec2.save()
+    assert len(previous_attempts(tmp_path)) == 2  # a second loss adds to the list
+    (tmp_path / "run.json").write_text('{"status": "runn')  # torn by its writer's death
+    assert previous_attempts(tmp_path)[-1]["status"] == "unreadable"
+
+
+def test_a_lost_job_is_recorded_failed_unless_its_record_already_ended(tmp_path):
+    from sdfrecon.runs import RunRecord, read_record
+    from sdfrecon.sweep import mark_lost
+
+    kw = {"runs_root": str(tmp_path), "overrides": ["model/density=neus"], "sweep": {"name": "s", "job": 1}}
+    running = tmp_path / "1"
+    RunRecord.create(running, task="fit_images", runs_root=tmp_path).update_summary(psnr=12.0)
+    assert mark_lost(running, "Ray lost the job: NodeDiedError: gone (max_retries=0)", **kw) == (True, "failed")
+    rec = read_record(running)
+    assert rec["status"] == "failed" and rec["error"]["type"] == "NodeLost"
+    assert "NodeDiedError" in rec["error"]["message"]
+    assert rec["summary"] == {"psnr": 12.0} and rec["ended_at"] and rec["wall_time_s"] >= 0
+    never = tmp_path / "2"  # lost before it wrote a record: one is made, naming no host
+    assert mark_lost(never, "Ray lost the job: x", **kw) == (True, "failed")
+    assert read_record(never)["host"] is None and read_record(never)["overrides"] == ["model/density=neus"]
+    done = tmp_path / "3"
+    RunRecord.create(done, task="fit_images", runs_root=tmp_path).finish("completed")
+    assert mark_lost(done, "Ray lost the job: x", **kw) == (False, "completed")
+    assert read_record(done)["error"] is None
+
+
+def test_a_lost_job_is_named_by_what_sets_it_apart():
+    pytest.importorskip("ray")
+    from sdfrecon.ray_launcher import job_label, loss_reason
+
+    batch = [["+sweep=density", "model/density=volsdf", "hydra.x=1"], ["+sweep=density", "model/density=neus"]]
+    assert job_label(batch[1], batch) == "model/density=neus"
+    assert job_label(["a=1"], [["a=1"]]) == "a=1"
+    err = RuntimeError("Task failed because the node is dead. Node IP: 10.0.0.2, node ID: ab12.\n"
+                       "This can happen if the node was preempted. " + "Advice. " * 80)
+    line = loss_reason(err, 1)
+    assert line.startswith("RuntimeError: Task failed because the node is dead. Node IP: 10.0.0.2")
+    assert line.endswith("(max_retries=1)") and "\n" not in line and len(line) < 300

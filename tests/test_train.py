@@ -120,3 +120,31 @@ def test_keep_checkpoint_weights_and_none(tmp_path, capsys):
         keep_checkpoint(f, rec, path, "optimizer")
     with pytest.raises(ConfigError, match="task.train.keep_checkpoint"):
         build_fitter(compose_cfg(["task=fit_points", "task.train.keep_checkpoint=all"]), torch.device("cpu"))
+
+
+def test_a_weights_checkpoint_keeps_large_grids_in_half_precision(tmp_path):
+    """keep_checkpoint=weights stores the dense grids (≥ 2²⁰ elements) in float16 — half their
+    bytes — and loading casts them back within float16's rounding; small tensors stay exact."""
+    from sdfrecon.train import HALF_MIN_NUMEL, CheckpointMixin
+
+    class Fit(CheckpointMixin):
+        def __init__(self):
+            self.model = torch.nn.ParameterDict({"grid": torch.nn.Parameter(torch.randn(HALF_MIN_NUMEL)),
+                                                 "mlp": torch.nn.Parameter(torch.randn(64, 64))})
+            self.opt = torch.optim.Adam(self.model.parameters())
+            self.sched = torch.optim.lr_scheduler.LambdaLR(self.opt, lambda s: 1.0)
+            self.guard, self.model_cfg = NanGuard(), {"name": "toy"}
+            self.step_count, self.train_seconds, self.pretrained = 3, 1.5, False
+
+        def module(self):
+            return self.model
+
+    f, g = Fit(), Fit()
+    st = f.weights_state()
+    assert st["model"]["grid"].dtype == torch.float16 and st["model"]["mlp"].dtype == torch.float32
+    save_checkpoint(tmp_path / "w.pt", **st)
+    assert (tmp_path / "w.pt").stat().st_size < 0.55 * 4 * HALF_MIN_NUMEL
+    g.load_state(load_checkpoint(tmp_path / "w.pt"))
+    assert g.model["grid"].dtype == torch.float32 and torch.equal(g.model["mlp"], f.model["mlp"])
+    torch.testing.assert_close(g.model["grid"], f.model["grid"], rtol=2 ** -11, atol=1e-7)
+    assert f.state()["model"]["grid"].dtype == torch.float32  # a full checkpoint stays exact

@@ -21,4 +21,5 @@ task:
       eikonal: 0.02
       off_surface: 0.1
       normal: 0.0
+      free_space: 0.0       # the project's term, not the assignment's
     pretrain_sphere_steps: 500

@@ -31,8 +31,20 @@ task:
       surface: 1.0
       eikonal: 0.1
       off_surface: 0.0        # the assignment's exp(-100|f|) on uniform samples (it uses 0.1)
-      normal: 0.0             # 1 - cos(grad f, n) where the data has normals
+      normal: 1.0             # 1 - cos(grad f, n) where the data has normals (thin parts need them:
+                              # the plane's accuracy 4.2% -> 0.11% of the diagonal, make bench-geometry)
+      free_space: 1.0         # relu(δ - margin - |f|) off the surface, δ the distance to the nearest point
+                              # (no surface where there is no data: a raw plane's accuracy 4.4% -> 0.8%)
+      unsigned: 0.0           # | |f| - δ | on the near-surface samples (SAL: sign-agnostic distance)
+      curvature: 0.0          # mean |Δf| on the near-surface samples (central differences of curvature_step)
+    estimate_normals_k: 0     # without normals in the data: estimate them (up to sign) from this many
+                              # nearest points, for a sign-agnostic normal term (0: off)
+    eikonal_raw: [0, 200, 0.1]  # without (or not using) normals: the eikonal weight from ×1 at step 0
+                              # linearly to ×0.1 at step 200 (null: constant); thin parts of a raw scan
+                              # sharpen instead of ballooning (the raw plane at 60 s: accuracy 0.8% -> 0.09%)
+    curvature_step: 0.01      # the curvature term's difference step, network units
     off_surface_scale: 100.0
+    free_space_margin: 2.0    # the free-space term's margin, in point spacings (median nearest-neighbour distance)
     pretrain_sphere_steps: 0  # fit the SDF of a sphere first (the assignment's initialisation)
     pretrain_radius: 0.5
     max_nan_steps: 20         # steps with NaN/Inf loss are skipped; abort after this many

@@ -252,3 +252,16 @@ def _scene_points(cfg: Mapping[str, Any], scene_cfg: Any, rng: np.random.Generat
 
     return PointCloud(name, pts, nrm if cfg.get("use_normals", True) else None, ho, hon,
                       gt_sdf=gt_sdf, source=f"scene:{scene.name}")
+
+
+def estimate_normals(points: np.ndarray, k: int = 16) -> np.ndarray:
+    """Unit normals (N, 3), up to sign, of points (N, 3): the direction of least variance of each
+    point's ``k`` nearest neighbours (itself included; principal component analysis)."""
+    from scipy.spatial import cKDTree
+
+    pts = np.asarray(points, dtype=np.float64)
+    k = int(min(max(k, 3), len(pts)))
+    _, idx = cKDTree(pts).query(pts, k=k, workers=-1)
+    nb = pts[idx] - pts[idx].mean(axis=1, keepdims=True)            # (N, k, 3) centred neighbourhoods
+    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))     # ascending eigenvalues
+    return vecs[:, :, 0].astype(np.float32)

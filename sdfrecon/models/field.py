@@ -17,7 +17,6 @@ import torch
 from torch import Tensor, nn
 
 from sdfrecon.models.color_net import ColorNet
-from sdfrecon.models.sdf_net import SDFNet
 
 if TYPE_CHECKING:
     import numpy as np
@@ -58,17 +57,9 @@ class SurfaceField(nn.Module):
         from sdfrecon.models.density import density_from_config
 
         density = density_from_config(dict(model_cfg["density"]))
-        sdf_cfg = model_cfg["sdf"]
-        if sdf_cfg.get("name") == "grid":
-            from sdfrecon.models.grid_sdf import GridSDF
+        from sdfrecon.models.sdf import sdf_from_config
 
-            sdf: nn.Module = GridSDF.from_config(sdf_cfg, n_features=n_feat)
-        elif sdf_cfg.get("name") == "hashgrid":
-            from sdfrecon.models.hash_grid_sdf import HashGridSDF
-
-            sdf = HashGridSDF.from_config(sdf_cfg, n_features=n_feat)
-        else:
-            sdf = SDFNet.from_config(sdf_cfg, n_features=n_feat)
+        sdf = sdf_from_config(model_cfg["sdf"], n_features=n_feat)
         from sdfrecon.models.background import DirectionalBackground, background_kind
 
         bg_cfg = model_cfg.get("background") or {}
@@ -99,13 +90,9 @@ class SurfaceField(nn.Module):
     def param_groups(self, lr: float, grid_lr_factor: float = 1.0) -> list[dict[str, Any]]:
         """Optimiser parameter groups: feature grids (if the SDF has any) at ``lr·grid_lr_factor``,
         everything else at ``lr``."""
-        grids = list(self.sdf_net.grid_parameters()) if hasattr(self.sdf_net, "grid_parameters") else []
-        ids = {id(p) for p in grids}
-        rest = [p for p in self.parameters() if id(p) not in ids]
-        groups = [{"params": rest, "lr": lr}]
-        if grids:
-            groups.append({"params": grids, "lr": lr * float(grid_lr_factor)})
-        return groups
+        from sdfrecon.models.sdf import param_groups
+
+        return param_groups(self, lr, grid_lr_factor)
 
     @property
     def needs_normals(self) -> bool:

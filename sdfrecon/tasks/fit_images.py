@@ -11,7 +11,9 @@ Every ``task.eval.every_steps`` steps (and at ``task.eval.at_seconds`` of traini
 excludes evaluation): PSNR and SSIM on the full evaluation views and, where the dataset has an
 exact surface, Chamfer and F-score of a marching-cubes mesh; rows in ``metrics.jsonl``.
 
-Outputs in the run directory: ``mesh.ply``; ``turntable_color.gif`` (volume-rendered) and
+Outputs in the run directory: ``mesh.ply``; where the dataset has an exact surface, its per-vertex
+distance to it ``mesh_error.npy`` and the ground truth ``gt_mesh.ply`` (:mod:`sdfrecon.mesh_error`,
+for the results viewer); ``turntable_color.gif`` (volume-rendered) and
 ``turntable_geometry.gif`` (the mesh); ``eval/<view>.png`` (ground truth | prediction | depth |
 normal per evaluation view); ``checkpoint.pt`` (exact resume with ``resume=<run dir>``).
 """
@@ -37,9 +39,11 @@ from sdfrecon.device import resolve_device
 from sdfrecon.errors import ConfigError, require_int
 from sdfrecon.losses import curvature_loss, eikonal_loss, finite_differences, off_surface_loss
 from sdfrecon.mesh import Mesh
+from sdfrecon.mesh_error import GroundTruth, write_mesh_error
 from sdfrecon.meshing import MeshingError, extract_mesh
 from sdfrecon.metrics import psnr, ssim, surface_metrics
 from sdfrecon.models.field import SurfaceField
+from sdfrecon.models.sdf import set_step
 from sdfrecon.render.volume import ray_sphere_near_far
 from sdfrecon.render.occupancy import OccupancyGrid, density_band
 from sdfrecon.render.volume_renderer import VolumeRender, render_rays
@@ -321,9 +325,7 @@ class ImageFitter(CheckpointMixin):
         """One optimisation step on a random batch of training rays; returns the loss terms and
         the batch PSNR (a skipped NaN step returns them too)."""
         t = self.train_cfg
-        for m in self.field.modules():  # coarse-to-fine networks use more levels as steps pass
-            if hasattr(m, "set_step"):
-                m.set_step(self.step_count)
+        set_step(self.field, self.step_count)  # coarse-to-fine networks use more levels as steps pass
         w = {"rgb": 1.0, "eikonal": 0.1, "off_surface": 0.0, "mask": 0.0, "curvature": 0.0, **t.get("weights", {})}
         w["curvature"] *= self.curvature_factor()
         n = self.rays["o"].shape[0]
@@ -582,6 +584,10 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
         record.add_artifact(out_mesh.save_ply(out_dir / "mesh.ply"), "mesh")
         if t_world is not None:
             record.update_summary(world_from_scene=t_world.tolist())
+        if split.gt_points is not None and "diagonal" in geo:
+            # per-vertex distance to the ground truth and the ground truth itself, for the viewer
+            write_mesh_error(record, mesh, GroundTruth(split.gt_mesh, split.full.gt_sdf, split.gt_points),
+                             float(geo["diagonal"]), "mesh.ply", t_world)
     coarse = {}
     if mesh is not None and mesh.n_faces and split.gt_points is not None:
         coarse["collapse_recall"] = rule.coarse_recall(mesh, split.gt_points)

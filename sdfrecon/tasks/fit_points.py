@@ -2,12 +2,20 @@
 
 Losses (weights in ``task.train.weights``): surface |f(p)| on the points; eikonal (‖∇f‖ − 1)² on
 uniform samples of the box, on samples near the points and (optionally) on the points; the
-assignment's off-surface exp(−100·|f|) on the uniform samples; a normal term where the data has
-normals. The network works in normalised coordinates (:class:`~sdfrecon.data.points.Normalization`);
-meshes and metrics are reported in the input's original coordinates.
+assignment's off-surface exp(−100·|f|) on the uniform samples; free space, relu(δ − margin − |f|)
+on the off-surface samples, δ their distance to the nearest data point (no surface where there is
+no data: :func:`~sdfrecon.losses.free_space_loss`); a normal term where the data has normals
+(or, with ``estimate_normals_k``, normals up to sign estimated from the points); optionally SAL's
+sign-agnostic | |f| − δ | on the near samples. Without normals the eikonal weight decays
+(``eikonal_raw``, :meth:`PointFitter.eikonal_factor`) so thin parts can sharpen. Any SDF network (``model/sdf``: the MLPs, or the grids of :mod:`sdfrecon.models.grid_sdf` with
+their coarse-to-fine levels and grid learning rate). The network works in normalised coordinates
+(:class:`~sdfrecon.data.points.Normalization`); meshes and metrics are reported in the input's
+original coordinates.
 
-Outputs in the run directory: ``mesh.ply``, ``turntable.gif`` (mesh), ``points.gif`` (input),
-``checkpoint.pt``; evaluation rows in ``metrics.jsonl``; final metrics in the summary.
+Outputs in the run directory: ``mesh.ply``, ``mesh_error.npy`` (each vertex's distance to the
+ground truth, a fraction of its diagonal) and ``gt_mesh.ply`` (for the viewer's error colours and
+overlay), ``turntable.gif`` (mesh), ``points.gif`` (input), ``checkpoint.pt``; evaluation rows in
+``metrics.jsonl``; final metrics in the summary.
 """
 from __future__ import annotations
 
@@ -15,18 +23,23 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from omegaconf import DictConfig
+from scipy.spatial import cKDTree
+from torch import nn
 
 from sdfrecon.config import to_plain
-from sdfrecon.data.points import Normalization, PointCloud, load_point_cloud
+from sdfrecon.data.points import Normalization, PointCloud, estimate_normals, load_point_cloud
 from sdfrecon.device import resolve_device
 from sdfrecon.errors import ConfigError
-from sdfrecon.losses import eikonal_loss, normal_loss, off_surface_loss, surface_loss
+from sdfrecon.losses import (curvature_loss, eikonal_loss, finite_differences, free_space_loss, normal_loss,
+                             off_surface_loss, surface_loss, unsigned_distance_loss)
 from sdfrecon.mesh import Mesh
+from sdfrecon.mesh_error import GroundTruth, write_mesh_error
 from sdfrecon.meshing import MeshingError, extract_mesh
 from sdfrecon.metrics import surface_metrics
-from sdfrecon.models.sdf_net import SDFNet
+from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
 from sdfrecon.runs import RunRecord
 from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, check_keep_checkpoint, keep_checkpoint,
                             make_optimizer, make_scheduler, seed_everything, start_training, train_loop)
@@ -41,7 +54,7 @@ class PointFitter(CheckpointMixin):
     model_cfg: dict
     train_cfg: dict
     device: torch.device
-    model: SDFNet = field(init=False)
+    model: nn.Module = field(init=False)
     step_count: int = 0
     train_seconds: float = 0.0
     pretrained: bool = False
@@ -54,17 +67,43 @@ class PointFitter(CheckpointMixin):
                 raise ConfigError(f"task.train.{k}", f"must be a {'positive' if k in ('batch_points', 'steps') else 'non-negative'} integer, got {v!r}")
         check_keep_checkpoint(t.get("keep_checkpoint", "weights"))
         w = t.get("weights", {})
-        unknown = set(w) - {"surface", "eikonal", "off_surface", "normal"}
+        unknown = set(w) - {"surface", "eikonal", "off_surface", "normal", "free_space", "unsigned",
+                           "curvature"}
         if unknown:
             raise ConfigError("task.train.weights", f"unknown loss term(s) {sorted(unknown)}")
         for k, v in w.items():
             if not isinstance(v, (int, float)) or v < 0:
                 raise ConfigError(f"task.train.weights.{k}", f"must be a non-negative number, got {v!r}")
-        self.model = SDFNet.from_config(self.model_cfg).to(self.device)
-        self.points = torch.as_tensor(self.norm.to_net(self.cloud.points), dtype=torch.float32, device=self.device)
+        self.model = sdf_from_config(self.model_cfg).to(self.device)
+        pts = self.norm.to_net(self.cloud.points)
+        self.points = torch.as_tensor(pts, dtype=torch.float32, device=self.device)
         self.normals = None if self.cloud.normals is None else \
             torch.as_tensor(self.cloud.normals, dtype=torch.float32, device=self.device)
-        self.opt = make_optimizer(self.model.parameters(), t)
+        # a raw scan: normals up to sign from the points' neighbourhoods, for the normal term in its
+        # sign-agnostic form (1 − |cos|)
+        k = t.get("estimate_normals_k", 0)
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0 or 0 < k < 3:
+            raise ConfigError("task.train.estimate_normals_k", f"must be 0 (off) or an integer ≥ 3, got {k!r}")
+        self.oriented = self.normals is not None
+        if self.normals is None and k:
+            self.normals = torch.as_tensor(estimate_normals(pts, k), dtype=torch.float32, device=self.device)
+        # nearest-data distances for the free-space term: a k-d tree over the points (network
+        # units; queried on the CPU, a few thousand samples a step), and the sampling spacing (the
+        # median distance from a point to its nearest neighbour) that scales its margin
+        self.tree = cKDTree(pts)
+        sub = pts[np.random.default_rng(0).permutation(len(pts))[:4096]]
+        self.spacing = float(np.median(self.tree.query(sub, k=2)[0][:, 1]))
+        m = t.get("free_space_margin", 2.0)
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not m >= 0:
+            raise ConfigError("task.train.free_space_margin", f"must be a non-negative number, got {m!r}")
+        self.free_margin = float(m) * self.spacing
+        sched = t.get("eikonal_raw")
+        if sched is not None and (len(sched) != 3 or not 0 <= int(sched[0]) <= int(sched[1])
+                                  or not 0 <= float(sched[2])):
+            raise ConfigError("task.train.eikonal_raw", f"expected null or [start_step, end_step, factor] with "
+                              f"0 ≤ start ≤ end and factor ≥ 0, got {list(sched)!r}")
+        lr_factor = float(self.model_cfg.get("lr_factor", 1.0))
+        self.opt = make_optimizer(param_groups(self.model, float(t.get("lr", 1e-3)), lr_factor), t)
         self.sched = make_scheduler(self.opt, t, int(t["steps"]))
         self.guard = NanGuard(int(t.get("max_nan_steps", 20)))
         self.last_losses: dict[str, float] = {}
@@ -90,7 +129,10 @@ class PointFitter(CheckpointMixin):
     def step(self) -> dict[str, float]:
         """One optimisation step; returns the loss terms (a skipped NaN step returns them too)."""
         t = self.train_cfg
-        w = {"surface": 1.0, "eikonal": 0.1, "off_surface": 0.0, "normal": 0.0, **t.get("weights", {})}
+        set_step(self.model, self.step_count)  # coarse-to-fine grids use more levels as steps pass
+        w = {"surface": 1.0, "eikonal": 0.1, "off_surface": 0.0, "normal": 0.0, "free_space": 0.0,
+             "unsigned": 0.0, "curvature": 0.0, **t.get("weights", {})}
+        w["eikonal"] *= self.eikonal_factor()
         n = self.points.shape[0]
         b = min(int(t["batch_points"]), n)
         idx = torch.randperm(n, device=self.device)[:b] if b < n else torch.arange(n, device=self.device)
@@ -125,8 +167,20 @@ class PointFitter(CheckpointMixin):
             losses["eikonal"] = eikonal_loss(torch.cat(g_eik))
         if w["off_surface"] > 0 and n_uni:
             losses["off_surface"] = off_surface_loss(d_off[-n_uni:], float(t.get("off_surface_scale", 100.0)))
+        if (w["free_space"] > 0 or w["unsigned"] > 0) and off:
+            x_off = torch.cat(off).detach()
+            delta = torch.as_tensor(self.tree.query(x_off.cpu().numpy(), workers=-1)[0], dtype=torch.float32,
+                                    device=self.device)
+            if w["free_space"] > 0:
+                losses["free_space"] = free_space_loss(d_off, delta, self.free_margin)
+            if w["unsigned"] > 0 and n_near:  # the near samples come first in d_off
+                losses["unsigned"] = unsigned_distance_loss(d_off[:n_near], delta[:n_near])
+        if w["curvature"] > 0 and n_near:
+            # mean |Δf| by central differences on the near samples: bumps cost, flat faces do not
+            _, lap = finite_differences(self.model, off[0], float(t.get("curvature_step", 0.01)), laplacian=True)
+            losses["curvature"] = curvature_loss(lap)
         if want_normals:
-            losses["normal"] = normal_loss(g_s, self.normals[idx])
+            losses["normal"] = normal_loss(g_s, self.normals[idx], oriented=self.oriented)
         total = sum(w[k] * v for k, v in losses.items())
         self.opt.zero_grad(set_to_none=True)
         total.backward()
@@ -136,6 +190,20 @@ class PointFitter(CheckpointMixin):
         self.step_count += 1
         self.last_losses = {k: float(v.detach()) for k, v in losses.items()} | {"loss": float(total.detach())}
         return self.last_losses
+
+    def eikonal_factor(self) -> float:
+        """The eikonal weight's factor at this step. Data with oriented normals and the normal term
+        on: 1 (the normal term holds the gradient). A raw scan: ``eikonal_raw`` = [a, b, f], 1 until step a, then linear
+        to f at step b: a strong eikonal first shapes a clean global SDF, a weak one later lets
+        the surface sharpen into thin parts that (‖∇f‖ − 1)² would smooth into a balloon."""
+        sched = self.train_cfg.get("eikonal_raw")
+        held = self.oriented and float(self.train_cfg.get("weights", {}).get("normal", 0.0)) > 0
+        if held or not sched:
+            return 1.0
+        a, b, f = int(sched[0]), int(sched[1]), float(sched[2])
+        if self.step_count <= a:
+            return 1.0
+        return f if self.step_count >= b else 1.0 + (f - 1.0) * (self.step_count - a) / max(b - a, 1)
 
     # -- outputs ----------------------------------------------------------------------------
     def mesh(self, resolution: int, mesh_cfg: dict) -> tuple[Mesh, Any]:
@@ -171,7 +239,7 @@ class PointFitter(CheckpointMixin):
         return m, res
 
     # -- checkpoints --------------------------------------------------------------------------
-    def module(self) -> SDFNet:
+    def module(self) -> nn.Module:
         """The trained network (for :class:`~sdfrecon.train.CheckpointMixin`)."""
         return self.model
 
@@ -220,6 +288,9 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
         raise MeshingError(f"final mesh: {metrics['mesh_error']}")
     record.log_metrics(step=fitter.step_count, kind="eval", at="final", train_seconds=fitter.train_seconds, **metrics)
     record.add_artifact(mesh.save_ply(out_dir / "mesh.ply"), "mesh")
+    # per-vertex error and the ground truth beside the mesh, for the viewer's colours and overlay
+    write_mesh_error(record, mesh, GroundTruth(c.gt_mesh, c.gt_sdf, c.held_out if c.held_out is not None
+                                               else c.points), float(metrics["diagonal"]), "mesh.ply")
     record.update_summary(steps=fitter.step_count, train_seconds=fitter.train_seconds,
                           nan_steps=fitter.guard.count, **{k: v for k, v in metrics.items()})
     gif = to_plain(cfg.task.gif)

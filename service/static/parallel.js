@@ -76,8 +76,8 @@
       el("title", {}, path).textContent = `job ${j.job}` + (best && j === best ? " (best " + metric + ")" : "");
     });
     axes.forEach((ax, i) => {
-      const g = el("g", { class: "axis", transform: `translate(${x(i)},0)`, tabindex: 0,
-                          "aria-label": `axis ${ax.name}` }, svg);
+      const g = el("g", { class: "axis", transform: `translate(${x(i)},0)`, tabindex: 0, role: "group",
+                          "aria-label": `axis ${ax.name}: arrow keys filter, Escape clears` }, svg);
       el("line", { x1: 0, x2: 0, y1: y(0), y2: y(1) }, g);
       const label = el("text", { y: m.t - 18, "text-anchor": "middle", class: ax.metric ? "metric" : "param" }, g);
       const text = labels[ax.name] || ax.name;
@@ -100,6 +100,20 @@
         window.addEventListener("mouseup", up);
       });
       hit.addEventListener("dblclick", () => brush(i, null, null));
+      // keyboard: on a focused axis, an arrow key puts a brush of a quarter of it in the middle,
+      // the next ones move it (shift: finer), Escape clears it
+      g.addEventListener("keydown", ev => {
+        const b = brushes[i], step = ev.shiftKey ? 0.02 : 0.125;
+        if ((ev.key === "ArrowUp" || ev.key === "ArrowDown") && !b) brush(i, 0.375, 0.625);
+        else if (ev.key === "ArrowUp" || ev.key === "ArrowDown") {
+          const d = ev.key === "ArrowUp" ? step : -step, lo = Math.min(Math.max(b[0] + d, 0), 1 - (b[1] - b[0]));
+          brush(i, lo, lo + (b[1] - b[0]));
+        } else if (ev.key === "Escape") brush(i, null, null);
+        else return;
+        ev.preventDefault();
+        const again = box.querySelectorAll("g.axis")[i];  // the plot was redrawn: keep the focus
+        if (again) again.focus();
+      });
     });
     document.querySelectorAll("#sweep-table tr[data-job]").forEach(tr => {
       const j = data.jobs.find(k => String(k.job) === tr.dataset.job);

@@ -119,7 +119,7 @@ def test_report_renders_tables(tmp_path, monkeypatch):
     results = tmp_path / "results"
     results.mkdir()
     for name in ("trace.json", "points.json", "volsdf.json", "hashgrid.json", "service.json", "skips.json",
-                 "stress.json", "geometry.json", "threads.json"):
+                 "stress.json", "geometry.json", "threads.json", "disk.json"):
         src = REPO / "benchmarks" / "results" / name
         if src.is_file():
             (results / name).write_text(src.read_text())
@@ -144,6 +144,29 @@ def test_report_renders_tables(tmp_path, monkeypatch):
         assert "## Geometry from images" in text and "| cow | default | 2026-" in text
     if (results / "threads.json").is_file():
         assert "## Fits sharing the cores" in text and "| PASSIVE | beside an image fit |" in text
+    if (results / "disk.json").is_file():
+        assert "## Disk per job" in text and "| checkpoint.pt |" in text and "| **total** |" in text
+
+
+def test_bench_disk_measures_a_completed_run_by_artifact(tmp_path):
+    """``--run`` measures a run directory as it lies: each top-level file, each folder summed."""
+    from sdfrecon.runs import RunRecord
+
+    run = tmp_path / "run"
+    rec = RunRecord.create(run, task="fit_images", runs_root=tmp_path,
+                           config={"task": {"train": {"keep_checkpoint": "none"}}})
+    (run / "mesh.ply").write_bytes(b"\0" * 3000)
+    (run / "eval").mkdir()
+    for i in range(3):
+        (run / "eval" / f"{i}.png").write_bytes(b"\0" * 1000)
+    rec.finish()
+    out = tmp_path / "disk.json"
+    _run("bench_disk.py", "--run", str(run), "--out", str(out))
+    (row,) = json.loads(out.read_text())["results"]
+    assert row["mode"] == "none" and row["status"] == "completed"
+    sizes = row["by_artifact"]
+    assert sizes["mesh.ply"] == 3000 and sizes["eval/"] == 3000 and "run.json" in sizes
+    assert row["total_bytes"] == sum(sizes.values())
 
 
 def test_bench_geometry_quick(tmp_path):
@@ -164,6 +187,33 @@ def test_bench_geometry_quick(tmp_path):
             assert ev[k] is not None, k
     assert "gradient=autograd" in " ".join(next(r for r in data["results"] if r["setting"] == "baseline")["overrides"])
     assert (tmp_path / "geometry.png").is_file()
+
+
+def test_bench_geometry_points_part(tmp_path):
+    """The points part: task=fit_points rows named points:<mesh>, one per setting, with the
+    image rows' keys (PSNR empty), merged beside image rows, and their own figure."""
+    path = tmp_path / "geometry.json"
+    path.write_text(json.dumps({"results": [{"dataset": "cow", "setting": "default", "evals": [
+        {"seconds": 1, "steps": 1, "psnr": 20.0, "chamfer_l1_frac": 0.01}]}]}))
+    _run("bench_geometry.py", "--datasets", "points:hex_nut", "--points-settings", "default,raw", "--marks", "1",
+         "--resolution", "32", "--extra", "dataset.n_points=1000;dataset.n_held_out=1000", "--out", str(path))
+    data = json.loads(path.read_text())
+    rows = {(r["dataset"], r["setting"]): r for r in data["results"]}
+    assert set(rows) == {("cow", "default"), ("points:hex_nut", "default"), ("points:hex_nut", "raw")}
+    assert "dataset.use_normals=false" in rows[("points:hex_nut", "raw")]["overrides"]
+    for st in ("default", "raw"):
+        (ev,) = rows[("points:hex_nut", st)]["evals"]
+        assert ev["steps"] > 0 and ev["psnr"] is None and 0 <= ev["fscore_05"] <= ev["fscore"] <= 1
+        for k in ("chamfer_l1_frac", "accuracy_frac", "completeness_frac", "normal_consistency", "components"):
+            assert ev[k] is not None, k
+    assert (tmp_path / "geometry.png").is_file() and (tmp_path / "geometry_points.png").is_file()
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import report
+
+    report.IMG.update(dir=tmp_path, prefix=".")
+    text = "\n".join(report.geometry(data))
+    assert "## Geometry from points" in text and "| points:hex_nut | raw |" in text
+    assert text.index("| cow | default |") < text.index("## Geometry from points")
 
 
 def test_bench_geometry_merges_rows_by_dataset_and_setting(tmp_path):

@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdfrecon.data.points import Normalization, load_point_cloud, read_points
+from sdfrecon.data.points import Normalization, estimate_normals, load_point_cloud, read_points
 from sdfrecon.errors import ConfigError
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
@@ -102,3 +102,13 @@ def test_missing_file_and_wrong_key(tmp_path):
         load_point_cloud({"kind": "points", "path": str(tmp_path / "t.txt")})
     with pytest.raises(ConfigError, match="dataset.kind"):
         load_point_cloud({"kind": "blob"})
+
+
+def test_estimated_normals_are_the_surface_normals_up_to_sign():
+    """On a sphere sampled densely, PCA normals of 16 neighbours are radial to within a degree."""
+    v = np.random.default_rng(1).normal(size=(4000, 3))
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    n = estimate_normals(v * 2.0 + 1.0, k=16)
+    assert n.shape == (4000, 3) and n.dtype == np.float32
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
+    assert np.abs((n * v).sum(1)).min() > 0.99

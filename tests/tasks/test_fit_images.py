@@ -163,6 +163,15 @@ def test_cli_end_to_end_writes_every_output(tmp_path):
     for f in ("mesh.ply", "turntable_color.gif", "turntable_geometry.gif", "checkpoint.pt"):
         assert (run_dir / f).is_file(), f
     assert len(list((run_dir / "eval").glob("*.png"))) == 2
+    # each vertex's distance to the exact sphere (the viewer's error colours), consistent with the
+    # sampled accuracy of the metrics; the exact surface meshed beside it as the ground-truth overlay
+    from sdfrecon.mesh_error import read_mesh_error
+
+    err = read_mesh_error(run_dir / "mesh_error.npy", load_mesh(run_dir / "mesh.ply").n_vertices)
+    assert s["vertex_error"]["to"] == "sdf" and s["vertex_error"]["gt_mesh"] == "gt_mesh.ply"
+    assert abs(float(err.mean()) - s["accuracy_frac"]) < 0.5 * s["accuracy_frac"] + 1e-3, (err.mean(), s["accuracy_frac"])
+    assert {a["kind"] for a in rec["artifacts"]} >= {"vertex_error", "gt_mesh"}
+    assert load_mesh(run_dir / "gt_mesh.ply").n_faces > 100
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
     evals = [r for r in rows if r["kind"] == "eval"]
     assert [r["at"] for r in evals] == ["step 15", "final"]
@@ -500,6 +509,10 @@ def test_capture_layouts_reconstruct_like_the_scene_and_write_the_mesh_in_their_
     v = load_mesh(tmp_path / "run" / "mesh.ply").vertices
     r = np.linalg.norm(v - t[:3, 3], axis=1) / 3.0  # back in the scene's units: the same sphere
     assert abs(np.median(r) - r_a) < 0.01, (np.median(r), r_a)
+    # the ground-truth overlay is the user's mesh again, in their world beside mesh.ply
+    g = load_mesh(tmp_path / "run" / "gt_mesh.ply").vertices
+    assert np.abs(np.linalg.norm(g - t[:3, 3], axis=1) / 3.0 - 0.6).max() < 0.02
+    assert s["vertex_error"]["to"] == "mesh"
 
 
 def test_unmasked_views_over_an_environment_learn_the_background():

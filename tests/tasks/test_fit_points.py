@@ -57,6 +57,67 @@ def test_fitting_a_sphere_recovers_its_sdf(tmp_path):
     assert np.abs(radii - 1.5).mean() < 0.01
 
 
+@pytest.mark.parametrize("sdf", ["geometric", "assignment", "grid", "hashgrid"])
+def test_every_sdf_model_fits_points(tmp_path, sdf):
+    """Any ``model/sdf`` trains in fit_points: the surface loss falls, grids get their own
+    learning rate, coarse-to-fine levels follow the step, and the result meshes."""
+    over = ["model.sdf.resolutions=[16,32]", "model.sdf.level_steps=[0,30]"] if sdf == "grid" else \
+        ["model.sdf.n_levels=4", "model.sdf.max_resolution=64", "model.sdf.log2_table_size=12"] if sdf == "hashgrid" \
+        else []
+    cfg = cfg_for(sphere_file(tmp_path), f"model/sdf={sdf}", "task.train.steps=60", *over)
+    torch.manual_seed(0)
+    f = build_fitter(cfg, torch.device("cpu"))
+    if sdf in ("grid", "hashgrid"):
+        lrs = sorted(g["lr"] for g in f.opt.param_groups)
+        assert len(lrs) == 2 and lrs[1] == pytest.approx(lrs[0] * float(cfg.model.sdf.lr_factor))
+    f.pretrain_sphere()
+    first = f.step()["surface"]
+    for _ in range(59):
+        last = f.step()["surface"]
+    assert last < first
+    if sdf == "grid":
+        assert f.model.active_levels() == [True, True]
+    mesh, m = f.evaluate(48, {"box": 1.0}, {"n_samples": 2000}, 2000)
+    assert mesh is not None and m["held_out_distance_frac"] < 0.05
+
+
+def test_free_space_and_estimated_normals_are_used(tmp_path):
+    """A raw cloud (no normals) with ``estimate_normals_k``: the normal term runs in its
+    sign-agnostic form; the free-space, curvature and SAL terms are logged; bad values name
+    their key."""
+    cfg = cfg_for(sphere_file(tmp_path), "task.train.steps=5", "task.train.weights.normal=1",
+                  "task.train.weights.free_space=1", "task.train.estimate_normals_k=12",
+                  "task.train.weights.curvature=1e-3", "task.train.weights.unsigned=1")
+    f = build_fitter(cfg, torch.device("cpu"))
+    assert f.normals is not None and not f.oriented and f.spacing > 0
+    losses = f.step()
+    assert {"normal", "free_space", "curvature", "unsigned"} <= set(losses)
+    assert all(np.isfinite(v) for v in losses.values())
+    from sdfrecon.errors import ConfigError
+
+    for key, bad in (("estimate_normals_k", "2"), ("free_space_margin", "-1")):
+        with pytest.raises(ConfigError, match=f"task.train.{key}"):
+            build_fitter(cfg_for(sphere_file(tmp_path), f"task.train.{key}={bad}"), torch.device("cpu"))
+
+
+def test_eikonal_weight_decays_only_without_normals(tmp_path):
+    """``eikonal_raw`` = [a, b, f]: a raw cloud's eikonal factor goes 1 → f linearly over steps
+    a..b; oriented normals with the normal term on keep it at 1; a bad schedule names its key."""
+    cfg = cfg_for(sphere_file(tmp_path), "task.train.eikonal_raw=[100,300,0.1]")
+    f = build_fitter(cfg, torch.device("cpu"))
+    factors = []
+    for step in (0, 100, 200, 300, 1000):
+        f.step_count = step
+        factors.append(f.eikonal_factor())
+    assert factors == pytest.approx([1.0, 1.0, 0.55, 0.1, 0.1])
+    f.oriented = True  # as if the data had normals (the normal term is on by default)
+    assert f.eikonal_factor() == 1.0
+    from sdfrecon.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="task.train.eikonal_raw"):
+        build_fitter(cfg_for(sphere_file(tmp_path), "task.train.eikonal_raw=[300,100,0.1]"), torch.device("cpu"))
+
+
 def test_resume_continues_exactly(tmp_path):
     """20 steps, checkpoint, 20 more in a new fitter == 40 steps in one go (bit for bit)."""
     cfg = cfg_for(sphere_file(tmp_path), "task.train.steps=40")
@@ -137,6 +198,14 @@ def test_cli_fit_then_resume_matches_uninterrupted(tmp_path):
     assert [r["step"] for r in rows if r.get("kind") == "eval"] == [10, 20, 30, 40]
     for key in ("chamfer_l1", "chamfer_l2", "fscore", "held_out_distance", "components", "chamfer_l1_frac"):
         assert key in rec["summary"]
+    # per-vertex distance to the held-out points (the viewer's error colours) and those points as
+    # the ground-truth overlay
+    from sdfrecon.mesh import load_mesh
+    from sdfrecon.mesh_error import read_mesh_error
+
+    err = read_mesh_error(runs[0] / "mesh_error.npy", load_mesh(runs[0] / "mesh.ply").n_vertices)
+    assert rec["summary"]["vertex_error"]["to"] == "points" and 0 < float(np.median(err)) < 0.05
+    assert (runs[0] / "gt_mesh.ply").is_file() and {a["kind"] for a in rec["artifacts"]} >= {"vertex_error", "gt_mesh"}
 
     part = _cli(*common, "task.train.steps=20", "task.train.keep_checkpoint=full")  # exact continuation
     assert part.returncode == 0, part.stderr[-2000:]

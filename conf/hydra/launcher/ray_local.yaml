@@ -3,6 +3,8 @@
 defaults:
   - ray
 
+_target_: hydra_plugins.sdfrecon_launcher.ray_launcher.RayLauncher   # waits for every job; a lost one is recorded failed
+
 ray:
   init:
     address: null             # null: start a local instance (and stop it when the sweep ends)
@@ -10,3 +12,4 @@ ray:
     include_dashboard: false
   remote:
     num_cpus: 1               # CPUs reserved per job; threads=auto gives the job as many torch threads
+    max_retries: 0            # a worker that dies here (the OOM killer, a crash) would die again

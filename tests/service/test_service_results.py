@@ -1,0 +1,122 @@
+"""Results over records, server side (no browser): a mesh's per-vertex error and ground truth as
+the API lists and serves them, the compare page's side-by-side parts and histories against
+training time, and the sweep page's 20-views-against-all pairs with the best job marked."""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pytest
+
+from sdfrecon import runs
+from sdfrecon.mesh import Mesh
+from sdfrecon.mesh_error import GroundTruth, write_mesh_error
+from tests.service.svc_helpers import make_client, png_bytes, write_run
+
+
+def sphere(r: float) -> Mesh:
+    import pyvista as pv
+    p = pv.Sphere(radius=r, theta_resolution=24, phi_resolution=24)
+    return Mesh(np.asarray(p.points, float), p.faces.reshape(-1, 4)[:, 1:].astype(np.int64))
+
+
+def scored_run(root, rel: str, *, psnr: float, chamfer: float, gt: bool = True, views: int | str = "all",
+               sweep: dict | None = None, density: str = "volsdf"):
+    """A fit_images run with a mesh (and, with ``gt``, its error against the unit sphere) and an
+    evaluation image; metrics rows carry train_seconds."""
+    d = write_run(root, rel, task="fit_images", scene="sphere", sweep=sweep,
+                  overrides=[f"model/density={density}", f"dataset.n_views={views}"],
+                  summary={"psnr": psnr, "ssim": 0.9, "chamfer_l1_frac": chamfer, "fscore": 0.8, "train_seconds": 60.0},
+                  metrics=[{"step": 10 * k, "kind": "eval", "train_seconds": 5.0 * k, "psnr": psnr - 4 + k}
+                           for k in range(1, 5)] + [{"step": 45, "kind": "train", "loss": 0.1}],
+                  artifacts=[{"path": "eval/view_000.png", "kind": "image"}])
+    (d / "eval").mkdir()
+    (d / "eval" / "view_000.png").write_bytes(png_bytes())
+    rec = runs.RunRecord(d, runs.read_record(d))
+    m = sphere(1.1)
+    m.save_ply(d / "mesh.ply")
+    rec.add_artifact("mesh.ply", "mesh")
+    if gt:
+        write_mesh_error(rec, m, GroundTruth(sdf=lambda x: np.linalg.norm(x, axis=1) - 1.0), diagonal=2 * 3 ** 0.5)
+    return runs.read_record(d)["id"]
+
+
+@pytest.fixture(scope="module")
+def tree(tmp_path_factory):
+    root = tmp_path_factory.mktemp("results") / "runs"
+    ids = {"a": scored_run(root, "fit_images/sphere/a", psnr=25.0, chamfer=0.012),
+           "b": scored_run(root, "fit_images/sphere/b", psnr=27.0, chamfer=0.008, gt=False)}
+    sid = "sweeps/views/20990101-000000-000000"
+    for job, (dens, nv, psnr) in enumerate([("volsdf", 20, 20.0), ("volsdf", "all", 23.0),
+                                            ("neus", 20, 21.0), ("neus", "all", 24.5)]):
+        ids[f"job{job}"] = scored_run(root, f"{sid}/{job}", psnr=psnr, chamfer=0.02 - psnr / 2000, views=nv,
+                                      density=dens, sweep={"name": "views", "job": job})
+    return root, ids
+
+
+def test_meshes_list_their_error_and_ground_truth_and_both_are_served(tree, tmp_path):
+    root, ids = tree
+    with make_client(root, tmp_path / "cache") as c:
+        d = c.get(f"/api/runs/{ids['a']}").json()
+        pred = next(mm for mm in d["meshes"] if mm["role"] == "prediction")
+        gt = next(mm for mm in d["meshes"] if mm["role"] == "ground_truth")
+        assert pred["path"] == "mesh.ply" and gt["path"] == "gt_mesh.ply"
+        assert pred["error_to"] == "sdf" and pred["gt_name"] == "gt_mesh" and pred["gt_glb_url"] == gt["glb_url"]
+        r = c.get(pred["error_url"])
+        assert r.status_code == 200 and r.headers["content-type"] == "application/octet-stream"
+        err = np.load(io.BytesIO(r.content))
+        assert err.dtype == np.float32 and len(err) == len(sphere(1.1).vertices)
+        assert err == pytest.approx(np.full(len(err), 0.1 / (2 * 3 ** 0.5)), rel=1e-3)  # 0.1 off everywhere
+        glb = c.get(gt["glb_url"])
+        assert glb.status_code == 200 and glb.content[:4] == b"glTF"
+        page = c.get(f"/runs/{ids['a']}").text
+        assert f'data-error="{pred["error_url"]}"' in page and f'data-gt="{gt["glb_url"]}"' in page
+        assert page.count("<option") == 1  # the ground truth is an overlay, not a second mesh to pick
+        plain = c.get(f"/api/runs/{ids['b']}").json()["meshes"]
+        assert [mm["error_url"] for mm in plain] == [None] and 'data-error=' not in c.get(f"/runs/{ids['b']}").text
+
+
+def test_compare_series_against_training_time(tree, tmp_path):
+    root, ids = tree
+    with make_client(root, tmp_path / "cache") as c:
+        r = c.get("/api/compare", params=[("run", ids["a"]), ("run", ids["b"]), ("metric", "psnr"),
+                                          ("x", "train_seconds")]).json()
+        assert r["x"] == "train_seconds"
+        s = r["runs"][0]["series"]["psnr"]
+        assert s["steps"] == [5.0, 10.0, 15.0, 20.0] and s["values"] == [22.0, 23.0, 24.0, 25.0]
+        missing = c.get("/api/compare", params=[("run", ids["a"]), ("metric", "psnr"), ("x", "nope")]).json()
+        assert missing["runs"][0]["series"] == {}  # no such x: no series (not a wrong one)
+        assert c.get("/api/compare", params=[("run", ids["a"]), ("x", "")]).status_code == 422
+
+
+def test_compare_page_sets_runs_side_by_side(tree, tmp_path):
+    root, ids = tree
+    with make_client(root, tmp_path / "cache") as c:
+        html = c.get("/compare", params=[("run", ids["a"]), ("run", ids["b"])]).text
+        head = html[html.index('id="compare-headline"'):html.index("</table>", html.index('id="compare-headline"'))]
+        assert head.count("<tr data-run") == 2 and "PSNR" in head and "Chamfer-L1" in head
+        assert "27.00 dB ★" in head and "0.800% ★" in head and "25.00 dB ★" not in head
+        assert "SSIM" in head and "0.900 ★" not in head  # a tie marks nobody
+        images = html[html.index('id="compare-images"'):]
+        assert images.count('eval/view_000.png"') == 2 * 2  # a link and an image per run, one row
+        assert html.count('class="viewer"') == 2 and 'id="viewer-tools"' in html
+        assert 'id="compare-time"' in html and "x=train_seconds" in html
+        many = c.get("/compare", params=[("run", i) for i in ids.values()]).text
+        assert "the first 4 side by side" in many and many.count("<tr data-run") == 4
+
+
+def test_sweep_page_pairs_views_and_marks_the_best(tree, tmp_path):
+    root, ids = tree
+    with make_client(root, tmp_path / "cache") as c:
+        html = c.get("/sweeps/sweeps--views--20990101-000000-000000").text
+        pairs = html[html.index('id="sweep-pairs"'):html.index("</table>", html.index('id="sweep-pairs"'))]
+        assert "20 against all" in html
+        assert pairs.count("<tr>") == 2 + 2  # two header rows, one row per density
+        assert "+3.00 dB" in pairs and "+3.50 dB" in pairs and "24.50 dB</span> ★" in pairs
+        assert 'class="num delta good"' in pairs
+        table = html[html.index('id="sweep-table"'):]
+        assert 'data-job="3" class="best"' in table and "best job by PSNR" in table
+        head = table[:table.index("</tr>")]
+        assert head.index("PSNR") < head.index("Chamfer-L1 %")  # headline columns first
+        options = html[html.index('id="sweep-metric"'):]
+        assert options.index("<option>psnr</option>") < options.index("<option>ssim</option>")
