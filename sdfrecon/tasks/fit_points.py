@@ -169,7 +169,8 @@ class PointFitter(CheckpointMixin):
             losses["off_surface"] = off_surface_loss(d_off[-n_uni:], float(t.get("off_surface_scale", 100.0)))
         if (w["free_space"] > 0 or w["unsigned"] > 0) and off:
             x_off = torch.cat(off).detach()
-            delta = torch.as_tensor(self.tree.query(x_off.cpu().numpy(), workers=-1)[0], dtype=torch.float32,
+            # one thread: a few thousand queries take ~1.4 ms, less than starting a pool each step
+            delta = torch.as_tensor(self.tree.query(x_off.cpu().numpy(), workers=1)[0], dtype=torch.float32,
                                     device=self.device)
             if w["free_space"] > 0:
                 losses["free_space"] = free_space_loss(d_off, delta, self.free_margin)
