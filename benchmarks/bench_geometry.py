@@ -101,8 +101,10 @@ POINT_SETTINGS = {
     "default": [],
     "raw": ["dataset.use_normals=false"],
     # the recipe before issue 15: the normals the input has left unused, no free-space term, the
-    # eikonal weight constant
-    "baseline": ["task.train.weights.normal=0", "task.train.weights.free_space=0", "task.train.eikonal_raw=null"],
+    # eikonal weight constant, no carving, the mesh at 256³, 1024 + 1024 off-surface samples
+    "baseline": ["task.train.weights.normal=0", "task.train.weights.free_space=0", "task.train.eikonal_raw=null",
+                 "task.train.carve.clearance=0", "task.mesh.cells_across=0", "task.train.n_uniform=1024",
+                 "task.train.n_near=1024"],
     "no_normal_term": ["task.train.weights.normal=0"],
     "no_free_space": ["task.train.weights.free_space=0"],
     "raw_no_free_space": ["dataset.use_normals=false", "task.train.weights.free_space=0"],
@@ -113,6 +115,13 @@ POINT_SETTINGS = {
     "raw_grid": ["dataset.use_normals=false", "model/sdf=grid", "task.train.n_uniform=4096"],
     # a curvature penalty (mean |Δf| near the surface) for flat faces
     "curvature": ["task.train.weights.curvature=1e-3"],
+    # occupancy carving off (free space connected to the box's boundary is outside: the free-space
+    # term is signed there)
+    "no_carve": ["task.train.carve.clearance=0"],
+    "raw_no_carve": ["dataset.use_normals=false", "task.train.carve.clearance=0"],
+    # the final mesh at 256³ whatever the thinnest part
+    "fixed_resolution": ["task.mesh.cells_across=0"],
+    "raw_fixed_resolution": ["dataset.use_normals=false", "task.mesh.cells_across=0"],
     # sign-agnostic distance regression (SAL) on the near samples, for raw scans
     "raw_unsigned": ["dataset.use_normals=false", "task.train.weights.unsigned=1"],
 }
@@ -176,7 +185,9 @@ def main(argv: list[str] | None = None) -> None:
                     + ",".join(POINT_SETTINGS))
     ap.add_argument("--marks", default=None, help="training seconds at which to evaluate (default per dataset: "
                     + "; ".join(f"{k} {v}" for k, v in MARKS.items()) + ")")
-    ap.add_argument("--resolution", type=int, default=256, help="marching-cubes resolution of each evaluation")
+    ap.add_argument("--resolution", type=int, default=None,
+                    help="marching-cubes resolution of each evaluation (default: 256 for images; for points "
+                    "the task's, raised to resolve the thinnest part)")
     ap.add_argument("--extra", default="", help="extra Hydra overrides for every case, ';'-separated")
     ap.add_argument("--no-merge", action="store_true", help="replace --out instead of merging into it")
     args = ap.parse_args(argv)
@@ -200,7 +211,7 @@ def main(argv: list[str] | None = None) -> None:
             else:
                 ov = ["task=fit_images"] + DATASETS[ds] + settings[st] + extra
                 print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
-                evals = run_case(ov, marks, True, args.resolution, None)
+                evals = run_case(ov, marks, True, args.resolution or 256, None)
             results.append({"dataset": ds, "setting": st, "overrides": ov,
                             "measured": datetime.date.today().isoformat(),  # rows merge across runs
                             "evals": [{k: v for k, v in e.items()} for e in evals]})

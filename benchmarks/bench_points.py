@@ -3,8 +3,9 @@
 On the bunny (train on [::2], score on the held-out half) and the cow (points sampled on the
 mesh, scored against the mesh), for the assignment's recipe (``+experiment=points_assignment``)
 and the project's default recipe (``task=fit_points``), training is paused at 10, 30, 60 and
-120 s of training time (evaluation excluded) to extract a 256³ mesh and score it: held-out
-point-to-mesh distance, Chamfer-L1, F-score at 1% of the diagonal, connected components.
+120 s of training time (evaluation excluded) to extract a mesh at the task's final resolution
+(256³, raised to resolve the thinnest part) and score it: held-out point-to-mesh distance,
+Chamfer-L1, F-score at 1% of the diagonal, connected components.
 
     python benchmarks/bench_points.py --out benchmarks/results/points.json    (make bench-points)
 """
@@ -33,7 +34,9 @@ TARGETS = {  # the issue's targets on this machine
 }
 
 
-def run_case(overrides: list[str], marks: list[float], resolution: int) -> list[dict]:
+def run_case(overrides: list[str], marks: list[float], resolution: int | None) -> list[dict]:
+    """Train one recipe and score its mesh at each mark (training seconds); ``resolution`` None:
+    the task's own final resolution (``task.mesh``: raised to resolve the thinnest part)."""
     cfg = compose_cfg(overrides)
     seed_everything(int(cfg.seed))
     fitter = build_fitter(cfg, torch.device("cpu"))
@@ -43,12 +46,14 @@ def run_case(overrides: list[str], marks: list[float], resolution: int) -> list[
     steps = int(fitter.train_cfg["steps"])
     for mark in marks:
         train_until(fitter, mark, max_steps=steps)  # a recipe may finish early
-        _, m = fitter.evaluate(resolution, mesh_cfg, metrics_cfg)
-        row = {"seconds": mark, "train_seconds": fitter.train_seconds, "steps": fitter.step_count, **{k: m.get(k) for k in (
+        res = resolution or fitter.mesh_resolution(mesh_cfg)[0]
+        _, m = fitter.evaluate(res, mesh_cfg, metrics_cfg)
+        row = {"seconds": mark, "train_seconds": fitter.train_seconds, "steps": fitter.step_count, "resolution": res,
+               **{k: m.get(k) for k in (
             "held_out_distance_frac", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore", "fscore_05",
             "components", "mesh_error", "normal_consistency", "mesh_seconds")}}
         rows.append(row)
-        print(f"    {mark:5.0f}s  steps {fitter.step_count:5d}  held-out {100 * (row['held_out_distance_frac'] or float('nan')):.3f}%"
+        print(f"    {mark:5.0f}s  steps {fitter.step_count:5d}  {res}³  held-out {100 * (row['held_out_distance_frac'] or float('nan')):.3f}%"
               f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%  F {row['fscore'] or float('nan'):.4f}"
               f"  comps {row['components']}", file=sys.stderr, flush=True)
     return rows
@@ -60,7 +65,8 @@ def main() -> None:
     ap.add_argument("--marks", default="10,30,60,120", help="training seconds at which to evaluate")
     ap.add_argument("--datasets", default="bunny,cow")
     ap.add_argument("--recipes", default="assignment,default")
-    ap.add_argument("--resolution", type=int, default=256)
+    ap.add_argument("--resolution", type=int, default=None,
+                    help="marching-cubes resolution (default: the task's, raised for thin parts)")
     ap.add_argument("--extra", default="", help="extra Hydra overrides for the default recipe, comma-free, ';'-separated")
     args = ap.parse_args()
     marks = [float(x) for x in args.marks.split(",")]
@@ -70,7 +76,7 @@ def main() -> None:
             ov = DATASETS[ds] + RECIPES[rc] + ([e for e in args.extra.split(";") if e] if rc == "default" else [])
             print(f"  {ds} / {rc}: {' '.join(ov)}", file=sys.stderr, flush=True)
             results.append({"dataset": ds, "recipe": rc, "overrides": ov, "evals": run_case(ov, marks, args.resolution)})
-    print("\nNeural SDF from points: error against training time (256³ marching cubes; distances as % of the bbox diagonal)")
+    print("\nNeural SDF from points: error against training time (marching cubes at the task's resolution; distances as % of the bbox diagonal)")
     hdr = ("dataset", "recipe", "train s", "steps", "held-out %", "Chamfer-L1 %", "F@1%", "components")
     print(" | ".join(f"{h:>12}" for h in hdr))
     for r in results:

@@ -276,10 +276,12 @@ def geometry(data: dict) -> list[str]:
         out += ["", "## Geometry from points (`make bench-geometry`, points part)", "",
                 "`task=fit_points` on 5,000 points sampled on the same meshes and on a stool of thin rods "
                 "(`procedural:rods`, rods 1.5% of the diagonal across), with the mesh's normals (`default`) "
-                "and without them (`raw`, a raw scan); scored against the mesh (256³ marching cubes) at 10, "
-                "30 and 60 s of training. `baseline`: the recipe before issue 15 (normals unused, no "
-                "free-space term); `no_*`: the default with one term off; `grid`: the dense grids of "
-                "fit_images for the MLP; `raw_unsigned`: sign-agnostic distance regression (SAL) added.", ""]
+                "and without them (`raw`, a raw scan); scored against the mesh (marching cubes at 256³, "
+                "raised to put 3 cells across the thinnest part) at 10, 30 and 60 s of training. "
+                "`baseline`: the recipe before issue 15 (normals unused, no free-space term, no carving, "
+                "256³); `no_*`: the default with one part off (`no_carve`: no occupancy carving); "
+                "`*_fixed_resolution`: the mesh at 256³; `grid`: the dense grids of fit_images for the MLP; "
+                "`raw_unsigned`: sign-agnostic distance regression (SAL) added.", ""]
         out += table(points)
         t = {k: v for k, v in data["meta"].get("targets", {}).items() if k.startswith("points:")}
         if t:

@@ -21,14 +21,18 @@ def off_surface_loss(d: Tensor, scale: float = 100.0) -> Tensor:
     return torch.exp(-scale * d.abs()).mean()
 
 
-def free_space_loss(d: Tensor, data_distance: Tensor, margin: float) -> Tensor:
+def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Tensor | None = None) -> Tensor:
     """Mean relu(δ(x) − margin − |f(x)|) at points x with distance δ(x) to the nearest data point.
 
     The surface passes within about the sampling spacing of the data, so a point farther than
     ``margin`` from every data point is at least δ − margin from the surface: |f| below that is
     surface (or a near-surface) where there is no data, the bulge that wraps thin parts in a blob.
-    Sign-agnostic, so it holds for raw scans without normals; zero on a correct SDF."""
-    return torch.relu(data_distance - margin - d.abs()).mean()
+    Sign-agnostic, so it holds for raw scans without normals; zero on a correct SDF. Where
+    ``outside`` (N,) bool says a point is known to lie outside the shape (occupancy carving,
+    :mod:`sdfrecon.carving`) the bound is signed, relu(δ − margin − f): a region wrongly left
+    inside (a film between thin parts) is pushed to flip sign, which |f| cannot ask."""
+    f = d.abs() if outside is None else torch.where(outside, d, d.abs())
+    return torch.relu(data_distance - margin - f).mean()
 
 
 def unsigned_distance_loss(d: Tensor, data_distance: Tensor) -> Tensor:

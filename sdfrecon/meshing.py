@@ -6,6 +6,11 @@ at most the distance moved; ``skip_factor`` > 1 leaves room for a learnt SDF who
 exceeds 1 in places). Such a block is filled with its centre value, which has the right sign
 everywhere inside it, and only the remaining blocks are evaluated voxel by voxel, in chunks.
 Marching cubes (scikit-image) then runs only over the evaluated blocks.
+
+A part thinner than a grid cell can fall between the grid points and vanish from the mesh (a wing
+with holes, a rod cut in pieces). :func:`part_thickness` probes how thick the solid is behind given
+surface points (the data of a points fit) and :func:`resolution_for` picks the resolution that puts
+``cells_across`` cells across the thinnest part.
 """
 from __future__ import annotations
 
@@ -118,6 +123,53 @@ def extract_mesh(sdf: Callable[[Tensor], Tensor], resolution: int = 256,
     if largest_component:
         mesh = mesh.largest_component()
     return mesh, MeshingStats(n, n_eval, n ** 3, time.perf_counter() - t0)
+
+
+def part_thickness(sdf: Callable[[Tensor], Tensor], points: Tensor, max_depth: float, n_probe: int = 64,
+                   chunk: int = 4096) -> np.ndarray:
+    """The thickness (N,) of the solid behind each surface point (N, 3) of ``sdf``, in its units.
+
+    From each point p, with n = ∇f(p)/‖∇f(p)‖ (outward), f is sampled at p − s·n for ``n_probe``
+    depths s in (0, ``max_depth``]; the thickness is the depth at which f, negative inside, turns
+    non-negative again (the far face, linearly interpolated). ``inf``: the solid is thicker than
+    ``max_depth`` there; ``nan``: no interior behind the point (an open sheet, or a point off the
+    surface)."""
+    depths = torch.linspace(0.0, float(max_depth), int(n_probe) + 1, device=points.device)[1:]
+    out = np.empty(len(points), dtype=np.float64)
+    for s in range(0, len(points), chunk):
+        p = points[s:s + chunk].detach()
+        with torch.enable_grad():
+            x = p.clone().requires_grad_(True)
+            d = sdf(x)
+            (g,) = torch.autograd.grad(d.sum(), x)
+        n = g / g.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+        with torch.no_grad():
+            q = p[:, None, :] - depths[None, :, None] * n[:, None, :]          # (M, K, 3)
+            f = sdf(q.reshape(-1, 3)).reshape(len(p), -1).double().cpu().numpy()  # (M, K)
+        dk = depths.double().cpu().numpy()
+        neg = f < 0
+        entered = neg.any(1)
+        first_in = np.argmax(neg, 1)                        # the first depth inside
+        after = np.arange(f.shape[1])[None] > first_in[:, None]
+        out_again = (f >= 0) & after
+        exits = out_again.any(1)
+        k = np.argmax(out_again, 1)                         # the first depth outside again
+        f0, f1 = f[np.arange(len(p)), np.maximum(k - 1, 0)], f[np.arange(len(p)), k]
+        s0, s1 = dk[np.maximum(k - 1, 0)], dk[k]
+        t = s0 + (s1 - s0) * (-f0) / np.maximum(f1 - f0, 1e-12)  # the zero crossing between them
+        out[s:s + chunk] = np.where(~entered, np.nan, np.where(exits, t, np.inf))
+    return out
+
+
+def resolution_for(thickness: float, lo: Sequence[float], hi: Sequence[float], cells_across: float,
+                   base: int, max_resolution: int) -> int:
+    """The grid resolution (points per axis) over the box [lo, hi] whose cells fit ``cells_across``
+    times across a part ``thickness`` thick, at least ``base`` and at most ``max_resolution``."""
+    if not np.isfinite(thickness) or thickness <= 0 or cells_across <= 0:
+        return int(base)
+    extent = float(np.max(np.asarray(hi, dtype=np.float64) - np.asarray(lo, dtype=np.float64)))
+    need = int(math.ceil(extent * float(cells_across) / float(thickness))) + 1
+    return int(min(max(need, int(base)), int(max_resolution)))
 
 
 def _orient_outward(mesh: Mesh) -> Mesh:

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from sdfrecon.errors import ConfigError
-from sdfrecon.meshing import MeshingError, extract_mesh
+from sdfrecon.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
 
 
 def sphere(r: float = 0.6, c=(0.0, 0.0, 0.0)):
@@ -55,3 +55,48 @@ def test_largest_component():
 def test_bad_settings(kw, field):
     with pytest.raises(ConfigError, match=field):
         extract_mesh(sphere(), **kw)
+
+
+def _plate(half_thickness: float):
+    """The exact SDF of a 1 × 1 plate, ``2·half_thickness`` thick in z."""
+    h = torch.tensor([0.5, 0.5, half_thickness])
+
+    def sdf(x):
+        q = x.abs() - h
+        return q.clamp_min(0).norm(dim=-1) + q.max(-1).values.clamp_max(0)
+    return sdf
+
+
+def test_part_thickness_measures_a_plate_and_calls_a_ball_thick():
+    g = torch.Generator().manual_seed(0)
+    p = torch.rand(500, 3, generator=g) * 0.8 - 0.4
+    p[:, 2] = 0.01 * torch.sign(torch.randn(500, generator=g))  # on both faces of a plate 0.02 thick
+    t = part_thickness(_plate(0.01), p, max_depth=0.2)
+    assert np.allclose(t, 0.02, atol=1e-4)
+    q = torch.randn(300, 3, generator=g)
+    q = 0.3 * q / q.norm(dim=-1, keepdim=True)
+    assert np.isinf(part_thickness(lambda x: x.norm(dim=-1) - 0.3, q, max_depth=0.2)).all()  # deeper than the probe
+    off = torch.full((4, 3), 0.9)  # far outside: no interior behind it
+    assert np.isnan(part_thickness(lambda x: x.norm(dim=-1) - 0.3, off, max_depth=0.2)).all()
+
+
+def test_resolution_for_puts_cells_across_the_thinnest_part():
+    assert resolution_for(0.02, (-1,) * 3, (1,) * 3, 3, base=256, max_resolution=512) == 301
+    assert resolution_for(0.2, (-1,) * 3, (1,) * 3, 3, base=256, max_resolution=512) == 256   # never below base
+    assert resolution_for(1e-4, (-1,) * 3, (1,) * 3, 3, base=256, max_resolution=512) == 512  # capped
+    assert resolution_for(float("inf"), (-1,) * 3, (1,) * 3, 3, base=256, max_resolution=512) == 256
+
+
+def test_a_plate_thinner_than_a_cell_needs_the_raised_resolution():
+    """A plate 0.012 thick falls between the grid points of 64³ over [-0.6, 0.6]³ (cell 0.019): no
+    surface at all. At the resolution :func:`resolution_for` picks for it, both faces are whole."""
+    sdf, lo, hi = _plate(0.006), (-0.6,) * 3, (0.6,) * 3
+    with pytest.raises(MeshingError):
+        extract_mesh(sdf, resolution=64, lo=lo, hi=hi)
+    res = resolution_for(0.012, lo, hi, 3, base=64, max_resolution=512)
+    assert res == 301
+    fine, _ = extract_mesh(sdf, resolution=res, lo=lo, hi=hi)
+    v, f = fine.vertices, fine.faces
+    area = 0.5 * float(np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1).sum())
+    assert area == pytest.approx(2.0 + 4 * 0.012, rel=0.02)
+    assert fine.n_components() == 1

@@ -16,8 +16,9 @@ task:
     steps: 1200               # ~30 s on a 2-core CPU (make bench-points)
     max_seconds: null         # stop after this much training time (evaluation excluded)
     batch_points: 2500        # surface points per step (capped at the training set's size)
-    n_uniform: 1024           # eikonal / off-surface samples, uniform in the box
-    n_near: 1024              # eikonal samples near the surface points
+    n_uniform: 512            # eikonal / off-surface samples, uniform in the box
+    n_near: 512               # eikonal samples near the surface points (512 + 512 against 1024 + 1024:
+                              # 1.5x the steps in 30 s, the bunny's held-out 0.21% -> 0.13% at 30 s)
     near_sigma: 0.01          # std of the near-surface offsets (normalised units)
     eikonal_on_surface: false # eikonal term on the surface points too (a double backward for them)
     lr: 3.0e-3
@@ -42,6 +43,12 @@ task:
     eikonal_raw: [0, 200, 0.1]  # without (or not using) normals: the eikonal weight from ×1 at step 0
                               # linearly to ×0.1 at step 200 (null: constant); thin parts of a raw scan
                               # sharpen instead of ballooning (the raw plane at 60 s: accuracy 0.8% -> 0.09%)
+    carve:                    # occupancy carving: free space (beyond `clearance` point spacings from every
+                              # point) connected to the box's boundary is outside, and the free-space term
+                              # is signed there: a raw scan's film between thin parts flips to outside
+      clearance: 5.0          # point spacings (0: off); scan holes wider than about this leak into the interior
+                              # (a raw stool of rods at 60 s: F@1% 0.77 -> 0.995, make bench-geometry)
+      resolution: 64          # voxels per axis over the network's box
     curvature_step: 0.01      # the curvature term's difference step, network units
     off_surface_scale: 100.0
     free_space_margin: 2.0    # the free-space term's margin, in point spacings (median nearest-neighbour distance)
@@ -59,7 +66,10 @@ task:
     n_samples: 20000
 
   mesh:
-    resolution: 256
+    resolution: 256           # final marching cubes, points per axis over the box ...
+    cells_across: 3           # ... raised until the thinnest part (probed from the data along -∇f) spans this
+                              # many cells, so no part falls between the grid points (0: fixed resolution)
+    max_resolution: 512
     box: 1.0                  # half-size of the marching-cubes box in normalised units
     block: 8
     skip_factor: 1.5

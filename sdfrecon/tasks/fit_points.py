@@ -29,6 +29,7 @@ from omegaconf import DictConfig
 from scipy.spatial import cKDTree
 from torch import nn
 
+from sdfrecon.carving import OutsideCarving
 from sdfrecon.config import to_plain
 from sdfrecon.data.points import Normalization, PointCloud, estimate_normals, load_point_cloud
 from sdfrecon.device import resolve_device
@@ -37,7 +38,7 @@ from sdfrecon.losses import (curvature_loss, eikonal_loss, finite_differences, f
                              off_surface_loss, surface_loss, unsigned_distance_loss)
 from sdfrecon.mesh import Mesh
 from sdfrecon.mesh_error import GroundTruth, write_mesh_error
-from sdfrecon.meshing import MeshingError, extract_mesh
+from sdfrecon.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
 from sdfrecon.metrics import surface_metrics
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
 from sdfrecon.runs import RunRecord
@@ -97,6 +98,18 @@ class PointFitter(CheckpointMixin):
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not m >= 0:
             raise ConfigError("task.train.free_space_margin", f"must be a non-negative number, got {m!r}")
         self.free_margin = float(m) * self.spacing
+        # occupancy carving: free space connected to the box's boundary is outside, where the
+        # free-space term becomes signed (a raw scan's film between thin parts flips to outside)
+        carve = t.get("carve") or {}
+        unknown = set(carve) - {"clearance", "resolution"}
+        if unknown:
+            raise ConfigError("task.train.carve", f"unknown key(s) {sorted(unknown)}; expected clearance, resolution")
+        clearance = carve.get("clearance", 0.0)
+        if isinstance(clearance, bool) or not isinstance(clearance, (int, float)) or not clearance >= 0:
+            raise ConfigError("task.train.carve.clearance", f"must be a non-negative number of point spacings "
+                              f"(0: off), got {clearance!r}")
+        self.carving = OutsideCarving(self.tree, float(clearance) * self.spacing, carve.get("resolution", 64)) \
+            if clearance else None
         sched = t.get("eikonal_raw")
         if sched is not None and (len(sched) != 3 or not 0 <= int(sched[0]) <= int(sched[1])
                                   or not 0 <= float(sched[2])):
@@ -173,7 +186,8 @@ class PointFitter(CheckpointMixin):
             delta = torch.as_tensor(self.tree.query(x_off.cpu().numpy(), workers=1)[0], dtype=torch.float32,
                                     device=self.device)
             if w["free_space"] > 0:
-                losses["free_space"] = free_space_loss(d_off, delta, self.free_margin)
+                outside = None if self.carving is None else self.carving.outside(x_off)
+                losses["free_space"] = free_space_loss(d_off, delta, self.free_margin, outside)
             if w["unsigned"] > 0 and n_near:  # the near samples come first in d_off
                 losses["unsigned"] = unsigned_distance_loss(d_off[:n_near], delta[:n_near])
         if w["curvature"] > 0 and n_near:
@@ -219,6 +233,34 @@ class PointFitter(CheckpointMixin):
         finally:
             self.model.train()
         return m.transformed(1.0 / self.norm.scale, self.norm.center), stats
+
+    def mesh_resolution(self, mesh_cfg: dict) -> tuple[int, float]:
+        """The final mesh's resolution and the thinnest part it was chosen for (network units;
+        inf when every part is thicker than the probe): ``mesh.resolution``, raised until the
+        thinnest part (5th percentile of the thickness behind the data points,
+        :func:`~sdfrecon.meshing.part_thickness`) gets ``mesh.cells_across`` cells, at most
+        ``mesh.max_resolution``. A part thinner than a cell can fall between the grid points."""
+        base = mesh_cfg.get("resolution", 256)
+        across, top = mesh_cfg.get("cells_across", 0), mesh_cfg.get("max_resolution", 512)
+        for key, v in (("resolution", base), ("max_resolution", top)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 8:
+                raise ConfigError(f"task.mesh.{key}", f"must be an integer ≥ 8, got {v!r}")
+        if isinstance(across, bool) or not isinstance(across, (int, float)) or not across >= 0:
+            raise ConfigError("task.mesh.cells_across", f"must be a non-negative number (0: fixed resolution), got {across!r}")
+        if not across or top <= base:
+            return base, float("inf")
+        box = float(mesh_cfg.get("box", 1.0))
+        sub = self.points[torch.randperm(len(self.points), generator=torch.Generator().manual_seed(0))[:4000]
+                          .to(self.device)]
+        self.model.eval()
+        try:  # deeper than this, a part is resolved at the base resolution anyway
+            t = part_thickness(self.model, sub, max_depth=4.0 * float(across) * 2.0 * box / base)
+        finally:
+            self.model.train()
+        finite = t[np.isfinite(t)]
+        # a few percent of the points must agree: single probes through a corner are not a part
+        thin = float(np.percentile(finite, 5)) if len(finite) >= 0.02 * len(t) and len(finite) else float("inf")
+        return resolution_for(thin, (-box,) * 3, (box,) * 3, float(across), base, top), thin
 
     def evaluate(self, resolution: int, mesh_cfg: dict, metrics_cfg: dict, n_samples: int | None = None
                  ) -> tuple[Mesh | None, dict[str, float]]:
@@ -284,7 +326,11 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                eval_marks=[float(x) for x in ev.get("at_seconds", []) or []],
                checkpoint_every=int(t.get("checkpoint_every", 0) or 0), checkpoint_path=ckpt_path,
                log_eval=log_eval, device=device, desc=f"fit {c.name}", progress=bool(cfg.progress))
-    mesh, metrics = fitter.evaluate(int(mesh_cfg.get("resolution", 256)), mesh_cfg, metrics_cfg)
+    resolution, thinnest = fitter.mesh_resolution(mesh_cfg)
+    mesh, metrics = fitter.evaluate(resolution, mesh_cfg, metrics_cfg)
+    # the thinnest part probed, in the input's units (None: every part thicker than the probe)
+    metrics |= {"mesh_resolution": resolution,
+                "thinnest_part": thinnest / fitter.norm.scale if np.isfinite(thinnest) else None}
     if mesh is None:
         raise MeshingError(f"final mesh: {metrics['mesh_error']}")
     record.log_metrics(step=fitter.step_count, kind="eval", at="final", train_seconds=fitter.train_seconds, **metrics)

@@ -100,6 +100,55 @@ def test_free_space_and_estimated_normals_are_used(tmp_path):
             build_fitter(cfg_for(sphere_file(tmp_path), f"task.train.{key}={bad}"), torch.device("cpu"))
 
 
+def test_carving_signs_the_free_space_term_outside(tmp_path):
+    """With ``carve.clearance`` the free-space term asks f ≥ δ − margin (signed) in the carved
+    outside: a field negative everywhere costs there, |f| alone would not; the sphere's inside is
+    enclosed, not carved; bad values name their key."""
+    cfg = cfg_for(sphere_file(tmp_path), "task.train.carve.clearance=5", "task.train.carve.resolution=32")
+    f = build_fitter(cfg, torch.device("cpu"))
+    assert f.carving is not None and f.carving.enclosed_fraction > 0.02
+    from sdfrecon.losses import free_space_loss
+
+    x = torch.tensor([[0.0, 0.0, 0.0], [0.95, 0.95, 0.95]])  # the sphere's centre; a corner of the box
+    assert f.carving.outside(x).tolist() == [False, True]
+    delta = torch.tensor([0.3, 0.5])
+    d = torch.tensor([-0.3, -0.5])  # the right |f|, the wrong sign at the corner
+    assert float(free_space_loss(d, delta, 0.0)) == 0.0
+    assert float(free_space_loss(d, delta, 0.0, f.carving.outside(x))) == pytest.approx(0.5)
+    assert "free_space" in f.step()
+    from sdfrecon.errors import ConfigError
+
+    for key, bad in (("carve.clearance", "-1"), ("carve.resolution", "4"), ("carve.clearance", "abc")):
+        with pytest.raises(ConfigError, match=f"task.train.{key}"):
+            build_fitter(cfg_for(sphere_file(tmp_path), f"task.train.{key}={bad}"), torch.device("cpu"))
+    with pytest.raises(ConfigError, match="task.train.carve"):
+        build_fitter(cfg_for(sphere_file(tmp_path), "+task.train.carve.radius=1"), torch.device("cpu"))
+
+
+def test_the_final_resolution_rises_for_a_thin_part(tmp_path):
+    """``task.mesh.cells_across``: points on both faces of a thin slab, fitted, probe as a thin
+    part and raise the final resolution above ``task.mesh.resolution``; a ball keeps it."""
+    rng = np.random.default_rng(0)
+    slab = rng.uniform(-1, 1, size=(3000, 3)) * np.array([1.0, 1.0, 0.0])
+    slab[:, 2] = 0.03 * np.sign(rng.normal(size=3000))  # two faces 0.06 apart (the slab 2 × 2)
+    path = tmp_path / "slab.npy"
+    np.save(path, slab)
+    mesh_cfg = {"resolution": 64, "cells_across": 3, "max_resolution": 512, "box": 1.0}
+    f = build_fitter(cfg_for(path, "task.train.steps=300"), torch.device("cpu"))
+    for _ in range(300):
+        f.step()
+    res, thin = f.mesh_resolution(mesh_cfg)
+    # 0.06 thick in input units, ×0.8/1 to network units: ≈0.048, 3 cells → ≈126 points
+    assert 0.03 < thin < 0.07 and res > 64
+    assert f.mesh_resolution({**mesh_cfg, "cells_across": 0}) == (64, float("inf"))
+    from sdfrecon.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="task.mesh.cells_across"):
+        f.mesh_resolution({**mesh_cfg, "cells_across": -1})
+    with pytest.raises(ConfigError, match="task.mesh.max_resolution"):
+        f.mesh_resolution({**mesh_cfg, "max_resolution": 4})
+
+
 def test_eikonal_weight_decays_only_without_normals(tmp_path):
     """``eikonal_raw`` = [a, b, f]: a raw cloud's eikonal factor goes 1 → f linearly over steps
     a..b; oriented normals with the normal term on keep it at 1; a bad schedule names its key."""
