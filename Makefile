@@ -8,7 +8,7 @@ help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
 	@echo "make render       sphere-trace the torus (seconds)"
 	@echo "make test         set up and run the test suite"
-	@echo "make test-cluster the Ray cluster tests alone: sweeps on loopback nodes, one killed mid-sweep (~80 s)"
+	@echo "make test-cluster the Ray cluster tests alone: sweeps on loopback nodes, one killed mid-sweep, node checks (~2 min)"
 	@echo "make stress       long stress cases: properties, extreme training, CLI fuzz, kills (~25 min)"
 	@echo "make sweeps-quick the four sweeps (beta, s, views, density) on torus + lego, quick profile (~40 min)"
 	@echo "make status       where the runs of a sweep stand, from their records (DIR=runs/sweeps/<name>/<time>)"
@@ -36,7 +36,7 @@ render: setup
 test: setup
 	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile
 
-# the Ray cluster tests alone (also in `make test`): loopback nodes, a node killed mid-sweep (~80 s)
+# the Ray cluster tests alone (also in `make test`): loopback nodes, a node killed mid-sweep, data and environment checked on each node (~2 min)
 test-cluster: setup
 	$(PY) -m pytest -q -p no:cacheprovider tests/test_cluster.py
 
@@ -68,7 +68,7 @@ bench-trace: setup
 	$(PY) benchmarks/bench_trace.py --out benchmarks/results/trace.json
 
 bench-points: setup
-	$(PY) benchmarks/bench_points.py --marks 10,30 --out benchmarks/results/points.json
+	$(PY) benchmarks/bench_points.py --marks 10,30,60 --out benchmarks/results/points.json
 
 bench-volsdf: setup
 	$(PY) benchmarks/bench_volsdf.py --out benchmarks/results/volsdf.json
@@ -81,6 +81,7 @@ bench-geometry: setup
 	$(PY) benchmarks/bench_geometry.py --datasets hex_nut,plane --settings baseline,no_numerical,no_hit_rays,no_starve_guard --marks 60,120 --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:cow,points:hex_nut,points:plane,points:rods --points-settings default,raw --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:plane,points:rods --points-settings baseline --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --datasets points:plane,points:rods --points-settings no_carve,raw_no_carve,raw_fixed_resolution --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:plane --points-settings no_normal_term,no_free_space,raw_no_free_space,raw_constant_eikonal,grid --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:hex_nut --points-settings curvature --out benchmarks/results/geometry.json
 

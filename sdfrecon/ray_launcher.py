@@ -18,6 +18,14 @@ abandoned with the driver, no sweep report is written, and the lost job's record
 
 The job directory must be reachable from the driver at the same path (a shared runs directory, as
 conf/hydra/launcher/ray_cluster.yaml says) for the driver to mark a lost job's record.
+
+What the nodes must share with the driver is checked, not assumed (:mod:`sdfrecon.cluster`): the
+driver makes every job's relative data and output paths absolute (its working directory, else its
+checkout), and each job, on its node and before its task starts, fingerprints the node's
+environment against the driver's (``hydra.launcher.env_check``: error | warn | off) and checks that
+its data paths exist there. A job that fails these checks is recorded ``failed`` on its node and
+named on the driver's stderr in one ``error:`` line; a difference under ``warn`` in a ``warning:``
+line.
 """
 from __future__ import annotations
 
@@ -29,10 +37,13 @@ from typing import Any, Sequence
 import ray
 from hydra.core.singleton import Singleton
 from hydra.core.utils import JobReturn, JobStatus, configure_log, filter_overrides, setup_globals
-from hydra_plugins.hydra_ray_launcher._launcher_util import launch_job_on_ray, start_ray
+from hydra_plugins.hydra_ray_launcher._launcher_util import launch_job_on_ray
 from hydra_plugins.hydra_ray_launcher.ray_launcher import RayLauncher
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from sdfrecon.cluster import NodeCheckedTask, NodeReport, check_env_mode, environment_fingerprint, lock_path, \
+    resolve_job_paths
+from sdfrecon.config import PROJECT_ROOT
 from sdfrecon.sweep import FAILED_JOBS, mark_lost
 
 log = logging.getLogger(__name__)
@@ -40,6 +51,26 @@ log = logging.getLogger(__name__)
 #: the plugin's object store for a local instance (75 MB, enough for job returns); never passed
 #: when joining a cluster (Ray refuses it there)
 LOCAL_OBJECT_STORE_BYTES = 78643200
+
+#: Ray's hook run in every worker process before its first task: puts the node's own checkout (its
+#: hydra_plugins) on the path, see :func:`sdfrecon.cluster.worker_setup`
+WORKER_SETUP_HOOK = "sdfrecon.cluster.worker_setup"
+
+
+def init_options(init: DictConfig | dict[str, Any], setup_hook: bool = True) -> dict[str, Any]:
+    """The ``ray.init`` keyword arguments of ``hydra.launcher.ray.init``, with
+    :data:`WORKER_SETUP_HOOK` as the job's ``runtime_env.worker_process_setup_hook`` where
+    ``setup_hook`` (unless the config names its own hook). Without it a worker imports sdfrecon's
+    launcher plugin — which Hydra's state, sent with every job, refers to — only from the
+    driver's working directory (all that Ray puts on its workers' path): a sweep started
+    elsewhere, or a node whose checkout lies elsewhere, loses every job. The hook costs each
+    node's first job a fresh worker process (~2 s)."""
+    opts = dict(OmegaConf.to_container(init, resolve=True) if isinstance(init, DictConfig) else init)
+    if setup_hook:
+        runtime_env = dict(opts.get("runtime_env") or {})
+        runtime_env.setdefault("worker_process_setup_hook", WORKER_SETUP_HOOK)
+        opts["runtime_env"] = runtime_env
+    return opts
 
 
 def job_dir(sweep_config: DictConfig) -> Path:
@@ -80,11 +111,19 @@ def launch(launcher: RayLauncher, job_overrides: Sequence[Sequence[str]], initia
     sweep_dir = Path(str(launcher.config.hydra.sweep.dir))
     sweep_dir.mkdir(parents=True, exist_ok=True)
     log.info(f"Ray Launcher is launching {len(job_overrides)} jobs, sweep output dir: {sweep_dir}")
+    env_check = check_env_mode(launcher.env_check)  # a bad value fails before anything is started
     init = launcher.ray_cfg.init
     if init.get("address") is None:
         init.setdefault("object_store_memory", LOCAL_OBJECT_STORE_BYTES)
-    start_ray(init)
+    cwd = str(OmegaConf.select(launcher.config, "hydra.runtime.cwd", default=None) or Path.cwd())
+    if not ray.is_initialized():
+        # a local instance's workers find the plugin in the driver's working directory when that
+        # is the checkout: no hook, no fresh worker processes; a cluster's nodes may lie elsewhere
+        here = init.get("address") is None and Path(cwd).resolve() == PROJECT_ROOT.resolve()
+        ray.init(**init_options(init, setup_hook=not here))
     max_retries = (launcher.ray_cfg.remote or {}).get("max_retries", 3)  # Ray's default when unset
+    # what every job's node is compared with: hashed once here, once in each job
+    driver_env, driver_lock = environment_fingerprint(), str(lock_path())
 
     pending: dict[Any, tuple[int, Sequence[str], DictConfig]] = {}
     for i, overrides in enumerate(job_overrides):
@@ -95,8 +134,11 @@ def launch(launcher: RayLauncher, job_overrides: Sequence[Sequence[str]], initia
             # a scheduler's id (SLURM_JOB_ID, ...) would be filled in on the worker
             sweep_config.hydra.job.id = f"job_id_for_{idx}"
             sweep_config.hydra.job.num = idx
-        ref = launch_job_on_ray(launcher.hydra_context, launcher.ray_cfg.remote, sweep_config,
-                                launcher.task_function, Singleton.get_state())
+            # a relative path would be read from the worker's working directory, another node's
+            given = resolve_job_paths(sweep_config, cwd)
+        task = NodeCheckedTask(launcher.task_function, driver_env, driver_lock, env_check, given)
+        ref = launch_job_on_ray(launcher.hydra_context, launcher.ray_cfg.remote, sweep_config, task,
+                                Singleton.get_state())
         pending[ref] = (idx, overrides, sweep_config)
 
     results: dict[int, JobReturn] = {}
@@ -104,11 +146,31 @@ def launch(launcher: RayLauncher, job_overrides: Sequence[Sequence[str]], initia
         (ref,), _ = ray.wait(list(pending), num_returns=1)
         idx, overrides, sweep_config = pending.pop(ref)
         try:
-            results[idx] = ray.get(ref)
+            results[idx] = _checked(ray.get(ref), idx, job_label(overrides, job_overrides))
         except ray.exceptions.RayError as err:
             results[idx] = _lost(idx, overrides, job_label(overrides, job_overrides), sweep_config, err,
                                  max_retries)
     return [results[k] for k in sorted(results)]
+
+
+def _checked(ret: JobReturn, idx: int, what: str) -> JobReturn:
+    """Say on stderr, naming the job (``what``: its own overrides) and its node, what the checks on
+    its node found (:class:`sdfrecon.cluster.NodeReport`) — the job failed them (``error:``, one
+    line; its record says ``failed``) or ran with a different environment (``warning:``) — and
+    give the JobReturn the task's own return value back."""
+    report = ret._return_value  # not .return_value: that raises a failed job's error
+    if not isinstance(report, NodeReport):
+        return ret
+    if report.error is not None:
+        if report.record:
+            FAILED_JOBS.append(str(Path(report.record).parent.resolve()))
+        print(f"error: sweep job {idx} ({what}) not started: {report.error} "
+              f"(recorded as failed in {report.record}; the sweep goes on)", file=sys.stderr)
+    for w in report.warnings:
+        print(f"warning: sweep job {idx} ({what}) runs in another environment than the driver's: {w} "
+              f"(hydra.launcher.env_check=warn)", file=sys.stderr)
+    ret.return_value = report.value
+    return ret
 
 
 def _lost(idx: int, overrides: Sequence[str], what: str, sweep_config: DictConfig, err: BaseException,

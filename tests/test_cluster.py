@@ -1,7 +1,9 @@
 """Sweeps on a real multi-node Ray cluster joined by address (``hydra/launcher=ray_cluster`` with
 ``RAY_ADDRESS``): a head and more nodes started on loopback by ``ray.cluster_utils.Cluster``, the
-sweep a separate process that only connects, each job's record naming the Ray node it ran on; and a
-node killed under a running job, with and without a retry left (sdfrecon/ray_launcher.py)."""
+sweep a separate process that only connects, each job's record naming the Ray node it ran on; the
+checks of each job's node against the driver — relative data paths, a missing one, a node installed
+from another lock file (sdfrecon/cluster.py); and a node killed under a running job, with and
+without a retry left (sdfrecon/ray_launcher.py)."""
 from __future__ import annotations
 
 import json
@@ -25,7 +27,8 @@ FAST_NODE_DEATH = {"health_check_initial_delay_ms": 0, "health_check_period_ms":
 
 
 def start_cluster(workers: int) -> Any:
-    """A loopback Ray cluster: a head and ``workers`` more nodes, one CPU each."""
+    """A loopback Ray cluster: a head and ``workers`` more nodes, one CPU each (their working
+    directory, and their workers', is this process's)."""
     from ray.cluster_utils import Cluster
 
     cluster = Cluster(initialize_head=True, enable_token_auth=False,
@@ -41,10 +44,21 @@ def sweep_command(runs: Path, *extra: str) -> list[str]:
             "hydra/launcher=ray_cluster", "hydra.launcher.ray.remote.num_cpus=1", f"runs_dir={runs}", *TINY, *extra]
 
 
-def test_two_job_sweep_spreads_over_two_nodes_of_an_existing_cluster(tmp_path):
+@pytest.fixture(scope="class")
+def cluster() -> Any:
+    """One loopback cluster (a head and one more node) for the tests of a class: each test pays
+    for its sweep, not for another cluster's start."""
     pytest.importorskip("ray")
     cluster = start_cluster(workers=1)
-    try:
+    yield cluster
+    cluster.shutdown()
+
+
+class TestOnOneCluster:
+    """Sweeps joining the same cluster one after the other (the cluster is shut down after the
+    class, before the node-kill tests start their own)."""
+
+    def test_two_job_sweep_spreads_over_two_nodes_of_an_existing_cluster(self, tmp_path, cluster):
         env = dict(os.environ, RAY_ADDRESS=cluster.address, OMP_NUM_THREADS="1")
         proc = subprocess.run(sweep_command(tmp_path), cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
         assert proc.returncode == 0, proc.stderr[-3000:]
@@ -54,12 +68,87 @@ def test_two_job_sweep_spreads_over_two_nodes_of_an_existing_cluster(tmp_path):
         assert [r["status"] for r in recs] == ["completed", "completed"]
         nodes = {r["node"]["id"] for r in recs}
         assert len(nodes) == 2, [r["node"] for r in recs]  # one CPU a node and a job: both nodes worked
+        # the same checkout everywhere: the same fingerprint as the driver's, no difference
+        assert all(r["config"]["cluster"]["env_differences"] == [] for r in recs)
+        assert all(r["config"]["cluster"]["environment"]["requirements_lock"] for r in recs)
         assert json.loads((sweep / "report.json").read_text())["counts"] == {"completed": 2}
         status = subprocess.run([sys.executable, "-m", "sdfrecon.status", str(sweep)], cwd=REPO,
                                 capture_output=True, text=True, timeout=60)
         assert status.returncode == 0 and "2 runs: 2 completed" in status.stdout
-    finally:
-        cluster.shutdown()
+
+    def test_each_job_is_checked_on_its_node_against_the_driver(self, tmp_path, cluster):
+        """A sweep started from another working directory than the node's (this process's),
+        through a node whose environment names another lock file (``SDFRECON_REQUIREMENTS_LOCK``,
+        the hook for a lock kept outside the checkout), with ``env_check=warn``: a relative data
+        path and a relative ``runs_dir`` mean the driver's files, and that job completes, the
+        lock's difference recorded and named in a warning with the node and both hashes; a data
+        path that is not on the node fails its job before training, recorded ``failed`` with one
+        ``error:`` line naming the key, the path and the node. (``env_check=error``, the cluster's
+        default, failing a job on that difference: tests/test_sweep_nodes.py.)"""
+        import hashlib
+
+        from sdfrecon.cluster import LOCK_ENV
+
+        other_lock = tmp_path / "other.lock"
+        other_lock.write_text("torch==0.0.1\n")
+        # no CPU to offer: only the jobs asking for its resource run there
+        node = cluster.add_node(num_cpus=0, resources={"other_lock": 2}, env_vars={LOCK_ENV: str(other_lock)})
+        try:
+            cluster.wait_for_nodes()
+            driver = points_driver(tmp_path)
+            proc = checked_sweep(cluster, driver, "dataset.path=data/pts.npy,data/missing.npy",
+                                 "hydra.launcher.env_check=warn", "hydra.launcher.ray.remote.num_cpus=0",
+                                 "+hydra.launcher.ray.remote.resources={other_lock: 1}")
+        finally:
+            cluster.remove_node(node)
+        assert Path.cwd() != driver
+        assert proc.returncode == 1, proc.stderr[-3000:]
+        sweep = only_sweep(driver / "runs", "nodes")  # runs_dir=runs: the driver's, not the node's
+        ok, lost = (json.loads((sweep / str(i) / "run.json").read_text()) for i in (0, 1))
+        assert (ok["status"], lost["status"]) == ("completed", "failed"), proc.stderr[-3000:]
+        assert ok["node"]["id"] == lost["node"]["id"] == node.node_id
+        assert ok["config"]["dataset"]["path"] == str(driver / "data" / "pts.npy")
+        where = f"on node {ok['host']} (Ray node {ok['node']['ip']})"
+        mine = hashlib.sha256((REPO / "requirements.lock").read_bytes()).hexdigest()
+        theirs = hashlib.sha256(other_lock.read_bytes()).hexdigest()
+        diff = f"requirements.lock sha256 {theirs[:12]} {where} vs {mine[:12]} on the driver"
+        assert ok["config"]["cluster"]["environment"]["requirements_lock"] == theirs  # the node's fingerprint
+        assert ok["config"]["cluster"]["env_differences"] == [diff]
+        missing = f"dataset.path: {driver / 'data' / 'missing.npy'} (given as 'data/missing.npy'): " \
+                  f"no such file or directory {where}"
+        assert lost["error"]["type"] == "ConfigError" and lost["error"]["message"] == missing
+        assert lost["summary"] == {} and not (sweep / "1" / "metrics.jsonl").exists()  # no training
+        lines = proc.stderr.splitlines()
+        assert [ln for ln in lines if ln.startswith("error: ")] == [
+            f"error: sweep job 1 (dataset.path=data/missing.npy) not started: ConfigError: {missing} "
+            f"(recorded as failed in {sweep / '1' / 'run.json'}; the sweep goes on)"], proc.stderr[-3000:]
+        assert sorted(ln for ln in lines if ln.startswith("warning: sweep job")) == [  # in completion order
+            f"warning: sweep job {i} (dataset.path=data/{f}.npy) runs in another environment than the driver's: "
+            f"{diff} (hydra.launcher.env_check=warn)" for i, f in ((0, "pts"), (1, "missing"))]
+        assert f"1 sweep job(s) failed: {sweep / '1'}" in proc.stderr
+
+
+def points_driver(tmp_path: Path) -> Path:
+    """The working directory of a sweep over point clouds: ``data/pts.npy`` (points of a sphere)."""
+    import numpy as np
+
+    driver = tmp_path / "driver"
+    (driver / "data").mkdir(parents=True)
+    v = np.random.default_rng(0).normal(size=(600, 3))
+    np.save(driver / "data" / "pts.npy", v / np.linalg.norm(v, axis=1, keepdims=True))
+    return driver
+
+
+def checked_sweep(cluster: Any, driver: Path, *overrides: str) -> subprocess.CompletedProcess:
+    """A tiny fit_points sweep (``sweep_name=nodes``, ``runs_dir=runs``, no report: ~2 s of plots)
+    joining ``cluster``, run from ``driver``."""
+    cmd = [sys.executable, "-m", "sdfrecon", "-m", "task=fit_points", "dataset=points", "hydra/launcher=ray_cluster",
+           "runs_dir=runs", "sweep_name=nodes", "progress=false", "device=cpu",
+           "task.train.steps=4", "task.train.batch_points=300", "task.train.n_uniform=128", "task.train.n_near=128",
+           "task.eval.every_steps=0", "task.mesh.resolution=24", "task.gif.frames=0", "task.metrics.n_samples=500",
+           "task.eval.n_samples=500", "hydra.callbacks.sweep_report.enabled=false", *overrides]
+    env = dict(os.environ, RAY_ADDRESS=cluster.address, OMP_NUM_THREADS="1")
+    return subprocess.run(cmd, cwd=driver, env=env, capture_output=True, text=True, timeout=300)
 
 
 def wait_for(what: str, predicate: Callable[[], Any], timeout: float, proc: subprocess.Popen) -> Any:
