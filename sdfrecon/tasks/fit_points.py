@@ -240,13 +240,7 @@ class PointFitter(CheckpointMixin):
         thinnest part (5th percentile of the thickness behind the data points,
         :func:`~sdfrecon.meshing.part_thickness`) gets ``mesh.cells_across`` cells, at most
         ``mesh.max_resolution``. A part thinner than a cell can fall between the grid points."""
-        base = mesh_cfg.get("resolution", 256)
-        across, top = mesh_cfg.get("cells_across", 0), mesh_cfg.get("max_resolution", 512)
-        for key, v in (("resolution", base), ("max_resolution", top)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < 8:
-                raise ConfigError(f"task.mesh.{key}", f"must be an integer ≥ 8, got {v!r}")
-        if isinstance(across, bool) or not isinstance(across, (int, float)) or not across >= 0:
-            raise ConfigError("task.mesh.cells_across", f"must be a non-negative number (0: fixed resolution), got {across!r}")
+        base, across, top = mesh_settings(mesh_cfg)
         if not across or top <= base:
             return base, float("inf")
         box = float(mesh_cfg.get("box", 1.0))
@@ -291,6 +285,19 @@ class PointFitter(CheckpointMixin):
         return {"normalization": self.norm.as_dict()}
 
 
+def mesh_settings(mesh_cfg: dict) -> tuple[int, float, int]:
+    """``task.mesh``'s (resolution, cells_across, max_resolution), checked (before training:
+    a bad value must not wait for the final mesh to be reported)."""
+    base = mesh_cfg.get("resolution", 256)
+    across, top = mesh_cfg.get("cells_across", 0), mesh_cfg.get("max_resolution", 512)
+    for key, v in (("resolution", base), ("max_resolution", top)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 8:
+            raise ConfigError(f"task.mesh.{key}", f"must be an integer ≥ 8, got {v!r}")
+    if isinstance(across, bool) or not isinstance(across, (int, float)) or not across >= 0:
+        raise ConfigError("task.mesh.cells_across", f"must be a non-negative number (0: fixed resolution), got {across!r}")
+    return base, float(across), top
+
+
 def build_fitter(cfg: DictConfig, device: torch.device) -> PointFitter:
     """Load the data of ``cfg.dataset`` and build a :class:`PointFitter` for it."""
     cloud = load_point_cloud(to_plain(cfg.dataset), cfg.get("scene"), seed=int(cfg.seed))
@@ -308,6 +315,7 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     t = fitter.train_cfg
     ev = to_plain(cfg.task.eval)
     mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
+    mesh_settings(mesh_cfg)
     out_dir = Path(record.dir)
     ckpt_path = out_dir / CHECKPOINT_NAME
     c = fitter.cloud

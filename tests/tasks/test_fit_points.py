@@ -275,11 +275,15 @@ def test_cli_fit_then_resume_matches_uninterrupted(tmp_path):
     (["dataset=points"], "dataset.path"),
     (["task.train.lr=-1"], "train.lr"),
     (["resume=/nonexistent/run"], "resume"),
+    (["task.mesh.cells_across=-1"], "task.mesh.cells_across"),
+    (["task.train.carve.clearance=-2"], "task.train.carve.clearance"),
 ])
 def test_cli_bad_input_fails_clearly(tmp_path, args, match):
     out = _cli("task=fit_points", "progress=false", f"runs_dir={tmp_path}", *args)
     assert out.returncode != 0
     assert match in out.stderr
+    assert "Traceback" not in out.stderr
+    assert "steps" not in json.dumps(_record(next(tmp_path.rglob("run.json")).parent).get("summary", {}))  # before training
     recs = list(tmp_path.rglob("run.json"))
     assert recs and all(_record(r.parent)["status"] == "failed" for r in recs)
 
