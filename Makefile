@@ -2,13 +2,13 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-threads bench-disk test-cluster serve clean help
+.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-threads bench-disk bench-sweep sweep-views test-cluster serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
 	@echo "make render       sphere-trace the torus (seconds)"
 	@echo "make test         set up and run the test suite"
-	@echo "make test-cluster the Ray cluster tests alone: sweeps on loopback nodes, one killed mid-sweep, node checks (~2 min)"
+	@echo "make test-cluster the Ray tests (not in make test; CI runs both): a local instance, loopback clusters, a node killed mid-sweep (~3 min)"
 	@echo "make stress       long stress cases: properties, extreme training, CLI fuzz, kills (~25 min)"
 	@echo "make sweeps-quick the four sweeps (beta, s, views, density) on torus + lego, quick profile (~40 min)"
 	@echo "make status       where the runs of a sweep stand, from their records (DIR=runs/sweeps/<name>/<time>)"
@@ -23,6 +23,8 @@ help:
 	@echo "make serve        results service on http://127.0.0.1:8000/ (PORT=..., RUNS=...)"
 	@echo "make bench-service  load benchmark of the results service (500 runs, 2000 requests)"
 	@echo "make bench-disk   disk a completed lego run keeps, by artifact, per keep_checkpoint mode (~8 min)"
+	@echo "make bench-sweep  the views sweep under +profile=ranking with 3 seeds, timed, verdicts read back (~30 min)"
+	@echo "make sweep-views  20 views against all, VolSDF and NeuS, torus and lego, 3 seeds: the answer in ~30 min"
 
 setup:
 	@bash scripts/setup.sh
@@ -34,11 +36,12 @@ render: setup
 	$(PY) -m sdfrecon task=render scene=torus
 
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile
+	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile -m "not ray"
 
-# the Ray cluster tests alone (also in `make test`): loopback nodes, a node killed mid-sweep, data and environment checked on each node (~2 min)
+# the Ray tests (not in `make test`; .ci/run runs both): a sweep on a local Ray instance, loopback
+# clusters, a node killed mid-sweep, data and environment checked on each node (~3 min)
 test-cluster: setup
-	$(PY) -m pytest -q -p no:cacheprovider tests/test_cluster.py
+	$(PY) -m pytest -q -p no:cacheprovider -m ray tests/test_cluster.py tests/test_sweep.py
 
 # where the runs of a sweep (or of runs/) stand, from their records: make status DIR=runs/sweeps/<name>/<time>
 status: setup
@@ -50,7 +53,7 @@ stress: setup
 sweeps-quick: setup
 	rc=0; for s in beta s views density; do $(PY) -m sdfrecon +sweep=$$s +profile=quick || rc=1; done; exit $$rc
 
-bench: bench-trace bench-points bench-volsdf bench-geometry bench-skips bench-service bench-threads bench-disk
+bench: bench-trace bench-points bench-volsdf bench-geometry bench-skips bench-service bench-threads bench-disk bench-sweep
 	$(PY) benchmarks/report.py
 
 # every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
@@ -92,6 +95,12 @@ bench-threads: setup
 # the bytes a completed lego run keeps, by artifact, per task.train.keep_checkpoint mode
 bench-disk: setup
 	$(PY) benchmarks/bench_disk.py --out benchmarks/results/disk.json
+
+bench-sweep: setup
+	$(PY) benchmarks/bench_sweep.py --out benchmarks/results/sweep.json
+
+sweep-views: setup
+	$(PY) -m sdfrecon +sweep=views +profile=ranking seeds=3
 
 # not in `make bench`: the hash grid is optional and loses on this CPU (BENCHMARKS.md keeps its section)
 bench-hashgrid: setup

@@ -13,6 +13,7 @@ defaults:
 
 device: auto          # auto | cpu | cuda | cuda:N
 seed: 0
+seeds: 1             # sweeps (+sweep=…): run each configuration with seed = 0 … seeds−1 (mean ± std in the report)
 runs_dir: runs        # where run records go (relative to the working directory)
 sweep_name: adhoc     # sweeps write to ${runs_dir}/sweeps/<sweep_name>/<timestamp>/<job>
 progress: true        # progress bars on long work

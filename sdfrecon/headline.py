@@ -9,8 +9,10 @@ pairs for the metrics its summary has.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
+
+from sdfrecon.replicates import Difference, Stat, difference, split_replicates, stat
 
 
 @dataclass(frozen=True)
@@ -141,11 +143,27 @@ def best_index(values: Sequence[Any], better: str) -> int | None:
 @dataclass
 class PairRow:
     """One configuration of a sweep at each value of a parameter (e.g. 20 views and all): the
-    other swept parameters' values (``group``) and, per value (as text), the job and its metrics."""
+    other swept parameters' values (``group``) and, per value (as text), the job that stands for it
+    (``jobs``: the first), every job of it (``runs``: one per seed where the sweep repeats over
+    seeds), its metrics (``metrics``: the mean over those runs of each number) and their spread
+    (``stats``: metric key → :class:`~sdfrecon.replicates.Stat`)."""
 
     group: dict[str, Any]
     jobs: dict[str, Any]
     metrics: dict[str, Mapping[str, Any]]
+    runs: dict[str, list[Any]] = field(default_factory=dict)
+    stats: dict[str, dict[str, Stat]] = field(default_factory=dict)
+
+    @property
+    def seeds(self) -> int:
+        """The fewest runs behind any value of the row (1: no repeats)."""
+        return min((len(v) for v in self.runs.values()), default=1)
+
+    def difference(self, metric: str, a: str, b: str) -> Difference | None:
+        """Value ``b`` against value ``a`` for ``metric`` over the seeds
+        (:func:`~sdfrecon.replicates.difference`); None where a side lacks the metric."""
+        sa, sb = self.stats.get(a, {}).get(metric), self.stats.get(b, {}).get(metric)
+        return None if sa is None or sb is None else difference(sa, sb)
 
 
 def _text(v: Any) -> str:
@@ -158,9 +176,12 @@ def pair_table(jobs: Sequence[tuple[Any, Mapping[str, Any], Mapping[str, Any]]],
                params: Sequence[str]) -> tuple[list[str], list[PairRow]]:
     """Pair the jobs of a sweep that differ only in parameter ``key`` (``dataset.n_views``: the
     writeup's 20 views against all). ``jobs`` are (job id, parameters, metrics); ``params`` the swept
-    parameters. Returns the values of ``key`` in order (numbers ascending, then the others, e.g.
-    ``all``, as first seen) and one row per configuration that has at least two of them."""
-    others = [p for p in params if p != key]
+    parameters. Jobs that differ only in a replicate key (``seed``, and what follows it, see
+    :func:`~sdfrecon.replicates.split_replicates`) are repeats of one configuration: their metrics
+    are averaged and their spread kept. Returns the values of ``key`` in order (numbers ascending,
+    then the others, e.g. ``all``, as first seen) and one row per configuration that has at least
+    two of them."""
+    config_keys, _ = split_replicates([p for p in params if p != key], jobs, lambda row, k: row[1].get(k))
     rows: dict[str, PairRow] = {}
     seen: dict[str, None] = {}
     for job, ps, ms in jobs:
@@ -168,10 +189,17 @@ def pair_table(jobs: Sequence[tuple[Any, Mapping[str, Any], Mapping[str, Any]]],
             continue
         value = _text(ps[key])
         seen.setdefault(value)
-        group = {p: ps.get(p) for p in others}
+        group = {p: ps.get(p) for p in config_keys}
         row = rows.setdefault(repr(sorted((k, _text(v)) for k, v in group.items())), PairRow(group, {}, {}))
-        if value not in row.jobs:  # a repeated configuration: the first job stands for it
-            row.jobs[value], row.metrics[value] = job, ms
+        row.jobs.setdefault(value, job)
+        row.runs.setdefault(value, []).append((job, ms))
+    for row in rows.values():
+        for value, runs in row.runs.items():
+            keys = dict.fromkeys(k for _, ms in runs for k in ms)
+            stats = {k: st for k in keys if (st := stat(ms.get(k) for _, ms in runs)) is not None}
+            row.stats[value] = stats
+            row.metrics[value] = ({k: st.mean for k, st in stats.items()} if len(runs) > 1 else runs[0][1])
+        row.runs = {v: [j for j, _ in runs] for v, runs in row.runs.items()}
 
     def order(v: str) -> tuple[int, float, int]:
         try:

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from sdfrecon.headline import Metric, best_index, metrics_for, pair_table
+from sdfrecon.replicates import REPLICATE_KEYS, group_replicates, split_replicates
 from sdfrecon.runs import atomic_file, atomic_write_json, atomic_write_text
 from sdfrecon.sweep import sweep_jobs
 
@@ -176,7 +177,8 @@ def swept_params(jobs: Sequence[Job]) -> list[str]:
     varying = [k for k in keys if not any(k == h or (h.endswith(".") and k.startswith(h)) for h in HIDDEN_KEYS)
                and differs(k, jobs)]
     kept: list[str] = []
-    for k in varying:
+    # the seed before what follows it (dataset.view_seed: ${seed}): repeats are numbered by the seed
+    for k in sorted(varying, key=lambda k: k not in REPLICATE_KEYS):
         group = next((g for g in sorted(GROUPS, key=len, reverse=True) if k.startswith(g + ".")), None)
         name_key = f"{group}.name" if group else None
         if group and k != name_key and name_key in varying:
@@ -250,7 +252,9 @@ def best_jobs(jobs: Sequence[Job]) -> set[str]:
 def pairs_markdown(jobs: Sequence[Job], keys: Sequence[str], key: str = "dataset.n_views") -> str | None:
     """The jobs that differ only in ``key`` (20 training views against all) side by side: per
     configuration the headline metrics at each value and their change Δ (last − first value);
-    None when the sweep has no such pairs."""
+    where the sweep repeats over seeds, each value is mean ± std over its seeds and a last column
+    says whether the ranking metric's Δ exceeds the seed-to-seed spread (Welch's t-test, p < 0.05; see
+    :mod:`sdfrecon.replicates`). None when the sweep has no such pairs."""
     if key not in keys:
         return None
     ok = [j for j in jobs if j.status == "completed"]
@@ -260,20 +264,94 @@ def pairs_markdown(jobs: Sequence[Job], keys: Sequence[str], key: str = "dataset
     if not rows or not metrics:
         return None
     best, score = best_jobs(jobs), score_metric(jobs)
-    others = [k for k in keys if k != key]
-    header = [short(k) for k in others]
+    repeated = any(r.seeds > 1 for r in rows)
+    others = list(rows[0].group)
+    header = [short(k) for k in others] + (["seeds"] if repeated else [])
     for m in metrics:
         header += [f"{m.label} @{v}" for v in values] + [f"{m.label} Δ"]
+    if repeated and score is not None:
+        header.append(f"{score.label} Δ vs seed spread")
     lines = []
     for r in rows:
-        cells = [fmt(r.group.get(k)) for k in others]
+        cells = [fmt(r.group.get(k)) for k in others] + ([str(r.seeds)] if repeated else [])
         for m in metrics:
             vals = [r.metrics[v].get(m.key) if v in r.metrics else None for v in values]
-            star = score is not None and m.key == score.key  # the best job, starred where it ranks
-            cells += [m.format(x) + (" ★" if star and r.jobs[v] in best else "") if v in r.jobs else "—"
-                      for v, x in zip(values, vals)]
+            star = score is not None and m.key == score.key and not repeated  # the best job, where it ranks
+            for v, x in zip(values, vals):
+                if v not in r.jobs:
+                    cells.append("—")
+                    continue
+                st = r.stats.get(v, {}).get(m.key)
+                text = m.format(x)
+                if st is not None and st.n > 1:
+                    text += " ± " + m.format(st.std)
+                cells.append(text + (" ★" if star and r.jobs[v] in best else ""))
             a, b = _number(vals[0]), _number(vals[-1])
             cells.append("—" if a is None or b is None else ("+" if b >= a else "−") + m.format(abs(b - a)))
+        if repeated and score is not None:
+            d = r.difference(score.key, values[0], values[-1])
+            cells.append("—" if d is None else d.verdict() + ("" if d.t is None else f" (t = {d.t:+.1f}, p = {d.p:.2g})"))
+        lines.append(cells)
+    return markdown_table(header, lines)
+
+
+def pair_verdicts(jobs: Sequence[Job], keys: Sequence[str], key: str = "dataset.n_views") -> list[dict[str, Any]]:
+    """Per configuration paired by ``key`` (see :func:`pairs_markdown`): the ranking metric at the
+    first and the last value (mean, std, seeds) and their :class:`~sdfrecon.replicates.Difference`,
+    as plain data for ``report.json`` and the findings."""
+    if key not in keys:
+        return []
+    ok = [j for j in jobs if j.status == "completed"]
+    score = score_metric(jobs)
+    values, rows = pair_table([(j.num, {k: j.params.get(k) for k in keys}, j.summary) for j in ok], key, keys)
+    if score is None or not rows:
+        return []
+    by_num = {j.num: j for j in ok}
+    out = []
+    for r in rows:
+        a, b = values[0], values[-1]
+        sa, sb = r.stats.get(a, {}).get(score.key), r.stats.get(b, {}).get(score.key)
+        if sa is None or sb is None:
+            continue
+        d = r.difference(score.key, a, b)
+        first = by_num.get(r.jobs[a])
+        out.append({"group": {k: r.group.get(k) for k in r.group}, "key": key, "metric": score.key,
+                    # what the jobs are, swept or not (a one-dataset sweep still names its dataset)
+                    "dataset": first.params.get("dataset.name") if first else None,
+                    "density": first.params.get("model.density.name") if first else None,
+                    "better": score.better, "values": [a, b],
+                    "a": {"mean": sa.mean, "std": sa.std, "n": sa.n, "jobs": r.runs.get(a, [])},
+                    "b": {"mean": sb.mean, "std": sb.std, "n": sb.n, "jobs": r.runs.get(b, [])},
+                    "delta": d.delta if d else None, "t": d.t if d else None, "df": d.df if d else None,
+                    "p": d.p if d else None,
+                    "beyond_noise": d.beyond_noise if d else None,
+                    "text": f"{' '.join(fmt(v) for v in r.group.values())}: {score.label} at {key.rsplit('.', 1)[-1]}={b} "
+                            f"{score.format(sb.mean)}" + (f" ± {score.format(sb.std)}" if sb.n > 1 else "")
+                            + f" against {score.format(sa.mean)}" + (f" ± {score.format(sa.std)}" if sa.n > 1 else "")
+                            + f" at {a}: Δ {'+' if d.delta >= 0 else '−'}{score.format(abs(d.delta))}, {d.verdict()}"
+                            + ("" if d.t is None else f" (Welch t = {d.t:+.1f}, p = {d.p:.2g}, {sa.n}+{sb.n} seeds)")})
+    return out
+
+
+def seeds_markdown(jobs: Sequence[Job], keys: Sequence[str]) -> str | None:
+    """Each configuration of a sweep repeated over seeds (``seeds=N``) once: its completed
+    runs' headline metrics as mean ± std over the seeds (the seeds given). None when no
+    configuration has two completed runs."""
+    ok = [j for j in jobs if j.status == "completed"]
+    config, groups = group_replicates([(j, j.params, j.summary) for j in ok], keys)
+    if not any(len(g.jobs) > 1 for g in groups):
+        return None
+    _, reps = split_replicates(keys, ok, lambda j, k: j.params.get(k))
+    metrics = [m for m in metrics_for(sorted({j.task or "fit_images" for j in ok}))
+               if m.better != "none" and any(m.key in j.summary for j in ok)][:5]
+    header = [short(k) for k in config] + ["seeds"] + [m.label for m in metrics]
+    lines = []
+    for g in groups:
+        cells = [fmt(g.group.get(k)) for k in config]
+        cells.append(", ".join(fmt(j.params.get(reps[0])) for j in g.jobs))
+        for m in metrics:
+            st = g.stats.get(m.key)
+            cells.append("—" if st is None else m.format(st.mean) + (f" ± {m.format(st.std)}" if st.n > 1 else ""))
         lines.append(cells)
     return markdown_table(header, lines)
 
@@ -700,12 +778,21 @@ def write_report(sweep_dir: str | Path, jobs: Sequence[dict[str, Any]] | None = 
     score = score_metric(js)
     if score is not None and best_jobs(js):
         md += [f"★ the best job of its dataset by {score.label} ({score.better} is better).", ""]
+    seeds = seeds_markdown(js, keys)
+    if seeds:
+        md += ["## Over seeds", "",
+               "Each configuration once: mean ± sample standard deviation of its completed runs over "
+               "the seeds listed (`seeds=N` repeats every configuration with seed = 0 … N−1).", "", seeds, ""]
     pairs = pairs_markdown(js, keys)
     if pairs:
         md += ["## 20 views against all", "",
                "Each configuration at each number of training views (`dataset.n_views`); Δ = the last "
-               "count's value minus the first's.", "", pairs, ""]
-    f = findings(js, keys)
+               "count's value minus the first's."
+               + (" Values are mean ± std over seeds; a Δ is *beyond seed noise* when Welch's t-test "
+                  "puts it outside the seed-to-seed spread (two-sided p < 0.05)."
+                  if seeds else ""), "", pairs, ""]
+    verdicts = pair_verdicts(js, keys)
+    f = findings(js, keys) + [v["text"] for v in verdicts]
     if f:
         md += ["## Findings", "", *[f"- {x}" for x in f], ""]
     for k, p in figs.items():
@@ -723,7 +810,7 @@ def write_report(sweep_dir: str | Path, jobs: Sequence[dict[str, Any]] | None = 
     atomic_write_text(root / "report.csv", buf.getvalue())
     atomic_write_json(root / "report.json", {
         "sweep_dir": str(root), "swept": keys, "counts": counts, "findings": f,
-        "figures": {k: p.name for k, p in out.items()},
+        "figures": {k: p.name for k, p in out.items()}, "pairs": verdicts,
         "jobs": [{"job": j.num, "status": j.status, "dir": str(j.dir), "error": j.error,
                   "params": {k: j.params.get(k) for k in keys}, "metrics": j.metrics,
                   "curve": j.curve} for j in js]})

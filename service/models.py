@@ -162,11 +162,31 @@ class SweepJob(BaseModel):
     metrics: dict[str, float | None]
 
 
+class MetricStat(BaseModel):
+    """A metric over a configuration's seeds."""
+
+    mean: float
+    std: float = Field(description="sample standard deviation (0 for one run)")
+    n: int = Field(description="runs with a finite value")
+
+
+class SeedGroup(BaseModel):
+    """One configuration of a sweep repeated over seeds (``seeds=N``): its parameters (the varying
+    ones less the seed), its completed jobs and each final metric's mean ± std over them."""
+
+    params: dict[str, Any]
+    jobs: list[int | str | None]
+    metrics: dict[str, MetricStat]
+
+
 class SweepDetail(SweepSummary):
     """A sweep's jobs, only the parameters that vary, and their final metrics."""
 
     metrics: list[str] = Field(description="numeric final metrics of its jobs")
     jobs: list[SweepJob]
+    seed_groups: list[SeedGroup] = Field(default_factory=list, description=(
+        "the completed jobs by configuration, with mean ± std over seeds; empty unless the sweep "
+        "repeats configurations over seeds"))
 
 
 class SeriesOut(BaseModel):

@@ -20,6 +20,7 @@ from service.files import IMAGE_SUFFIXES
 from service.index import as_number, flatten, lookup
 from sdfrecon.headline import (HEADLINES, best_index, better_of, group_metrics, headline, metrics_for,
                                pair_table)
+from sdfrecon.replicates import group_replicates
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parent / "templates"))
 router = APIRouter(include_in_schema=False)
@@ -221,10 +222,15 @@ def sweep_page(request: Request, index: IndexDep, sweep_id: str) -> HTMLResponse
             shown = [mm for mm in heads if mm.better != "none"][:4]
             if rows and shown:
                 pairs = {"key": key, "values": values, "rows": rows, "metrics": shown,
-                         "others": [p for p in s.params if p != key]}
+                         "others": list(rows[0].group), "repeated": any(r.seeds > 1 for r in rows)}
             break
+    config_keys, groups = group_replicates([(j.job, j.params, j.metrics) for j in s.jobs if j.status == "completed"],
+                                           s.params)
+    seeds = None
+    if any(len(g.jobs) > 1 for g in groups):
+        seeds = {"keys": config_keys, "groups": groups, "metrics": [mm for mm in heads if mm.better != "none"][:5]}
     return TEMPLATES.TemplateResponse(request, "sweep.html", {
-        "sweep": s, "api_url": f"/api/sweeps/{quote(s.id, safe='')}", "ordered": ordered,
+        "sweep": s, "seeds": seeds, "api_url": f"/api/sweeps/{quote(s.id, safe='')}", "ordered": ordered,
         "all_better": better, "best_job": None if best is None else s.jobs[best].job, "score": score,
         "score_label": next((mm.label for mm in heads if mm.key == score), score),
         "pairs": pairs, "delta": _delta, "columns": columns,

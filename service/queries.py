@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 from urllib.parse import quote
 
+from sdfrecon.replicates import group_replicates
 from service import models as m
 from service.files import MESH_SUFFIXES, media_type_for, safe_path
 from service.index import (
@@ -388,7 +389,12 @@ def sweep_detail(index: RunIndex, sid: str) -> m.SweepDetail | None:
         return any(v is None or not values_equal(v, vals[0]) for v in vals[1:])
 
     names = sorted(metric_names, key=lambda k: not varies(k))  # varying metrics first (stable)
-    return m.SweepDetail(**base, metrics=names, jobs=out_jobs)
+    _, groups = group_replicates([(j.job, j.params, j.metrics) for j in out_jobs if j.status == "completed"],
+                                 base["params"])
+    seed_groups = [m.SeedGroup(params=g.group, jobs=g.jobs,
+                               metrics={k: m.MetricStat(mean=st.mean, std=st.std, n=st.n) for k, st in g.stats.items()})
+                   for g in groups] if any(len(g.jobs) > 1 for g in groups) else []
+    return m.SweepDetail(**base, metrics=names, jobs=out_jobs, seed_groups=seed_groups)
 
 
 # -- comparisons --------------------------------------------------------------------------------------

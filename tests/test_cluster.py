@@ -20,6 +20,10 @@ import pytest
 
 from tests.test_sweep import REPO, TINY, only_sweep
 
+# Ray tests run by `make test-cluster` (which .ci/run runs after `make test`), not by `make test`:
+# their nodes and workers spend most of their time waiting, which would hold up the suite's cores
+pytestmark = pytest.mark.ray
+
 # the head declares a node dead after ~4 s without an answer (Ray's default is ~15-30 s); loose
 # enough that a live node of a loaded 2-core machine still answers in time
 FAST_NODE_DEATH = {"health_check_initial_delay_ms": 0, "health_check_period_ms": 1000,

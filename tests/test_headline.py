@@ -1,6 +1,8 @@
 """Headline metrics (sdfrecon/headline.py): per task, defined once, formatted with their units."""
 from __future__ import annotations
 
+import pytest
+
 from sdfrecon.headline import HEADLINES, headline, metrics_for
 
 
@@ -44,3 +46,22 @@ def test_better_best_and_pairs():
     assert [(r.group, r.jobs) for r in rows] == [({"d": "volsdf"}, {"20": 0, "all": 1}),
                                                  ({"d": "neus"}, {"20": 2, "all": 3})]
     assert rows[1].metrics["all"]["psnr"] == 24.0
+
+
+def test_pairs_over_seeds_are_means_with_their_spread():
+    """Jobs that differ only in the seed (and what follows it) are one configuration: the pair row
+    holds each value's mean, every job of it, the spread and Welch's verdict on the change."""
+    from sdfrecon.headline import pair_table
+
+    psnr = {(20, 0): 24.0, (20, 1): 24.4, (20, 2): 23.8, ("all", 0): 26.0, ("all", 1): 26.3, ("all", 2): 25.8}
+    jobs = [(j, {"d": "volsdf", "n": n, "seed": s, "view_seed": s}, {"psnr": p})
+            for j, ((n, s), p) in enumerate(psnr.items())]
+    values, rows = pair_table(jobs, "n", ["d", "n", "seed", "view_seed"])
+    assert values == ["20", "all"] and len(rows) == 1
+    r = rows[0]
+    assert r.group == {"d": "volsdf"} and r.seeds == 3 and r.jobs == {"20": 0, "all": 3}
+    assert r.runs == {"20": [0, 1, 2], "all": [3, 4, 5]}
+    assert r.metrics["20"]["psnr"] == pytest.approx(24.0667, abs=1e-4) and r.stats["all"]["psnr"].n == 3
+    d = r.difference("psnr", "20", "all")
+    assert d.delta == pytest.approx(26.0333 - 24.0667, abs=1e-3) and d.beyond_noise is True and d.t > 5
+    assert r.difference("ssim", "20", "all") is None

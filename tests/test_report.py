@@ -144,3 +144,49 @@ def test_views_pairs_table_best_job_and_parallel_coordinates(tmp_path):
         img = np.asarray(Image.open(paths[k]).convert("L"), float)
         assert img.std() > 10, k  # drawn, not blank
         assert f"]({paths[k].name})" in md
+
+
+#: held-out PSNR per (density, n_views) and seed: VolSDF's change beyond the seed spread, NeuS's within
+SEEDED_PSNR = {("volsdf", 20): [24.0, 24.4, 23.8], ("volsdf", "all"): [26.0, 26.3, 25.8],
+               ("neus", 20): [25.0, 26.5, 24.0], ("neus", "all"): [25.5, 26.0, 24.6]}
+
+
+def write_seeded_views_sweep(sweep: Path, psnr: dict) -> Path:
+    """A torus views sweep repeated over seeds: one completed job per (density, n_views) and
+    PSNR in ``psnr`` (its seeds in order); ``dataset.view_seed`` follows the seed."""
+    n = 0
+    for (dens, nv), ps in psnr.items():
+        for seed, p in enumerate(ps):
+            cfg = config("torus", dens, n_views=nv)
+            cfg["seed"], cfg["dataset"]["view_seed"] = seed, seed
+            write_job(sweep, n, cfg, psnr=p, chamfer=0.01)
+            n += 1
+    return sweep
+
+
+def test_views_sweep_over_seeds_reports_mean_std_and_whether_the_change_beats_the_spread(tmp_path):
+    """``seeds=3``: every configuration three times (seed 0-2; here a key that follows the seed,
+    as ``dataset.view_seed: ${seed}`` would). The report shows each configuration once as mean ±
+    std, the pairs table puts the means side by side with Welch's verdict on the change,
+    report.json carries the same, and the seed (and what follows it) is not taken for a
+    configuration parameter."""
+    sweep = write_seeded_views_sweep(tmp_path / "views", SEEDED_PSNR)
+    paths = write_report(sweep)
+    md = paths["markdown"].read_text()
+    assert "`seed`" in md and "view_seed" not in md  # the seed numbers the repeats; its follower is hidden
+    seeds = md[md.index("## Over seeds"):md.index("## 20 views against all")]
+    assert "| density.name | dataset.n_views | seeds | PSNR |" in seeds or "| dataset.n_views | density.name | seeds |" in seeds
+    assert "0, 1, 2" in seeds and "24.07 dB ± 0.31 dB" in seeds and "26.03 dB ± 0.25 dB" in seeds
+    pairs = md[md.index("## 20 views against all"):]
+    assert "| density.name | seeds | PSNR @20 | PSNR @all | PSNR Δ |" in pairs and "PSNR Δ vs seed spread |" in pairs
+    volsdf = next(line for line in pairs.splitlines() if line.startswith("| volsdf |"))
+    neus = next(line for line in pairs.splitlines() if line.startswith("| neus |"))
+    assert "| 3 | 24.07 dB ± 0.31 dB | 26.03 dB ± 0.25 dB | +1.97 dB |" in volsdf and "beyond seed noise (t = +8." in volsdf
+    assert "within seed noise" in neus and "★" not in pairs  # a mean is not a job to star
+    data = json.loads(paths["json"].read_text())
+    v = {p["group"]["model.density.name"]: p for p in data["pairs"]}
+    assert v["volsdf"]["beyond_noise"] is True and v["neus"]["beyond_noise"] is False
+    assert v["volsdf"]["a"]["n"] == 3 and v["volsdf"]["a"]["jobs"] == ["0", "1", "2"]
+    assert v["volsdf"]["delta"] == pytest.approx(26.0333 - 24.0667, abs=1e-3)
+    assert any("volsdf: PSNR at n_views=all 26.03 dB ± 0.25 dB against 24.07 dB ± 0.31 dB at 20" in f
+               and "beyond seed noise" in f for f in data["findings"])

@@ -85,6 +85,28 @@ def test_views_sweep_pairs_20_and_all_views_on_the_same_eval_views():
         assert len({json.dumps(j["dataset"]["eval_views"]) for j in jobs if j["dataset"]["name"] == ds}) == 1
 
 
+def test_seeds_repeat_every_configuration_on_the_same_views():
+    jobs = sweep_points("views", "seeds=3", "dataset=synthetic", "model/density=volsdf")
+    assert len(jobs) == 2 * 3
+    for nv in (20, "all"):
+        same = [j for j in jobs if j["dataset"]["n_views"] == nv]
+        assert sorted(j["seed"] for j in same) == [0, 1, 2]
+        assert all(j["dataset"]["view_seed"] == 0 for j in same)  # the seed repeats the fit, not the view choice
+    assert [j["seed"] for j in sweep_points("beta", "dataset=lego", "sweep_point=learned")] == [0]  # seeds=1
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):  # every sweep takes seeds=N
+        for name in ("beta", "s", "density", "views"):
+            cfg = compose("config", overrides=[f"+sweep={name}", "seeds=4"], return_hydra_config=True)
+            assert cfg.hydra.sweeper.params.seed == "range(0,4)", name
+
+
+def test_ranking_profile_trains_to_the_end_of_a_short_schedule():
+    (job,) = sweep_points("views", "+profile=ranking", "dataset=lego", "model/density=volsdf", "dataset.n_views=20")
+    t = job["task"]
+    assert job["profile"] == "ranking" and t["train"]["steps"] == 500 and t["train"]["schedule"] == "cosine"
+    assert t["train"]["max_seconds"] is None  # the schedule ends with the steps, not cut short
+    assert t["eval"]["every_steps"] == 0 and t["mesh"]["resolution"] == 128 and t["gif"]["frames"] == 8
+
+
 def test_density_sweep_and_quick_profile():
     jobs = sweep_points("density", "+profile=quick")
     assert sorted({j["model"]["density"]["name"] for j in jobs}) == ["neus", "neus_naive", "volsdf"]
@@ -179,6 +201,29 @@ def test_quick_two_job_sweep_completes_and_its_report_lists_both(tmp_path):
     assert f"sweep report: {sweep / 'report.md'}" in proc.stdout
 
 
+def test_views_sweep_over_two_seeds_reports_mean_and_spread(tmp_path):
+    """`seeds=2` through Hydra's sweeper and the joblib launcher: every configuration runs with seed
+    0 and 1 (on the same training views), and the report groups them: the pairs table gives mean ±
+    std and Welch's verdict, report.json the same as data."""
+    proc = run_sweep(tmp_path, "+sweep=views", "dataset=synthetic", "model/density=volsdf", "dataset.n_views=3,all",
+                     "seeds=2", *TINY)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    sweep = only_sweep(tmp_path, "views")
+    recs = [json.loads((sweep / str(i) / "run.json").read_text()) for i in range(4)]
+    assert all(r["status"] == "completed" for r in recs)
+    assert sorted(((r["config"]["dataset"]["n_views"], r["config"]["seed"]) for r in recs), key=str) == \
+        [("all", 0), ("all", 1), (3, 0), (3, 1)]
+    three = [r for r in recs if r["config"]["dataset"]["n_views"] == 3]
+    assert three[0]["summary"]["views"]["train_views"] == three[1]["summary"]["views"]["train_views"]
+    assert three[0]["summary"]["psnr"] != three[1]["summary"]["psnr"]  # another initialisation and batches
+    report = json.loads((sweep / "report.json").read_text())
+    (pair,) = report["pairs"]
+    assert pair["a"]["n"] == 2 and pair["b"]["n"] == 2 and pair["beyond_noise"] in (True, False)
+    assert pair["dataset"] == "torus" and pair["density"] == "volsdf" and 0.0 <= pair["p"] <= 1.0
+    md = (sweep / "report.md").read_text()
+    assert "## Over seeds" in md and " ± " in md and "seed noise" in md
+
+
 def test_a_job_forced_to_fail_shows_failed_in_the_report_and_the_other_completes(tmp_path):
     proc = run_sweep(tmp_path, "+sweep=beta", "+sweep_points.broken={beta: -1.0, learn_beta: false}",
                      "sweep_point=broken,fixed_0.05", *TINY)
@@ -192,6 +237,7 @@ def test_a_job_forced_to_fail_shows_failed_in_the_report_and_the_other_completes
     assert "job 0" in md and "failed: ConfigError" in md
 
 
+@pytest.mark.ray
 def test_two_job_sweep_through_the_ray_launcher_on_a_local_instance(tmp_path):
     pytest.importorskip("ray")
     proc = run_sweep(tmp_path, "+sweep=density", "model/density=volsdf,neus", "hydra/launcher=ray_local",

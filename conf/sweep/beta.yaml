@@ -33,3 +33,4 @@ hydra:
     params:
       dataset: synthetic,lego
       sweep_point: fixed_0.005,fixed_0.01,fixed_0.05,fixed_0.1,fixed_0.5,learned
+      seed: range(0,${seeds})   # seeds=N repeats each configuration with seed 0 … N−1

@@ -13,3 +13,4 @@ hydra:
     params:
       dataset: synthetic,lego
       model/density: volsdf,neus_naive,neus
+      seed: range(0,${seeds})   # seeds=N repeats each configuration with seed 0 … N−1

@@ -28,3 +28,4 @@ hydra:
     params:
       dataset: synthetic,lego
       sweep_point: naive_10,naive_50,naive_100,naive_500,neus_learned
+      seed: range(0,${seeds})   # seeds=N repeats each configuration with seed 0 … N−1

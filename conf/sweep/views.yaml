@@ -14,3 +14,4 @@ hydra:
       dataset: synthetic,lego
       model/density: volsdf,neus
       dataset.n_views: 20,all
+      seed: range(0,${seeds})   # seeds=N repeats each configuration with seed 0 … N−1

@@ -119,7 +119,7 @@ def test_report_renders_tables(tmp_path, monkeypatch):
     results = tmp_path / "results"
     results.mkdir()
     for name in ("trace.json", "points.json", "volsdf.json", "hashgrid.json", "service.json", "skips.json",
-                 "stress.json", "geometry.json", "threads.json", "disk.json"):
+                 "stress.json", "geometry.json", "threads.json", "disk.json", "sweep.json"):
         src = REPO / "benchmarks" / "results" / name
         if src.is_file():
             (results / name).write_text(src.read_text())
@@ -146,6 +146,42 @@ def test_report_renders_tables(tmp_path, monkeypatch):
         assert "## Fits sharing the cores" in text and "| PASSIVE | beside an image fit |" in text
     if (results / "disk.json").is_file():
         assert "## Disk per job" in text and "| checkpoint.pt |" in text and "| **total** |" in text
+    if (results / "sweep.json").is_file():
+        assert "## Sweeps that answer" in text and "| torus | volsdf |" in text and "seed noise |" in text
+
+
+def test_bench_sweep_reads_the_verdicts_back_and_compares_rankings(tmp_path):
+    """bench_sweep's reading side on a report written from hand-made records (the sweep itself
+    is tests/test_sweep.py's): per configuration the means, spread and verdict; against a
+    reference, whether each ranks 20 views against all the same way."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import bench_sweep  # noqa: E402
+    import report as bench_report  # noqa: E402
+
+    from sdfrecon.report import write_report
+    from tests.test_report import SEEDED_PSNR, write_seeded_views_sweep
+
+    def sweep(root, psnr):
+        write_report(write_seeded_views_sweep(root, psnr))
+        return bench_sweep.read_sweep(root)
+
+    ours = sweep(tmp_path / "a", SEEDED_PSNR)
+    ref = sweep(tmp_path / "b", {("volsdf", 20): [27.0], ("volsdf", "all"): [28.0],
+                                 ("neus", 20): [27.5], ("neus", "all"): [27.0]})
+    by = {bench_sweep.key(p): p for p in ours["pairs"]}
+    assert by["torus/volsdf"]["beyond_noise"] is True and by["torus/neus"]["beyond_noise"] is False
+    assert by["torus/volsdf"]["a"]["n"] == 3 and by["torus/volsdf"]["delta"] == pytest.approx(1.967, abs=1e-3)
+    assert {bench_sweep.key(p): p["beyond_noise"] for p in ref["pairs"]} == {"torus/volsdf": None, "torus/neus": None}
+    agree = {a["config"]: a["same_ranking"] for a in bench_sweep.agreement(ours, ref)}
+    assert agree == {"torus/volsdf": True, "torus/neus": False}
+    result = {"label": "x", "command": "python -m sdfrecon +sweep=views", "wall_s": 600.0, **ours,
+              "reference": "ref", "agreement": bench_sweep.agreement(ours, ref)}
+    text = bench_sweep.table(result)
+    assert "beyond seed noise" in text and "RANKING DIFFERS" in text
+    md = "\n".join(bench_report.sweep({"meta": {"benchmark": "bench_sweep", "time": "t", "torch": "2.13.0",
+                                                "threads": 1, "cpu_count": 2, "cpu": "cpu"}, "results": [result]}))
+    assert "| torus | volsdf | 24.07 ± 0.31 dB (3) | 26.03 ± 0.25 dB (3) | +1.97 dB |" in md
+    assert "the ranking differs" in md
 
 
 def test_bench_disk_measures_a_completed_run_by_artifact(tmp_path):

@@ -21,11 +21,12 @@ def sphere(r: float) -> Mesh:
 
 
 def scored_run(root, rel: str, *, psnr: float, chamfer: float, gt: bool = True, views: int | str = "all",
-               sweep: dict | None = None, density: str = "volsdf"):
+               sweep: dict | None = None, density: str = "volsdf", seed: int | None = None):
     """A fit_images run with a mesh (and, with ``gt``, its error against the unit sphere) and an
     evaluation image; metrics rows carry train_seconds."""
     d = write_run(root, rel, task="fit_images", scene="sphere", sweep=sweep,
-                  overrides=[f"model/density={density}", f"dataset.n_views={views}"],
+                  overrides=[f"model/density={density}", f"dataset.n_views={views}"]
+                  + ([] if seed is None else [f"seed={seed}"]),
                   summary={"psnr": psnr, "ssim": 0.9, "chamfer_l1_frac": chamfer, "fscore": 0.8, "train_seconds": 60.0},
                   metrics=[{"step": 10 * k, "kind": "eval", "train_seconds": 5.0 * k, "psnr": psnr - 4 + k}
                            for k in range(1, 5)] + [{"step": 45, "kind": "train", "loss": 0.1}],
@@ -120,3 +121,33 @@ def test_sweep_page_pairs_views_and_marks_the_best(tree, tmp_path):
         assert head.index("PSNR") < head.index("Chamfer-L1 %")  # headline columns first
         options = html[html.index('id="sweep-metric"'):]
         assert options.index("<option>psnr</option>") < options.index("<option>ssim</option>")
+
+
+def test_sweep_over_seeds_shows_mean_std_and_the_verdict(tmp_path):
+    """A views sweep run with seeds=3: the page and the API give each configuration once as mean ±
+    std over its seeds, and the pairs table says whether the change exceeds the seed spread."""
+    root = tmp_path / "runs"
+    sid = "sweeps/views/20990102-000000-000000"
+    psnr = {("volsdf", 20): [24.0, 24.4, 23.8], ("volsdf", "all"): [26.0, 26.3, 25.8],
+            ("neus", 20): [25.0, 26.5, 24.0], ("neus", "all"): [25.5, 26.0, 24.6]}
+    job = 0
+    for (dens, nv), ps in psnr.items():
+        for seed, p in enumerate(ps):
+            scored_run(root, f"{sid}/{job}", psnr=p, chamfer=0.01, views=nv, density=dens, seed=seed,
+                       sweep={"name": "views", "job": job})
+            job += 1
+    with make_client(root, tmp_path / "cache") as c:
+        html = c.get("/sweeps/sweeps--views--20990102-000000-000000").text
+        seeds = html[html.index('id="sweep-seeds"'):html.index("</table>", html.index('id="sweep-seeds"'))]
+        assert seeds.count("<tr>") == 1 + 4 and "24.07 dB ± 0.31 dB" in seeds and 'title="jobs 0, 1, 2"' in seeds
+        pairs = html[html.index('id="sweep-pairs"'):html.index("</table>", html.index('id="sweep-pairs"'))]
+        assert pairs.count("<tr>") == 2 + 2 and "26.03 dB ± 0.25 dB" in pairs
+        assert "beyond seed noise (t = +8." in pairs and "within seed noise" in pairs and "★" not in pairs
+        assert 'title="jobs 3, 4, 5"' in pairs
+        api = c.get("/api/sweeps/sweeps--views--20990102-000000-000000").json()
+        groups = {(g["params"]["model/density"], str(g["params"]["dataset.n_views"])): g for g in api["seed_groups"]}
+        assert len(groups) == 4 and groups[("volsdf", "20")]["jobs"] == [0, 1, 2]
+        st = groups[("volsdf", "20")]["metrics"]["psnr"]
+        assert st["n"] == 3 and st["mean"] == pytest.approx(24.0667, abs=1e-4) and st["std"] == pytest.approx(0.3055, abs=1e-4)
+        plain = c.get("/api/sweeps/sweeps--views--20990101-000000-000000")
+        assert plain.status_code == 404 or plain.json()["seed_groups"] == []
