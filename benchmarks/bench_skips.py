@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import resource
 import sys
 import time
@@ -31,6 +32,7 @@ sys.path.insert(0, str(ROOT))
 
 from common import compose_cfg, machine_meta  # noqa: E402
 from sdfrecon.metrics import psnr  # noqa: E402
+from sdfrecon.render.settings import RendererSettings  # noqa: E402
 from sdfrecon.render.volume import ray_sphere_near_far  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
 from sdfrecon.tasks.fit_images import build_fitter  # noqa: E402
@@ -53,8 +55,10 @@ def fmt_db(v: float | None) -> str:
     return "∞" if v is None else f"{v:.1f}"
 
 
-def apply(fitter, base_cfg: dict, grid, change: dict) -> None:
-    fitter.render_cfg = {**copy.deepcopy(base_cfg), **{k: v for k, v in change.items() if k != "occupancy"}}
+def apply(fitter, base: RendererSettings, grid, change: dict) -> None:
+    """Render with ``base`` changed by ``change`` (flat volume settings; ``occupancy``: no grid)."""
+    volume = base.volume.replace(**{k: v for k, v in change.items() if k != "occupancy"})
+    fitter.renderer = dataclasses.replace(base, volume=volume)
     fitter.occupancy = None if "occupancy" in change else grid
 
 
@@ -75,13 +79,13 @@ def main() -> None:
     print(f"  training {args.dataset} for {args.train_seconds:.0f} s ...", file=sys.stderr, flush=True)
     train_until(fitter, args.train_seconds)
     fitter.refresh_occupancy(force=True)
-    base_cfg, grid = copy.deepcopy(fitter.render_cfg), fitter.occupancy
+    base, grid = fitter.renderer, fitter.occupancy
     ev = fitter.split.eval
     k = min(args.views, len(ev))
     renders: dict[str, list] = {}
     rows = []
     for name in ["no skip", *[v for v in VARIANTS if v != "no skip"]]:
-        apply(fitter, base_cfg, grid, VARIANTS[name])
+        apply(fitter, base, grid, VARIANTS[name])
         t0 = time.perf_counter()
         outs = [fitter.render_camera(ev.cameras[i]) for i in range(k)]
         render_s = (time.perf_counter() - t0) / k

@@ -113,9 +113,10 @@ def test_group_option_composes_and_resolves(group, name):
             node = node[part]
         assert isinstance(node, dict) and node
     if group == "renderer" and name == "volume":  # task=fit_images' renderer
-        from sdfrecon.tasks.fit_images import RENDER_KEYS
+        from sdfrecon.render.settings import RendererSettings
 
-        assert set(full["renderer"]) <= RENDER_KEYS and full["renderer"]["n_coarse"] > 0
+        assert set(full["renderer"]) <= RendererSettings.KEYS
+        assert RendererSettings.from_config(full["renderer"]).volume.sampling.n_coarse > 0
     elif group == "renderer":
         opts = SurfaceRenderOptions.from_config(full["renderer"])
         assert opts.max_iters > 0 and opts.eps > 0

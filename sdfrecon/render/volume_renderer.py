@@ -9,10 +9,14 @@ analytic scene, a neural SDF or anything else:
   module with ``interval_optical_depth(d, t, deltas) -> tau`` (NeuS, whose opacity belongs to
   intervals between samples, not to points).
 
-All coordinates are the rays' (world coordinates unless the caller maps them). Rays are processed
-``chunk`` at a time, so memory is bounded by ``chunk·(n_coarse + n_fine)`` samples whatever the
-number of rays. The colour network only runs on samples whose weight exceeds
-``weight_threshold``: the others contribute less than that to the pixel and get colour 0.
+Its settings are one :class:`~sdfrecon.render.settings.VolumeSettings` (sampling, compositing,
+chunk; defaults those of ``conf/renderer/volume.yaml``) and its rays one
+:class:`~sdfrecon.render.settings.Rays`, so a call reads
+``render_rays(sdf_fn, color_fn, density, Rays(o, d, near, far), settings)``. All coordinates are
+the rays' (world coordinates unless the caller maps them). Rays are processed ``settings.chunk``
+at a time, so memory is bounded by ``chunk·(n_coarse + n_fine)`` samples whatever the number of
+rays. The colour network only runs on samples whose weight exceeds ``weight_threshold``: the
+others contribute less than that to the pixel and get colour 0.
 """
 from __future__ import annotations
 
@@ -24,7 +28,8 @@ from torch import Tensor
 
 from sdfrecon.errors import ConfigError
 from sdfrecon.models.density import EMPTY_DISTANCE
-from sdfrecon.render.samplers import _count, importance_samples, merge_samples, stratified_samples
+from sdfrecon.render.samplers import importance_samples, merge_samples, stratified_samples
+from sdfrecon.render.settings import CompositingSettings, Rays, SamplingSettings, VolumeSettings
 from sdfrecon.render.volume import (Compositing, composite, composite_depth, composite_normals,
                                     composite_optical_depths, composite_weights, sample_deltas)
 
@@ -146,17 +151,19 @@ def first_crossing(sdf_fn: SdfFn, o: Tensor, v: Tensor, near: Tensor, far: Tenso
         return torch.minimum(t, far), hit, t_min, d_min, slope
 
 
-def _surface_samples(sdf_fn: SdfFn, o: Tensor, v: Tensor, near: Tensor, far: Tensor, n_coarse: int,
-                     n_fine: int, width: float, iters: int, perturb: bool,
+def _surface_samples(sdf_fn: SdfFn, rays: Rays, sampling: SamplingSettings,
                      generator: torch.Generator | None) -> tuple[Tensor, Tensor, Tensor]:
-    """Surface-guided samples: ``n_fine`` stratified in ``[t* − width, t* + width]`` around each
-    ray's first crossing ``t*`` (sphere-traced), plus ``n_coarse`` stratified over the whole ray
-    in front of ``t* + width`` (so a wrong early surface still gets gradient and can move);
-    rays without a crossing get all of them spread over ``[near, far]``. Returns ``(t (R, S)
-    sorted, missed (R,), end (R,))``: ``missed`` rays marched to ``far`` without a crossing
-    (a ray that ran out of iterations is not missed: its samples are spread), ``end`` the last
-    distance worth evaluating."""
-    t_hit, hit, t_min, d_min, slope = first_crossing(sdf_fn, o, v, near, far, iters)
+    """Surface-guided samples: ``sampling.n_fine`` stratified in ``[t* − width, t* + width]``
+    (``width = sampling.surface_width``, world units, resolved: not None) around each ray's
+    first crossing ``t*`` (sphere-traced in ``sampling.trace_iters`` steps), plus
+    ``sampling.n_coarse`` stratified over the whole ray in front of ``t* + width`` (so a wrong
+    early surface still gets gradient and can move); rays without a crossing get all of them
+    spread over ``[near, far]``. Returns ``(t (R, S) sorted, missed (R,), end (R,))``: ``missed``
+    rays marched to ``far`` without a crossing (a ray that ran out of iterations is not missed:
+    its samples are spread), ``end`` the last distance worth evaluating."""
+    o, v, near, far = rays.origins, rays.directions, rays.near, rays.far
+    width = float(sampling.surface_width)  # type: ignore[arg-type]
+    t_hit, hit, t_min, d_min, slope = first_crossing(sdf_fn, o, v, near, far, sampling.trace_iters)
     # a ray passing within `width` of a surface without crossing it centres on its closest approach
     grazing = ~hit & (d_min < width)
     t_hit = torch.where(grazing, t_min, t_hit)
@@ -168,34 +175,32 @@ def _surface_samples(sdf_fn: SdfFn, o: Tensor, v: Tensor, near: Tensor, far: Ten
     w_t = width / slope.clamp_min(0.05)
     lo = torch.where(hit, torch.maximum(t_hit - w_t, near), near)
     end = torch.where(hit, torch.minimum(t_hit + w_t, far), far)
-    t_c = stratified_samples(near, end, n_coarse, perturb, generator)
-    t_f = stratified_samples(lo, end, n_fine, perturb, generator) if n_fine > 0 else t_c[:, :0]
+    t_c = stratified_samples(near, end, sampling.n_coarse, sampling.perturb, generator)
+    t_f = stratified_samples(lo, end, sampling.n_fine, sampling.perturb, generator) if sampling.n_fine > 0 \
+        else t_c[:, :0]
     return merge_samples(t_c, t_f), missed, end
 
 
-def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tensor, v: Tensor,
-                  near: Tensor, far: Tensor, n_coarse: int, n_fine: int, bg: Tensor, perturb: bool,
-                  generator: torch.Generator | None, weight_threshold: float, normals: bool,
-                  skip_opacity: float, stop_transmittance: float, skippable: Tensor | None,
-                  conservative: bool, occupancy: OccupancyFn | None,
-                  surface: tuple[float, int] | None = None) -> VolumeRender:
-    if surface is not None:  # surface-guided: sphere-trace first, no coarse pass
-        width, iters = surface
-        t, missed, _ = _surface_samples(sdf_fn, o, v, near, far, n_coarse, n_fine, width, iters, perturb,
-                                        generator)
+def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, rays: Rays, settings: VolumeSettings,
+                  occupancy: OccupancyFn | None, bg: Tensor, generator: torch.Generator | None) -> VolumeRender:
+    """Render one chunk of rays (see :func:`render_rays`; ``settings.sampling.surface_width`` is
+    resolved, not None, for the surface sampler; ``bg`` (3,) or (R, 3))."""
+    sampling, comp = settings.sampling, settings.compositing
+    o, v, near, far, skippable = rays.origins, rays.directions, rays.near, rays.far, rays.skippable
+    if sampling.sampler == "surface":  # surface-guided: sphere-trace first, no coarse pass
+        t, missed, _ = _surface_samples(sdf_fn, rays, sampling, generator)
         r, s = t.shape
         live = torch.ones(r, s, dtype=torch.bool, device=t.device)
-        if skip_opacity > 0:  # no crossing: an empty ray (training: only where the target is empty)
+        if comp.skip_opacity > 0:  # no crossing: an empty ray (training: only where the target is empty)
             empty = missed if skippable is None else (missed & skippable)
             live &= ~empty[:, None]
         # a ray that should show a surface but meets none is not left to the grid (see below)
         starved = None if not _guards(occupancy) or skippable is None else (missed & ~skippable)
-        return _final_pass(sdf_fn, color_fn, density, o, v, near, far, t, live, bg, weight_threshold,
-                           normals, occupancy, starved)
+        return _final_pass(sdf_fn, color_fn, density, rays, t, live, bg, comp, occupancy, starved)
     # coarse pass: stratified samples, distances only, never a graph
-    t_c = stratified_samples(near, far, n_coarse, perturb, generator)
+    t_c = stratified_samples(near, far, sampling.n_coarse, sampling.perturb, generator)
     with torch.no_grad():
-        pts_c = (o[:, None, :] + t_c[..., None] * v[:, None, :]).reshape(-1, 3)
+        pts_c = rays.points(t_c).reshape(-1, 3)
         if occupancy is None:
             d_c, _ = _split(sdf_fn(pts_c))
         else:  # the SDF only in occupied cells; elsewhere the density is negligible (empty)
@@ -221,15 +226,16 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
                 comp_c = _composite(density, d_full, t_c, deltas_c)
             else:
                 starved = None
-        if conservative:
+        if sampling.conservative:
             # a 1-Lipschitz SDF can dip to d − δ/2 between samples: a thin surface the stratified
             # samples straddle still gets weight (and fine samples), and its ray is not skipped
             d_lo = d_c.reshape(t_c.shape) - 0.5 * deltas_c
             comp_s = _composite(density, d_lo, t_c, deltas_c)
         else:
             comp_s = comp_c
-    if n_fine > 0:
-        t_f = importance_samples(t_c, comp_s.weights, near, far, n_fine, perturb, generator, dilate=True)
+    if sampling.n_fine > 0:
+        t_f = importance_samples(t_c, comp_s.weights, near, far, sampling.n_fine, sampling.perturb, generator,
+                                 dilate=True)
         t = merge_samples(t_c, t_f)
     else:
         t = t_c
@@ -237,25 +243,26 @@ def _render_chunk(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tenso
     # which samples the final pass evaluates: rays the coarse pass found (nearly) empty are left
     # to the background, and samples the light cannot reach (coarse T < threshold) are skipped
     live = torch.ones(r, s, dtype=torch.bool, device=t.device)
-    if skip_opacity > 0:
-        empty = comp_s.opacity <= skip_opacity
+    if comp.skip_opacity > 0:
+        empty = comp_s.opacity <= comp.skip_opacity
         if skippable is not None:
             empty &= skippable
         live &= ~empty[:, None]
-    if stop_transmittance > 0:
-        live &= t <= _stop_distance(t_c, comp_c, stop_transmittance)[:, None]
-    return _final_pass(sdf_fn, color_fn, density, o, v, near, far, t, live, bg, weight_threshold,
-                       normals, occupancy, starved)
+    if comp.stop_transmittance > 0:
+        live &= t <= _stop_distance(t_c, comp_c, comp.stop_transmittance)[:, None]
+    return _final_pass(sdf_fn, color_fn, density, rays, t, live, bg, comp, occupancy, starved)
 
 
-def _final_pass(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tensor, v: Tensor, near: Tensor,
-                far: Tensor, t: Tensor, live: Tensor, bg: Tensor, weight_threshold: float, normals: bool,
-                occupancy: OccupancyFn | None, starved: Tensor | None = None) -> VolumeRender:
+def _final_pass(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, rays: Rays, t: Tensor, live: Tensor,
+                bg: Tensor, comp_settings: CompositingSettings, occupancy: OccupancyFn | None,
+                starved: Tensor | None = None) -> VolumeRender:
     """Evaluate the ``live`` samples ``t`` (R, S) (with gradients when training), composite them
-    (the others are empty space), and run the colour net only where the weight matters.
-    ``starved`` (R,) bool: rays the occupancy grid does not restrict."""
+    (the others are empty space) over ``bg`` (3,) or (R, 3), and run the colour net only where
+    the weight exceeds ``comp_settings.weight_threshold``. ``starved`` (R,) bool: rays the
+    occupancy grid does not restrict."""
+    v, near, far = rays.directions, rays.near, rays.far
     r, s = t.shape
-    pts_all = (o[:, None, :] + t[..., None] * v[:, None, :]).reshape(-1, 3)
+    pts_all = rays.points(t).reshape(-1, 3)
     if occupancy is not None:
         occ = occupancy(pts_all).reshape(r, s)
         if starved is not None:
@@ -268,7 +275,7 @@ def _final_pass(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tensor,
     normals_s = torch.zeros(r * s, 3, dtype=pts_all.dtype, device=pts_all.device)
     if flat.numel() == 0:
         d_live, feat, n_live = pts.new_zeros(0), None, pts.new_zeros(0, 3)
-    elif normals:
+    elif comp_settings.normals:
         d_live, feat, g = _sdf_with_gradient(sdf_fn, pts, create_graph=training)
         gn = g.norm(dim=-1)
         n_live = g / gn[:, None].clamp_min(1e-8)
@@ -284,7 +291,7 @@ def _final_pass(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tensor,
     w = comp.weights
     # colour only where it can matter: weights are known before the colour network runs
     w_live = w.detach().reshape(-1)[flat]
-    keep_live = (w_live > weight_threshold).nonzero().squeeze(-1)
+    keep_live = (w_live > comp_settings.weight_threshold).nonzero().squeeze(-1)
     keep = flat[keep_live]
     rgb_s = torch.zeros(r * s, 3, dtype=pts_all.dtype, device=pts_all.device)
     if keep.numel():
@@ -300,79 +307,69 @@ def _final_pass(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, o: Tensor,
                         flat if training else None, comp.optical_depth)
 
 
-def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, origins: Tensor,
-                directions: Tensor, near: Tensor, far: Tensor, n_coarse: int = 64, n_fine: int = 64,
-                chunk: int = 4096, background: Sequence[float] | Tensor = (1.0, 1.0, 1.0),
-                perturb: bool = False, generator: torch.Generator | None = None,
-                weight_threshold: float = 1e-4, normals: bool = True, skip_opacity: float = 0.0,
-                stop_transmittance: float = 0.0, skippable: Tensor | None = None,
-                conservative: bool = False, occupancy: OccupancyFn | None = None,
-                sampler: str = "hierarchical", surface_width: float | None = None,
-                trace_iters: int = 32) -> VolumeRender:
-    """Volume-render rays ``origins + t·directions`` (R, 3; unit directions) over ``[near, far]``
-    (R,) (e.g. from ``volume.ray_sphere_near_far``); see :class:`VolumeRender` for the outputs.
+def render_rays(sdf_fn: SdfFn, color_fn: ColorFn, density: DensityFn, rays: Rays,
+                settings: VolumeSettings = VolumeSettings(), occupancy: OccupancyFn | None = None,
+                background: Sequence[float] | Tensor = (1.0, 1.0, 1.0),
+                generator: torch.Generator | None = None) -> VolumeRender:
+    """Volume-render ``rays`` (:class:`~sdfrecon.render.settings.Rays`: ``origins + t·directions``,
+    (R, 3) with unit directions, over ``[near, far]`` (R,) world units) with ``settings``
+    (:class:`~sdfrecon.render.settings.VolumeSettings`; its defaults are the app's,
+    ``conf/renderer/volume.yaml``); see :class:`VolumeRender` for the outputs. ``background``
+    (3,) or (R, 3) (one colour per ray, e.g. a learned environment): what a ray sees past ``far``,
+    RGB in [0, 1]. ``generator`` seeds the jitter of ``settings.sampling.perturb`` (None: torch's
+    global generator).
 
     Under ``torch.no_grad()`` nothing keeps a graph (evaluation); with gradients enabled the
     outputs are differentiable in the fields' parameters, normals included (double backward).
     The coarse pass only places samples and never keeps a graph.
 
-    Work skipped (each exact up to its threshold): ``normals=False`` evaluates the SDF without
-    its spatial gradient (``normal`` and ``grad_norm`` are then zero; a colour net that wants
-    normals must not be used); ``skip_opacity > 0`` leaves rays whose coarse opacity is at most
-    that to the background (their error is at most ``skip_opacity``; with ``skippable`` (R,) bool
+    Work skipped (each exact up to its threshold, see
+    :class:`~sdfrecon.render.settings.CompositingSettings`): ``normals=False`` evaluates the SDF
+    without its spatial gradient (``normal`` and ``grad_norm`` are then zero; a colour net that
+    wants normals must not be used); ``skip_opacity > 0`` leaves rays whose coarse opacity is at
+    most that to the background (their error is at most ``skip_opacity``; with ``rays.skippable``
     only the rays marked, e.g. training rays whose target is the background: a ray that should
-    show a surface must keep its gradient even where the field is still empty); ``stop_transmittance > 0``
-    ends each ray one coarse bin after its coarse transmittance falls below that value.
-    ``conservative`` places fine samples (and decides skipping) by the densities of the lowest
-    distance a 1-Lipschitz SDF can reach between coarse samples, so surfaces thinner than the
-    coarse spacing are not missed. ``occupancy`` (points → bool, e.g. an
+    show a surface must keep its gradient even where the field is still empty);
+    ``stop_transmittance > 0`` ends each ray one coarse bin after its coarse transmittance falls
+    below that value. ``sampling.conservative`` places fine samples (and decides skipping) by the
+    densities of the lowest distance a 1-Lipschitz SDF can reach between coarse samples, so
+    surfaces thinner than the coarse spacing are not missed. ``occupancy`` (points → bool, e.g. an
     :class:`~sdfrecon.render.occupancy.OccupancyGrid`) evaluates the SDF only at samples in
     occupied space, coarse and fine; the others are empty (their density is below the grid's
     band), and a ray that crosses no occupied cell costs only its lookups.
 
-    ``sampler="surface"`` replaces the coarse pass by sphere tracing (``trace_iters`` steps, no
-    gradients): ``n_fine`` samples within ``surface_width`` of each ray's first crossing and
-    ``n_coarse`` spread in front of it (so a wrong early surface can still move); rays without a
-    crossing are empty (with ``skip_opacity > 0``; ``stop_transmittance`` and ``conservative``
+    ``sampling.sampler="surface"`` replaces the coarse pass by sphere tracing (``trace_iters``
+    steps, no gradients): ``n_fine`` samples within ``surface_width`` of each ray's first crossing
+    and ``n_coarse`` spread in front of it (so a wrong early surface can still move); rays without
+    a crossing are empty (with ``skip_opacity > 0``; ``stop_transmittance`` and ``conservative``
     belong to the coarse pass and do not apply). ``surface_width`` None: 6 widths of the density
-    (6β or 6/s; at least 1% of the longest ray), where all but e^(−6) of a surface's weight lies.
+    (6β or 6/s; at least 1% of the longest ray of this call), where all but e^(−6) of a surface's
+    weight lies.
     """
-    if isinstance(chunk, bool) or int(chunk) != chunk or int(chunk) < 1:
-        raise ConfigError("renderer.chunk", f"must be a positive integer, got {chunk!r}")
-    for name, value in (("weight_threshold", weight_threshold), ("skip_opacity", skip_opacity),
-                        ("stop_transmittance", stop_transmittance)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= float(value) < 1.0:
-            raise ConfigError(f"renderer.{name}", f"must lie in [0, 1), got {value!r}")
-    n_coarse = _count(n_coarse, "renderer.n_coarse")
-    n_fine = _count(n_fine, "renderer.n_fine", minimum=0)
-    bg = torch.as_tensor(background, dtype=origins.dtype, device=origins.device)
-    surface = None
-    if sampler == "surface":
-        trace_iters = _count(trace_iters, "renderer.trace_iters")
-        if surface_width is None:
-            from sdfrecon.render.occupancy import density_band
+    if not isinstance(settings, VolumeSettings):
+        raise TypeError(f"render_rays: settings must be a VolumeSettings, got {type(settings).__name__}")
+    o = rays.origins
+    bg = torch.as_tensor(background, dtype=o.dtype, device=o.device)
+    sampling = settings.sampling
+    if sampling.sampler == "surface" and sampling.surface_width is None:
+        from sdfrecon.render.occupancy import density_band
 
-            try:
-                band = density_band(density, 6.0)
-            except ConfigError:
-                band = 0.0
-            span = float((far - near).max()) if far.numel() else 0.0
-            surface_width = max(band, 0.01 * span)
-        if isinstance(surface_width, bool) or not float(surface_width) > 0:
-            raise ConfigError("renderer.surface_width", f"must be positive (or null), got {surface_width!r}")
-        surface = (float(surface_width), trace_iters)
-    elif sampler != "hierarchical":
-        raise ConfigError("renderer.sampler", f"expected hierarchical or surface, got {sampler!r}")
+        try:
+            band = density_band(density, 6.0)
+        except ConfigError:
+            band = 0.0
+        span = float((rays.far - rays.near).max()) if rays.far.numel() else 0.0
+        width = max(band, 0.01 * span)
+        if not width > 0:
+            raise ConfigError("renderer.surface_width", f"must be positive (or null), got {width!r}")
+        settings = settings.replace(surface_width=width)  # one width for every chunk
     per_ray = bg.ndim == 2  # (R, 3): one background colour per ray (a learned environment)
-    if per_ray and bg.shape[0] != origins.shape[0]:
-        raise ValueError(f"render_rays: {bg.shape[0]} background colours for {origins.shape[0]} rays")
-    parts = [_render_chunk(sdf_fn, color_fn, density, origins[i:i + chunk], directions[i:i + chunk],
-                           near[i:i + chunk], far[i:i + chunk], n_coarse, n_fine,
-                           bg[i:i + chunk] if per_ray else bg, perturb,
-                           generator, float(weight_threshold), bool(normals), float(skip_opacity),
-                           float(stop_transmittance), None if skippable is None else skippable[i:i + chunk],
-                           bool(conservative), occupancy, surface)
-             for i in range(0, origins.shape[0], int(chunk))]
+    if per_ray and bg.shape[0] != len(rays):
+        raise ValueError(f"render_rays: {bg.shape[0]} background colours for {len(rays)} rays")
+    chunk = settings.chunk
+    parts = [_render_chunk(sdf_fn, color_fn, density, rays[i:i + chunk], settings, occupancy,
+                           bg[i:i + chunk] if per_ray else bg, generator)
+             for i in range(0, len(rays), chunk)]
     if not parts:
         raise ValueError("render_rays: no rays given")
     if len(parts) == 1:

@@ -2,10 +2,11 @@
 
 The SDF becomes a density through ``model.density`` (VolSDF: σ = α·Ψβ(−d)); rays are rendered by
 ``sdfrecon.render.volume_renderer.render_rays`` with the settings of ``renderer`` (``conf/renderer/
-volume.yaml``). Loss (weights in ``task.train.weights``): photometric (L1 or MSE) on a batch of
-training rays; eikonal (‖∇d‖ − 1)² on points uniform in the bounding box and on points the
-renderer evaluated (near the surface); optionally the assignment's off-surface exp(−100·|d|) and
-a mask term |opacity − coverage| (the images' alpha, or the synthetic renders' hit masks).
+volume.yaml``, read once into a :class:`~sdfrecon.render.settings.RendererSettings`). Loss
+(weights in ``task.train.weights``): photometric (L1 or MSE) on a batch of training rays; eikonal
+(‖∇d‖ − 1)² on points uniform in the bounding box and on points the renderer evaluated (near the
+surface); optionally the assignment's off-surface exp(−100·|d|) and a mask term |opacity −
+coverage| (the images' alpha, or the synthetic renders' hit masks).
 
 Every ``task.eval.every_steps`` steps (and at ``task.eval.at_seconds`` of training time, which
 excludes evaluation): PSNR and SSIM on the full evaluation views and, where the dataset has an
@@ -22,7 +23,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -46,24 +47,13 @@ from sdfrecon.models.field import SurfaceField
 from sdfrecon.models.sdf import set_step
 from sdfrecon.render.volume import ray_sphere_near_far
 from sdfrecon.render.occupancy import OccupancyGrid, density_band
+from sdfrecon.render.settings import Rays, RendererSettings
 from sdfrecon.render.volume_renderer import VolumeRender, render_rays
 from sdfrecon.runs import RunRecord
 from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, check_keep_checkpoint, keep_checkpoint,
                             make_optimizer, make_scheduler, seed_everything, start_training, train_loop)
 
 LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask", "curvature")
-RENDER_KEYS = {"name", "n_coarse", "n_fine", "chunk", "weight_threshold", "skip_opacity",
-               "stop_transmittance", "perturb", "conservative", "eval_n_coarse", "eval_n_fine", "eval_chunk",
-               "eval_chunk_samples", "occupancy", "sampler", "surface_width", "trace_iters", "coarse_phase"}
-COARSE_PHASE_KEYS = {"steps", "n_coarse", "n_fine"}
-OCCUPANCY_KEYS = {"enabled", "resolution", "update_every", "band_scale", "lipschitz", "dilate", "never_starve"}
-
-
-def _known_keys(cfg: dict, keys: set[str], where: str) -> None:
-    """Raise a ConfigError naming ``where`` when ``cfg`` has keys outside ``keys``."""
-    unknown = set(cfg) - keys
-    if unknown:
-        raise ConfigError(where, f"unknown option(s) {sorted(unknown)}; expected {sorted(keys)}")
 
 
 def _int(cfg: dict, key: str, where: str, minimum: int = 0) -> int:
@@ -100,20 +90,23 @@ class ViewRender:
 
 @dataclass
 class ImageFitter(CheckpointMixin):
-    """The field, optimiser and training rays of one fit; ``step()`` advances by one step."""
+    """The field, optimiser and training rays of one fit; ``step()`` advances by one step.
+    ``render_cfg``: the ``renderer`` config node (a mapping) or its :class:`RendererSettings`,
+    kept as ``renderer`` (replace it to render with other settings)."""
 
     split: ViewSplit
     model_cfg: dict
     train_cfg: dict
-    render_cfg: dict
+    render_cfg: InitVar[Any]
     device: torch.device
+    renderer: RendererSettings = field(init=False)  # before `field`, which shadows dataclasses.field here
     field: SurfaceField = field(init=False)
     step_count: int = 0
     train_seconds: float = 0.0
     pretrained: bool = False
 
-    def __post_init__(self) -> None:
-        t, r = self.train_cfg, self.render_cfg
+    def __post_init__(self, render_cfg: Any) -> None:
+        t = self.train_cfg
         for k in ("batch_rays", "steps"):
             _int(t, k, "task.train", 1)
         for k in ("n_eik_uniform", "n_eik_near", "pretrain_sphere_steps"):
@@ -143,35 +136,18 @@ class ImageFitter(CheckpointMixin):
         for k, v in t.get("weights", {}).items():
             if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
                 raise ConfigError(f"task.train.weights.{k}", f"must be a non-negative number, got {v!r}")
-        _known_keys(r, RENDER_KEYS, "renderer")
-        if r.get("name", "volume") != "volume":
-            raise ConfigError("renderer", f"task=fit_images needs renderer=volume, got {r.get('name')!r}")
-        _int(r, "n_coarse", "renderer", 1)
-        _int(r, "n_fine", "renderer", 0)
-        for k in ("eval_chunk", "eval_chunk_samples"):
-            if r.get(k) is not None:
-                _int(r, k, "renderer", 1)
-        cp = r.get("coarse_phase") or {}
-        _known_keys(cp, COARSE_PHASE_KEYS, "renderer.coarse_phase")
-        if cp:
-            _int(cp, "steps", "renderer.coarse_phase", 0)
-            _int(cp, "n_coarse", "renderer.coarse_phase", 1)
-            _int(cp, "n_fine", "renderer.coarse_phase", 0)
+        self.renderer = render_cfg if isinstance(render_cfg, RendererSettings) else \
+            RendererSettings.from_config(render_cfg)
         ds = self.split.full
         self.has_masks = self.split.train.masks is not None
         self.field = SurfaceField.from_config(self.model_cfg, ds.bound_center.float(), ds.bound_radius,
                                               self.has_masks, ds.background).to(self.device)
-        oc = r.get("occupancy") or {}
-        _known_keys(oc, OCCUPANCY_KEYS, "renderer.occupancy")
+        oc = self.renderer.occupancy
         self.occupancy: OccupancyGrid | None = None
         self.occupancy_step = -1  # the step the grid was last rebuilt at
-        if oc.get("enabled", False):
-            self.occupancy = OccupancyGrid(ds.bound_center, ds.bound_radius, oc.get("resolution", 64),
-                                           oc.get("lipschitz", 1.5), oc.get("dilate", 1), self.device,
-                                           bool(oc.get("never_starve", True)))
-            self.occupancy_every = _int({"update_every": oc.get("update_every", 16)}, "update_every",
-                                        "renderer.occupancy", 1)
-            self.occupancy_band_scale = float(oc.get("band_scale", 10.0))
+        if oc.enabled:
+            self.occupancy = OccupancyGrid(ds.bound_center, ds.bound_radius, oc.resolution, oc.lipschitz,
+                                           oc.dilate, self.device, oc.never_starve)
         self.background = torch.tensor(ds.background, dtype=torch.float32, device=self.device)
         # every training ray, precomputed once; rays that miss the bounding sphere see only the
         # background whatever the field, so they teach nothing and are left out
@@ -242,34 +218,19 @@ class ImageFitter(CheckpointMixin):
     # -- rendering ----------------------------------------------------------------------------
     def render(self, o: Tensor, d: Tensor, near: Tensor, far: Tensor, training: bool,
                normals: bool | None = None, skippable: Tensor | None = None) -> VolumeRender:
-        """Render world rays (R, 3) with the training or the evaluation sample counts."""
-        r = self.render_cfg
+        """Render world rays ``o + t·d`` (R, 3; unit ``d``) over ``[near, far]`` (R,) with the
+        settings of a training step (early on, the coarse phase's fewer samples: the field is still
+        blurry and they resolve it as well) or of evaluation (no jitter, the ``eval_*`` counts; a
+        full view is rendered about 64k samples a chunk, which keeps each MLP layer's activations
+        near the cache: 2× faster on this CPU than 4096 rays of 128 samples). ``normals`` (None:
+        only where the colour net needs them) and ``skippable`` (R,) as in :func:`render_rays`."""
         f = self.field
         want_normals = f.needs_normals if normals is None else (normals or f.needs_normals)
-        nc = int(r["n_coarse"] if training else r.get("eval_n_coarse") or r["n_coarse"])
-        nf = int(r["n_fine"] if training else r.get("eval_n_fine") or r["n_fine"])
-        cp = r.get("coarse_phase") or {}
-        if training and self.step_count < int(cp.get("steps", 0)):
-            # early on the field is blurry (β large, the finest grid not yet in use): fewer samples
-            # resolve it as well per step, and a step costs less
-            nc, nf = min(nc, int(cp["n_coarse"])), min(nf, int(cp["n_fine"]))
-        if training:
-            chunk = int(r.get("chunk", 65536))
-        else:
-            # a full view is rendered a chunk of rays at a time; a chunk of about 64k samples keeps
-            # each MLP layer's activations (64k × 128 floats, 32 MiB) near the cache: 2× faster on
-            # this CPU than 4096 rays of 128 samples (make bench-volsdf's eval_render_seconds)
-            chunk = r.get("eval_chunk") or max(1, (r.get("eval_chunk_samples") or 65536) // (nc + nf))
+        settings = self.renderer.for_training(self.step_count) if training else self.renderer.for_evaluation()
         self.refresh_occupancy()
-        return render_rays(f.sdf, f.color, f.density, o, d, near, far, n_coarse=nc, n_fine=nf,
-                           chunk=chunk, background=self.background_of(d),
-                           perturb=bool(r.get("perturb", True)) and training,
-                           weight_threshold=float(r.get("weight_threshold", 1e-4)), normals=want_normals,
-                           skip_opacity=float(r.get("skip_opacity", 0.0)),
-                           stop_transmittance=float(r.get("stop_transmittance", 0.0)), skippable=skippable,
-                           conservative=bool(r.get("conservative", False)), occupancy=self.occupancy,
-                           sampler=str(r.get("sampler", "hierarchical")), surface_width=r.get("surface_width"),
-                           trace_iters=r.get("trace_iters", 32))
+        return render_rays(f.sdf, f.color, f.density, Rays(o, d, near, far, skippable),
+                           settings=settings.replace(normals=want_normals), occupancy=self.occupancy,
+                           background=self.background_of(d))
 
     def background_of(self, d: Tensor) -> Tensor:
         """What rays of directions ``d`` (R, 3) see beyond the bounding sphere: the learned
@@ -282,8 +243,9 @@ class ImageFitter(CheckpointMixin):
         since the last rebuild (or when forced); a no-op without a grid."""
         if self.occupancy is None:
             return
-        if force or self.occupancy_step < 0 or self.step_count - self.occupancy_step >= self.occupancy_every:
-            self.occupancy.update(self.field.sdf, density_band(self.field.density, self.occupancy_band_scale))
+        oc = self.renderer.occupancy
+        if force or self.occupancy_step < 0 or self.step_count - self.occupancy_step >= oc.update_every:
+            self.occupancy.update(self.field.sdf, density_band(self.field.density, oc.band_scale))
             self.occupancy_step = self.step_count
 
     @torch.no_grad()

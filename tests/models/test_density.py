@@ -185,16 +185,18 @@ def test_neus_is_unbiased_on_a_plane():
     """A ray meeting the plane z = 0 at normal incidence: NeuS's weights peak on the surface, so
     the expected depth is the exact one (to a fraction of the sample spacing), and the ray is
     opaque; the naive density's depth error is larger."""
+    from sdfrecon.render.settings import Rays, VolumeSettings
     from sdfrecon.render.volume_renderer import render_rays
 
     o, v = torch.tensor([[0.0, 0.0, 1.0]]), torch.tensor([[0.0, 0.0, -1.0]])
     near, far = torch.tensor([0.0]), torch.tensor([2.0])
     red = lambda p, n, dirs, f: torch.tensor([[1.0, 0.0, 0.0]]).expand(p.shape[0], 3)  # noqa: E731
+    s = VolumeSettings().replace(n_coarse=64, n_fine=64, perturb=False, conservative=False, normals=False,
+                                 skip_opacity=0.0, stop_transmittance=0.0)
     with torch.no_grad():
-        out = render_rays(lambda p: p[..., 2], red, NeuSDensity(s=200.0, learn_s=False), o, v, near, far,
-                          n_coarse=64, n_fine=64, normals=False)
-        naive = render_rays(lambda p: p[..., 2], red, NeuSNaiveDensity(s=200.0, learn_s=False), o, v, near,
-                            far, n_coarse=64, n_fine=64, normals=False)
+        out = render_rays(lambda p: p[..., 2], red, NeuSDensity(s=200.0, learn_s=False), Rays(o, v, near, far), s)
+        naive = render_rays(lambda p: p[..., 2], red, NeuSNaiveDensity(s=200.0, learn_s=False),
+                            Rays(o, v, near, far), s)
     assert out.opacity.item() > 0.999
     assert abs(out.depth.item() - 1.0) < 2e-3
     assert abs(naive.depth.item() - 1.0) > abs(out.depth.item() - 1.0)

@@ -23,10 +23,14 @@ from torch import Tensor, nn
 
 from sdfrecon.models.density import NeuSDensity, NeuSNaiveDensity, VolSDFDensity
 from sdfrecon.render.volume import ray_sphere_near_far
+from sdfrecon.render.settings import Rays, VolumeSettings
 from sdfrecon.render.volume_renderer import VolumeRender, render_rays
 
 BOUND = 1e-4  # on |rgb|, opacity, depth and normal differences, float32 vs float64
 GRAD_RTOL = 1e-3  # on the density parameter's gradient
+# 64 + 64 samples, no jitter, no skip but the colour net's (weights ≤ 1e-4)
+SETTINGS = VolumeSettings().replace(n_coarse=64, n_fine=64, perturb=False, conservative=False, skip_opacity=0.0,
+                                    stop_transmittance=0.0)
 
 DENSITIES: dict[str, Callable[[], nn.Module]] = {
     "volsdf_beta0.02": lambda: VolSDFDensity(beta=0.02),
@@ -62,7 +66,7 @@ def _rays(dtype: torch.dtype) -> tuple[Tensor, Tensor]:
 def _render(density: nn.Module, dtype: torch.dtype) -> VolumeRender:
     o, d = _rays(dtype)
     near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
-    return render_rays(sphere_sdf, normal_colour, density, o, d, near, far, n_coarse=64, n_fine=64)
+    return render_rays(sphere_sdf, normal_colour, density, Rays(o, d, near, far), SETTINGS)
 
 
 @pytest.mark.parametrize("name", sorted(DENSITIES))

@@ -12,6 +12,7 @@ from sdfrecon.errors import ConfigError
 from sdfrecon.models.density import NeuSDensity, NeuSNaiveDensity, VolSDFDensity
 from sdfrecon.render.occupancy import OccupancyGrid, density_band
 from sdfrecon.render.volume import ray_sphere_near_far
+from sdfrecon.render.settings import Rays, VolumeSettings
 from sdfrecon.render.volume_renderer import render_rays
 from sdfrecon.metrics import psnr
 
@@ -75,10 +76,11 @@ def test_rendering_through_the_grid_changes_no_pixel_and_saves_evaluations(densi
     near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
     grid = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=48)
     grid.update(sphere_sdf, density_band(density, 10.0))
-    kw = dict(n_coarse=64, n_fine=32, chunk=4096, normals=False, stop_transmittance=1e-3)
+    s = VolumeSettings().replace(n_coarse=64, n_fine=32, chunk=4096, perturb=False, conservative=False,
+                                 normals=False, skip_opacity=0.0, stop_transmittance=1e-3)
     with torch.no_grad():
-        full = render_rays(sphere_sdf, shaded, density, o, d, near, far, **kw)
-        fast = render_rays(sphere_sdf, shaded, density, o, d, near, far, occupancy=grid, **kw)
+        full = render_rays(sphere_sdf, shaded, density, Rays(o, d, near, far), s)
+        fast = render_rays(sphere_sdf, shaded, density, Rays(o, d, near, far), s, occupancy=grid)
     assert (fast.rgb - full.rgb).abs().max() < 2e-3
     assert (fast.opacity - full.opacity).abs().max() < 2e-3
     assert psnr(fast.rgb, full.rgb) > 50.0
@@ -102,9 +104,11 @@ def test_a_starved_ray_keeps_its_gradient_unless_the_guard_is_off():
         grid = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=32, dilate=0, never_starve=guard)
         grid.update(lambda p: p.norm(dim=-1) - 0.05, density_band(density, 10.0))
         r = torch.tensor(0.05, requires_grad=True)
-        out = render_rays(lambda p: p.norm(dim=-1) - r, shaded, density, o, d, near, far, n_coarse=32,
-                          n_fine=8, normals=False, skip_opacity=1e-3, occupancy=grid,
-                          skippable=torch.zeros(o.shape[0], dtype=torch.bool))
+        s = VolumeSettings().replace(n_coarse=32, n_fine=8, chunk=4096, perturb=False, conservative=False,
+                                     normals=False, skip_opacity=1e-3, stop_transmittance=0.0)
+        out = render_rays(lambda p: p.norm(dim=-1) - r, shaded, density,
+                          Rays(o, d, near, far, skippable=torch.zeros(o.shape[0], dtype=torch.bool)), s,
+                          occupancy=grid)
         # every ray "should hit": the mask term's miss part, −log(opacity)
         loss = (-torch.log(out.opacity + 1e-4)).mean()
         grads[guard] = torch.autograd.grad(loss, r, allow_unused=True)[0] if loss.requires_grad else None

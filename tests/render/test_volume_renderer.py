@@ -12,11 +12,15 @@ from sdfrecon.models.density import VolSDFDensity
 from sdfrecon.models.sdf_net import SDFNet
 from sdfrecon.render.surface import SurfaceRenderOptions, render_surface
 from sdfrecon.render.volume import ray_sphere_near_far
+from sdfrecon.render.settings import Rays, VolumeSettings
 from sdfrecon.render.volume_renderer import render_rays
 
 RADIUS = 0.5
 BETA = 0.005
 RED = torch.tensor([0.9, 0.1, 0.1])
+# no jitter and no skip but the colour net's: the exact renderer these tests compare against
+PLAIN = VolumeSettings().replace(n_coarse=64, n_fine=64, chunk=4096, perturb=False, conservative=False,
+                                 skip_opacity=0.0, stop_transmittance=0.0)
 
 
 def sphere_sdf(p: torch.Tensor) -> torch.Tensor:
@@ -38,9 +42,10 @@ def sphere_view():
     t_hit = -b - torch.sqrt((RADIUS ** 2 - closest ** 2).clamp_min(0))
     density = VolSDFDensity(beta=BETA, learn_beta=False)
     with torch.no_grad():
-        out = render_rays(sphere_sdf, red, density, o, d, near, far, n_coarse=64, n_fine=64,
-                          chunk=256, background=(1.0, 1.0, 1.0))
-    return dict(o=o, d=d, near=near, far=far, closest=closest, t_hit=t_hit, out=out, density=density)
+        out = render_rays(sphere_sdf, red, density, Rays(o, d, near, far), PLAIN.replace(chunk=256),
+                          background=(1.0, 1.0, 1.0))
+    return dict(o=o, d=d, near=near, far=far, closest=closest, t_hit=t_hit, out=out, density=density,
+                rays=Rays(o, d, near, far))
 
 
 def test_sphere_silhouette_depth_and_normals(sphere_view):
@@ -74,25 +79,25 @@ def test_colour_network_runs_only_where_weights_matter(sphere_view):
         return red(points, normals, view_dirs, features)
 
     with torch.no_grad():
-        out = render_rays(sphere_sdf, counting, v["density"], v["o"], v["d"], v["near"], v["far"],
-                          n_coarse=32, n_fine=32, chunk=100000)
+        out = render_rays(sphere_sdf, counting, v["density"], v["rays"],
+                          PLAIN.replace(n_coarse=32, n_fine=32, chunk=100000))
     total = v["o"].shape[0] * 64
     assert sum(seen) == out.color_evals
     assert 0 < out.color_evals < 0.2 * total  # (≈ 11%) most samples are empty space or occluded
     # the skipped samples do not change the picture
     with torch.no_grad():
-        full = render_rays(sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"],
-                           n_coarse=32, n_fine=32, weight_threshold=0.0)
+        full = render_rays(sphere_sdf, red, v["density"], v["rays"],
+                           PLAIN.replace(n_coarse=32, n_fine=32, weight_threshold=0.0))
     assert torch.allclose(out.rgb, full.rgb, atol=64 * 1e-4)
 
 
 def test_chunking_does_not_change_the_result(sphere_view):
     v = sphere_view
     sel = slice(250, 330)
-    args = (sphere_sdf, red, v["density"], v["o"][sel], v["d"][sel], v["near"][sel], v["far"][sel])
+    args = (sphere_sdf, red, v["density"], v["rays"][sel])
     with torch.no_grad():
-        a = render_rays(*args, n_coarse=16, n_fine=16, chunk=7)
-        b = render_rays(*args, n_coarse=16, n_fine=16, chunk=10000)
+        a = render_rays(*args, PLAIN.replace(n_coarse=16, n_fine=16, chunk=7))
+        b = render_rays(*args, PLAIN.replace(n_coarse=16, n_fine=16, chunk=10000))
     for name in ("rgb", "depth", "normal", "opacity", "t", "weights"):
         assert torch.allclose(getattr(a, name), getattr(b, name), atol=1e-6), name
     assert a.color_evals == b.color_evals
@@ -112,9 +117,9 @@ def test_training_gradients_are_finite_and_reach_every_parameter():
     near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
     outs = []
     for _ in range(2):
-        out = render_rays(sdf.forward_with_features, col, dens, o, d, near, far, n_coarse=16,
-                          n_fine=16, chunk=5, perturb=True, generator=torch.Generator().manual_seed(1),
-                          weight_threshold=0.0)
+        out = render_rays(sdf.forward_with_features, col, dens, Rays(o, d, near, far),
+                          PLAIN.replace(n_coarse=16, n_fine=16, chunk=5, perturb=True, weight_threshold=0.0),
+                          generator=torch.Generator().manual_seed(1))
         outs.append(out)
     assert torch.equal(outs[0].t, outs[1].t)
     out = outs[0]
@@ -131,9 +136,15 @@ def test_bad_arguments():
     near, far = torch.zeros(2), torch.ones(2)
     dens = VolSDFDensity(beta=0.1)
     with pytest.raises(ConfigError, match="renderer.chunk"):
-        render_rays(sphere_sdf, red, dens, o, d, near, far, chunk=0)
+        PLAIN.replace(chunk=0)
     with pytest.raises(ConfigError, match="renderer.weight_threshold"):
-        render_rays(sphere_sdf, red, dens, o, d, near, far, weight_threshold=1.5)
+        PLAIN.replace(weight_threshold=1.5)
+    with pytest.raises(ValueError, match="background colours"):
+        render_rays(sphere_sdf, red, dens, Rays(o, d, near, far), PLAIN, background=torch.ones(3, 3))
+    with pytest.raises(ValueError, match="near"):
+        Rays(o, d, near[:1], far)
+    with pytest.raises(TypeError, match="VolumeSettings"):
+        render_rays(sphere_sdf, red, dens, Rays(o, d, near, far), {"n_coarse": 8})
 
 
 def test_agrees_with_the_sphere_tracer_on_the_torus(torus_scene):
@@ -144,8 +155,8 @@ def test_agrees_with_the_sphere_tracer_on_the_torus(torus_scene):
     o, d, _ = ds.rays(0)
     near, far, _ = ray_sphere_near_far(o, d, ds.bound_center, ds.bound_radius)
     with torch.no_grad():
-        out = render_rays(torus_scene.sdf, red, VolSDFDensity(beta=0.005, learn_beta=False), o, d,
-                          near, far, n_coarse=64, n_fine=64)
+        out = render_rays(torus_scene.sdf, red, VolSDFDensity(beta=0.005, learn_beta=False),
+                          Rays(o, d, near, far), PLAIN)
     mask = ds.masks[0].reshape(-1) > 0.5
     # pixels whose 3×3 neighbourhood is all hit or all missed: the silhouette's interior/exterior
     m = ds.masks[0][None, None]
@@ -162,12 +173,12 @@ def test_skipping_empty_rays_and_occluded_samples_keeps_the_picture(sphere_view)
     """skip_opacity leaves empty rays to the background and stop_transmittance ends rays behind
     the surface: far fewer SDF evaluations, the same picture (to the thresholds)."""
     v = sphere_view
-    args = (sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"])
+    args = (sphere_sdf, red, v["density"], v["rays"])
+    skips = PLAIN.replace(n_coarse=32, n_fine=32, skip_opacity=1e-3, stop_transmittance=1e-3)
     with torch.no_grad():
-        full = render_rays(*args, n_coarse=32, n_fine=32)
-        fast = render_rays(*args, n_coarse=32, n_fine=32, skip_opacity=1e-3, stop_transmittance=1e-3)
-        plain = render_rays(*args, n_coarse=32, n_fine=32, skip_opacity=1e-3, stop_transmittance=1e-3,
-                            normals=False)
+        full = render_rays(*args, PLAIN.replace(n_coarse=32, n_fine=32))
+        fast = render_rays(*args, skips)
+        plain = render_rays(*args, skips.replace(normals=False))
     assert full.sdf_evals == v["o"].shape[0] * 64
     assert fast.sdf_evals < 0.35 * full.sdf_evals, (fast.sdf_evals, full.sdf_evals)
     assert (fast.rgb - full.rgb).abs().max() < 3e-3
@@ -185,25 +196,22 @@ def test_training_render_returns_its_sdf_points_for_regularisers():
     o = torch.tensor([[0.0, 0.0, 2.0]]).expand(8, 3)
     d = torch.nn.functional.normalize(torch.cat([torch.randn(8, 2) * 0.1, -torch.ones(8, 1)], 1), dim=-1)
     near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
-    out = render_rays(sdf, red, dens, o, d, near, far, n_coarse=8, n_fine=8, normals=False,
-                      stop_transmittance=1e-3)
+    out = render_rays(sdf, red, dens, Rays(o, d, near, far),
+                      PLAIN.replace(n_coarse=8, n_fine=8, normals=False, stop_transmittance=1e-3))
     assert out.points is not None and out.points.shape == (out.sdf_evals, 3)
     assert (out.points.norm(dim=-1) <= 1.0 + 1e-5).all()  # inside the bounding sphere
     with torch.no_grad():
-        ev = render_rays(sdf, red, dens, o, d, near, far, n_coarse=8, n_fine=8, normals=False)
+        ev = render_rays(sdf, red, dens, Rays(o, d, near, far), PLAIN.replace(n_coarse=8, n_fine=8, normals=False))
     assert ev.points is None  # evaluation keeps nothing
 
 
 def test_bad_skip_thresholds():
-    o, d = torch.zeros(2, 3), torch.tensor([[0.0, 0.0, 1.0]] * 2)
-    near, far = torch.zeros(2), torch.ones(2)
-    dens = VolSDFDensity(beta=0.1)
     with pytest.raises(ConfigError, match="renderer.skip_opacity"):
-        render_rays(sphere_sdf, red, dens, o, d, near, far, skip_opacity=1.0)
+        PLAIN.replace(skip_opacity=1.0)
     with pytest.raises(ConfigError, match="renderer.stop_transmittance"):
-        render_rays(sphere_sdf, red, dens, o, d, near, far, stop_transmittance=-0.1)
+        PLAIN.replace(stop_transmittance=-0.1)
     with pytest.raises(ConfigError, match="renderer.n_coarse"):
-        render_rays(sphere_sdf, red, dens, o, d, near, far, n_coarse=0)
+        PLAIN.replace(n_coarse=0)
 
 
 def test_conservative_sampling_finds_a_sheet_thinner_than_the_coarse_spacing():
@@ -219,9 +227,9 @@ def test_conservative_sampling_finds_a_sheet_thinner_than_the_coarse_spacing():
     near, far = torch.tensor([0.0]), torch.tensor([2.0])  # coarse midpoints at z = ±0.125, ±0.375…
     dens = VolSDFDensity(beta=0.002, learn_beta=False)
     with torch.no_grad():
-        plain = render_rays(slab, red, dens, o, d, near, far, n_coarse=8, n_fine=32, skip_opacity=1e-3)
-        safe = render_rays(slab, red, dens, o, d, near, far, n_coarse=8, n_fine=32, skip_opacity=1e-3,
-                           conservative=True)
+        s = PLAIN.replace(n_coarse=8, n_fine=32, skip_opacity=1e-3)
+        plain = render_rays(slab, red, dens, Rays(o, d, near, far), s)
+        safe = render_rays(slab, red, dens, Rays(o, d, near, far), s.replace(conservative=True))
     assert plain.opacity.item() < 1e-3  # missed
     assert safe.opacity.item() > 0.99  # found: α = 1/β = 500 over 0.04
     assert torch.allclose(safe.rgb, RED[None], atol=1e-2)
@@ -230,12 +238,12 @@ def test_conservative_sampling_finds_a_sheet_thinner_than_the_coarse_spacing():
 def test_skippable_limits_skipping_to_marked_rays(sphere_view):
     """Rays that must show a surface (not skippable) keep their fine pass even when empty."""
     v = sphere_view
-    args = (sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"])
     n = v["o"].shape[0]
+    s = PLAIN.replace(n_coarse=16, n_fine=16, skip_opacity=1e-3)
+    none = Rays(v["o"], v["d"], v["near"], v["far"], skippable=torch.zeros(n, dtype=torch.bool))
     with torch.no_grad():
-        skip_all = render_rays(*args, n_coarse=16, n_fine=16, skip_opacity=1e-3)
-        skip_none = render_rays(*args, n_coarse=16, n_fine=16, skip_opacity=1e-3,
-                                skippable=torch.zeros(n, dtype=torch.bool))
+        skip_all = render_rays(sphere_sdf, red, v["density"], v["rays"], s)
+        skip_none = render_rays(sphere_sdf, red, v["density"], none, s)
     assert skip_none.sdf_evals == n * 32 > skip_all.sdf_evals
     assert (skip_none.rgb - skip_all.rgb).abs().max() < 2e-3
     assert torch.isfinite(skip_all.optical_depth).all() and skip_all.optical_depth.shape == (n,)
@@ -250,7 +258,7 @@ def test_optical_depth_keeps_a_gradient_where_opacity_saturates():
     o, d = torch.tensor([[0.0, 0.0, 2.0]]), torch.tensor([[0.0, 0.0, -1.0]])
     near, far, _ = ray_sphere_near_far(o, d, (0.0, 0.0, 0.0), 1.0)
     out = render_rays(lambda p: p.norm(dim=-1) - r, red, VolSDFDensity(beta=0.01, learn_beta=False),
-                      o, d, near, far, n_coarse=32, n_fine=32, normals=False)
+                      Rays(o, d, near, far), PLAIN.replace(n_coarse=32, n_fine=32, normals=False))
     (g_op,) = torch.autograd.grad(out.opacity.sum(), r, retain_graph=True)
     (g_tau,) = torch.autograd.grad(out.optical_depth.sum(), r)
     assert abs(float(g_op)) < 1e-6 and float(g_tau) > 10.0
@@ -272,12 +280,12 @@ def test_first_crossing_stops_at_the_surface_and_reports_misses(sphere_view):
 def test_surface_guided_sampler_matches_hierarchical_with_fewer_samples(sphere_view):
     v = sphere_view
     with torch.no_grad():
-        out = render_rays(sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"], n_coarse=8,
-                          n_fine=24, chunk=256, sampler="surface", skip_opacity=1e-3)
+        out = render_rays(sphere_sdf, red, v["density"], v["rays"],
+                          PLAIN.replace(n_coarse=8, n_fine=24, chunk=256, sampler="surface", skip_opacity=1e-3))
     ref = v["out"]  # hierarchical, 64 + 64 samples
     assert (out.rgb - ref.rgb).abs().max() < 0.02
     inside = v["closest"] < 0.9 * RADIUS
     assert (out.depth[inside] - ref.depth[inside]).abs().max() < BETA
     assert out.sdf_evals < 0.25 * ref.sdf_evals
     with pytest.raises(ConfigError, match="renderer.sampler"):
-        render_rays(sphere_sdf, red, v["density"], v["o"], v["d"], v["near"], v["far"], sampler="magic")
+        PLAIN.replace(sampler="magic")

@@ -2,6 +2,7 @@
 resume is exact, the NaN guard, and the command line end to end (outputs, record, bad input)."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
@@ -324,7 +325,8 @@ def test_coarse_phase_uses_fewer_samples_first(monkeypatch):
     real = fi.render_rays
 
     def spy(*args, **kw):
-        seen.append((kw["n_coarse"], kw["n_fine"], torch.is_grad_enabled()))
+        s = kw["settings"].sampling
+        seen.append((s.n_coarse, s.n_fine, torch.is_grad_enabled()))
         return real(*args, **kw)
 
     monkeypatch.setattr(fi, "render_rays", spy)
@@ -342,6 +344,41 @@ def test_coarse_phase_uses_fewer_samples_first(monkeypatch):
         build_fitter(cfg_for("renderer.coarse_phase.n_coarse=0"), torch.device("cpu"))
 
 
+def test_the_renderer_runs_with_the_configs_values(monkeypatch):
+    """Every renderer key reaches render_rays as configured (no fallback of the task's own):
+    training jitters, evaluation does not; the occupancy grid is built from renderer.occupancy."""
+    import sdfrecon.tasks.fit_images as fi
+
+    seen = []
+    real = fi.render_rays
+
+    def spy(*args, **kw):
+        seen.append((kw["settings"], torch.is_grad_enabled()))
+        return real(*args, **kw)
+
+    monkeypatch.setattr(fi, "render_rays", spy)
+    cfg = cfg_for("task.train.steps=2", "renderer.coarse_phase.steps=0", "renderer.skip_opacity=0.002",
+                  "renderer.stop_transmittance=0.004", "renderer.conservative=false",
+                  "renderer.weight_threshold=0.0003",
+                  "renderer.chunk=100", "renderer.trace_iters=7", "renderer.surface_width=0.05",
+                  "renderer.occupancy.resolution=16", "renderer.occupancy.dilate=2")
+    f = build_fitter(cfg, torch.device("cpu"))
+    assert (f.occupancy.resolution, f.occupancy.dilate) == (16, 2)
+    f.step()
+    f.render_camera(f.split.eval.cameras[0])
+    (train, grad), (ev, no_grad) = seen[0], seen[-1]
+    assert grad and not no_grad
+    r = cfg.renderer
+    for s in (train, ev):
+        c, m = s.compositing, s.sampling
+        assert (c.skip_opacity, c.stop_transmittance, c.weight_threshold) == (r.skip_opacity, r.stop_transmittance,
+                                                                              r.weight_threshold)
+        assert (m.conservative, m.trace_iters, m.surface_width, m.sampler) == (False, 7, 0.05, "hierarchical")
+    assert train.sampling.perturb and not ev.sampling.perturb
+    assert (train.sampling.n_coarse, train.sampling.n_fine, train.chunk) == (16, 8, 100)
+    assert ev.chunk == r.eval_chunk_samples // 24
+
+
 def test_evaluation_chunk_follows_the_sample_count_and_leaves_the_image_unchanged(monkeypatch):
     import sdfrecon.tasks.fit_images as fi
 
@@ -349,7 +386,7 @@ def test_evaluation_chunk_follows_the_sample_count_and_leaves_the_image_unchange
     real = fi.render_rays
 
     def spy(*args, **kw):
-        chunks.append(kw["chunk"])
+        chunks.append(kw["settings"].chunk)
         return real(*args, **kw)
 
     monkeypatch.setattr(fi, "render_rays", spy)
@@ -360,7 +397,8 @@ def test_evaluation_chunk_follows_the_sample_count_and_leaves_the_image_unchange
     cam = f.split.eval.cameras[0]
     small = f.render_camera(cam)  # 240 samples // (16 + 8) a ray = 10 rays a chunk: 58 chunks
     assert chunks[-1] == 10
-    f.render_cfg["eval_chunk"] = 4096  # an explicit ray count wins: the whole 24×24 view at once
+    # an explicit ray count wins: the whole 24×24 view at once
+    f.renderer = dataclasses.replace(f.renderer, evaluation=dataclasses.replace(f.renderer.evaluation, chunk=4096))
     whole = f.render_camera(cam)
     assert chunks[-1] == 4096 and chunks[0] == 65536  # training keeps its own chunk
     # rays are rendered independently: the chunking changes nothing but the time
