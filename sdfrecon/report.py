@@ -40,8 +40,7 @@ from typing import Any, Iterable, Sequence
 
 from sdfrecon.headline import Metric, best_index, metrics_for, pair_table
 from sdfrecon.replicates import REPLICATE_KEYS, group_replicates, split_replicates
-from sdfrecon.runs import atomic_file, atomic_write_json, atomic_write_text
-from sdfrecon.sweep import sweep_jobs
+from sdfrecon.runs import atomic_file, atomic_write_json, atomic_write_text, sweep_jobs
 
 #: config keys never shown as swept: the sweep's own bookkeeping and derived names
 HIDDEN_KEYS = ("sweep_point", "sweep_points.", "runs_dir", "task.subject", "sweep_name", "progress", "min_free_mb",
@@ -737,7 +736,7 @@ def contact_sheet(jobs: Sequence[Job], keys: Sequence[str], path: Path, height: 
 def write_report(sweep_dir: str | Path, jobs: Sequence[dict[str, Any]] | None = None) -> dict[str, Path]:
     """Write the report files into ``sweep_dir`` (see the module docstring); return their paths
     by kind (``markdown``, ``csv``, ``json`` and one per figure written). ``jobs`` are the
-    records as :func:`sdfrecon.sweep.sweep_jobs` returns them (read from disk if None). Raises
+    records as :func:`sdfrecon.runs.sweep_jobs` returns them (read from disk if None). Raises
     FileNotFoundError when ``sweep_dir`` holds no job."""
     root = Path(sweep_dir)
     if not root.is_dir():

@@ -415,3 +415,29 @@ def scan_run_dirs(runs_root: str | os.PathLike) -> Iterator[Path]:
             except OSError:
                 continue
         stack.extend(d / name for name in sorted(subdirs, reverse=True))
+
+
+def sweep_jobs(sweep_dir: str | os.PathLike) -> list[dict[str, Any]]:
+    """Return the run records (``run.json`` as dicts, with ``_dir`` added) of the jobs directly
+    under ``sweep_dir``, in job order; a job directory without a readable record is returned as
+    ``{"status": "missing", ...}`` so it is not silently dropped."""
+    root = Path(sweep_dir)
+    out = []
+    for d in sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                    key=lambda p: (not p.name.isdigit(), int(p.name) if p.name.isdigit() else 0, p.name)):
+        if d.name in ("report", ".hydra"):
+            continue
+        rec_path = d / "run.json"
+        try:
+            rec = json.loads(rec_path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            if not any(d.iterdir()):
+                continue
+            rec = {"status": "missing", "error": {"type": "MissingRecord",
+                                                   "message": f"{rec_path}: no run record"}}
+        except (OSError, ValueError) as e:
+            rec = {"status": "missing", "error": {"type": type(e).__name__,
+                                                   "message": f"{rec_path}: unreadable record: {e}"}}
+        rec["_dir"] = str(d)
+        out.append(rec)
+    return out

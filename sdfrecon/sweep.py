@@ -23,6 +23,8 @@ from typing import Any, Mapping
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from sdfrecon.runs import sweep_jobs
+
 #: run directories of this process's sweep jobs that ended ``failed`` (filled by run_task for
 #: in-process jobs and by :class:`SweepReportCallback` from the records for every launcher)
 FAILED_JOBS: list[str] = []
@@ -70,32 +72,6 @@ def job_threads(setting: Any, launcher: Mapping[str, Any] | None, multirun: bool
 
         raise ConfigError("threads", f"expected auto or a positive integer, got {setting!r}")
     return n
-
-
-def sweep_jobs(sweep_dir: str | os.PathLike) -> list[dict[str, Any]]:
-    """Return the run records (``run.json`` as dicts, with ``_dir`` added) of the jobs directly
-    under ``sweep_dir``, in job order; a job directory without a readable record is returned as
-    ``{"status": "missing", ...}`` so it is not silently dropped."""
-    root = Path(sweep_dir)
-    out = []
-    for d in sorted((p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")),
-                    key=lambda p: (not p.name.isdigit(), int(p.name) if p.name.isdigit() else 0, p.name)):
-        if d.name in ("report", ".hydra"):
-            continue
-        rec_path = d / "run.json"
-        try:
-            rec = json.loads(rec_path.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            if not any(d.iterdir()):
-                continue
-            rec = {"status": "missing", "error": {"type": "MissingRecord",
-                                                   "message": f"{rec_path}: no run record"}}
-        except (OSError, ValueError) as e:
-            rec = {"status": "missing", "error": {"type": type(e).__name__,
-                                                   "message": f"{rec_path}: unreadable record: {e}"}}
-        rec["_dir"] = str(d)
-        out.append(rec)
-    return out
 
 
 #: what a job's record keeps of each earlier attempt (one whose process died: Ray retried the job)

@@ -35,7 +35,7 @@ from tqdm import tqdm
 
 from sdfrecon.cameras import Camera, orbit_poses
 from sdfrecon.config import to_plain
-from sdfrecon.data.multiview import ViewSplit, load_multiview
+from sdfrecon.data.split import ViewSplit, load_multiview
 from sdfrecon.device import resolve_device
 from sdfrecon.errors import ConfigError, require_int
 from sdfrecon.losses import curvature_loss, eikonal_loss, finite_differences, off_surface_loss

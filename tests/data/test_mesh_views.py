@@ -13,7 +13,7 @@ from sdfrecon.cameras import Camera, fibonacci_poses, look_at, ray_sphere_interv
 from sdfrecon.config import stem
 from sdfrecon.data import mesh_views as mv
 from sdfrecon.data.mesh_views import MeshRenderOptions, render_mesh_views
-from sdfrecon.data.multiview import load_multiview
+from sdfrecon.data.split import load_multiview
 from sdfrecon.data.points import load_point_cloud
 from sdfrecon.data.procedural import (PROCEDURAL, ROD_RADIUS_FRAC, PLANE_THICKNESS_FRAC, procedural_mesh,
                                       resolve_mesh_source)

@@ -198,7 +198,7 @@ def test_blender_scene_as_downloaded_trains_and_evaluates_on_its_test_split(tmp_
     needs no flags: dataset=nerf_synthetic evaluates on transforms_test.json, val when asked."""
     from omegaconf import OmegaConf
 
-    from sdfrecon.data.multiview import load_multiview
+    from sdfrecon.data.split import load_multiview
 
     make_blender(tmp_path / "ds", n=6, size=8)
     make_blender(tmp_path / "ds", n=3, size=16, split="test")
