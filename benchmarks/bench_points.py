@@ -43,7 +43,7 @@ def run_case(overrides: list[str], marks: list[float], resolution: int | None) -
     mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
     start_training(fitter)
     rows = []
-    steps = int(fitter.train_cfg["steps"])
+    steps = fitter.train.steps
     for mark in marks:
         train_until(fitter, mark, max_steps=steps)  # a recipe may finish early
         res = resolution or fitter.mesh_resolution(mesh_cfg)[0]

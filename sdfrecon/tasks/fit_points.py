@@ -19,6 +19,7 @@ overlay), ``turntable.gif`` (mesh), ``points.gif`` (input), ``checkpoint.pt``; e
 """
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,7 +34,6 @@ from sdfrecon.carving import OutsideCarving
 from sdfrecon.config import to_plain
 from sdfrecon.data.points import Normalization, PointCloud, estimate_normals, load_point_cloud
 from sdfrecon.device import resolve_device
-from sdfrecon.errors import ConfigError
 from sdfrecon.losses import (curvature_loss, eikonal_loss, finite_differences, free_space_loss, normal_loss,
                              off_surface_loss, surface_loss, unsigned_distance_loss)
 from sdfrecon.mesh import Mesh
@@ -42,18 +42,22 @@ from sdfrecon.meshing import MeshingError, extract_mesh, part_thickness, resolut
 from sdfrecon.metrics import surface_metrics
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
 from sdfrecon.runs import RunRecord
-from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, check_keep_checkpoint, keep_checkpoint,
-                            make_optimizer, make_scheduler, seed_everything, start_training, train_loop)
+from sdfrecon.tasks.points_settings import (MeshSettings, MetricsSettings, PointTaskSettings, PointTrainSettings,
+                                            as_settings)
+from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, keep_checkpoint, make_optimizer,
+                            make_scheduler, seed_everything, start_training, train_loop)
 
 
 @dataclass
 class PointFitter(CheckpointMixin):
-    """The model, optimiser and data of one fit; ``step()`` advances training by one step."""
+    """The model, optimiser and data of one fit; ``step()`` advances training by one step.
+    ``train``: the ``task.train`` settings (a :class:`PointTrainSettings`, or a dict / DictConfig
+    of its keys, checked on construction)."""
 
     cloud: PointCloud
     norm: Normalization
     model_cfg: dict
-    train_cfg: dict
+    train: PointTrainSettings
     device: torch.device
     model: nn.Module = field(init=False)
     step_count: int = 0
@@ -61,20 +65,7 @@ class PointFitter(CheckpointMixin):
     pretrained: bool = False
 
     def __post_init__(self) -> None:
-        t = self.train_cfg
-        for k in ("batch_points", "n_uniform", "n_near", "steps"):
-            v = t.get(k)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0 or (k in ("batch_points", "steps") and v == 0):
-                raise ConfigError(f"task.train.{k}", f"must be a {'positive' if k in ('batch_points', 'steps') else 'non-negative'} integer, got {v!r}")
-        check_keep_checkpoint(t.get("keep_checkpoint", "weights"))
-        w = t.get("weights", {})
-        unknown = set(w) - {"surface", "eikonal", "off_surface", "normal", "free_space", "unsigned",
-                           "curvature"}
-        if unknown:
-            raise ConfigError("task.train.weights", f"unknown loss term(s) {sorted(unknown)}")
-        for k, v in w.items():
-            if not isinstance(v, (int, float)) or v < 0:
-                raise ConfigError(f"task.train.weights.{k}", f"must be a non-negative number, got {v!r}")
+        self.train = t = as_settings(PointTrainSettings, self.train)
         self.model = sdf_from_config(self.model_cfg).to(self.device)
         pts = self.norm.to_net(self.cloud.points)
         self.points = torch.as_tensor(pts, dtype=torch.float32, device=self.device)
@@ -82,9 +73,7 @@ class PointFitter(CheckpointMixin):
             torch.as_tensor(self.cloud.normals, dtype=torch.float32, device=self.device)
         # a raw scan: normals up to sign from the points' neighbourhoods, for the normal term in its
         # sign-agnostic form (1 − |cos|)
-        k = t.get("estimate_normals_k", 0)
-        if isinstance(k, bool) or not isinstance(k, int) or k < 0 or 0 < k < 3:
-            raise ConfigError("task.train.estimate_normals_k", f"must be 0 (off) or an integer ≥ 3, got {k!r}")
+        k = t.estimate_normals_k
         self.oriented = self.normals is not None
         if self.normals is None and k:
             self.normals = torch.as_tensor(estimate_normals(pts, k), dtype=torch.float32, device=self.device)
@@ -94,38 +83,23 @@ class PointFitter(CheckpointMixin):
         self.tree = cKDTree(pts)
         sub = pts[np.random.default_rng(0).permutation(len(pts))[:4096]]
         self.spacing = float(np.median(self.tree.query(sub, k=2)[0][:, 1]))
-        m = t.get("free_space_margin", 2.0)
-        if isinstance(m, bool) or not isinstance(m, (int, float)) or not m >= 0:
-            raise ConfigError("task.train.free_space_margin", f"must be a non-negative number, got {m!r}")
-        self.free_margin = float(m) * self.spacing
+        self.free_margin = t.free_space_margin * self.spacing
         # occupancy carving: free space connected to the box's boundary is outside, where the
         # free-space term becomes signed (a raw scan's film between thin parts flips to outside)
-        carve = t.get("carve") or {}
-        unknown = set(carve) - {"clearance", "resolution"}
-        if unknown:
-            raise ConfigError("task.train.carve", f"unknown key(s) {sorted(unknown)}; expected clearance, resolution")
-        clearance = carve.get("clearance", 0.0)
-        if isinstance(clearance, bool) or not isinstance(clearance, (int, float)) or not clearance >= 0:
-            raise ConfigError("task.train.carve.clearance", f"must be a non-negative number of point spacings "
-                              f"(0: off), got {clearance!r}")
-        self.carving = OutsideCarving(self.tree, float(clearance) * self.spacing, carve.get("resolution", 64)) \
-            if clearance else None
-        sched = t.get("eikonal_raw")
-        if sched is not None and (len(sched) != 3 or not 0 <= int(sched[0]) <= int(sched[1])
-                                  or not 0 <= float(sched[2])):
-            raise ConfigError("task.train.eikonal_raw", f"expected null or [start_step, end_step, factor] with "
-                              f"0 ≤ start ≤ end and factor ≥ 0, got {list(sched)!r}")
+        carve = t.carve
+        self.carving = OutsideCarving(self.tree, carve.clearance * self.spacing, carve.resolution) \
+            if carve.clearance else None
+        # a model option, absent from the MLPs' YAML: the grids' learning rate is this times lr
         lr_factor = float(self.model_cfg.get("lr_factor", 1.0))
-        self.opt = make_optimizer(param_groups(self.model, float(t.get("lr", 1e-3)), lr_factor), t)
-        self.sched = make_scheduler(self.opt, t, int(t["steps"]))
-        self.guard = NanGuard(int(t.get("max_nan_steps", 20)))
+        self.opt = make_optimizer(param_groups(self.model, t.lr, lr_factor), t.optimizer_cfg())
+        self.sched = make_scheduler(self.opt, t.optimizer_cfg(), t.steps)
+        self.guard = NanGuard(t.max_nan_steps)
         self.last_losses: dict[str, float] = {}
 
     # -- initialisation ----------------------------------------------------------------------
     def pretrain_sphere(self) -> None:
         """The assignment's initialisation: regress the SDF of a sphere (once; not on resume)."""
-        steps = int(self.train_cfg.get("pretrain_sphere_steps", 0))
-        r = float(self.train_cfg.get("pretrain_radius", 0.5))
+        steps, r = self.train.pretrain_sphere_steps, self.train.pretrain_radius
         if steps <= 0 or self.pretrained:
             self.pretrained = True
             return
@@ -141,24 +115,23 @@ class PointFitter(CheckpointMixin):
     # -- training ---------------------------------------------------------------------------
     def step(self) -> dict[str, float]:
         """One optimisation step; returns the loss terms (a skipped NaN step returns them too)."""
-        t = self.train_cfg
+        t = self.train
         set_step(self.model, self.step_count)  # coarse-to-fine grids use more levels as steps pass
-        w = {"surface": 1.0, "eikonal": 0.1, "off_surface": 0.0, "normal": 0.0, "free_space": 0.0,
-             "unsigned": 0.0, "curvature": 0.0, **t.get("weights", {})}
+        w = t.weights.as_dict()
         w["eikonal"] *= self.eikonal_factor()
         n = self.points.shape[0]
-        b = min(int(t["batch_points"]), n)
+        b = min(t.batch_points, n)
         idx = torch.randperm(n, device=self.device)[:b] if b < n else torch.arange(n, device=self.device)
         p = self.points[idx]
-        n_near, n_uni = int(t.get("n_near", 0)), int(t.get("n_uniform", 0))
+        n_near, n_uni = t.n_near, t.n_uniform
         off = []
         if n_near:
             src = p[torch.randint(0, b, (n_near,), device=self.device)]
-            off.append(src + torch.randn_like(src) * float(t.get("near_sigma", 0.01)))
+            off.append(src + torch.randn_like(src) * t.near_sigma)
         if n_uni:
             off.append(torch.rand(n_uni, 3, device=self.device) * 2 - 1)
         want_normals = w["normal"] > 0 and self.normals is not None
-        eik_surface = w["eikonal"] > 0 and bool(t.get("eikonal_on_surface", True))
+        eik_surface = w["eikonal"] > 0 and t.eikonal_on_surface
         surface_grad = want_normals or eik_surface
         need_grad = w["eikonal"] > 0 or want_normals
         # spatial gradients (a double backward, ~3× a plain pass) only for points whose loss uses them
@@ -179,7 +152,7 @@ class PointFitter(CheckpointMixin):
         if w["eikonal"] > 0 and g_eik:
             losses["eikonal"] = eikonal_loss(torch.cat(g_eik))
         if w["off_surface"] > 0 and n_uni:
-            losses["off_surface"] = off_surface_loss(d_off[-n_uni:], float(t.get("off_surface_scale", 100.0)))
+            losses["off_surface"] = off_surface_loss(d_off[-n_uni:], t.off_surface_scale)
         if (w["free_space"] > 0 or w["unsigned"] > 0) and off:
             x_off = torch.cat(off).detach()
             # one thread: a few thousand queries take ~1.4 ms, less than starting a pool each step
@@ -192,7 +165,7 @@ class PointFitter(CheckpointMixin):
                 losses["unsigned"] = unsigned_distance_loss(d_off[:n_near], delta[:n_near])
         if w["curvature"] > 0 and n_near:
             # mean |Δf| by central differences on the near samples: bumps cost, flat faces do not
-            _, lap = finite_differences(self.model, off[0], float(t.get("curvature_step", 0.01)), laplacian=True)
+            _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)
             losses["curvature"] = curvature_loss(lap)
         if want_normals:
             losses["normal"] = normal_loss(g_s, self.normals[idx], oriented=self.oriented)
@@ -211,39 +184,40 @@ class PointFitter(CheckpointMixin):
         on: 1 (the normal term holds the gradient). A raw scan: ``eikonal_raw`` = [a, b, f], 1 until step a, then linear
         to f at step b: a strong eikonal first shapes a clean global SDF, a weak one later lets
         the surface sharpen into thin parts that (‖∇f‖ − 1)² would smooth into a balloon."""
-        sched = self.train_cfg.get("eikonal_raw")
-        held = self.oriented and float(self.train_cfg.get("weights", {}).get("normal", 0.0)) > 0
-        if held or not sched:
+        sched = self.train.eikonal_raw
+        held = self.oriented and self.train.weights.normal > 0
+        if held or sched is None:
             return 1.0
-        a, b, f = int(sched[0]), int(sched[1]), float(sched[2])
+        a, b, f = sched
         if self.step_count <= a:
             return 1.0
         return f if self.step_count >= b else 1.0 + (f - 1.0) * (self.step_count - a) / max(b - a, 1)
 
     # -- outputs ----------------------------------------------------------------------------
-    def mesh(self, resolution: int, mesh_cfg: dict) -> tuple[Mesh, Any]:
-        """Marching-cubes mesh of the current SDF in the input's original coordinates."""
-        box = float(mesh_cfg.get("box", 1.0))
+    def mesh(self, resolution: int, mesh_cfg: MeshSettings | Mapping[str, Any]) -> tuple[Mesh, Any]:
+        """Marching-cubes mesh of the current SDF in the input's original coordinates
+        (``mesh_cfg``: the ``task.mesh`` settings, or a mapping of some of its keys)."""
+        ms = as_settings(MeshSettings, mesh_cfg)
+        box = ms.box
         self.model.eval()
         try:
             m, stats = extract_mesh(self.model, resolution=resolution, lo=(-box,) * 3, hi=(box,) * 3,
-                                    block=int(mesh_cfg.get("block", 8)),
-                                    skip_factor=float(mesh_cfg.get("skip_factor", 1.5)), device=self.device,
-                                    largest_component=bool(mesh_cfg.get("largest_component", False)))
+                                    block=ms.block, skip_factor=ms.skip_factor, device=self.device,
+                                    largest_component=ms.largest_component)
         finally:
             self.model.train()
         return m.transformed(1.0 / self.norm.scale, self.norm.center), stats
 
-    def mesh_resolution(self, mesh_cfg: dict) -> tuple[int, float]:
+    def mesh_resolution(self, mesh_cfg: MeshSettings | Mapping[str, Any]) -> tuple[int, float]:
         """The final mesh's resolution and the thinnest part it was chosen for (network units;
         inf when every part is thicker than the probe): ``mesh.resolution``, raised until the
         thinnest part (5th percentile of the thickness behind the data points,
         :func:`~sdfrecon.meshing.part_thickness`) gets ``mesh.cells_across`` cells, at most
         ``mesh.max_resolution``. A part thinner than a cell can fall between the grid points."""
-        base, across, top = mesh_settings(mesh_cfg)
+        ms = as_settings(MeshSettings, mesh_cfg)
+        base, across, top, box = ms.resolution, ms.cells_across, ms.max_resolution, ms.box
         if not across or top <= base:
             return base, float("inf")
-        box = float(mesh_cfg.get("box", 1.0))
         sub = self.points[torch.randperm(len(self.points), generator=torch.Generator().manual_seed(0))[:4000]
                           .to(self.device)]
         self.model.eval()
@@ -256,10 +230,13 @@ class PointFitter(CheckpointMixin):
         thin = float(np.percentile(finite, 5)) if len(finite) >= 0.02 * len(t) and len(finite) else float("inf")
         return resolution_for(thin, (-box,) * 3, (box,) * 3, float(across), base, top), thin
 
-    def evaluate(self, resolution: int, mesh_cfg: dict, metrics_cfg: dict, n_samples: int | None = None
+    def evaluate(self, resolution: int, mesh_cfg: MeshSettings | Mapping[str, Any],
+                 metrics_cfg: MetricsSettings | Mapping[str, Any], n_samples: int | None = None
                  ) -> tuple[Mesh | None, dict[str, float]]:
-        """Mesh the SDF and score it against the ground truth; a failed extraction is reported
-        in the returned metrics as ``mesh_error`` instead of raising."""
+        """Mesh the SDF and score it against the ground truth (``n_samples``: None, the metrics'
+        own); a failed extraction is reported in the returned metrics as ``mesh_error`` instead
+        of raising."""
+        metrics = as_settings(MetricsSettings, metrics_cfg)
         try:
             m, stats = self.mesh(resolution, mesh_cfg)
         except MeshingError as e:
@@ -269,8 +246,7 @@ class PointFitter(CheckpointMixin):
         gtn = c.held_out_normals if c.held_out is not None else c.normals
         res = surface_metrics(m, gt_points=gt, gt_normals=gtn, gt_mesh=c.gt_mesh, gt_sdf=c.gt_sdf,
                               held_out=gt, diagonal=c.diagonal,
-                              tau_frac=float(metrics_cfg.get("tau_frac", 0.01)),
-                              n_samples=int(n_samples or metrics_cfg.get("n_samples", 50000)))
+                              tau_frac=metrics.tau_frac, n_samples=int(n_samples or metrics.n_samples))
         res["mesh_seconds"] = stats.seconds
         res["mesh_evaluated_fraction"] = stats.evaluated_fraction
         return m, res
@@ -285,37 +261,24 @@ class PointFitter(CheckpointMixin):
         return {"normalization": self.norm.as_dict()}
 
 
-def mesh_settings(mesh_cfg: dict) -> tuple[int, float, int]:
-    """``task.mesh``'s (resolution, cells_across, max_resolution), checked (before training:
-    a bad value must not wait for the final mesh to be reported)."""
-    base = mesh_cfg.get("resolution", 256)
-    across, top = mesh_cfg.get("cells_across", 0), mesh_cfg.get("max_resolution", 512)
-    for key, v in (("resolution", base), ("max_resolution", top)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 8:
-            raise ConfigError(f"task.mesh.{key}", f"must be an integer ≥ 8, got {v!r}")
-    if isinstance(across, bool) or not isinstance(across, (int, float)) or not across >= 0:
-        raise ConfigError("task.mesh.cells_across", f"must be a non-negative number (0: fixed resolution), got {across!r}")
-    return base, float(across), top
-
-
-def build_fitter(cfg: DictConfig, device: torch.device) -> PointFitter:
-    """Load the data of ``cfg.dataset`` and build a :class:`PointFitter` for it."""
+def build_fitter(cfg: DictConfig, device: torch.device, settings: PointTaskSettings | None = None) -> PointFitter:
+    """Load the data of ``cfg.dataset`` and build a :class:`PointFitter` for it (``settings``:
+    those of ``cfg.task``, read and checked here when not given)."""
+    settings = settings or PointTaskSettings.from_config(cfg.task)
     cloud = load_point_cloud(to_plain(cfg.dataset), cfg.get("scene"), seed=int(cfg.seed))
-    norm = Normalization.fit(cloud.points, float(cfg.task.box_fill))
-    return PointFitter(cloud, norm, to_plain(cfg.model.sdf), to_plain(cfg.task.train), device)
+    norm = Normalization.fit(cloud.points, settings.box_fill)
+    return PointFitter(cloud, norm, to_plain(cfg.model.sdf), settings.train, device)
 
 
 def run(cfg: DictConfig, record: RunRecord) -> None:
     """Fit, evaluate during training, and write the final mesh, metrics and pictures."""
     from sdfrecon.viz import save_gif, turntable_frames
 
+    settings = PointTaskSettings.from_config(cfg.task)  # every value checked before any work
     device = resolve_device(cfg.device)
     seed_everything(int(cfg.seed))
-    fitter = build_fitter(cfg, device)
-    t = fitter.train_cfg
-    ev = to_plain(cfg.task.eval)
-    mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
-    mesh_settings(mesh_cfg)
+    fitter = build_fitter(cfg, device, settings)
+    t, ev, mesh_cfg, metrics_cfg = settings.train, settings.eval, settings.mesh, settings.metrics
     out_dir = Path(record.dir)
     ckpt_path = out_dir / CHECKPOINT_NAME
     c = fitter.cloud
@@ -326,13 +289,11 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     start_training(fitter, record, ckpt_path, resume=bool(cfg.get("resume")))
 
     def log_eval(tag: str) -> None:
-        _, m = fitter.evaluate(int(ev.get("resolution", 128)), mesh_cfg, metrics_cfg, int(ev.get("n_samples", 20000)))
+        _, m = fitter.evaluate(ev.resolution, mesh_cfg, metrics_cfg, ev.n_samples)
         record.log_metrics(step=fitter.step_count, kind="eval", at=tag, train_seconds=fitter.train_seconds, **m)
 
-    train_loop(fitter, record, steps=int(t["steps"]), max_seconds=t.get("max_seconds"),
-               eval_every=int(ev.get("every_steps", 0) or 0),
-               eval_marks=[float(x) for x in ev.get("at_seconds", []) or []],
-               checkpoint_every=int(t.get("checkpoint_every", 0) or 0), checkpoint_path=ckpt_path,
+    train_loop(fitter, record, steps=t.steps, max_seconds=t.max_seconds, eval_every=ev.every_steps,
+               eval_marks=list(ev.at_seconds), checkpoint_every=t.checkpoint_every, checkpoint_path=ckpt_path,
                log_eval=log_eval, device=device, desc=f"fit {c.name}", progress=bool(cfg.progress))
     resolution, thinnest = fitter.mesh_resolution(mesh_cfg)
     mesh, metrics = fitter.evaluate(resolution, mesh_cfg, metrics_cfg)
@@ -348,12 +309,13 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                                                else c.points), float(metrics["diagonal"]), "mesh.ply")
     record.update_summary(steps=fitter.step_count, train_seconds=fitter.train_seconds,
                           nan_steps=fitter.guard.count, **{k: v for k, v in metrics.items()})
-    gif = to_plain(cfg.task.gif)
-    if int(gif.get("frames", 0)) > 1:
+    gif = settings.gif
+    if gif.frames > 1:
+        # a dataset option (every point dataset's YAML sets it)
         up = tuple(float(x) for x in cfg.dataset.get("up", (0.0, 0.0, 1.0)))
-        frames = turntable_frames(mesh=mesh, n_frames=int(gif["frames"]), size=int(gif["size"]), up=up)
-        record.add_artifact(save_gif(out_dir / "turntable.gif", frames, fps=float(gif.get("fps", 12))), "gif")
-        frames = turntable_frames(points=c.points, n_frames=int(gif["frames"]), size=int(gif["size"]), up=up)
-        record.add_artifact(save_gif(out_dir / "points.gif", frames, fps=float(gif.get("fps", 12))), "gif")
+        frames = turntable_frames(mesh=mesh, n_frames=gif.frames, size=gif.size, up=up)
+        record.add_artifact(save_gif(out_dir / "turntable.gif", frames, fps=gif.fps), "gif")
+        frames = turntable_frames(points=c.points, n_frames=gif.frames, size=gif.size, up=up)
+        record.add_artifact(save_gif(out_dir / "points.gif", frames, fps=gif.fps), "gif")
     # completed: the checkpoint shrinks to what task.train.keep_checkpoint keeps
-    keep_checkpoint(fitter, record, ckpt_path, str(t.get("keep_checkpoint", "weights")))
+    keep_checkpoint(fitter, record, ckpt_path, t.keep_checkpoint)
