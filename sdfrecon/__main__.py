@@ -270,9 +270,24 @@ def _preflight(argv: list[str], cfg: DictConfig | None) -> None:
         sys.exit(2)
 
 
+def _check_seeds(argv: list[str]) -> None:
+    """Exit with a clear error, before anything runs, when ``seeds=`` (how many times a sweep
+    repeats each configuration) is not a positive integer: Hydra would launch no job at all."""
+    value = _arg(argv, "seeds", "1")
+    try:
+        ok = int(value) >= 1 and str(int(value)) == value.strip()
+    except ValueError:
+        ok = False
+    if not ok:
+        print(f"error: invalid configuration: seeds: must be an integer ≥ 1 (runs per configuration), "
+              f"got {value!r}\n(nothing was run)", file=sys.stderr)
+        sys.exit(2)
+
+
 def main() -> None:
     """Entry point: validate a single run's composition (recording failures), then run Hydra."""
     argv = sys.argv[1:]
+    _check_seeds(argv)
     cfg: DictConfig | None = None  # composed up front for a single run only
     if not any(a.startswith("-") for a in argv) and not _is_multirun(argv):  # not -m, --help, ...
         cfg, err = _compose(argv)

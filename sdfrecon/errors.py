@@ -1,6 +1,8 @@
 """Errors that name the offending input, so a user can fix the file, field or value."""
 from __future__ import annotations
 
+from typing import Any, Iterable
+
 
 class SdfreconError(Exception):
     """Base class of the errors this project raises on bad input."""
@@ -20,3 +22,24 @@ def require_int(field: str, value: object, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
         raise ConfigError(field, f"must be an integer ≥ {minimum}, got {value!r}")
     return value
+
+
+def require_flag(field: str, value: object) -> bool:
+    """Return ``value`` if it is a bool; else raise a ConfigError naming ``field``."""
+    if not isinstance(value, bool):
+        raise ConfigError(field, f"must be true or false, got {value!r}")
+    return value
+
+
+def require_known(field: str, cfg: Any, keys: Iterable[str]) -> None:
+    """Raise a ConfigError naming ``field`` when mapping ``cfg`` has keys outside ``keys``."""
+    keys = list(keys)
+    unknown = set(cfg) - set(keys)
+    if unknown:
+        raise ConfigError(field, f"unknown option(s) {sorted(unknown)}; expected {keys}")
+
+
+def set_frozen(obj: object, name: str, value: object) -> None:
+    """Set field ``name`` of frozen dataclass ``obj``: a settings object normalising its own
+    values in ``__post_init__``."""
+    object.__setattr__(obj, name, value)

@@ -306,3 +306,12 @@ def test_a_lost_job_is_named_by_what_sets_it_apart():
     line = loss_reason(err, 1)
     assert line.startswith("RuntimeError: Task failed because the node is dead. Node IP: 10.0.0.2")
     assert line.endswith("(max_retries=1)") and "\n" not in line and len(line) < 300
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "three", "1.5"])
+def test_bad_seeds_are_one_error_line_and_nothing_runs(tmp_path, value):
+    proc = run_sweep(tmp_path, "+sweep=views", f"seeds={value}", timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines()[0] == \
+        f"error: invalid configuration: seeds: must be an integer ≥ 1 (runs per configuration), got {value!r}"
+    assert "Traceback" not in proc.stderr and not (tmp_path / "sweeps").exists()

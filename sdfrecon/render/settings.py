@@ -22,7 +22,7 @@ from typing import Any
 
 from torch import Tensor
 
-from sdfrecon.errors import ConfigError, require_int
+from sdfrecon.errors import ConfigError, require_flag, require_int, require_known, set_frozen
 
 SAMPLERS = ("hierarchical", "surface")
 
@@ -32,12 +32,6 @@ def _fraction(key: str, value: object) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= float(value) < 1.0:
         raise ConfigError(key, f"must lie in [0, 1), got {value!r}")
     return float(value)
-
-
-def _flag(key: str, value: object) -> bool:
-    if not isinstance(value, bool):
-        raise ConfigError(key, f"must be true or false, got {value!r}")
-    return value
 
 
 def _positive(key: str, value: object, minimum: float = 0.0, nullable: bool = False) -> float | None:
@@ -51,16 +45,6 @@ def _positive(key: str, value: object, minimum: float = 0.0, nullable: bool = Fa
         bound = "positive" if minimum == 0.0 else f"≥ {minimum}"
         raise ConfigError(key, f"must be a finite number {bound}{' (or null)' if nullable else ''}, got {value!r}")
     return float(value)  # type: ignore[arg-type]
-
-
-def _set(obj: object, name: str, value: object) -> None:
-    object.__setattr__(obj, name, value)  # normalising a frozen dataclass's own field in __post_init__
-
-
-def _known(cfg: Mapping[str, Any], keys: set[str], where: str) -> None:
-    unknown = set(cfg) - keys
-    if unknown:
-        raise ConfigError(where, f"unknown option(s) {sorted(unknown)}; expected {sorted(keys)}")
 
 
 def _pick(cls: type, cfg: Mapping[str, Any], prefix: str = "", names: tuple[str, ...] | None = None
@@ -104,9 +88,9 @@ class SamplingSettings:
         require_int("renderer.n_coarse", self.n_coarse, 1)
         require_int("renderer.n_fine", self.n_fine, 0)
         require_int("renderer.trace_iters", self.trace_iters, 1)
-        _flag("renderer.perturb", self.perturb)
-        _flag("renderer.conservative", self.conservative)
-        _set(self, "surface_width", _positive("renderer.surface_width", self.surface_width, nullable=True))
+        require_flag("renderer.perturb", self.perturb)
+        require_flag("renderer.conservative", self.conservative)
+        set_frozen(self, "surface_width", _positive("renderer.surface_width", self.surface_width, nullable=True))
 
     @property
     def samples_per_ray(self) -> int:
@@ -132,8 +116,8 @@ class CompositingSettings:
 
     def __post_init__(self) -> None:
         for name in ("weight_threshold", "skip_opacity", "stop_transmittance"):
-            _set(self, name, _fraction(f"renderer.{name}", getattr(self, name)))
-        _flag("renderer.normals", self.normals)
+            set_frozen(self, name, _fraction(f"renderer.{name}", getattr(self, name)))
+        require_flag("renderer.normals", self.normals)
 
 
 @dataclass(frozen=True)
@@ -190,15 +174,15 @@ class OccupancySettings:
     never_starve: bool = True
 
     def __post_init__(self) -> None:
-        _flag("renderer.occupancy.enabled", self.enabled)
-        _flag("renderer.occupancy.never_starve", self.never_starve)
+        require_flag("renderer.occupancy.enabled", self.enabled)
+        require_flag("renderer.occupancy.never_starve", self.never_starve)
         if require_int("renderer.occupancy.resolution", self.resolution, 4) > 512:
             raise ConfigError("renderer.occupancy.resolution",
                               f"must be an integer in [4, 512], got {self.resolution!r}")
         require_int("renderer.occupancy.update_every", self.update_every, 1)
         require_int("renderer.occupancy.dilate", self.dilate, 0)
-        _set(self, "band_scale", _positive("renderer.occupancy.band_scale", self.band_scale))
-        _set(self, "lipschitz", _positive("renderer.occupancy.lipschitz", self.lipschitz, minimum=1.0))
+        set_frozen(self, "band_scale", _positive("renderer.occupancy.band_scale", self.band_scale))
+        set_frozen(self, "lipschitz", _positive("renderer.occupancy.lipschitz", self.lipschitz, minimum=1.0))
 
 
 @dataclass(frozen=True)
@@ -255,7 +239,7 @@ class RendererSettings:
         in ``occupancy`` / ``coarse_phase``, and a renderer other than ``volume`` raise a
         ConfigError; missing or null keys take the defaults, except that a null ``occupancy``
         means no grid and a null ``coarse_phase`` no coarse phase."""
-        _known(cfg, set(cls.KEYS), "renderer")
+        require_known("renderer", cfg, sorted(set(cls.KEYS)))
         if "name" in cfg and cfg["name"] != "volume":
             raise ConfigError("renderer", f"expected the volume renderer (renderer=volume), got {cfg['name']!r}")
         # a missing sub-node takes its defaults; a null one turns its feature off
@@ -267,12 +251,12 @@ class RendererSettings:
         if oc is None:
             occupancy = OccupancySettings(enabled=False)
         else:
-            _known(oc, {f.name for f in dataclasses.fields(OccupancySettings)}, "renderer.occupancy")
+            require_known("renderer.occupancy", oc, sorted({f.name for f in dataclasses.fields(OccupancySettings)}))
             occupancy = OccupancySettings(**_pick(OccupancySettings, oc))
         if cp is None:
             coarse_phase = CoarsePhaseSettings(steps=0)
         else:
-            _known(cp, {f.name for f in dataclasses.fields(CoarsePhaseSettings)}, "renderer.coarse_phase")
+            require_known("renderer.coarse_phase", cp, sorted({f.name for f in dataclasses.fields(CoarsePhaseSettings)}))
             coarse_phase = CoarsePhaseSettings(**_pick(CoarsePhaseSettings, cp))
         return cls(VolumeSettings.from_config(cfg), occupancy, coarse_phase,
                    EvaluationSettings(**_pick(EvaluationSettings, cfg, "eval_")))

@@ -18,10 +18,10 @@ import dataclasses
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, TypeVar
+from typing import Any, ClassVar, TypeVar
 
 from sdfrecon.config import to_plain
-from sdfrecon.errors import ConfigError, require_int
+from sdfrecon.errors import ConfigError, require_flag, require_int, require_known, set_frozen
 from sdfrecon.train import check_keep_checkpoint
 
 SCHEDULES = ("constant", "cosine", "exponential", "step")
@@ -42,16 +42,6 @@ def _number(key: str, value: object, *, positive: bool = False, nullable: bool =
     return float(value)  # type: ignore[arg-type]
 
 
-def _flag(key: str, value: object) -> bool:
-    if not isinstance(value, bool):
-        raise ConfigError(key, f"must be true or false, got {value!r}")
-    return value
-
-
-def _set(obj: object, name: str, value: object) -> None:
-    object.__setattr__(obj, name, value)  # normalising a frozen dataclass's own field in __post_init__
-
-
 def _names(cls: type) -> list[str]:
     return [f.name for f in dataclasses.fields(cls)]
 
@@ -61,10 +51,19 @@ def _node(where: str, cfg: Any, cls: type) -> dict[str, Any]:
     cfg = to_plain(cfg)
     if not isinstance(cfg, Mapping):
         raise ConfigError(where, f"expected a mapping, got {cfg!r}")
-    unknown = set(cfg) - set(_names(cls))
-    if unknown:
-        raise ConfigError(where, f"unknown option(s) {sorted(unknown)}; expected {_names(cls)}")
+    require_known(where, cfg, _names(cls))
     return dict(cfg)
+
+
+class _Node:
+    """A settings class read from one config node (``NODE``, e.g. ``task.mesh``): ``from_config``
+    takes a dict or DictConfig whose keys are all its fields."""
+
+    NODE: ClassVar[str]
+
+    @classmethod
+    def from_config(cls: type[S], cfg: Any) -> S:
+        return cls(**_node(cls.NODE, cfg, cls))  # type: ignore[attr-defined]
 
 
 def as_settings(cls: type[S], cfg: Any) -> S:
@@ -86,7 +85,7 @@ class LossWeights:
 
     def __post_init__(self) -> None:
         for name in _names(self):
-            _set(self, name, _number(f"task.train.weights.{name}", getattr(self, name)))
+            set_frozen(self, name, _number(f"task.train.weights.{name}", getattr(self, name)))
 
     @classmethod
     def from_config(cls, cfg: Any) -> "LossWeights":
@@ -115,7 +114,7 @@ class CarveSettings:
                 or not self.clearance >= 0 or not math.isfinite(self.clearance):
             raise ConfigError("task.train.carve.clearance", f"must be a non-negative number of point spacings "
                               f"(0: off), got {self.clearance!r}")
-        _set(self, "clearance", float(self.clearance))
+        set_frozen(self, "clearance", float(self.clearance))
         require_int("task.train.carve.resolution", self.resolution, 8)
 
     @classmethod
@@ -172,32 +171,32 @@ class PointTrainSettings:
             positive = name in ("batch_points", "steps")
             if isinstance(v, bool) or not isinstance(v, int) or v < 0 or (positive and v == 0):
                 raise ConfigError(p + name, f"must be a {'positive' if positive else 'non-negative'} integer, got {v!r}")
-        _set(self, "max_seconds", _number(p + "max_seconds", self.max_seconds, nullable=True))
+        set_frozen(self, "max_seconds", _number(p + "max_seconds", self.max_seconds, nullable=True))
         for name in ("near_sigma", "lr", "curvature_step", "off_surface_scale", "pretrain_radius"):
-            _set(self, name, _number(p + name, getattr(self, name), positive=True))
+            set_frozen(self, name, _number(p + name, getattr(self, name), positive=True))
         for name in ("weight_decay", "min_lr_factor", "gamma"):
-            _set(self, name, _number(p + name, getattr(self, name)))
-        _flag(p + "eikonal_on_surface", self.eikonal_on_surface)
+            set_frozen(self, name, _number(p + name, getattr(self, name)))
+        require_flag(p + "eikonal_on_surface", self.eikonal_on_surface)
         if self.schedule not in SCHEDULES:
             raise ConfigError(p + "schedule", f"unknown schedule {self.schedule!r}; expected constant, cosine, "
                               "exponential or step")
         require_int(p + "step_size", self.step_size, 1)
         require_int(p + "warmup_steps", self.warmup_steps, 0)
         if not isinstance(self.weights, LossWeights):
-            _set(self, "weights", LossWeights.from_config(self.weights))
+            set_frozen(self, "weights", LossWeights.from_config(self.weights))
         k = self.estimate_normals_k
         if isinstance(k, bool) or not isinstance(k, int) or k < 0 or 0 < k < 3:
             raise ConfigError(p + "estimate_normals_k", f"must be 0 (off) or an integer ≥ 3, got {k!r}")
-        _set(self, "eikonal_raw", self._schedule(self.eikonal_raw))
+        set_frozen(self, "eikonal_raw", self._schedule(self.eikonal_raw))
         if not isinstance(self.carve, CarveSettings):
-            _set(self, "carve", CarveSettings.from_config(self.carve))
+            set_frozen(self, "carve", CarveSettings.from_config(self.carve))
         m = self.free_space_margin
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not m >= 0 or not math.isfinite(m):
             raise ConfigError(p + "free_space_margin", f"must be a non-negative number, got {m!r}")
-        _set(self, "free_space_margin", float(m))
+        set_frozen(self, "free_space_margin", float(m))
         require_int(p + "pretrain_sphere_steps", self.pretrain_sphere_steps, 0)
         require_int(p + "max_nan_steps", self.max_nan_steps, 0)
-        _set(self, "checkpoint_every", require_int(p + "checkpoint_every",
+        set_frozen(self, "checkpoint_every", require_int(p + "checkpoint_every",
                                                    0 if self.checkpoint_every is None else self.checkpoint_every, 0))
         check_keep_checkpoint(self.keep_checkpoint)
 
@@ -229,9 +228,11 @@ class PointTrainSettings:
 
 
 @dataclass(frozen=True)
-class PointEvalSettings:
+class PointEvalSettings(_Node):
     """``task.eval``: mesh + metrics every ``every_steps`` steps (0: never) and when training time
     passes each of ``at_seconds``, at ``resolution`` with ``n_samples`` samples."""
+
+    NODE: ClassVar[str] = "task.eval"
 
     every_steps: int = 400
     at_seconds: tuple[float, ...] = ()
@@ -239,26 +240,25 @@ class PointEvalSettings:
     n_samples: int = 20000
 
     def __post_init__(self) -> None:
-        _set(self, "every_steps", require_int("task.eval.every_steps",
+        set_frozen(self, "every_steps", require_int("task.eval.every_steps",
                                               0 if self.every_steps is None else self.every_steps, 0))
         marks = () if self.at_seconds is None else self.at_seconds
         if not isinstance(marks, (list, tuple)):
             raise ConfigError("task.eval.at_seconds", f"expected a list of training seconds, got {marks!r}")
-        _set(self, "at_seconds", tuple(_number("task.eval.at_seconds", x) for x in marks))
+        set_frozen(self, "at_seconds", tuple(_number("task.eval.at_seconds", x) for x in marks))
         require_int("task.eval.resolution", self.resolution, 8)
         require_int("task.eval.n_samples", self.n_samples, 1)
 
-    @classmethod
-    def from_config(cls, cfg: Any) -> "PointEvalSettings":
-        return cls(**_node("task.eval", cfg, cls))
 
 
 @dataclass(frozen=True)
-class MeshSettings:
+class MeshSettings(_Node):
     """``task.mesh``: marching cubes over [-``box``, ``box``]³ at ``resolution`` points per axis,
     raised until the thinnest part spans ``cells_across`` cells (0: fixed), at most
     ``max_resolution``; ``block``, ``skip_factor`` (the sparse evaluation) and
     ``largest_component`` are :func:`~sdfrecon.meshing.extract_mesh`'s."""
+
+    NODE: ClassVar[str] = "task.mesh"
 
     resolution: int = 256
     cells_across: float = 3.0
@@ -276,37 +276,35 @@ class MeshSettings:
         a = self.cells_across
         if isinstance(a, bool) or not isinstance(a, (int, float)) or not a >= 0 or not math.isfinite(a):
             raise ConfigError("task.mesh.cells_across", f"must be a non-negative number (0: fixed resolution), got {a!r}")
-        _set(self, "cells_across", float(a))
-        _set(self, "box", _number("task.mesh.box", self.box, positive=True))
+        set_frozen(self, "cells_across", float(a))
+        set_frozen(self, "box", _number("task.mesh.box", self.box, positive=True))
         require_int("task.mesh.block", self.block, 1)
-        _set(self, "skip_factor", _number("task.mesh.skip_factor", self.skip_factor, positive=True))
-        _flag("task.mesh.largest_component", self.largest_component)
+        set_frozen(self, "skip_factor", _number("task.mesh.skip_factor", self.skip_factor, positive=True))
+        require_flag("task.mesh.largest_component", self.largest_component)
 
-    @classmethod
-    def from_config(cls, cfg: Any) -> "MeshSettings":
-        return cls(**_node("task.mesh", cfg, cls))
 
 
 @dataclass(frozen=True)
-class MetricsSettings:
+class MetricsSettings(_Node):
     """``task.metrics``: the F-score threshold ``tau_frac`` (a fraction of the ground truth's
     diagonal) and the ``n_samples`` surface samples of the final metrics."""
+
+    NODE: ClassVar[str] = "task.metrics"
 
     tau_frac: float = 0.01
     n_samples: int = 50000
 
     def __post_init__(self) -> None:
-        _set(self, "tau_frac", _number("task.metrics.tau_frac", self.tau_frac, positive=True))
+        set_frozen(self, "tau_frac", _number("task.metrics.tau_frac", self.tau_frac, positive=True))
         require_int("task.metrics.n_samples", self.n_samples, 1)
 
-    @classmethod
-    def from_config(cls, cfg: Any) -> "MetricsSettings":
-        return cls(**_node("task.metrics", cfg, cls))
 
 
 @dataclass(frozen=True)
-class GifSettings:
+class GifSettings(_Node):
     """``task.gif``: turntables of ``frames`` frames (≤ 1: none) of ``size`` pixels at ``fps``."""
+
+    NODE: ClassVar[str] = "task.gif"
 
     frames: int = 24
     size: int = 256
@@ -315,11 +313,8 @@ class GifSettings:
     def __post_init__(self) -> None:
         require_int("task.gif.frames", self.frames, 0)
         require_int("task.gif.size", self.size, 1)
-        _set(self, "fps", _number("task.gif.fps", self.fps, positive=True))
+        set_frozen(self, "fps", _number("task.gif.fps", self.fps, positive=True))
 
-    @classmethod
-    def from_config(cls, cfg: Any) -> "GifSettings":
-        return cls(**_node("task.gif", cfg, cls))
 
 
 @dataclass(frozen=True)
@@ -349,10 +344,10 @@ class PointTaskSettings:
         b = self.box_fill
         if isinstance(b, bool) or not isinstance(b, (int, float)) or not 0 < b <= 1:
             raise ConfigError("task.box_fill", f"must be a number in (0, 1], got {b!r}")
-        _set(self, "box_fill", float(b))
+        set_frozen(self, "box_fill", float(b))
         for name, cls in self.NODES.items():
             if not isinstance(getattr(self, name), cls):
-                _set(self, name, cls.from_config(getattr(self, name)))
+                set_frozen(self, name, cls.from_config(getattr(self, name)))
 
     @classmethod
     def from_config(cls, cfg: Any) -> "PointTaskSettings":
