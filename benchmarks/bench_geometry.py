@@ -94,6 +94,12 @@ SETTINGS = {
     # the curvature term held constant (the default decays it from step 200 to 0 at step 1200):
     # it costs lego's fine detail several dB
     "curvature_constant": ["task.train.curvature_decay=null"],
+    # closed bubbles inside the solid left in the mesh (the default meshes them solid)
+    "no_fill_cavities": ["task.mesh.fill_cavities=false"],
+    # NeuS's density in place of VolSDF's: its opacity along a ray that grazes the surface is ½
+    # exactly at the zero level, where VolSDF's Laplace tail puts the rendered silhouette about
+    # 2–3 β outside it (the images then pull the surface inward by as much)
+    "neus": ["model/density=neus"],
 }
 # settings of the points part: the default recipe uses the normals the input has; ``raw`` drops
 # them (a raw scan); ablations switch one part of the recipe off
@@ -190,6 +196,8 @@ def main(argv: list[str] | None = None) -> None:
                     "the task's, raised to resolve the thinnest part)")
     ap.add_argument("--extra", default="", help="extra Hydra overrides for every case, ';'-separated")
     ap.add_argument("--no-merge", action="store_true", help="replace --out instead of merging into it")
+    ap.add_argument("--save-meshes", default=None, metavar="DIR",
+                    help="write each evaluation's mesh to DIR/<dataset>_<setting>_<mark>s.ply")
     args = ap.parse_args(argv)
     extra = [e for e in args.extra.split(";") if e]
     bad = [x for x in args.datasets.split(",") if x not in DATASETS]
@@ -211,7 +219,8 @@ def main(argv: list[str] | None = None) -> None:
             else:
                 ov = ["task=fit_images"] + DATASETS[ds] + settings[st] + extra
                 print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
-                evals = run_case(ov, marks, True, args.resolution or 256, None)
+                prefix = None if args.save_meshes is None else Path(args.save_meshes) / f"{ds}_{st}"
+                evals = run_case(ov, marks, True, args.resolution or 256, None, prefix)
             results.append({"dataset": ds, "setting": st, "overrides": ov,
                             "measured": datetime.date.today().isoformat(),  # rows merge across runs
                             "evals": [{k: v for k, v in e.items()} for e in evals]})

@@ -71,7 +71,7 @@ def sharpness(row: dict) -> str:
 
 
 def run_case(overrides: list[str], marks: list[float], geometry: bool, resolution: int,
-             n_eval_views: int | None) -> list[dict]:
+             n_eval_views: int | None, mesh_prefix: Path | None = None) -> list[dict]:
     cfg = compose_cfg(overrides)
     seed_everything(int(cfg.seed))
     fitter = build_fitter(cfg, torch.device("cpu"))
@@ -88,7 +88,10 @@ def run_case(overrides: list[str], marks: list[float], geometry: bool, resolutio
                "render_seconds_per_view": m["eval_render_seconds"] / max(len(m["psnr_views"]), 1),
                "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
         if geometry:
-            _, g = fitter.evaluate_geometry(resolution, mesh_cfg, metrics_cfg, 50000)
+            mesh, g = fitter.evaluate_geometry(resolution, mesh_cfg, metrics_cfg, 50000)
+            if mesh is not None and mesh_prefix is not None:  # to look at: <prefix>_<mark>s.ply
+                mesh_prefix.parent.mkdir(parents=True, exist_ok=True)
+                mesh.save_ply(mesh_prefix.with_name(f"{mesh_prefix.name}_{mark:.0f}s.ply"))
             row.update({k: g.get(k) for k in ("chamfer_l1_frac", "chamfer_l1", "accuracy_frac", "completeness_frac",
                                               "fscore", "fscore_05", "normal_consistency", "components",
                                               "surface_bias_frac", "mesh_error")})

@@ -33,12 +33,13 @@ class MeshingError(SdfreconError):
 
 @dataclass
 class MeshingStats:
-    """What extraction cost: grid points evaluated (of the total) and seconds."""
+    """What extraction cost: grid points evaluated (of the total) and seconds; what it filled."""
 
     resolution: int
     evaluated_points: int
     total_points: int
     seconds: float
+    cavities_filled: int = 0  # closed bubbles inside the solid made solid (``fill_cavities``)
 
     @property
     def evaluated_fraction(self) -> float:
@@ -58,11 +59,13 @@ def extract_mesh(sdf: Callable[[Tensor], Tensor], resolution: int = 256,
                  lo: Sequence[float] = (-1.0, -1.0, -1.0), hi: Sequence[float] = (1.0, 1.0, 1.0),
                  block: int = 8, skip_factor: float = 1.5, chunk: int = 65536,
                  device: torch.device | str = "cpu", largest_component: bool = False,
-                 level: float = 0.0) -> tuple[Mesh, MeshingStats]:
+                 level: float = 0.0, fill_cavities: bool = False) -> tuple[Mesh, MeshingStats]:
     """Return the ``level`` isosurface of ``sdf`` in the box [lo, hi] sampled by ``resolution``
     points per axis, and extraction statistics. The mesh is in the coordinates ``sdf`` takes
     (vertices (V, 3), faces (F, 3) with outward winding, unit normals pointing to increasing
-    SDF). Raises :class:`MeshingError` when no surface crosses the box."""
+    SDF). With ``fill_cavities`` the regions of positive distance that the box's outside cannot
+    reach (closed bubbles inside the solid: :func:`fill_cavities`) are meshed as solid. Raises
+    :class:`MeshingError` when no surface crosses the box."""
     if isinstance(resolution, bool) or not isinstance(resolution, int) or resolution < 8:
         raise ConfigError("mesh.resolution", f"must be an integer ≥ 8, got {resolution!r}")
     if int(block) < 1:
@@ -109,6 +112,9 @@ def extract_mesh(sdf: Callable[[Tensor], Tensor], resolution: int = 256,
             f"[{float(vol.min()):.4g}, {float(vol.max()):.4g}] with no zero crossing")
     if not np.isfinite(vol).all():
         raise MeshingError(f"the SDF is NaN or Inf at {int((~np.isfinite(vol)).sum())} grid points")
+    cavities = 0
+    if fill_cavities:
+        cavities = _fill_cavities(vol)
     try:
         verts, faces, normals, _ = marching_cubes(vol, level=0.0, spacing=tuple(step),
                                                   gradient_direction="ascent", mask=active)
@@ -122,7 +128,31 @@ def extract_mesh(sdf: Callable[[Tensor], Tensor], resolution: int = 256,
     mesh = _orient_outward(mesh)
     if largest_component:
         mesh = mesh.largest_component()
-    return mesh, MeshingStats(n, n_eval, n ** 3, time.perf_counter() - t0)
+    return mesh, MeshingStats(n, n_eval, n ** 3, time.perf_counter() - t0, cavities)
+
+
+def _fill_cavities(vol: np.ndarray) -> int:
+    """Make the cavities of ``vol`` (R, R, R) solid in place and return how many there were.
+
+    A cavity is a 6-connected region of positive distance that touches no face of the box: a
+    bubble closed inside the solid. No camera sees it, so images neither make nor forbid it;
+    volume rendering leaves the field behind an opaque surface unconstrained, and a learnt SDF
+    grows such bubbles under its skin (each one a component of the mesh and a patch of surface
+    a cell or two below the true one). Their values become −|d| (at least a tiny negative), so
+    marching cubes finds no surface there. Nothing is filled when no positive region touches the
+    box (no outside to tell a cavity by)."""
+    from scipy import ndimage
+
+    labels, n = ndimage.label(vol > 0)
+    if n <= 1:
+        return 0
+    faces = np.concatenate([labels[[0, -1]].ravel(), labels[:, [0, -1]].ravel(), labels[:, :, [0, -1]].ravel()])
+    outside = np.unique(faces[faces > 0])
+    if not outside.size:
+        return 0
+    cavity = ~np.isin(labels, outside) & (labels > 0)
+    vol[cavity] = -np.maximum(np.abs(vol[cavity]), 1e-6)
+    return int(n - outside.size)
 
 
 def part_thickness(sdf: Callable[[Tensor], Tensor], points: Tensor, max_depth: float, n_probe: int = 64,

@@ -50,6 +50,24 @@ def test_largest_component():
     assert big.vertices[:, 0].max() < 0
 
 
+def test_fill_cavities_makes_closed_bubbles_solid_and_keeps_separate_parts():
+    """A solid ball with two closed bubbles inside meshes as one sphere with ``fill_cavities``;
+    two separate balls (both open to the outside) stay two; a field with no outside is left be."""
+    ball, b1, b2 = sphere(0.6), sphere(0.15, (0.2, 0, 0)), sphere(0.1, (-0.25, 0.1, 0))
+    bubbly = lambda x: torch.maximum(ball(x), -torch.minimum(b1(x), b2(x)))
+    raw, s_raw = extract_mesh(bubbly, resolution=64)
+    assert raw.n_components() == 3 and s_raw.cavities_filled == 0
+    solid, s = extract_mesh(bubbly, resolution=64, fill_cavities=True)
+    assert solid.n_components() == 1 and s.cavities_filled == 2
+    assert np.abs(np.linalg.norm(solid.vertices, axis=1) - 0.6).max() < 2e-3
+    two = lambda x: torch.minimum(sphere(0.3, (-0.5, 0, 0))(x), sphere(0.15, (0.5, 0, 0))(x))
+    kept, s_two = extract_mesh(two, resolution=64, fill_cavities=True)
+    assert kept.n_components() == 2 and s_two.cavities_filled == 0
+    # inside out (positive only within a ball): no positive region touches the box, nothing filled
+    inverted, s_inv = extract_mesh(lambda x: -ball(x), resolution=64, fill_cavities=True)
+    assert inverted.n_components() == 1 and s_inv.cavities_filled == 0
+
+
 @pytest.mark.parametrize("kw,field", [({"resolution": 4}, "resolution"), ({"skip_factor": 0.5}, "skip_factor"),
                                       ({"lo": (1, 1, 1), "hi": (0, 0, 0)}, "box")])
 def test_bad_settings(kw, field):

@@ -91,6 +91,8 @@ task:
     block: 8
     skip_factor: 1.5
     largest_component: false
+    fill_cavities: true       # closed bubbles of positive distance inside the solid are meshed solid: no camera
+                              # sees them, and behind an opaque surface nothing stops a learnt SDF growing them
     vertex_colors: true       # colour mesh.ply's vertices by the colour net, seen head-on from outside
 
   metrics:

@@ -390,7 +390,8 @@ class ImageFitter(CheckpointMixin):
             return extract_mesh(self.field.sdf_only, resolution=resolution, lo=tuple(c - r), hi=tuple(c + r),
                                 block=int(mesh_cfg.get("block", 8)),
                                 skip_factor=float(mesh_cfg.get("skip_factor", 1.5)), device=self.device,
-                                largest_component=bool(mesh_cfg.get("largest_component", False)))
+                                largest_component=bool(mesh_cfg.get("largest_component", False)),
+                                fill_cavities=bool(mesh_cfg.get("fill_cavities", False)))
         finally:
             self.field.train()
 
@@ -405,7 +406,8 @@ class ImageFitter(CheckpointMixin):
             m, stats = self.mesh(resolution, mesh_cfg)
         except MeshingError as e:
             return None, {"mesh_error": str(e)}
-        res: dict[str, Any] = {"mesh_seconds": stats.seconds, "mesh_vertices": m.n_vertices}
+        res: dict[str, Any] = {"mesh_seconds": stats.seconds, "mesh_vertices": m.n_vertices,
+                               "cavities_filled": stats.cavities_filled}
         s = self.split
         if s.gt_points is not None:
             gt_mesh = s.gt_mesh
