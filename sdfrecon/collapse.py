@@ -17,7 +17,6 @@ collapsed. A speck or a blob away from the object has no recall at 10% either.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -35,31 +34,14 @@ COLLAPSE_HINTS = (
 
 @dataclass
 class CollapseRule:
-    """The thresholds of the collapse rule (``task.eval``'s ``collapse_*`` keys)."""
+    """The thresholds of the collapse rule (``task.eval``'s ``collapse_*`` keys, read and checked
+    by :class:`~sdfrecon.tasks.images_settings.ImageEvalSettings`, whose defaults are these)."""
 
     margin_db: float = 1.0
     min_extent: float = 0.1
     min_recall: float = 0.05
     recall_tau_frac: float = 0.1
     recall_points: int = 20000  # true-surface points the recall is measured on (at most)
-
-    @classmethod
-    def from_config(cls, ev: dict[str, Any]) -> "CollapseRule":
-        """Read ``collapse_margin_db``, ``collapse_min_extent``, ``collapse_min_recall`` and
-        ``collapse_recall_tau_frac`` from a ``task.eval`` mapping (defaults 1.0 dB, 0.1, 0.05,
-        0.1); raise ConfigError for bad values."""
-        from sdfrecon.errors import ConfigError
-
-        vals = {}
-        for key, attr, default in (("collapse_margin_db", "margin_db", 1.0),
-                                   ("collapse_min_extent", "min_extent", 0.1),
-                                   ("collapse_min_recall", "min_recall", 0.05),
-                                   ("collapse_recall_tau_frac", "recall_tau_frac", 0.1)):
-            v = ev.get(key, default)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) or v < 0:
-                raise ConfigError(f"task.eval.{key}", f"must be a non-negative number, got {v!r}")
-            vals[attr] = float(v)
-        return cls(**vals)
 
     def coarse_recall(self, mesh: Mesh, gt_points: np.ndarray) -> float:
         """The share of the true surface's points (at most ``recall_points`` of them, a fixed

@@ -6,15 +6,18 @@ import math
 import os
 import random
 import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
 from torch import nn
 
-from sdfrecon.errors import ConfigError, SdfreconError
+from sdfrecon.errors import ConfigError, SdfreconError, require_int, set_frozen
 from sdfrecon.runs import atomic_file
+from sdfrecon.settings_base import Node, as_settings, field_names, require_number
 
 CHECKPOINT_NAME = "checkpoint.pt"
 
@@ -29,29 +32,61 @@ class CollapseError(TrainingError):
     written, so the run is recorded as ``failed`` with its artifacts in place."""
 
 
-def make_optimizer(params, cfg: Any) -> torch.optim.Optimizer:
-    """Return Adam with ``cfg.lr`` (and optional ``weight_decay``)."""
-    lr = float(cfg.get("lr", 1e-3))
-    if not lr > 0 or not math.isfinite(lr):
-        raise ConfigError("train.lr", f"must be positive, got {lr}")
+SCHEDULES = ("constant", "cosine", "exponential", "step")
+
+
+@dataclass(frozen=True)
+class OptimizerSettings(Node):
+    """The optimiser and learning-rate schedule of a fit (keys of ``task.train``; defaults those of
+    both fitting tasks' YAML): Adam at ``lr`` with ``weight_decay``; ``schedule`` constant, cosine
+    (to ``lr·min_lr_factor`` over the run), exponential (×``gamma`` over the run) or step
+    (×``gamma`` every ``step_size`` steps), after a linear warm-up of ``warmup_steps`` steps.
+    ``from_config`` takes a mapping of some of its keys (a subclass's: of the whole node)."""
+
+    NODE: ClassVar[str] = "task.train"
+
+    lr: float = 3.0e-3
+    weight_decay: float = 0.0
+    schedule: str = "cosine"
+    min_lr_factor: float = 0.1
+    gamma: float = 0.1
+    step_size: int = 1000
+    warmup_steps: int = 0
+
+    def __post_init__(self) -> None:
+        p = "task.train."
+        set_frozen(self, "lr", require_number(p + "lr", self.lr, open_low=True))
+        for name in ("weight_decay", "min_lr_factor", "gamma"):
+            set_frozen(self, name, require_number(p + name, getattr(self, name)))
+        if self.schedule not in SCHEDULES:
+            raise ConfigError(p + "schedule", f"unknown schedule {self.schedule!r}; expected constant, cosine, "
+                              "exponential or step")
+        require_int(p + "step_size", self.step_size, 1)
+        require_int(p + "warmup_steps", self.warmup_steps, 0)
+
+    def optimizer_cfg(self) -> dict[str, Any]:
+        """These settings alone, as a plain dict (of a subclass too: e.g. to record them)."""
+        return {k: getattr(self, k) for k in field_names(OptimizerSettings)}
+
+
+def make_optimizer(params, cfg: OptimizerSettings | Mapping[str, Any]) -> torch.optim.Optimizer:
+    """Return Adam with ``cfg.lr`` and ``cfg.weight_decay`` (``cfg``: the settings, or a mapping of
+    some of their keys)."""
+    s = as_settings(OptimizerSettings, cfg)
     params = list(params)
     first = params[0]["params"][0] if params and isinstance(params[0], dict) else (params[0] if params else None)
     # the fused kernel: one pass over each tensor instead of a dozen (large grids make Adam a
     # visible share of a step); it needs every parameter on one floating device type
     fused = first is not None and first.is_floating_point() and first.device.type in ("cpu", "cuda")
-    return torch.optim.Adam(params, lr=lr, weight_decay=float(cfg.get("weight_decay", 0.0)),
-                            fused=fused or None)
+    return torch.optim.Adam(params, lr=s.lr, weight_decay=s.weight_decay, fused=fused or None)
 
 
-def make_scheduler(opt: torch.optim.Optimizer, cfg: Any, total_steps: int) -> torch.optim.lr_scheduler.LRScheduler:
-    """Return the schedule ``cfg.schedule``: constant | cosine (to ``lr·min_lr_factor`` over
-    ``total_steps``) | exponential (×``gamma`` per step) | step (×``gamma`` every ``step_size``),
-    with an optional linear warm-up of ``warmup_steps``. Stepped once per training step."""
-    kind = str(cfg.get("schedule", "constant"))
-    warm = int(cfg.get("warmup_steps", 0))
-    floor = float(cfg.get("min_lr_factor", 0.05))
-    gamma = float(cfg.get("gamma", 0.1))
-    size = int(cfg.get("step_size", max(total_steps // 3, 1)))
+def make_scheduler(opt: torch.optim.Optimizer, cfg: OptimizerSettings | Mapping[str, Any],
+                   total_steps: int) -> torch.optim.lr_scheduler.LRScheduler:
+    """Return the schedule ``cfg.schedule`` (see :class:`OptimizerSettings`; ``cfg``: the settings,
+    or a mapping of some of their keys) over ``total_steps``. Stepped once per training step."""
+    s = as_settings(OptimizerSettings, cfg)
+    kind, warm, floor, gamma, size = s.schedule, s.warmup_steps, s.min_lr_factor, s.gamma, s.step_size
     total = max(int(total_steps), 1)
 
     def factor(step: int) -> float:
@@ -63,11 +98,8 @@ def make_scheduler(opt: torch.optim.Optimizer, cfg: Any, total_steps: int) -> to
             return w * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * t)))
         if kind == "exponential":
             return w * gamma ** (step / total)
-        if kind == "step":
-            return w * gamma ** (step // size)
-        raise ConfigError("train.schedule", f"unknown schedule {kind!r}; expected constant, cosine, exponential or step")
+        return w * gamma ** (step // size)  # "step": the settings admit no other kind
 
-    factor(0)  # validate the kind now rather than at the first step
     return torch.optim.lr_scheduler.LambdaLR(opt, factor)
 
 

@@ -15,7 +15,6 @@ inputs of a render.
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,28 +22,9 @@ from typing import Any
 from torch import Tensor
 
 from sdfrecon.errors import ConfigError, require_flag, require_int, require_known, set_frozen
+from sdfrecon.settings_base import field_names, node_dict, require_number
 
 SAMPLERS = ("hierarchical", "surface")
-
-
-def _fraction(key: str, value: object) -> float:
-    """``value`` as a float in [0, 1) (not a bool), else a ConfigError naming ``key``."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= float(value) < 1.0:
-        raise ConfigError(key, f"must lie in [0, 1), got {value!r}")
-    return float(value)
-
-
-def _positive(key: str, value: object, minimum: float = 0.0, nullable: bool = False) -> float | None:
-    """``value`` as a finite float > ``minimum`` (or ≥ it when ``minimum`` > 0); None allowed
-    when ``nullable``."""
-    if value is None and nullable:
-        return None
-    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value) and \
-        (value > 0 if minimum == 0.0 else value >= minimum)
-    if not ok:
-        bound = "positive" if minimum == 0.0 else f"≥ {minimum}"
-        raise ConfigError(key, f"must be a finite number {bound}{' (or null)' if nullable else ''}, got {value!r}")
-    return float(value)  # type: ignore[arg-type]
 
 
 def _pick(cls: type, cfg: Mapping[str, Any], prefix: str = "", names: tuple[str, ...] | None = None
@@ -53,13 +33,22 @@ def _pick(cls: type, cfg: Mapping[str, Any], prefix: str = "", names: tuple[str,
     ``cfg`` as ``prefix + field name``; a missing key or a null is left out, so it takes the
     dataclass's default (nullable fields default to null): the one default of each setting."""
     out = {}
-    for f in dataclasses.fields(cls):
-        if names is not None and f.name not in names:
-            continue
-        key = prefix + f.name
-        if key in cfg and cfg[key] is not None:
-            out[f.name] = cfg[key]
+    for name in field_names(cls):
+        key = prefix + name
+        if (names is None or name in names) and key in cfg and cfg[key] is not None:
+            out[name] = cfg[key]
     return out
+
+
+def _sub_node(cfg: Mapping[str, Any], key: str, cls: type, **off: Any) -> Any:
+    """Sub-node ``key`` of a ``renderer`` node as a ``cls``: a missing one takes the defaults, a
+    null one turns its feature off (``cls(**off)``), missing or null keys in it take the defaults."""
+    node = cfg[key] if key in cfg else {}
+    if node is None:
+        return cls(**off)
+    if not isinstance(node, Mapping):
+        raise ConfigError(f"renderer.{key}", f"expected a mapping (or null: off), got {node!r}")
+    return cls(**_pick(cls, node_dict(f"renderer.{key}", node, cls)))
 
 
 @dataclass(frozen=True)
@@ -90,7 +79,8 @@ class SamplingSettings:
         require_int("renderer.trace_iters", self.trace_iters, 1)
         require_flag("renderer.perturb", self.perturb)
         require_flag("renderer.conservative", self.conservative)
-        set_frozen(self, "surface_width", _positive("renderer.surface_width", self.surface_width, nullable=True))
+        set_frozen(self, "surface_width", require_number("renderer.surface_width", self.surface_width, open_low=True,
+                                                         nullable=True, hint="null: from the density"))
 
     @property
     def samples_per_ray(self) -> int:
@@ -116,7 +106,7 @@ class CompositingSettings:
 
     def __post_init__(self) -> None:
         for name in ("weight_threshold", "skip_opacity", "stop_transmittance"):
-            set_frozen(self, name, _fraction(f"renderer.{name}", getattr(self, name)))
+            set_frozen(self, name, require_number(f"renderer.{name}", getattr(self, name), 0.0, 1.0, open_high=True))
         require_flag("renderer.normals", self.normals)
 
 
@@ -147,7 +137,7 @@ class VolumeSettings:
         groups = {"sampling": self.sampling, "compositing": self.compositing}
         top: dict[str, Any] = {}
         per: dict[str, dict[str, Any]] = {"sampling": {}, "compositing": {}}
-        names = {g: {f.name for f in dataclasses.fields(v)} for g, v in groups.items()}
+        names = {g: set(field_names(v)) for g, v in groups.items()}
         for k, v in changes.items():
             group = next((g for g, n in names.items() if k in n), None)
             if group is None and k != "chunk":
@@ -181,8 +171,8 @@ class OccupancySettings:
                               f"must be an integer in [4, 512], got {self.resolution!r}")
         require_int("renderer.occupancy.update_every", self.update_every, 1)
         require_int("renderer.occupancy.dilate", self.dilate, 0)
-        set_frozen(self, "band_scale", _positive("renderer.occupancy.band_scale", self.band_scale))
-        set_frozen(self, "lipschitz", _positive("renderer.occupancy.lipschitz", self.lipschitz, minimum=1.0))
+        set_frozen(self, "band_scale", require_number("renderer.occupancy.band_scale", self.band_scale, open_low=True))
+        set_frozen(self, "lipschitz", require_number("renderer.occupancy.lipschitz", self.lipschitz, 1.0))
 
 
 @dataclass(frozen=True)
@@ -230,8 +220,8 @@ class RendererSettings:
 
     #: every key of the node (flat volume keys, eval_* keys, the two sub-nodes, ``name``)
     KEYS = frozenset({"name", "chunk", "occupancy", "coarse_phase", "eval_n_coarse", "eval_n_fine", "eval_chunk",
-                      "eval_chunk_samples", *(f.name for f in dataclasses.fields(SamplingSettings)),
-                      *(f.name for f in dataclasses.fields(CompositingSettings) if f.name != "normals")})
+                      "eval_chunk_samples", *field_names(SamplingSettings),
+                      *(n for n in field_names(CompositingSettings) if n != "normals")})
 
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any]) -> "RendererSettings":
@@ -242,23 +232,9 @@ class RendererSettings:
         require_known("renderer", cfg, sorted(set(cls.KEYS)))
         if "name" in cfg and cfg["name"] != "volume":
             raise ConfigError("renderer", f"expected the volume renderer (renderer=volume), got {cfg['name']!r}")
-        # a missing sub-node takes its defaults; a null one turns its feature off
-        oc = cfg["occupancy"] if "occupancy" in cfg else {}
-        cp = cfg["coarse_phase"] if "coarse_phase" in cfg else {}
-        for key, node in (("occupancy", oc), ("coarse_phase", cp)):
-            if node is not None and not isinstance(node, Mapping):
-                raise ConfigError(f"renderer.{key}", f"expected a mapping (or null: off), got {node!r}")
-        if oc is None:
-            occupancy = OccupancySettings(enabled=False)
-        else:
-            require_known("renderer.occupancy", oc, sorted({f.name for f in dataclasses.fields(OccupancySettings)}))
-            occupancy = OccupancySettings(**_pick(OccupancySettings, oc))
-        if cp is None:
-            coarse_phase = CoarsePhaseSettings(steps=0)
-        else:
-            require_known("renderer.coarse_phase", cp, sorted({f.name for f in dataclasses.fields(CoarsePhaseSettings)}))
-            coarse_phase = CoarsePhaseSettings(**_pick(CoarsePhaseSettings, cp))
-        return cls(VolumeSettings.from_config(cfg), occupancy, coarse_phase,
+        return cls(VolumeSettings.from_config(cfg),
+                   _sub_node(cfg, "occupancy", OccupancySettings, enabled=False),
+                   _sub_node(cfg, "coarse_phase", CoarsePhaseSettings, steps=0),
                    EvaluationSettings(**_pick(EvaluationSettings, cfg, "eval_")))
 
     def for_training(self, step: int) -> VolumeSettings:

@@ -2,7 +2,8 @@
 
 The SDF becomes a density through ``model.density`` (VolSDF: σ = α·Ψβ(−d)); rays are rendered by
 ``sdfrecon.render.volume_renderer.render_rays`` with the settings of ``renderer`` (``conf/renderer/
-volume.yaml``, read once into a :class:`~sdfrecon.render.settings.RendererSettings`). Loss
+volume.yaml``, read once into a :class:`~sdfrecon.render.settings.RendererSettings`); the ``task``
+node is read once too, into an :class:`~sdfrecon.tasks.images_settings.ImageTaskSettings`. Loss
 (weights in ``task.train.weights``): photometric (L1 or MSE) on a batch of training rays; eikonal
 (‖∇d‖ − 1)² on points uniform in the bounding box and on points the renderer evaluated (near the
 surface); optionally the assignment's off-surface exp(−100·|d|) and a mask term |opacity −
@@ -23,6 +24,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+from collections.abc import Mapping
 from dataclasses import InitVar, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -37,7 +39,7 @@ from sdfrecon.cameras import Camera, orbit_poses
 from sdfrecon.config import to_plain
 from sdfrecon.data.split import ViewSplit, load_multiview
 from sdfrecon.device import resolve_device
-from sdfrecon.errors import ConfigError, require_int
+from sdfrecon.errors import ConfigError
 from sdfrecon.losses import curvature_loss, eikonal_loss, finite_differences, off_surface_loss
 from sdfrecon.mesh import Mesh
 from sdfrecon.mesh_error import GroundTruth, write_mesh_error
@@ -50,14 +52,11 @@ from sdfrecon.render.occupancy import OccupancyGrid, density_band
 from sdfrecon.render.settings import Rays, RendererSettings
 from sdfrecon.render.volume_renderer import VolumeRender, render_rays
 from sdfrecon.runs import RunRecord
-from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, check_keep_checkpoint, keep_checkpoint,
-                            make_optimizer, make_scheduler, seed_everything, start_training, train_loop)
-
-LOSS_TERMS = ("rgb", "eikonal", "off_surface", "mask", "curvature")
-
-
-def _int(cfg: dict, key: str, where: str, minimum: int = 0) -> int:
-    return require_int(f"{where}.{key}", cfg.get(key), minimum)
+from sdfrecon.settings_base import as_settings
+from sdfrecon.tasks.fit_settings import MetricsSettings
+from sdfrecon.tasks.images_settings import ImageMeshSettings, ImageTaskSettings, ImageTrainSettings
+from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, keep_checkpoint, make_optimizer,
+                            make_scheduler, seed_everything, start_training, train_loop)
 
 
 def mask_keep(masks: Tensor, edge_px: int) -> Tensor:
@@ -91,12 +90,14 @@ class ViewRender:
 @dataclass
 class ImageFitter(CheckpointMixin):
     """The field, optimiser and training rays of one fit; ``step()`` advances by one step.
-    ``render_cfg``: the ``renderer`` config node (a mapping) or its :class:`RendererSettings`,
-    kept as ``renderer`` (replace it to render with other settings)."""
+    ``train``: the ``task.train`` settings (an :class:`ImageTrainSettings`, or a dict / DictConfig
+    of its keys, checked on construction). ``render_cfg``: the ``renderer`` config node (a mapping)
+    or its :class:`RendererSettings`, kept as ``renderer`` (replace it to render with other
+    settings)."""
 
     split: ViewSplit
     model_cfg: dict
-    train_cfg: dict
+    train: ImageTrainSettings
     render_cfg: InitVar[Any]
     device: torch.device
     renderer: RendererSettings = field(init=False)  # before `field`, which shadows dataclasses.field here
@@ -106,36 +107,7 @@ class ImageFitter(CheckpointMixin):
     pretrained: bool = False
 
     def __post_init__(self, render_cfg: Any) -> None:
-        t = self.train_cfg
-        for k in ("batch_rays", "steps"):
-            _int(t, k, "task.train", 1)
-        for k in ("n_eik_uniform", "n_eik_near", "pretrain_sphere_steps"):
-            _int(t, k, "task.train", 0)
-        if "mask_edge_px" in t:
-            _int(t, "mask_edge_px", "task.train", 0)
-        check_keep_checkpoint(t.get("keep_checkpoint", "weights"))
-        if t.get("mask_loss", "bce") not in ("bce", "l1"):
-            raise ConfigError("task.train.mask_loss", f"expected bce or l1, got {t.get('mask_loss')!r}")
-        self.numerical = t.get("gradient", "autograd") == "numerical"
-        if t.get("gradient", "autograd") not in ("autograd", "numerical"):
-            raise ConfigError("task.train.gradient", f"expected autograd or numerical, got {t.get('gradient')!r}")
-        fd = t.get("fd_step")
-        if fd is not None and (isinstance(fd, bool) or not isinstance(fd, (int, float)) or not 0 < fd < 1):
-            raise ConfigError("task.train.fd_step", f"must be a step in (0, 1) network units (or null: the "
-                              f"finest grid cell), got {fd!r}")
-        decay = t.get("curvature_decay")
-        if decay is not None and (not isinstance(decay, (list, tuple)) or len(decay) != 2 or any(
-                isinstance(v, bool) or not isinstance(v, int) or v < 0 for v in decay) or decay[1] < decay[0]):
-            raise ConfigError("task.train.curvature_decay", f"expected [start, end] steps, 0 ≤ start ≤ end "
-                              f"(or null: constant), got {decay!r}")
-        if t.get("photometric", "l1") not in ("l1", "mse"):
-            raise ConfigError("task.train.photometric", f"expected l1 or mse, got {t.get('photometric')!r}")
-        unknown = set(t.get("weights", {})) - set(LOSS_TERMS)
-        if unknown:
-            raise ConfigError("task.train.weights", f"unknown loss term(s) {sorted(unknown)}; expected {LOSS_TERMS}")
-        for k, v in t.get("weights", {}).items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
-                raise ConfigError(f"task.train.weights.{k}", f"must be a non-negative number, got {v!r}")
+        self.train = t = as_settings(ImageTrainSettings, self.train)
         self.renderer = render_cfg if isinstance(render_cfg, RendererSettings) else \
             RendererSettings.from_config(render_cfg)
         ds = self.split.full
@@ -171,11 +143,9 @@ class ImageFitter(CheckpointMixin):
             use = hit
         self.rays = {"o": o[use], "d": d[use], "rgb": rgb[use], "near": near[use], "far": far[use],
                      "mask": mask[use], "mask_keep": mask_keep(mask.reshape(tr.images.shape[:3]),
-                                                               int(t.get("mask_edge_px", 0))).reshape(-1)[use]}
+                                                               t.mask_edge_px).reshape(-1)[use]}
         self.n_rays_total = int(o.shape[0])
-        hf = t.get("hit_fraction")
-        if hf is not None and (isinstance(hf, bool) or not isinstance(hf, (int, float)) or not 0 <= hf <= 1):
-            raise ConfigError("task.train.hit_fraction", f"must be a share in [0, 1] (or null: uniform), got {hf!r}")
+        hf = t.hit_fraction
         # the training rays whose pixel is (mostly) covered by the object, and the share of each
         # batch drawn from them beside the uniform draws, so that hit rays make up at least
         # ``hit_fraction`` of it: nothing where the object covers that much of the rays already
@@ -186,18 +156,18 @@ class ImageFitter(CheckpointMixin):
             if self.hit_rays.numel() else 0.0
         if not int(hit.sum()):
             raise ConfigError("dataset.bound_radius", "no training ray meets the bounding sphere")
+        # a model option, absent from the MLPs' YAML: the grids' learning rate is this times lr
         lr_factor = float((self.model_cfg.get("sdf") or {}).get("lr_factor", 1.0))
-        self.opt = make_optimizer(self.field.param_groups(float(t.get("lr", 1e-3)), lr_factor), t)
-        self.sched = make_scheduler(self.opt, t, int(t["steps"]))
-        self.guard = NanGuard(int(t.get("max_nan_steps", 20)))
+        self.opt = make_optimizer(self.field.param_groups(t.lr, lr_factor), t)
+        self.sched = make_scheduler(self.opt, t, t.steps)
+        self.guard = NanGuard(t.max_nan_steps)
         self.last_losses: dict[str, float] = {}
 
     def fd_step(self) -> float:
         """The finite-difference step of numerical gradients, network units: ``task.train.fd_step``
         or the SDF's finest grid cell in use."""
-        fd = self.train_cfg.get("fd_step")
-        if fd is not None:
-            return float(fd)
+        if self.train.fd_step is not None:
+            return self.train.fd_step
         cell = getattr(self.field.sdf_net, "cell_size", None)
         if cell is None:
             raise ConfigError("task.train.fd_step", f"model.sdf={self.model_cfg['sdf'].get('name')} has no grid "
@@ -207,10 +177,10 @@ class ImageFitter(CheckpointMixin):
     def curvature_factor(self) -> float:
         """The curvature weight's schedule: 1 until ``curvature_decay[0]``, then linear to 0 at
         ``curvature_decay[1]`` (constant 1 without one): smooth early, let detail in late."""
-        decay = self.train_cfg.get("curvature_decay")
-        if not decay:
+        decay = self.train.curvature_decay
+        if decay is None:
             return 1.0
-        a, b = int(decay[0]), int(decay[1])
+        a, b = decay
         if self.step_count <= a:
             return 1.0
         return 0.0 if self.step_count >= b else 1.0 - (self.step_count - a) / max(b - a, 1)
@@ -267,8 +237,7 @@ class ImageFitter(CheckpointMixin):
     # -- initialisation -----------------------------------------------------------------------
     def pretrain_sphere(self) -> None:
         """The assignment's initialisation: regress the SDF of a sphere (once; not on resume)."""
-        steps = int(self.train_cfg.get("pretrain_sphere_steps", 0))
-        rad = float(self.train_cfg.get("pretrain_radius", 0.5))
+        steps, rad = self.train.pretrain_sphere_steps, self.train.pretrain_radius
         if steps <= 0 or self.pretrained:
             self.pretrained = True
             return
@@ -286,12 +255,12 @@ class ImageFitter(CheckpointMixin):
     def step(self) -> dict[str, float]:
         """One optimisation step on a random batch of training rays; returns the loss terms and
         the batch PSNR (a skipped NaN step returns them too)."""
-        t = self.train_cfg
+        t = self.train
         set_step(self.field, self.step_count)  # coarse-to-fine networks use more levels as steps pass
-        w = {"rgb": 1.0, "eikonal": 0.1, "off_surface": 0.0, "mask": 0.0, "curvature": 0.0, **t.get("weights", {})}
+        w = t.weights.as_dict()
         w["curvature"] *= self.curvature_factor()
         n = self.rays["o"].shape[0]
-        n_batch = min(int(t["batch_rays"]), n)
+        n_batch = min(t.batch_rays, n)
         k_hit = int(round(self.hit_draw * n_batch)) if self.hit_rays.numel() else 0
         idx = torch.randint(0, n, (n_batch - k_hit,), device=self.device)
         if k_hit:
@@ -305,7 +274,7 @@ class ImageFitter(CheckpointMixin):
         out = self.render(b["o"], b["d"], b["near"], b["far"], training=True, skippable=b["mask"] <= 0.0)
         diff = out.rgb - b["rgb"]
         mse = (diff ** 2).mean()
-        losses = {"rgb": diff.abs().mean() if t.get("photometric", "l1") == "l1" else mse}
+        losses = {"rgb": diff.abs().mean() if t.photometric == "l1" else mse}
         if w["mask"] > 0 and (self.has_masks or self.field.background_net is None):
             # opacity against the coverage: a surface the colour of the background (white on
             # white) is invisible to the photometric loss but not to this one. Binary cross-
@@ -313,7 +282,7 @@ class ImageFitter(CheckpointMixin):
             # inside a thick solid (1 − opacity's does), so a blob the colour of the background
             # is carved away, not just thinned; −log(opacity) pulls empty rays that should hit
             m = b["mask"].clamp(0.0, 1.0)
-            if t.get("mask_loss", "bce") == "bce":
+            if t.mask_loss == "bce":
                 tau = out.optical_depth.clamp(max=50.0)
                 # + 1e-4, not a clamp: a ray that should hit but sees (almost) nothing keeps a
                 # gradient (bounded by 1e4) that grows the surface back; a clamp would zero it
@@ -322,7 +291,7 @@ class ImageFitter(CheckpointMixin):
             else:
                 losses["mask"] = ((out.opacity - m).abs() * b["mask_keep"]).mean()
         net = self.field.sdf_net
-        n_uni, n_near = int(t.get("n_eik_uniform", 0)), int(t.get("n_eik_near", 0))
+        n_uni, n_near = t.n_eik_uniform, t.n_eik_near
         pts = []
         if n_uni:
             pts.append(torch.rand(n_uni, 3, device=self.device) * 2 - 1)  # the network's box
@@ -331,7 +300,7 @@ class ImageFitter(CheckpointMixin):
             pts.append(self.field.to_net(out.points[k].detach()))
         if pts and (w["eikonal"] > 0 or w["off_surface"] > 0 or w["curvature"] > 0):
             x = torch.cat(pts)
-            if self.numerical:
+            if t.numerical:
                 # central differences one finest-grid cell wide (Neuralangelo): the step shrinks
                 # as finer levels join, and curvature comes from the same six samples
                 g, lap = finite_differences(net, x, self.fd_step(), laplacian=w["curvature"] > 0)
@@ -348,7 +317,7 @@ class ImageFitter(CheckpointMixin):
             else:
                 dist = net(x)
             if w["off_surface"] > 0 and n_uni and dist is not None:
-                losses["off_surface"] = off_surface_loss(dist[:n_uni], float(t.get("off_surface_scale", 100.0)))
+                losses["off_surface"] = off_surface_loss(dist[:n_uni], t.off_surface_scale)
         total = sum(w[k] * v for k, v in losses.items())
         self.opt.zero_grad(set_to_none=True)
         total.backward()
@@ -381,26 +350,31 @@ class ImageFitter(CheckpointMixin):
         return {"psnr": float(np.mean(ps)), "ssim": float(np.mean(ss)), "psnr_views": ps, "ssim_views": ss,
                 "eval_render_seconds": time.perf_counter() - t0}, renders
 
-    def mesh(self, resolution: int, mesh_cfg: dict) -> tuple[Mesh, Any]:
-        """Marching-cubes mesh of the SDF in the bounding sphere's cube (world coordinates)."""
+    def mesh(self, resolution: int, mesh_cfg: ImageMeshSettings | Mapping[str, Any]) -> tuple[Mesh, Any]:
+        """Marching-cubes mesh of the SDF in the bounding sphere's cube (world coordinates;
+        ``mesh_cfg``: the ``task.mesh`` settings, or a mapping of some of its keys)."""
+        ms = as_settings(ImageMeshSettings, mesh_cfg)
         c = self.split.full.bound_center.numpy()
-        r = self.split.full.bound_radius * float(mesh_cfg.get("box", 1.0))
+        r = self.split.full.bound_radius * ms.box
         self.field.eval()
         try:
             return extract_mesh(self.field.sdf_only, resolution=resolution, lo=tuple(c - r), hi=tuple(c + r),
-                                block=int(mesh_cfg.get("block", 8)),
-                                skip_factor=float(mesh_cfg.get("skip_factor", 1.5)), device=self.device,
-                                largest_component=bool(mesh_cfg.get("largest_component", False)))
+                                block=ms.block, skip_factor=ms.skip_factor, device=self.device,
+                                largest_component=ms.largest_component)
         finally:
             self.field.train()
 
-    def evaluate_geometry(self, resolution: int, mesh_cfg: dict, metrics_cfg: dict,
-                          n_samples: int | None = None) -> tuple[Mesh | None, dict[str, Any]]:
+    def evaluate_geometry(self, resolution: int, mesh_cfg: ImageMeshSettings | Mapping[str, Any],
+                          metrics_cfg: MetricsSettings | Mapping[str, Any], n_samples: int | None = None
+                          ) -> tuple[Mesh | None, dict[str, Any]]:
         """Mesh the SDF and, where the dataset has an exact surface, score it (Chamfer, F-score at
-        1 % and 0.5 % of the diagonal, normal consistency); a failed extraction is reported as
-        ``mesh_error``. With a ground-truth mesh (``split.gt_mesh``) accuracy is the exact
+        1 % and 0.5 % of the diagonal, normal consistency; ``n_samples``: None, the metrics' own;
+        ``mesh_cfg`` and ``metrics_cfg``: the settings, or mappings of some of their keys); a
+        failed extraction is reported as ``mesh_error``. With a ground-truth mesh
+        (``split.gt_mesh``) accuracy is the exact
         point-to-mesh distance and the diagonal is that of the mesh's bounding box; otherwise the
         diagonal is that of the ground-truth points' box."""
+        metrics = as_settings(MetricsSettings, metrics_cfg)
         try:
             m, stats = self.mesh(resolution, mesh_cfg)
         except MeshingError as e:
@@ -413,8 +387,7 @@ class ImageFitter(CheckpointMixin):
                     else float(np.linalg.norm(s.gt_points.max(0) - s.gt_points.min(0))))
             res.update(surface_metrics(m, gt_points=s.gt_points, gt_normals=s.gt_normals,
                                        gt_mesh=gt_mesh, gt_sdf=s.full.gt_sdf, diagonal=diag,
-                                       tau_frac=float(metrics_cfg.get("tau_frac", 0.01)),
-                                       n_samples=int(n_samples or metrics_cfg.get("n_samples", 50000))))
+                                       tau_frac=metrics.tau_frac, n_samples=int(n_samples or metrics.n_samples)))
         return m, res
 
     # -- checkpoints --------------------------------------------------------------------------
@@ -435,10 +408,12 @@ class ImageFitter(CheckpointMixin):
             self.occupancy_step = int(st["occupancy_step"])
 
 
-def build_fitter(cfg: DictConfig, device: torch.device) -> ImageFitter:
-    """Load ``cfg.dataset`` (and ``cfg.scene`` for synthetic views) and build an :class:`ImageFitter`."""
+def build_fitter(cfg: DictConfig, device: torch.device, settings: ImageTaskSettings | None = None) -> ImageFitter:
+    """Load ``cfg.dataset`` (and ``cfg.scene`` for synthetic views) and build an :class:`ImageFitter`
+    (``settings``: those of ``cfg.task``, read and checked here when not given)."""
+    settings = settings or ImageTaskSettings.from_config(cfg.task)
     split = load_multiview(to_plain(cfg.dataset), cfg.get("scene"), seed=int(cfg.seed))
-    return ImageFitter(split, to_plain(cfg.model), to_plain(cfg.task.train), to_plain(cfg.renderer), device)
+    return ImageFitter(split, to_plain(cfg.model), settings.train, to_plain(cfg.renderer), device)
 
 
 def turntable_cameras(split: ViewSplit, n_frames: int, size: int, up: Any,
@@ -472,24 +447,17 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     the collapse rule (:mod:`sdfrecon.collapse`): a collapsed fit is recorded as
     ``summary.collapsed`` with its ``collapse_reason`` and, when ``task.eval.fail_on_collapse``,
     raises :class:`~sdfrecon.train.CollapseError` (the run is recorded as failed)."""
-    from sdfrecon.collapse import CollapseRule, collapse_message
+    from sdfrecon.collapse import collapse_message
     from sdfrecon.models.field import vertex_colors
     from sdfrecon.train import CollapseError
     from sdfrecon.viz import save_gif, save_png, to_uint8, turntable_frames
 
-    ev = to_plain(cfg.task.eval)
-    mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
-    # options read here are checked before any training time is spent
-    for where, block, key in (("task.mesh", mesh_cfg, "vertex_colors"), ("task.eval", ev, "fail_on_collapse")):
-        if not isinstance(block.get(key, True), bool):
-            raise ConfigError(f"{where}.{key}", f"must be true or false, got {block.get(key)!r}")
-    colour_mesh = bool(mesh_cfg.get("vertex_colors", True))
-    fail_on_collapse = bool(ev.get("fail_on_collapse", True))
-    rule = CollapseRule.from_config(ev)
+    settings = ImageTaskSettings.from_config(cfg.task)  # every value checked before any work
+    t, ev, mesh_cfg, metrics_cfg, gif = settings.train, settings.eval, settings.mesh, settings.metrics, settings.gif
+    rule = ev.collapse_rule()
     device = resolve_device(cfg.device)
     seed_everything(int(cfg.seed))
-    fitter = build_fitter(cfg, device)
-    t = fitter.train_cfg
+    fitter = build_fitter(cfg, device, settings)
     out_dir = Path(record.dir)
     ckpt_path = out_dir / CHECKPOINT_NAME
     split = fitter.split
@@ -497,22 +465,19 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                           training_rays=int(fitter.rays["o"].shape[0]), pixels=fitter.n_rays_total,
                           parameters=sum(p.numel() for p in fitter.field.parameters()))
     start_training(fitter, record, ckpt_path, resume=bool(cfg.get("resume")))
-    geometry = bool(ev.get("geometry", True)) and split.gt_points is not None
+    geometry = ev.geometry and split.gt_points is not None
 
     def log_eval(tag: str) -> None:
-        m, _ = fitter.evaluate_views(ev.get("n_views"))
+        m, _ = fitter.evaluate_views(ev.n_views)
         row = {k: v for k, v in m.items() if not k.endswith("_views")}
         if geometry:
-            _, g = fitter.evaluate_geometry(int(ev.get("resolution", 96)), mesh_cfg, metrics_cfg,
-                                            int(ev.get("n_samples", 20000)))
+            _, g = fitter.evaluate_geometry(ev.resolution, mesh_cfg, metrics_cfg, ev.n_samples)
             row.update(g)
         record.log_metrics(step=fitter.step_count, kind="eval", at=tag, train_seconds=fitter.train_seconds,
                            **fitter.field.density.log_values(), **row)
 
-    train_loop(fitter, record, steps=int(t["steps"]), max_seconds=t.get("max_seconds"),
-               eval_every=int(ev.get("every_steps", 0) or 0),
-               eval_marks=[float(x) for x in ev.get("at_seconds", []) or []],
-               checkpoint_every=int(t.get("checkpoint_every", 0) or 0), checkpoint_path=ckpt_path,
+    train_loop(fitter, record, steps=t.steps, max_seconds=t.max_seconds, eval_every=ev.every_steps,
+               eval_marks=list(ev.at_seconds), checkpoint_every=t.checkpoint_every, checkpoint_path=ckpt_path,
                log_eval=log_eval, device=device, desc=f"fit {split.full.name}", progress=bool(cfg.progress),
                postfix=lambda x: {"psnr": f"{x['psnr_batch']:.1f}",
                                   **{k: f"{x[k]:.3g}" for k in ("beta", "s") if k in x},
@@ -531,8 +496,8 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
             img.shape[0] * img.shape[1], 3).reshape(img.shape), img)
             for c, img in zip(ev_views.cameras, ev_views.images)]))
     final["psnr_empty_scene"] = empty
-    mesh, geo = fitter.evaluate_geometry(int(mesh_cfg.get("resolution", 256)), mesh_cfg, metrics_cfg)
-    if mesh is not None and colour_mesh:
+    mesh, geo = fitter.evaluate_geometry(mesh_cfg.resolution, mesh_cfg, metrics_cfg)
+    if mesh is not None and mesh_cfg.vertex_colors:
         # the colour net as seen head-on from outside, per vertex (in the images' colour space)
         mesh.colors = vertex_colors(fitter.field, mesh, device)
     final.update(geo)
@@ -560,28 +525,25 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                           nan_steps=fitter.guard.count, **fitter.field.density.log_values(),
                           **final, **coarse, collapsed=bool(reasons),
                           **({"collapse_reason": "; ".join(reasons)} if reasons else {}))
-    gif = to_plain(cfg.task.gif)
-    if int(gif.get("frames", 0)) > 1:
+    if gif.frames > 1:
+        # a dataset option (every multi-view dataset's YAML sets it)
         up = cfg.dataset.get("up", (0.0, 0.0, 1.0))
-        cams = turntable_cameras(split, int(gif["frames"]), int(gif["size"]), up,
-                                 float(gif.get("elevation_deg", 30.0)))
+        cams = turntable_cameras(split, gif.frames, gif.size, up, gif.elevation_deg)
         frames = [to_uint8(fitter.render_camera(c).rgb.numpy())
                   for c in tqdm(cams, desc="turntable", disable=not cfg.progress, unit="frame")]
-        record.add_artifact(save_gif(out_dir / "turntable_color.gif", frames, fps=float(gif.get("fps", 12))), "gif")
+        record.add_artifact(save_gif(out_dir / "turntable_color.gif", frames, fps=gif.fps), "gif")
         if mesh is not None:
-            frames = turntable_frames(mesh=mesh, n_frames=int(gif["frames"]), size=int(gif["size"]),
-                                      up=tuple(float(u) for u in up))
-            record.add_artifact(save_gif(out_dir / "turntable_geometry.gif", frames,
-                                         fps=float(gif.get("fps", 12))), "gif")
+            frames = turntable_frames(mesh=mesh, n_frames=gif.frames, size=gif.size, up=tuple(float(u) for u in up))
+            record.add_artifact(save_gif(out_dir / "turntable_geometry.gif", frames, fps=gif.fps), "gif")
     # every output is written: only now may a collapsed fit stop the run
     if reasons:
         message = collapse_message(reasons, fitter.field.density.log_values(),
                                    fitter.occupancy.fraction() if fitter.occupancy is not None else None,
-                                   fitter.step_count, mesh, failing=fail_on_collapse)
-        if fail_on_collapse:
+                                   fitter.step_count, mesh, failing=ev.fail_on_collapse)
+        if ev.fail_on_collapse:
             raise CollapseError(message)
         print(f"warning: {message}", file=sys.stderr)
     if mesh is None:
         raise MeshingError(f"final mesh: {geo['mesh_error']}")
     # completed: the checkpoint shrinks to what task.train.keep_checkpoint keeps
-    keep_checkpoint(fitter, record, ckpt_path, str(t.get("keep_checkpoint", "weights")))
+    keep_checkpoint(fitter, record, ckpt_path, t.keep_checkpoint)

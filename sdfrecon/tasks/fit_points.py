@@ -42,8 +42,9 @@ from sdfrecon.meshing import MeshingError, extract_mesh, part_thickness, resolut
 from sdfrecon.metrics import surface_metrics
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
 from sdfrecon.runs import RunRecord
-from sdfrecon.tasks.points_settings import (MeshSettings, MetricsSettings, PointTaskSettings, PointTrainSettings,
-                                            as_settings)
+from sdfrecon.settings_base import as_settings
+from sdfrecon.tasks.fit_settings import MetricsSettings
+from sdfrecon.tasks.points_settings import MeshSettings, PointTaskSettings, PointTrainSettings
 from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, keep_checkpoint, make_optimizer,
                             make_scheduler, seed_everything, start_training, train_loop)
 
@@ -91,8 +92,8 @@ class PointFitter(CheckpointMixin):
             if carve.clearance else None
         # a model option, absent from the MLPs' YAML: the grids' learning rate is this times lr
         lr_factor = float(self.model_cfg.get("lr_factor", 1.0))
-        self.opt = make_optimizer(param_groups(self.model, t.lr, lr_factor), t.optimizer_cfg())
-        self.sched = make_scheduler(self.opt, t.optimizer_cfg(), t.steps)
+        self.opt = make_optimizer(param_groups(self.model, t.lr, lr_factor), t)
+        self.sched = make_scheduler(self.opt, t, t.steps)
         self.guard = NanGuard(t.max_nan_steps)
         self.last_losses: dict[str, float] = {}
 

@@ -18,6 +18,7 @@ from sdfrecon.errors import ConfigError
 from sdfrecon.mesh import load_mesh
 from sdfrecon.tasks.fit_images import build_fitter, mask_keep
 from sdfrecon.collapse import CollapseRule
+from sdfrecon.tasks.images_settings import ImageEvalSettings
 from sdfrecon.models.field import vertex_colors
 from sdfrecon.train import TrainingError
 
@@ -278,10 +279,10 @@ def test_collapse_rule():
     assert rule.coarse_recall(away, ball.vertices) == 0.0
     (why,) = rule.reasons(20.0, 9.0, away, None, 0.7, recall=0.0)
     assert "misses the true surface" in why
-    assert CollapseRule.from_config({"collapse_margin_db": 3}).margin_db == 3.0
+    assert ImageEvalSettings.from_config({"collapse_margin_db": 3}).collapse_rule().margin_db == 3.0
     for bad in ({"collapse_margin_db": -1}, {"collapse_min_extent": "big"}, {"collapse_min_recall": True}):
         with pytest.raises(ConfigError, match=f"task.eval.{next(iter(bad))}"):
-            CollapseRule.from_config(bad)
+            ImageEvalSettings.from_config(bad)
 
 
 @pytest.mark.parametrize("use_normals", [False, True])

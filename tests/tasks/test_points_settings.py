@@ -42,10 +42,10 @@ def flat_yaml(node: dict, prefix: str = "") -> dict:
     return out
 
 
-def test_defaults_are_the_yaml_values_key_by_key():
-    """Every setting's default is the YAML's value (``subject``, an interpolation of the dataset's
-    name there, defaults to None) and the YAML has exactly the settings' keys."""
-    ours, theirs = flat_settings(PointTaskSettings()), flat_yaml(yaml_task())
+def assert_defaults_are_the_yaml(settings, node: dict) -> None:
+    """Key by key, ``settings`` (a task's default settings) holds the values of YAML ``node`` (an
+    interpolation such as ``subject``'s ``${dataset.name}``: None), and exactly its keys."""
+    ours, theirs = flat_settings(settings), flat_yaml(node)
     assert set(ours) == set(theirs)
     for key, value in theirs.items():
         if isinstance(value, str) and value.startswith("${"):
@@ -54,6 +54,12 @@ def test_defaults_are_the_yaml_values_key_by_key():
             assert list(ours[key]) == value, key
         else:
             assert ours[key] == value and type(ours[key]) in (type(value), float), key
+
+
+def test_defaults_are_the_yaml_values_key_by_key():
+    """Every setting's default is the YAML's value (``subject``, an interpolation of the dataset's
+    name there, defaults to None) and the YAML has exactly the settings' keys."""
+    assert_defaults_are_the_yaml(PointTaskSettings(), yaml_task())
     # and the YAML read through from_config is the default object
     assert PointTaskSettings.from_config({**yaml_task(), "subject": None}) == PointTaskSettings()
     assert PointTrainSettings.from_config({}) == PointTrainSettings()
