@@ -108,6 +108,9 @@ BAD_INPUTS = [
     pytest.param(["scene.objects=[]"], "scene.objects", "render/torus", id="empty-scene"),
     pytest.param(["scene.objects.0.type=blob"], "scene.objects[0].type", "render/torus", id="unknown-type"),
     pytest.param(["renderer.shading=toon"], "renderer.shading", "render/torus", id="bad-shading"),
+    pytest.param(["scene.view.fov_deg=200.0"], "scene.view.fov_deg", "render/torus", id="bad-view"),
+    pytest.param(["camera.focal=-5.0"], "camera.focal", "render/torus", id="negative-focal"),
+    pytest.param(["+camera.bogus=1"], "camera: unknown option(s) ['bogus']", "render/torus", id="unknown-camera-key"),
 ]
 
 
@@ -215,6 +218,8 @@ FUZZED_CLI = [
     pytest.param("points", _wrong_shape, "cloud.npy", id="wrong-array-shape"),
     pytest.param("config", ["task.train.bogus=1"], "bogus", id="unknown-config-key"),
     pytest.param("config", ["task.train.steps=many"], "task.train.steps", id="wrong-value-type"),
+    pytest.param("config", ["dataset=mesh", "dataset.n_points=3"], "dataset.n_points", id="too-few-points"),
+    pytest.param("config", ["+dataset.bogus=1"], "dataset: unknown option(s) ['bogus']", id="unknown-dataset-key"),
 ]
 
 

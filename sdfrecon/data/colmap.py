@@ -32,6 +32,7 @@ import torch
 
 from sdfrecon.cameras import Camera
 from sdfrecon.data.multiview import MultiViewDataset
+from sdfrecon.data.settings import ColmapSettings, as_settings
 from sdfrecon.errors import ConfigError
 
 # model id → (name, number of parameters); the ones this reader turns into cameras are SUPPORTED
@@ -379,9 +380,8 @@ def load_colmap(root: str | os.PathLike, size: int | None = 128, background: Seq
 
 
 def colmap_from_config(cfg: Any) -> MultiViewDataset:
-    """:func:`load_colmap` with the fields of a ``dataset=colmap`` config."""
-    return load_colmap(cfg.get("root"), cfg.get("size", 128), cfg.get("background", (1.0, 1.0, 1.0)),
-                       str(cfg.get("sparse_dir", "sparse/0")), str(cfg.get("images_dir", "images")),
-                       cfg.get("masks_dir"), cfg.get("bound_center"), cfg.get("bound_radius"),
-                       float(cfg.get("camera_ratio", 2.5)), cfg.get("holdout_every", 8),
-                       cfg.get("cache_dir"), bool(cfg.get("cache", True)))
+    """:func:`load_colmap` with the fields of a ``dataset=colmap`` config (a dict, DictConfig or
+    :class:`~sdfrecon.data.settings.ColmapSettings`)."""
+    s = as_settings(ColmapSettings, cfg)
+    return load_colmap(s.root, s.size, s.background, s.sparse_dir, s.images_dir, s.masks_dir,  # type: ignore[arg-type]
+                       s.bound_center, s.bound_radius, s.camera_ratio, s.holdout_every, s.cache_dir, s.cache)

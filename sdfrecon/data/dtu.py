@@ -37,6 +37,7 @@ from PIL import Image
 from sdfrecon.cameras import Camera
 from sdfrecon.errors import ConfigError
 from sdfrecon.data.multiview import MultiViewDataset
+from sdfrecon.data.settings import DtuSettings, as_settings
 from sdfrecon.mesh import similarity_scale
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg")
@@ -195,10 +196,11 @@ def write_dtu(root: str | os.PathLike, ds: MultiViewDataset, world_from_scene: n
 
 
 def dtu_from_config(cfg: Any) -> MultiViewDataset:
-    """:func:`load_dtu` with the fields of a ``dataset=dtu`` config."""
-    return load_dtu(cfg.get("root"), cfg.get("size", 200), cfg.get("background", (1.0, 1.0, 1.0)),
-                    bool(cfg.get("use_masks", True)), str(cfg.get("cameras_file", "cameras_sphere.npz")),
-                    cfg.get("cache_dir"), bool(cfg.get("cache", True)), float(cfg.get("bound_radius", 1.0)))
+    """:func:`load_dtu` with the fields of a ``dataset=dtu`` config (a dict, DictConfig or
+    :class:`~sdfrecon.data.settings.DtuSettings`)."""
+    s = as_settings(DtuSettings, cfg)
+    return load_dtu(s.root, s.size, s.background, s.use_masks, s.cameras_file, s.cache_dir, s.cache,  # type: ignore[arg-type]
+                    s.bound_radius)
 
 
 __all__ = ["decompose_projection", "dtu_from_config", "load_dtu", "rq", "write_dtu"]

@@ -47,88 +47,13 @@ import numpy as np
 import torch
 
 from sdfrecon.cameras import Camera, _up_frame, fibonacci_poses, orbit_poses
-from sdfrecon.data.multiview import DEFAULT_CACHE_DIR, MultiViewDataset, _background
+from sdfrecon.data.multiview import DEFAULT_CACHE_DIR, MultiViewDataset
+from sdfrecon.data.settings import MeshCameraSettings, MeshRenderOptions, MeshViewsSettings, _vec3, as_settings
 from sdfrecon.errors import ConfigError
 from sdfrecon.mesh import Mesh
 from sdfrecon.runs import atomic_file
 
 CACHE_VERSION = 1
-CAMERA_KINDS = ("fibonacci", "ring")
-
-
-@dataclass
-class MeshRenderOptions:
-    """How :func:`render_mesh_views` shades a mesh. ``color``: material RGB in [0, 1] (ignored
-    where the mesh has vertex colours and ``vertex_colors`` is on); Phong coefficients
-    ``ambient``, ``diffuse``, ``specular`` (white highlights) and ``specular_power``;
-    ``light_dir``: direction *towards* the key light in the ``(a, b, up)`` frame of ``up`` (see
-    ``cameras._up_frame``; (0.4, 0.3, 1.0): from above), ``fill_intensity``: the opposite fill
-    light's intensity (the key's is 1); ``smooth_shading``: interpolate point normals (else flat
-    triangles); ``supersample``: sub-samples per pixel side; ``background``: RGB in [0, 1];
-    ``up``: the up axis (name or 3-vector)."""
-
-    color: tuple[float, float, float] = (0.8, 0.55, 0.35)
-    ambient: float = 0.2
-    diffuse: float = 0.8
-    specular: float = 0.3
-    specular_power: float = 20.0
-    light_dir: tuple[float, float, float] = (0.4, 0.3, 1.0)
-    fill_intensity: float = 0.5
-    smooth_shading: bool = False
-    vertex_colors: bool = True
-    supersample: int = 3
-    background: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
-
-    def __post_init__(self) -> None:
-        self.color = _rgb(self.color, "dataset.color")
-        self.background = _background(self.background)
-        for name in ("ambient", "diffuse", "specular", "fill_intensity"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= float(v) <= 10.0:
-                raise ConfigError(f"dataset.{name}", f"expected a number in [0, 10], got {v!r}")
-            setattr(self, name, float(v))
-        sp = self.specular_power
-        if isinstance(sp, bool) or not isinstance(sp, (int, float)) or not 0.0 < float(sp) <= 1000.0:
-            raise ConfigError("dataset.specular_power", f"expected a number in (0, 1000], got {sp!r}")
-        self.specular_power = float(sp)
-        ss = self.supersample
-        if isinstance(ss, bool) or not isinstance(ss, (int, np.integer)) or not 1 <= int(ss) <= 8:
-            raise ConfigError("dataset.supersample", f"expected an integer in [1, 8], got {ss!r}")
-        self.supersample = int(ss)
-        self.light_dir = _vec3(self.light_dir, "dataset.light_dir")
-        self.up = _vec3(self.up, "dataset.up")
-        self.smooth_shading, self.vertex_colors = bool(self.smooth_shading), bool(self.vertex_colors)
-
-
-def _rgb(v: Any, where: str) -> tuple[float, float, float]:
-    try:
-        c = tuple(float(x) for x in v)
-        ok = len(c) == 3 and all(0.0 <= x <= 1.0 for x in c)
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise ConfigError(where, f"expected an RGB triple in [0, 1], got {v!r}")
-    return c  # type: ignore[return-value]
-
-
-def _vec3(v: Any, where: str) -> tuple[float, float, float]:
-    """A non-zero finite 3-vector, or an axis name (``x``, ``-y``, …) turned into one."""
-    if isinstance(v, str):
-        from sdfrecon.cameras import axis_vector
-
-        try:
-            return tuple(axis_vector(v).tolist())  # type: ignore[return-value]
-        except ConfigError as e:
-            raise ConfigError(where, str(e)[len(e.field) + 2:]) from e
-    try:
-        a = np.asarray(list(v), dtype=np.float64)
-        ok = a.shape == (3,) and bool(np.isfinite(a).all()) and float(np.linalg.norm(a)) > 0
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise ConfigError(where, f"expected a non-zero 3-vector or an axis name, got {v!r}")
-    return tuple(float(x) for x in a)  # type: ignore[return-value]
 
 
 # -- cameras --------------------------------------------------------------------------------------
@@ -142,53 +67,25 @@ def bounding_sphere(mesh: Mesh) -> tuple[np.ndarray, float]:
 def mesh_view_cameras(cam_cfg: Any, center: Sequence[float], half_diagonal: float,
                       up: Sequence[float] | str = (0.0, 0.0, 1.0), field_prefix: str = "dataset.camera"
                       ) -> list[Camera]:
-    """Return the cameras of a ``dataset.camera`` block around a mesh's bounding sphere (centre
-    ``center``, radius ``half_diagonal``, world units), all looking at the centre from distance
-    ``radius_factor × half_diagonal`` (default 3: with ``fov_deg`` 40 the bounding sphere just
-    fits the frame) with horizontal field of view ``fov_deg`` over ``width × height`` pixels.
-
-    ``kind: fibonacci`` — ``n_views`` on a Fibonacci spiral (:func:`~sdfrecon.cameras.fibonacci_poses`)
-    within ``min_elevation_deg … max_elevation_deg`` (degrees from the plane perpendicular to
-    ``up``; −90 … 90 by default); ``kind: ring`` — ``n_views`` evenly in azimuth at one
-    ``elevation_deg`` (default 30) starting at ``start_azimuth_deg``. Errors name the field."""
-    get = cam_cfg.get if hasattr(cam_cfg, "get") else (lambda k, d=None: getattr(cam_cfg, k, d))
-    kind = get("kind", "fibonacci")
-    if kind not in CAMERA_KINDS:
-        raise ConfigError(f"{field_prefix}.kind", f"unknown camera kind {kind!r}; expected one of {CAMERA_KINDS}")
-    n = get("n_views", 70)
-    for name, v in (("n_views", n), ("width", get("width", 128)), ("height", get("height", 128))):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise ConfigError(f"{field_prefix}.{name}", f"must be a positive integer, got {v!r}")
-    nums = {}
-    for name, default in (("fov_deg", 40.0), ("radius_factor", 3.0), ("min_elevation_deg", -90.0),
-                          ("max_elevation_deg", 90.0), ("elevation_deg", 30.0), ("start_azimuth_deg", 0.0)):
-        v = get(name, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise ConfigError(f"{field_prefix}.{name}", f"expected a finite number, got {v!r}")
-        nums[name] = float(v)
-    if not 0.0 < nums["fov_deg"] < 180.0:
-        raise ConfigError(f"{field_prefix}.fov_deg", f"must be in (0, 180) degrees, got {nums['fov_deg']}")
-    if nums["radius_factor"] <= 1.0:
-        raise ConfigError(f"{field_prefix}.radius_factor", "must exceed 1 (the cameras must be outside the "
-                          f"bounding sphere), got {nums['radius_factor']}")
-    if not -90.0 <= nums["elevation_deg"] <= 90.0:
-        raise ConfigError(f"{field_prefix}.elevation_deg", f"must be in [-90, 90], got {nums['elevation_deg']}")
-    lo, hi = nums["min_elevation_deg"], nums["max_elevation_deg"]
-    if not -90.0 <= lo <= hi <= 90.0:
-        raise ConfigError(f"{field_prefix}.min_elevation_deg", f"need -90 ≤ min_elevation_deg ≤ "
-                          f"max_elevation_deg ≤ 90, got {lo}, {hi}")
+    """Return the cameras of a ``dataset.camera`` block (a dict, DictConfig or
+    :class:`~sdfrecon.data.settings.MeshCameraSettings`, which lists the keys and their defaults)
+    around a mesh's bounding sphere (centre ``center``, radius ``half_diagonal``, world units),
+    all looking at the centre from distance ``radius_factor × half_diagonal`` with horizontal
+    field of view ``fov_deg`` over ``width × height`` pixels: ``kind: fibonacci`` on a Fibonacci
+    spiral (:func:`~sdfrecon.cameras.fibonacci_poses`) within the elevation band (degrees from the
+    plane perpendicular to ``up``), ``kind: ring`` evenly in azimuth at ``elevation_deg``. Errors
+    name the field under ``field_prefix``."""
+    s = cam_cfg if isinstance(cam_cfg, MeshCameraSettings) else MeshCameraSettings.from_config(cam_cfg, field_prefix)
     if not half_diagonal > 0:
         raise ConfigError("dataset.path", "the mesh has an empty bounding box")
     up_v = list(_vec3(up, "dataset.up"))
-    dist = nums["radius_factor"] * float(half_diagonal)
+    dist = s.radius_factor * float(half_diagonal)
     tgt = [float(c) for c in center]
-    if kind == "fibonacci":
-        poses = fibonacci_poses(int(n), dist, lo, hi, up_v, tgt)
+    if s.kind == "fibonacci":
+        poses = fibonacci_poses(s.n_views, dist, s.min_elevation_deg, s.max_elevation_deg, up_v, tgt)
     else:
-        poses = orbit_poses(int(n), dist, nums["elevation_deg"], up_v, tgt,  # type: ignore[arg-type]
-                            nums["start_azimuth_deg"])
-    w, h = int(get("width", 128)), int(get("height", 128))
-    return [Camera.from_fov(w, h, nums["fov_deg"], p) for p in poses]
+        poses = orbit_poses(s.n_views, dist, s.elevation_deg, up_v, tgt, s.start_azimuth_deg)  # type: ignore[arg-type]
+    return [Camera.from_fov(s.width, s.height, s.fov_deg, p) for p in poses]
 
 
 def _check_camera(cam: Camera, i: int, field_prefix: str) -> None:
@@ -393,33 +290,17 @@ class MeshViews:
 
 
 def mesh_views_from_config(cfg: Any) -> MeshViews:
-    """Render the views a ``dataset`` config of ``kind: mesh_views`` describes (``path``,
-    ``name``, ``camera``, ``color``, ``ambient``/``diffuse``/``specular``/``specular_power``,
-    ``light_dir``, ``fill_intensity``, ``smooth_shading``, ``vertex_colors``, ``supersample``,
-    ``background``, ``bound_margin``, ``cache``, ``cache_dir``, ``up``; see
-    ``conf/dataset/mesh_views.yaml``). Errors name the field."""
+    """Render the views a ``dataset`` config of ``kind: mesh_views`` describes (a dict, DictConfig
+    or :class:`~sdfrecon.data.settings.MeshViewsSettings`, which lists the keys and their defaults:
+    those of ``conf/dataset/mesh_views.yaml``). Errors name the field."""
     from sdfrecon.data.procedural import load_mesh_source, source_name
 
-    get = cfg.get
-    spec = get("path")
-    if spec is None or spec == "???":
-        raise ConfigError("dataset.path", "missing: a mesh file (.ply/.obj/.stl/.vtk) or procedural:<name>")
-    mesh, src = load_mesh_source(str(spec), "dataset.path")
-    up = get("up", (0.0, 0.0, 1.0))
-    opts = MeshRenderOptions(
-        color=get("color", (0.8, 0.55, 0.35)), ambient=get("ambient", 0.2), diffuse=get("diffuse", 0.8),
-        specular=get("specular", 0.3), specular_power=get("specular_power", 20.0),
-        light_dir=get("light_dir", (0.4, 0.3, 1.0)), fill_intensity=get("fill_intensity", 0.5),
-        smooth_shading=bool(get("smooth_shading", False)), vertex_colors=bool(get("vertex_colors", True)),
-        supersample=get("supersample", 3), background=get("background", (1.0, 1.0, 1.0)), up=up)
-    cam_cfg = get("camera")
-    if cam_cfg is None:
-        raise ConfigError("dataset.camera", "missing: the cameras to render the mesh from")
+    s = as_settings(MeshViewsSettings, cfg)
+    mesh, src = load_mesh_source(s.path, "dataset.path")  # type: ignore[arg-type]
+    opts = s.render_options()
     center, half = bounding_sphere(mesh)
-    cams = mesh_view_cameras(cam_cfg, center, half, opts.up)
-    name = get("name") or source_name(str(spec))
+    cams = mesh_view_cameras(s.camera, center, half, opts.up)
     t0 = time.perf_counter()
-    ds = render_mesh_views(mesh, cams, opts, name=str(name), source=src,
-                           bound_margin=get("bound_margin", 1.15), cache=bool(get("cache", True)),
-                           cache_dir=get("cache_dir"))
+    ds = render_mesh_views(mesh, cams, opts, name=s.name or source_name(s.path), source=src,  # type: ignore[arg-type]
+                           bound_margin=s.bound_margin, cache=s.cache, cache_dir=s.cache_dir)
     return MeshViews(ds, mesh, src, time.perf_counter() - t0)

@@ -211,14 +211,15 @@ def select_views(n_total: int, n_views: int | str = "all", eval_views: int | Seq
 
 # -- NeRF-synthetic loading ---------------------------------------------------------------------
 
-def _background(background: Any) -> tuple[float, float, float]:
+def _background(background: Any, where: str = "dataset.background") -> tuple[float, float, float]:
+    """``background`` (or another colour, named ``where`` in errors) as an RGB triple in [0, 1]."""
     try:
         bg = tuple(float(c) for c in background)
         ok = len(bg) == 3 and all(0.0 <= c <= 1.0 for c in bg)
     except (TypeError, ValueError):
         ok = False
     if not ok:
-        raise ConfigError("dataset.background", f"expected an RGB triple in [0, 1], got {background!r}")
+        raise ConfigError(where, f"expected an RGB triple in [0, 1], got {background!r}")
     return bg  # type: ignore[return-value]
 
 
@@ -325,16 +326,28 @@ def _resize_camera(cam: Camera, size: int | None) -> Camera:
     return Camera(size, size, cam.fx * sx, cam.fy * sy, cam.cx * sx, cam.cy * sy, cam.c2w, cam.distortion)
 
 
+def check_size(size: Any) -> int | None:
+    """``size`` (the width views are resized to, pixels) if it is a positive int or None."""
+    if size is not None and (isinstance(size, bool) or not isinstance(size, int) or size < 1):
+        raise ConfigError("dataset.size", f"must be a positive integer (or null), got {size!r}")
+    return size
+
+
+def check_holdout_every(holdout_every: Any) -> int:
+    """``holdout_every`` (every k-th frame held out) if it is an int ≥ 2."""
+    if isinstance(holdout_every, bool) or not isinstance(holdout_every, int) or holdout_every < 2:
+        raise ConfigError("dataset.holdout_every", f"must be an integer ≥ 2, got {holdout_every!r}")
+    return holdout_every
+
+
 def check_common(root: str | os.PathLike, size: Any, background: Sequence[float],
                  holdout_every: Any = 8) -> tuple[Path, tuple[float, float, float]]:
     """Validate ``size`` (positive int or None), ``holdout_every`` (int ≥ 2) and ``background``
     and resolve ``root`` to an existing directory; return (root, background)."""
     from sdfrecon.config import resolve_path
 
-    if size is not None and (isinstance(size, bool) or not isinstance(size, int) or size < 1):
-        raise ConfigError("dataset.size", f"must be a positive integer (or null), got {size!r}")
-    if isinstance(holdout_every, bool) or not isinstance(holdout_every, int) or holdout_every < 2:
-        raise ConfigError("dataset.holdout_every", f"must be an integer ≥ 2, got {holdout_every!r}")
+    check_size(size)
+    check_holdout_every(holdout_every)
     bg = _background(background)
     root_p = resolve_path(root)
     if not root_p.is_dir():

@@ -35,6 +35,7 @@ from PIL import Image
 
 from sdfrecon.cameras import Camera, blender_to_opencv
 from sdfrecon.data.multiview import MultiViewDataset, _read_json
+from sdfrecon.data.settings import NerfstudioSettings, as_settings
 from sdfrecon.errors import ConfigError
 from sdfrecon.mesh import similarity_scale
 
@@ -223,8 +224,8 @@ def write_nerfstudio(root: str | os.PathLike, ds: MultiViewDataset, applied_tran
 
 
 def nerfstudio_from_config(cfg: Any) -> MultiViewDataset:
-    """:func:`load_nerfstudio` with the fields of a ``dataset=nerfstudio`` config."""
-    return load_nerfstudio(cfg.get("root"), cfg.get("size", 128), cfg.get("background", (1.0, 1.0, 1.0)),
-                           cfg.get("bound_center"), cfg.get("bound_radius"), float(cfg.get("camera_ratio", 2.5)),
-                           cfg.get("holdout_every", 8), str(cfg.get("transforms", "transforms.json")),
-                           cfg.get("cache_dir"), bool(cfg.get("cache", True)))
+    """:func:`load_nerfstudio` with the fields of a ``dataset=nerfstudio`` config (a dict,
+    DictConfig or :class:`~sdfrecon.data.settings.NerfstudioSettings`)."""
+    s = as_settings(NerfstudioSettings, cfg)
+    return load_nerfstudio(s.root, s.size, s.background, s.bound_center, s.bound_radius,  # type: ignore[arg-type]
+                           s.camera_ratio, s.holdout_every, s.transforms, s.cache_dir, s.cache)

@@ -12,15 +12,16 @@ import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable
 
 import numpy as np
 
 from sdfrecon.config import resolve_path
+from sdfrecon.data.settings import (MIN_POINTS, MeshPointsSettings, PointDatasetSettings, PointFileSettings,
+                                    ScenePointsSettings, as_settings)
 from sdfrecon.errors import ConfigError
 from sdfrecon.mesh import Mesh, load_mesh
 
-MIN_POINTS = 16
 POINT_SUFFIXES = (".npy", ".npz", ".ply", ".xyz", ".txt")
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".vtk", ".vtp", ".off")
 
@@ -162,28 +163,28 @@ def _split(points: np.ndarray, normals: np.ndarray | None, mode: str
         tr, ho = slice(0, None, 2), slice(1, None, 2)
         return points[tr], None if normals is None else normals[tr], points[ho], \
             None if normals is None else normals[ho]
-    if mode == "none":
-        return points, normals, points, normals
-    raise ConfigError("dataset.split", f"unknown split {mode!r}; expected alternate or none")
+    return points, normals, points, normals  # none (the settings allow no other mode)
 
 
-def load_point_cloud(cfg: Mapping[str, Any], scene_cfg: Any = None, seed: int = 0) -> PointCloud:
-    """Return the point cloud described by a ``dataset`` config (``kind``: bunny | points | mesh
-    | scene). ``scene_cfg`` is the scene config used by ``kind: scene``."""
-    kind = cfg.get("kind")
-    name = str(cfg.get("name", kind))
-    rng = np.random.default_rng(int(cfg.get("seed", seed)))
-    if kind in ("bunny", "points"):
-        path = _resolve(cfg.get("path"))
-        pts, nrm = read_points(path, cfg.get("key"))
-        tr, trn, ho, hon = _split(pts, nrm, str(cfg.get("split", "alternate")))
+def load_point_cloud(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> PointCloud:
+    """Return the point cloud described by a ``dataset`` config (a dict, DictConfig or
+    :class:`~sdfrecon.data.settings.PointDatasetSettings`; ``kind``: bunny | points | mesh |
+    scene), its samples drawn with ``seed``. ``scene_cfg`` is the scene config used by
+    ``kind: scene``."""
+    s = as_settings(PointDatasetSettings, cfg)
+    name = s.name if s.name is not None else s.kind  # type: ignore[attr-defined]
+    rng = np.random.default_rng(int(seed))
+    if isinstance(s, PointFileSettings):  # bunny, points
+        path = _resolve(s.path)
+        pts, nrm = read_points(path, s.key)
+        tr, trn, ho, hon = _split(pts, nrm, s.split)
         if len(tr) < MIN_POINTS:
             raise ConfigError("dataset.split", f"{path}: only {len(tr)} training points after the split")
         return PointCloud(name, tr, trn, ho, hon, source=str(path))
-    if kind == "mesh":  # a mesh file, or procedural:<name> (sdfrecon.data.procedural)
+    if isinstance(s, MeshPointsSettings):  # a mesh file, or procedural:<name> (sdfrecon.data.procedural)
         from sdfrecon.data.procedural import PREFIX, load_mesh_source
 
-        spec = cfg.get("path")
+        spec = s.path
         if isinstance(spec, str) and spec.strip().startswith(PREFIX):
             mesh, path = load_mesh_source(spec, "dataset.path")
         else:
@@ -195,19 +196,13 @@ def load_point_cloud(cfg: Mapping[str, Any], scene_cfg: Any = None, seed: int = 
                 mesh = load_mesh(path)
             except (ValueError, FileNotFoundError) as e:
                 raise ConfigError("dataset.path", str(e)) from e
-        n = int(cfg.get("n_points", 5000))
-        if n < MIN_POINTS:
-            raise ConfigError("dataset.n_points", f"must be at least {MIN_POINTS}, got {n}")
-        pts, nrm = mesh.sample(n, rng)
-        ho, hon = mesh.sample(int(cfg.get("n_held_out", n)), rng)
-        return PointCloud(name, pts, nrm if cfg.get("use_normals", True) else None, ho, hon,
-                          gt_mesh=mesh, source=str(path))
-    if kind == "scene":
-        return _scene_points(cfg, scene_cfg, rng, name)
-    raise ConfigError("dataset.kind", f"unknown dataset kind {kind!r}; expected bunny, points, mesh or scene")
+        pts, nrm = mesh.sample(s.n_points, rng)
+        ho, hon = mesh.sample(s.n_held_out, rng)
+        return PointCloud(name, pts, nrm if s.use_normals else None, ho, hon, gt_mesh=mesh, source=str(path))
+    return _scene_points(s, scene_cfg, rng, name)  # type: ignore[arg-type]
 
 
-def _scene_points(cfg: Mapping[str, Any], scene_cfg: Any, rng: np.random.Generator, name: str) -> PointCloud:
+def _scene_points(s: ScenePointsSettings, scene_cfg: Any, rng: np.random.Generator, name: str) -> PointCloud:
     """Sample points on an analytic scene's surface by projecting random points along the SDF
     gradient (p ← p − d·∇d) until |d| < 1e-6; normals are the gradient there."""
     import torch
@@ -217,9 +212,6 @@ def _scene_points(cfg: Mapping[str, Any], scene_cfg: Any, rng: np.random.Generat
     if scene_cfg is None:
         raise ConfigError("scene", "dataset kind 'scene' needs a scene config")
     scene = build_scene(scene_cfg)
-    n = int(cfg.get("n_points", 5000))
-    if n < MIN_POINTS:
-        raise ConfigError("dataset.n_points", f"must be at least {MIN_POINTS}, got {n}")
     c, r = scene.bound_center.numpy(), scene.bound_radius
 
     def sample(k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -244,14 +236,13 @@ def _scene_points(cfg: Mapping[str, Any], scene_cfg: Any, rng: np.random.Generat
             raise ConfigError("dataset", f"could only place {len(pts)} of {k} points on scene {scene.name!r}")
         return pts, nrm
 
-    pts, nrm = sample(n)
-    ho, hon = sample(int(cfg.get("n_held_out", n)))
+    pts, nrm = sample(s.n_points)
+    ho, hon = sample(s.n_held_out)
 
     def gt_sdf(x: np.ndarray) -> np.ndarray:
         return scene.sdf(torch.as_tensor(x, dtype=torch.float32)).double().numpy()
 
-    return PointCloud(name, pts, nrm if cfg.get("use_normals", True) else None, ho, hon,
-                      gt_sdf=gt_sdf, source=f"scene:{scene.name}")
+    return PointCloud(name, pts, nrm if s.use_normals else None, ho, hon, gt_sdf=gt_sdf, source=f"scene:{scene.name}")
 
 
 def estimate_normals(points: np.ndarray, k: int = 16) -> np.ndarray:

@@ -51,24 +51,35 @@ def bounds_from_cameras(c2w: Sequence[np.ndarray] | np.ndarray, camera_ratio: fl
     return centre, radius
 
 
+def check_center(center: Any, nullable: bool = True) -> tuple[float, float, float]:
+    """``center`` (``dataset.bound_center``, world units) as three finite floats."""
+    try:
+        c = tuple(float(v) for v in center)
+        ok = len(c) == 3 and all(np.isfinite(c)) and not isinstance(center, str)
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ConfigError("dataset.bound_center", f"expected three finite numbers{' (or null: auto)' if nullable else ''}, "
+                          f"got {center!r}")
+    return c  # type: ignore[return-value]
+
+
+def check_radius(radius: Any, nullable: bool = True) -> float:
+    """``radius`` (``dataset.bound_radius``, world units) as a positive finite float."""
+    if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not 0 < float(radius) < float("inf"):
+        raise ConfigError("dataset.bound_radius", f"must be positive and finite{' (or null: auto)' if nullable else ''}, "
+                          f"got {radius!r}")
+    return float(radius)
+
+
 def resolve_bounds(center: Sequence[float] | None, radius: float | None, points: np.ndarray | None,
                    c2w: np.ndarray, camera_ratio: float, where: str) -> tuple[np.ndarray, float, str]:
     """The configured bounds where given, else from ``points``, else from the cameras; returns
     (centre, radius, how) with ``how`` one of ``config``, ``points``, ``cameras``. Errors name
     ``dataset.bound_center`` / ``dataset.bound_radius`` or ``where``."""
     how = []
-    c = r = None
-    if center is not None:
-        try:
-            c = np.asarray([float(v) for v in center], dtype=np.float64)
-        except (TypeError, ValueError):
-            c = None
-        if c is None or c.shape != (3,) or not np.isfinite(c).all():
-            raise ConfigError("dataset.bound_center", f"expected three finite numbers (or null: auto), got {center!r}")
-    if radius is not None:
-        if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not 0 < float(radius) < float("inf"):
-            raise ConfigError("dataset.bound_radius", f"must be positive and finite (or null: auto), got {radius!r}")
-        r = float(radius)
+    c = None if center is None else np.asarray(check_center(center), dtype=np.float64)
+    r = None if radius is None else check_radius(radius)
     if c is None or r is None:
         try:
             if points is not None and len(points) >= 8:

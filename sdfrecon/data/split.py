@@ -5,7 +5,9 @@ the ground-truth surface where there is one).
 
 The dispatcher sits above the layouts: each layout's reader (``sdfrecon/data/<layout>.py``)
 builds a :class:`~sdfrecon.data.multiview.MultiViewDataset`, and only this module imports them,
-so the data modules import one way (layouts → multiview, split → layouts).
+so the data modules import one way (layouts → multiview, split → layouts). The node is read once
+into its kind's settings (:mod:`sdfrecon.data.settings`, below the layouts: the one place of its
+defaults and checks), which the readers take in place of a config node.
 """
 from __future__ import annotations
 
@@ -16,6 +18,8 @@ import numpy as np
 
 from sdfrecon.data.multiview import (ENVIRONMENTS, MultiViewDataset, load_nerf_synthetic, render_synthetic_views,
                                      select_views, with_environment)
+from sdfrecon.data.settings import (DtuSettings, MeshViewsSettings, MultiViewSettings, NerfstudioSettings,
+                                    NerfSyntheticSettings, ScenePointsSettings, SyntheticSettings, as_settings)
 from sdfrecon.errors import ConfigError
 from sdfrecon.mesh import Mesh
 
@@ -52,27 +56,24 @@ class ViewSplit:
 
 
 def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
-    """Load the multi-view dataset of a ``dataset`` config (``kind: nerf_synthetic``,
-    ``synthetic``, ``mesh_views``, ``dtu``, ``nerfstudio`` or ``colmap``) and split its views (``n_views``, ``eval_views``: a count, a
-    list of indices, or ``holdout`` for the dataset's own held-out frames). ``scene_cfg`` is the
-    scene a ``synthetic`` dataset renders. A ``mesh_views`` dataset's mesh is its ground truth;
-    any dataset may name one as ``gt_mesh`` (a mesh file or ``procedural:<name>``, in the
-    input's world coordinates, mapped into the views' frame where the loader normalised it), which
-    then replaces it: ``n_gt_points`` (default 50000)
-    area-weighted samples of it, with their face normals (seeded by ``seed``), become
-    ``gt_points``/``gt_normals``. Errors name the field."""
-    kind = cfg.get("kind")
+    """Load the multi-view dataset of a ``dataset`` config (a dict, DictConfig or
+    :class:`~sdfrecon.data.settings.MultiViewSettings`; ``kind: nerf_synthetic``, ``synthetic``,
+    ``mesh_views``, ``dtu``, ``nerfstudio`` or ``colmap``) and split its views (``n_views``,
+    ``eval_views``: a count, a list of indices, or ``holdout`` for the dataset's own held-out
+    frames). ``scene_cfg`` is the scene a ``synthetic`` dataset renders. A ``mesh_views``
+    dataset's mesh is its ground truth; any dataset may name one as ``gt_mesh`` (a mesh file or
+    ``procedural:<name>``, in the input's world coordinates, mapped into the views' frame where
+    the loader normalised it), which then replaces it: ``n_gt_points`` area-weighted samples of
+    it, with their face normals (seeded by ``seed``), become ``gt_points``/``gt_normals``. Errors
+    name the field."""
+    s = as_settings(MultiViewSettings, cfg)
     gt_points = gt_normals = None
     gt_mesh: Mesh | None = None
     gt_src: str | None = None
-    if kind == "nerf_synthetic":
-        size = cfg.get("size", 128)
-        ds = load_nerf_synthetic(cfg.get("root"), str(cfg.get("split", "train")), size,
-                                 cfg.get("background", (1.0, 1.0, 1.0)), cfg.get("cache_dir"),
-                                 bool(cfg.get("cache", True)), cfg.get("bound_center", (0.0, 0.0, 0.0)),
-                                 float(cfg.get("bound_radius", 1.5)), int(cfg.get("holdout_every", 10)),
-                                 str(cfg.get("eval_split", "auto")))
-    elif kind == "synthetic":
+    if isinstance(s, NerfSyntheticSettings):
+        ds = load_nerf_synthetic(s.root, s.split, s.size, s.background, s.cache_dir, s.cache,  # type: ignore[arg-type]
+                                 s.bound_center, s.bound_radius, s.holdout_every, s.eval_split)
+    elif isinstance(s, SyntheticSettings):
         from sdfrecon.cameras import cameras_from_config
         from sdfrecon.data.points import load_point_cloud
         from sdfrecon.render.surface import SurfaceRenderOptions
@@ -80,74 +81,50 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
 
         if scene_cfg is None:
             raise ConfigError("scene", "dataset kind 'synthetic' renders a scene; none is configured")
-        cam_cfg = cfg.get("camera")
-        if cam_cfg is None:
-            raise ConfigError("dataset.camera", "missing: the cameras to render the scene from")
         scene = build_scene(scene_cfg)
-        try:
-            cams = cameras_from_config(cam_cfg)
+        try:  # (the settings named their keys already; the poses' own errors say camera.…)
+            cams = cameras_from_config(s.camera)
         except ConfigError as e:
             raise ConfigError(f"dataset.{e.field}", str(e)[len(e.field) + 2:]) from e
-        opts = SurfaceRenderOptions(light_dir=tuple(cfg.get("light_dir", (0.4, 0.3, 1.0))),
-                                    ambient=float(cfg.get("ambient", 0.3)),
-                                    background=tuple(cfg.get("background", (1.0, 1.0, 1.0))))
-        ds = render_synthetic_views(scene, cams, opts, name=str(cfg.get("name", scene.name)),
-                                    bound_margin=float(cfg.get("bound_margin", 1.1)))
-        env = cfg.get("environment")
-        if env is not None:
-            if env not in ENVIRONMENTS:
-                raise ConfigError("dataset.environment", f"expected null or one of {sorted(ENVIRONMENTS)}, got {env!r}")
-            ds = with_environment(ds, ENVIRONMENTS[env])
-        if not cfg.get("use_masks", True):
+        opts = SurfaceRenderOptions(light_dir=s.light_dir, ambient=s.ambient, background=s.background)
+        ds = render_synthetic_views(scene, cams, opts, name=s.name or scene.name, bound_margin=s.bound_margin)
+        if s.environment is not None:
+            ds = with_environment(ds, ENVIRONMENTS[s.environment])
+        if not s.use_masks:
             ds.masks = None
-        n_gt = int(cfg.get("n_gt_points", 20000))
-        pc = load_point_cloud({"kind": "scene", "name": ds.name, "n_points": n_gt, "n_held_out": 1},
+        pc = load_point_cloud(ScenePointsSettings(name=ds.name, n_points=s.n_gt_points, n_held_out=1),
                               scene_cfg, seed=seed)
         gt_points, gt_normals = pc.points, pc.normals
-    elif kind == "mesh_views":
+    elif isinstance(s, MeshViewsSettings):
         from sdfrecon.data.mesh_views import mesh_views_from_config
 
-        mv = mesh_views_from_config(cfg)
+        mv = mesh_views_from_config(s)
         ds, gt_mesh, gt_src = mv.dataset, mv.mesh, mv.source
-    elif kind == "dtu":
+    elif isinstance(s, DtuSettings):
         from sdfrecon.data.dtu import dtu_from_config
 
-        ds = dtu_from_config(cfg)
-    elif kind == "nerfstudio":
+        ds = dtu_from_config(s)
+    elif isinstance(s, NerfstudioSettings):
         from sdfrecon.data.nerfstudio import nerfstudio_from_config
 
-        ds = nerfstudio_from_config(cfg)
-    elif kind == "colmap":
+        ds = nerfstudio_from_config(s)
+    else:
         from sdfrecon.data.colmap import colmap_from_config
 
-        ds = colmap_from_config(cfg)
-    else:
-        raise ConfigError("dataset.kind", f"unknown multi-view dataset kind {kind!r}; expected "
-                          "nerf_synthetic, synthetic, mesh_views, dtu, nerfstudio or colmap")
-    if cfg.get("gt_mesh") is not None:
+        ds = colmap_from_config(s)
+    if s.gt_mesh is not None:
         from sdfrecon.data.procedural import load_mesh_source
 
-        gt_mesh, gt_src = load_mesh_source(str(cfg.get("gt_mesh")), "dataset.gt_mesh")
+        gt_mesh, gt_src = load_mesh_source(s.gt_mesh, "dataset.gt_mesh")
         if ds.world_from_scene is not None:  # given in the input's world: into the frame of the views
             gt_mesh = gt_mesh.similarity(np.linalg.inv(ds.world_from_scene))
     if gt_mesh is not None:
-        n_gt = cfg.get("n_gt_points", 50000)
-        if isinstance(n_gt, bool) or not isinstance(n_gt, (int, np.integer)) or n_gt < 1:
-            raise ConfigError("dataset.n_gt_points", f"must be a positive integer, got {n_gt!r}")
         try:
-            gt_points, gt_normals = gt_mesh.sample(int(n_gt), np.random.default_rng(seed))
+            gt_points, gt_normals = gt_mesh.sample(s.n_gt_points, np.random.default_rng(seed))
         except ValueError as e:
-            raise ConfigError("dataset.gt_mesh" if cfg.get("gt_mesh") is not None else "dataset.path",
+            raise ConfigError("dataset.gt_mesh" if s.gt_mesh is not None else "dataset.path",
                               f"{gt_src}: {e}") from e
-    ev = cfg.get("eval_views", 10)
-    if ev == "holdout":
-        if not ds.holdout:
-            raise ConfigError("dataset.eval_views", f"{ds.source}: the dataset holds out no views; "
-                              "give a count or a list of indices")
-        ev = list(ds.holdout)
-    elif ev is not None and not isinstance(ev, (int, str)):
-        ev = list(ev)
-    train_idx, eval_idx = select_views(len(ds), cfg.get("n_views", "all"), ev, int(cfg.get("view_seed", 0)))
+    train_idx, eval_idx = select_views(len(ds), s.n_views, s.eval_views_for(ds.holdout, ds.source), s.view_seed)
     if not eval_idx:
         raise ConfigError("dataset.eval_views", "no evaluation views: PSNR/SSIM need at least one")
     return ViewSplit(ds, ds.subset(train_idx), ds.subset(eval_idx), train_idx, eval_idx,
