@@ -64,7 +64,7 @@ def extract_mesh(sdf: Callable[[Tensor], Tensor], resolution: int = 256,
     points per axis, and extraction statistics. The mesh is in the coordinates ``sdf`` takes
     (vertices (V, 3), faces (F, 3) with outward winding, unit normals pointing to increasing
     SDF). With ``fill_cavities`` the regions of positive distance that the box's outside cannot
-    reach (closed bubbles inside the solid: :func:`fill_cavities`) are meshed as solid. Raises
+    reach (closed bubbles inside the solid: :func:`_fill_cavities`) are meshed as solid. Raises
     :class:`MeshingError` when no surface crosses the box."""
     if isinstance(resolution, bool) or not isinstance(resolution, int) or resolution < 8:
         raise ConfigError("mesh.resolution", f"must be an integer ≥ 8, got {resolution!r}")
