@@ -14,7 +14,10 @@ Settings (each a set of overrides of ``task=fit_images``; rows of one run, so th
 ratios): ``default`` (the project's recipe), ``baseline`` (the recipe before the geometry work:
 autograd eikonal, no curvature term, rays uniform over the pixels, occupancy that may starve a ray),
 and one ablation per switch (``no_numerical``, ``no_curvature``, ``no_hit_rays``,
-``no_starve_guard``): the default with that switch alone turned off.
+``no_starve_guard``): the default with that switch alone turned off. Every case is also meshed at
+the zero level at each mark, from the same fit: the rows ``zero_level`` (of ``default``) and
+``<setting>_zero_level``, the ablation of ``task.mesh.level=auto`` (the level whose silhouettes
+match the training masks, :mod:`sdfrecon.silhouette_level`).
 
     python benchmarks/bench_geometry.py --out benchmarks/results/geometry.json    (make bench-geometry)
     python benchmarks/bench_geometry.py --datasets hex_nut --settings default,no_curvature --marks 60,120
@@ -147,6 +150,11 @@ KEYS = ("psnr", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore
         "normal_consistency", "components")
 
 
+def zero_level_name(setting: str) -> str:
+    """The row of ``setting``'s fit meshed at the zero level (``task.mesh.level=0``)."""
+    return "zero_level" if setting == "default" else f"{setting}_zero_level"
+
+
 def _pct(v: float | None, digits: int = 3) -> str:
     return "—" if v is None else f"{100 * v:.{digits}f}"
 
@@ -220,7 +228,17 @@ def main(argv: list[str] | None = None) -> None:
                 ov = ["task=fit_images"] + DATASETS[ds] + settings[st] + extra
                 print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
                 prefix = None if args.save_meshes is None else Path(args.save_meshes) / f"{ds}_{st}"
-                evals = run_case(ov, marks, True, args.resolution or 256, None, prefix)
+                # the same fit meshed at the zero level too: task.mesh.level's ablation, free of
+                # the spread between runs of one case
+                zero = not any(o.startswith("task.mesh.level=") for o in ov)
+                evals = run_case(ov, marks, True, args.resolution or 256, None, prefix, zero_level=zero)
+                if zero and any(e["at_zero_level"].get("chamfer_l1_frac") is not None for e in evals):
+                    results.append({"dataset": ds, "setting": zero_level_name(st), "overrides": ov + ["task.mesh.level=0"],
+                                    "measured": datetime.date.today().isoformat(), "same_fit_as": st,
+                                    "evals": [{**{k: v for k, v in e.items() if k != "at_zero_level"},
+                                               **e["at_zero_level"]} for e in evals]})
+                for e in evals:
+                    e.pop("at_zero_level", None)
             results.append({"dataset": ds, "setting": st, "overrides": ov,
                             "measured": datetime.date.today().isoformat(),  # rows merge across runs
                             "evals": [{k: v for k, v in e.items()} for e in evals]})

@@ -29,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 from common import compose_cfg, machine_meta  # noqa: E402
 from sdfrecon.config import to_plain  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
+from sdfrecon.silhouette_level import SilhouetteLevel  # noqa: E402
 from sdfrecon.tasks.fit_images import build_fitter  # noqa: E402
 from sdfrecon.train import seed_everything, start_training, train_until  # noqa: E402
 
@@ -70,8 +71,17 @@ def sharpness(row: dict) -> str:
     return " ".join(f"{'β' if k == 'beta' else k} {row[k]:.4g}" for k in ("beta", "s") if k in row)
 
 
+GEOMETRY_KEYS = ("chamfer_l1_frac", "chamfer_l1", "accuracy_frac", "completeness_frac", "fscore", "fscore_05",
+                 "normal_consistency", "components", "surface_bias_frac", "mesh_error", "mesh_level",
+                 "silhouette_error", "silhouette_error_zero", "mesh_level_seconds")
+
+
 def run_case(overrides: list[str], marks: list[float], geometry: bool, resolution: int,
-             n_eval_views: int | None, mesh_prefix: Path | None = None) -> list[dict]:
+             n_eval_views: int | None, mesh_prefix: Path | None = None, zero_level: bool = False) -> list[dict]:
+    """Train one case, pausing at each of ``marks`` (training seconds) to evaluate its views
+    (``n_eval_views``; None: all) and, with ``geometry``, its mesh at ``resolution``³ (saved as
+    ``<mesh_prefix>_<mark>s.ply`` when given). ``zero_level``: also mesh the same fit at the zero
+    level, into the row's ``at_zero_level`` (the ablation of ``task.mesh.level=auto``)."""
     cfg = compose_cfg(overrides)
     seed_everything(int(cfg.seed))
     fitter = build_fitter(cfg, torch.device("cpu"))
@@ -92,12 +102,16 @@ def run_case(overrides: list[str], marks: list[float], geometry: bool, resolutio
             if mesh is not None and mesh_prefix is not None:  # to look at: <prefix>_<mark>s.ply
                 mesh_prefix.parent.mkdir(parents=True, exist_ok=True)
                 mesh.save_ply(mesh_prefix.with_name(f"{mesh_prefix.name}_{mark:.0f}s.ply"))
-            row.update({k: g.get(k) for k in ("chamfer_l1_frac", "chamfer_l1", "accuracy_frac", "completeness_frac",
-                                              "fscore", "fscore_05", "normal_consistency", "components",
-                                              "surface_bias_frac", "mesh_error")})
+            row.update({k: g.get(k) for k in GEOMETRY_KEYS})
+            if zero_level:
+                _, g0 = fitter.evaluate_geometry(resolution, mesh_cfg, metrics_cfg, 50000, SilhouetteLevel(0.0))
+                row["at_zero_level"] = {k: g0.get(k) for k in GEOMETRY_KEYS}
         rows.append(row)
         geo = "" if not geometry else (f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%"
-                                       f"  F {row['fscore'] or float('nan'):.4f}")
+                                       f"  F {row['fscore'] or float('nan'):.4f}"
+                                       f"  level {row.get('mesh_level') or 0.0:.4g}")
+        if "at_zero_level" in row:
+            geo += f"  (zero level: CD-L1 {100 * (row['at_zero_level']['chamfer_l1_frac'] or float('nan')):.3f}%)"
         print(f"    {mark:5.0f}s  steps {fitter.step_count:5d}  PSNR {row['psnr']:.2f}  SSIM {row['ssim']:.4f}"
               f"  {sharpness(row)}{geo}", file=sys.stderr, flush=True)
     return rows

@@ -244,16 +244,19 @@ def geometry(data: dict) -> list[str]:
     def num(e: dict, k: str, fmt: str) -> str:
         return "—" if e.get(k) is None else format(e[k], fmt)
 
-    def table(results: list[dict]) -> list[str]:
-        rows = ["| dataset | setting | measured | train s | steps | PSNR dB | Chamfer-L1 % | accuracy % | "
-                "completeness % | F@0.5% | F@1% | NC | components |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    def table(results: list[dict], level: bool = False) -> list[str]:
+        # ``level``: the isosurface meshed (world units; rows from before task.mesh.level: 0)
+        cols = ["dataset", "setting", "measured", "train s", "steps", "PSNR dB"] + (["mesh level"] if level else []) + \
+            ["Chamfer-L1 %", "accuracy %", "completeness %", "F@0.5%", "F@1%", "NC", "components"]
+        rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         for r in results:
             for e in r["evals"]:
-                rows.append(f"| {r['dataset']} | {r['setting']} | {r.get('measured', '—')} | {e['seconds']:.0f} | "
-                            f"{e.get('steps', '—')} | "
-                            f"{num(e, 'psnr', '.2f')} | {pct(e, 'chamfer_l1_frac')} | {pct(e, 'accuracy_frac')} | "
-                            f"{pct(e, 'completeness_frac')} | {num(e, 'fscore_05', '.3f')} | {num(e, 'fscore', '.3f')} | "
-                            f"{num(e, 'normal_consistency', '.4f')} | {num(e, 'components', '.0f')} |")
+                lv = [f"{e.get('mesh_level') or 0.0:+.4f}"] if level else []
+                rows.append("| " + " | ".join([
+                    r["dataset"], r["setting"], str(r.get("measured", "—")), f"{e['seconds']:.0f}",
+                    str(e.get("steps", "—")), num(e, "psnr", ".2f"), *lv, pct(e, "chamfer_l1_frac"),
+                    pct(e, "accuracy_frac"), pct(e, "completeness_frac"), num(e, "fscore_05", ".3f"),
+                    num(e, "fscore", ".3f"), num(e, "normal_consistency", ".4f"), num(e, "components", ".0f")]) + " |")
         return rows
 
     out = ["## Geometry from images (`make bench-geometry`)", "", _meta(data["meta"]), "",
@@ -263,10 +266,13 @@ def geometry(data: dict) -> list[str]:
            "SDF and scores it against the true surface. Distances in % of the bounding-box diagonal; F-score "
            "at 0.5% and 1%; NC: normal consistency. Training time excludes evaluation; settings are rows of "
            "one run, and only rows measured the same day compare (`default`: the project's recipe; `baseline`: before the geometry work; `no_*`: the "
-           "default with one switch off).", ""]
+           "default with one switch off). Mesh level: the isosurface meshed (world units), by default the level whose "
+           "silhouettes match the training masks (`task.mesh.level=auto`); `zero_level` and `*_zero_level`: the same "
+           "fit meshed at the zero level at the same marks; rows with level +0.0000 and no such twin were meshed "
+           "before the level existed.", ""]
     images = [r for r in data["results"] if not is_points_row(r)]
     points = [r for r in data["results"] if is_points_row(r)]
-    out += table(images)
+    out += table(images, level=True)
     t = {k: v for k, v in data["meta"].get("targets", {}).items() if not k.startswith("points:")}
     if t:
         out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]

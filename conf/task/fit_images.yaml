@@ -94,6 +94,8 @@ task:
     fill_cavities: true       # closed bubbles of positive distance inside the solid are meshed solid: no camera
                               # sees them, and behind an opaque surface nothing stops a learnt SDF growing them
     vertex_colors: true       # colour mesh.ply's vertices by the colour net, seen head-on from outside
+    level: auto               # the isosurface meshed: auto, the level whose silhouettes match the training masks
+                              # (VolSDF renders its silhouette 2-3 beta outside its zero level); or a number, world units
 
   metrics:
     tau_frac: 0.01

@@ -11,6 +11,8 @@ directions are unit vectors in the same frame.
 """
 from __future__ import annotations
 
+import inspect
+
 from typing import Any
 
 import torch
@@ -44,6 +46,14 @@ class ColorNet(nn.Module):
         self.layers = nn.ModuleList([nn.Linear(d_in if i == 0 else hidden, hidden) for i in range(n_layers)])
         self.head = nn.Linear(hidden, 3)
         self.act = nn.ReLU()
+
+    @classmethod
+    def features_of(cls, cfg: Any) -> int:
+        """The SDF features a net built from the ``model.color`` mapping ``cfg`` takes: its
+        ``n_features``, or the constructor's default when absent (the one default there is)."""
+        n = cfg["n_features"] if "n_features" in cfg else \
+            inspect.signature(cls.__init__).parameters["n_features"].default
+        return require_int("model.color.n_features", n, 0)
 
     @classmethod
     def from_config(cls, cfg: Any, n_features: int | None = None) -> "ColorNet":

@@ -53,7 +53,7 @@ class SurfaceField(nn.Module):
         for k in ("sdf", "color", "density"):
             if model_cfg.get(k) is None:
                 raise ConfigError(f"model.{k}", "missing (choose one, e.g. model/sdf=geometric)")
-        n_feat = int(model_cfg["color"].get("n_features", 0) or 0)
+        n_feat = ColorNet.features_of(model_cfg["color"])  # the SDF grows a feature head that wide
         from sdfrecon.models.density import density_from_config
 
         density = density_from_config(dict(model_cfg["density"]))
@@ -65,9 +65,7 @@ class SurfaceField(nn.Module):
         bg_cfg = model_cfg.get("background") or {}
         bg = DirectionalBackground.from_config(bg_cfg, background_color) \
             if background_kind(bg_cfg, has_masks) == "directional" else None
-        return cls(sdf,
-                   ColorNet.from_config(model_cfg["color"], n_features=n_feat),
-                   density, center, scale, bg)
+        return cls(sdf, ColorNet.from_config(model_cfg["color"], n_features=n_feat), density, center, scale, bg)
 
     def to_net(self, x: Tensor) -> Tensor:
         """World → network coordinates."""

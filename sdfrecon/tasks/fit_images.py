@@ -38,12 +38,14 @@ from tqdm import tqdm
 from sdfrecon.cameras import Camera, orbit_poses
 from sdfrecon.config import to_plain
 from sdfrecon.data.split import ViewSplit, load_multiview
+from sdfrecon.data.settings import MultiViewSettings
 from sdfrecon.device import resolve_device
 from sdfrecon.errors import ConfigError
 from sdfrecon.losses import curvature_loss, eikonal_loss, finite_differences, off_surface_loss
 from sdfrecon.mesh import Mesh
 from sdfrecon.mesh_error import GroundTruth, write_mesh_error
 from sdfrecon.meshing import MeshingError, extract_mesh
+from sdfrecon.silhouette_level import SilhouetteLevel, silhouette_level
 from sdfrecon.metrics import psnr, ssim, surface_metrics
 from sdfrecon.models.field import SurfaceField
 from sdfrecon.models.sdf import set_step
@@ -350,37 +352,61 @@ class ImageFitter(CheckpointMixin):
         return {"psnr": float(np.mean(ps)), "ssim": float(np.mean(ss)), "psnr_views": ps, "ssim_views": ss,
                 "eval_render_seconds": time.perf_counter() - t0}, renders
 
-    def mesh(self, resolution: int, mesh_cfg: ImageMeshSettings | Mapping[str, Any]) -> tuple[Mesh, Any]:
+    def mesh_level(self, level: str | float) -> SilhouetteLevel:
+        """The isosurface to mesh (world units): ``level`` itself when a number, else (``auto``)
+        the level whose silhouettes best match the training views' masks
+        (:func:`~sdfrecon.silhouette_level.silhouette_level`, at most 5% of the bounding radius
+        from zero; the zero level when the views have no masks)."""
+        if level != "auto":
+            return SilhouetteLevel(float(level), reason="given")
+        tr = self.split.train
+        self.field.eval()
+        try:
+            return silhouette_level(self.field.sdf_only, tr.cameras, tr.masks, tr.near_far,
+                                    limit=0.05 * self.split.full.bound_radius, device=self.device)
+        finally:
+            self.field.train()
+
+    def mesh(self, resolution: int, mesh_cfg: ImageMeshSettings | Mapping[str, Any],
+             level: SilhouetteLevel | None = None) -> tuple[Mesh, Any]:
         """Marching-cubes mesh of the SDF in the bounding sphere's cube (world coordinates;
-        ``mesh_cfg``: the ``task.mesh`` settings, or a mapping of some of its keys)."""
+        ``mesh_cfg``: the ``task.mesh`` settings, or a mapping of some of its keys) at ``level``
+        (None: :meth:`mesh_level` of ``mesh_cfg.level``)."""
         ms = as_settings(ImageMeshSettings, mesh_cfg)
+        if level is None:
+            level = self.mesh_level(ms.level)
         c = self.split.full.bound_center.numpy()
         r = self.split.full.bound_radius * ms.box
         self.field.eval()
         try:
             return extract_mesh(self.field.sdf_only, resolution=resolution, lo=tuple(c - r), hi=tuple(c + r),
                                 block=ms.block, skip_factor=ms.skip_factor, device=self.device,
-                                largest_component=ms.largest_component, fill_cavities=ms.fill_cavities)
+                                largest_component=ms.largest_component, fill_cavities=ms.fill_cavities,
+                                level=level.level)
         finally:
             self.field.train()
 
     def evaluate_geometry(self, resolution: int, mesh_cfg: ImageMeshSettings | Mapping[str, Any],
-                          metrics_cfg: MetricsSettings | Mapping[str, Any], n_samples: int | None = None
-                          ) -> tuple[Mesh | None, dict[str, Any]]:
+                          metrics_cfg: MetricsSettings | Mapping[str, Any], n_samples: int | None = None,
+                          level: SilhouetteLevel | None = None) -> tuple[Mesh | None, dict[str, Any]]:
         """Mesh the SDF and, where the dataset has an exact surface, score it (Chamfer, F-score at
         1 % and 0.5 % of the diagonal, normal consistency; ``n_samples``: None, the metrics' own;
         ``mesh_cfg`` and ``metrics_cfg``: the settings, or mappings of some of their keys); a
-        failed extraction is reported as ``mesh_error``. With a ground-truth mesh
+        failed extraction is reported as ``mesh_error``. ``level``: the isosurface (None: that of
+        ``mesh_cfg.level``, :meth:`mesh_level`), recorded as ``mesh_level`` with the silhouette
+        agreement (``silhouette_error``, and ``silhouette_error_zero`` of the zero level). With a ground-truth mesh
         (``split.gt_mesh``) accuracy is the exact
         point-to-mesh distance and the diagonal is that of the mesh's bounding box; otherwise the
         diagonal is that of the ground-truth points' box."""
         metrics = as_settings(MetricsSettings, metrics_cfg)
+        if level is None:
+            level = self.mesh_level(as_settings(ImageMeshSettings, mesh_cfg).level)
         try:
-            m, stats = self.mesh(resolution, mesh_cfg)
+            m, stats = self.mesh(resolution, mesh_cfg, level)
         except MeshingError as e:
-            return None, {"mesh_error": str(e)}
+            return None, {"mesh_error": str(e), **level.as_record()}
         res: dict[str, Any] = {"mesh_seconds": stats.seconds, "mesh_vertices": m.n_vertices,
-                               "cavities_filled": stats.cavities_filled}
+                               "cavities_filled": stats.cavities_filled, **level.as_record()}
         s = self.split
         if s.gt_points is not None:
             gt_mesh = s.gt_mesh
@@ -527,8 +553,7 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                           **final, **coarse, collapsed=bool(reasons),
                           **({"collapse_reason": "; ".join(reasons)} if reasons else {}))
     if gif.frames > 1:
-        # a dataset option (every multi-view dataset's YAML sets it)
-        up = cfg.dataset.get("up", (0.0, 0.0, 1.0))
+        up = MultiViewSettings.from_config(cfg.dataset).up  # (a 3-vector; an axis name in the YAML)
         cams = turntable_cameras(split, gif.frames, gif.size, up, gif.elevation_deg)
         frames = [to_uint8(fitter.render_camera(c).rgb.numpy())
                   for c in tqdm(cams, desc="turntable", disable=not cfg.progress, unit="frame")]

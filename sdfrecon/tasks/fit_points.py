@@ -33,6 +33,7 @@ from torch import nn
 from sdfrecon.carving import OutsideCarving
 from sdfrecon.config import to_plain
 from sdfrecon.data.points import Normalization, PointCloud, estimate_normals, load_point_cloud
+from sdfrecon.data.settings import PointDatasetSettings
 from sdfrecon.device import resolve_device
 from sdfrecon.losses import (curvature_loss, eikonal_loss, finite_differences, free_space_loss, normal_loss,
                              off_surface_loss, surface_loss, unsigned_distance_loss)
@@ -312,8 +313,7 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                           nan_steps=fitter.guard.count, **{k: v for k, v in metrics.items()})
     gif = settings.gif
     if gif.frames > 1:
-        # a dataset option (every point dataset's YAML sets it)
-        up = tuple(float(x) for x in cfg.dataset.get("up", (0.0, 0.0, 1.0)))
+        up = PointDatasetSettings.from_config(cfg.dataset).up  # (a 3-vector; an axis name in the YAML)
         frames = turntable_frames(mesh=mesh, n_frames=gif.frames, size=gif.size, up=up)
         record.add_artifact(save_gif(out_dir / "turntable.gif", frames, fps=gif.fps), "gif")
         frames = turntable_frames(points=c.points, n_frames=gif.frames, size=gif.size, up=up)

@@ -149,16 +149,22 @@ class ImageMeshSettings(MarchingCubesSettings):
     """``task.mesh``: marching cubes at ``resolution`` points per axis over the bounding sphere's
     cube scaled by ``box`` (bounding-sphere radii); ``vertex_colors``: colour mesh.ply's vertices
     by the colour net, seen head-on from outside; ``fill_cavities``: mesh closed bubbles of positive
-    distance inside the solid as solid (:func:`sdfrecon.meshing.extract_mesh`)."""
+    distance inside the solid as solid (:func:`sdfrecon.meshing.extract_mesh`); ``level``: the
+    isosurface meshed, ``auto`` (the level whose silhouettes match the training masks:
+    :mod:`sdfrecon.silhouette_level`) or a number (world units; 0: the zero level)."""
 
     resolution: int = 192
     vertex_colors: bool = True
     fill_cavities: bool = True
+    level: str | float = "auto"
 
     def __post_init__(self) -> None:
         super().__post_init__()
         require_flag("task.mesh.vertex_colors", self.vertex_colors)
         require_flag("task.mesh.fill_cavities", self.fill_cavities)
+        if self.level != "auto":
+            set_frozen(self, "level", require_number("task.mesh.level", self.level, -1e3, 1e3,
+                                                     hint="or auto: the level the training masks' silhouettes give"))
 
 
 @dataclass(frozen=True, kw_only=True)

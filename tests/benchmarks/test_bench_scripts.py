@@ -214,13 +214,19 @@ def test_bench_geometry_quick(tmp_path):
     _run("bench_geometry.py", "--datasets", "hex_nut", "--settings", "default,baseline", "--marks", "1",
          "--resolution", "32", "--extra", extra, "--out", str(path))
     data = json.loads(path.read_text())
-    assert sorted(r["setting"] for r in data["results"]) == ["baseline", "default"]
+    # each fit is also meshed at the zero level: task.mesh.level's ablation, from the same fit
+    assert sorted(r["setting"] for r in data["results"]) == ["baseline", "baseline_zero_level", "default",
+                                                             "zero_level"]
     for r in data["results"]:
         (ev,) = r["evals"]
         assert r["dataset"] == "hex_nut" and ev["steps"] > 0 and 0 <= ev["fscore_05"] <= ev["fscore"] <= 1
         for k in ("chamfer_l1_frac", "accuracy_frac", "completeness_frac", "normal_consistency", "components",
-                  "psnr"):
+                  "psnr", "mesh_level"):
             assert ev[k] is not None, k
+        assert "at_zero_level" not in ev
+    by = {r["setting"]: r for r in data["results"]}
+    assert by["zero_level"]["evals"][0]["mesh_level"] == 0.0 and by["zero_level"]["same_fit_as"] == "default"
+    assert by["zero_level"]["evals"][0]["steps"] == by["default"]["evals"][0]["steps"]
     assert "gradient=autograd" in " ".join(next(r for r in data["results"] if r["setting"] == "baseline")["overrides"])
     assert (tmp_path / "geometry.png").is_file()
 

@@ -155,6 +155,7 @@ def test_cli_end_to_end_writes_every_output(tmp_path):
         assert k in s, k
     assert s["steps"] == 30 and 0 < s["ssim"] <= 1 and s["psnr"] > 5
     assert s["collapsed"] is False and "collapse_reason" not in s and s["collapse_recall"] > 0.5
+    assert "mesh_level" in s and s["mesh_level_rays"] > 0  # task.mesh.level=auto: measured from the masks
     # the mesh carries the colour net's colours: the sphere is red (0.9, 0.2, 0.2)
     colors = load_mesh(run_dir / "mesh.ply").colors
     assert colors is not None and colors.shape[1] == 3
@@ -283,6 +284,33 @@ def test_collapse_rule():
     for bad in ({"collapse_margin_db": -1}, {"collapse_min_extent": "big"}, {"collapse_min_recall": True}):
         with pytest.raises(ConfigError, match=f"task.eval.{next(iter(bad))}"):
             ImageEvalSettings.from_config(bad)
+
+
+def test_the_mesh_level_comes_from_the_masks_and_is_recorded():
+    """``task.mesh.level=auto`` meshes the level whose silhouettes best match the training masks
+    (no worse than the zero level, within 5% of the bounding radius); a number is used as given;
+    without masks the level is zero, and the record says why."""
+    import numpy as np
+
+    from sdfrecon.silhouette_level import SilhouetteLevel
+
+    f = build_fitter(cfg_for("task.train.steps=20"), torch.device("cpu"))
+    for _ in range(20):
+        f.step()
+    lv = f.mesh_level("auto")
+    assert lv.rays > 100 and math.isfinite(lv.level) and abs(lv.level) <= 0.05 * f.split.full.bound_radius + 1e-9
+    assert lv.error <= lv.error_zero or lv.clamped
+    _, geo = f.evaluate_geometry(32, {}, {"n_samples": 1000})
+    assert geo["mesh_level"] == pytest.approx(lv.level) and geo["silhouette_error"] == pytest.approx(lv.error)
+    m0, geo0 = f.evaluate_geometry(32, {"level": 0.0}, {"n_samples": 1000})
+    assert geo0["mesh_level"] == 0.0 and geo0["mesh_level_reason"] == "given"
+    # the isosurface moves by the level: a mesh at +0.05 encloses more than the zero level's
+    m5, _ = f.mesh(32, {}, SilhouetteLevel(0.05))
+    r0 = float(np.linalg.norm(m0.vertices - f.split.full.bound_center.numpy(), axis=1).mean())
+    r5 = float(np.linalg.norm(m5.vertices - f.split.full.bound_center.numpy(), axis=1).mean())
+    assert r5 > r0 + 0.02, (r0, r5)
+    g = build_fitter(cfg_for("task.train.steps=1", "dataset.use_masks=false"), torch.device("cpu"))
+    assert g.mesh_level("auto").level == 0.0 and "no masks" in g.mesh_level("auto").reason
 
 
 @pytest.mark.parametrize("use_normals", [False, True])

@@ -103,6 +103,7 @@ BAD = [  # (key under task., a bad value) per family of settings
     ("eval.collapse_recall_tau_frac", float("inf")),
     ("mesh", None), ("mesh.resolution", 4), ("mesh.box", 0), ("mesh.block", 0), ("mesh.skip_factor", 0),
     ("mesh.largest_component", 1), ("mesh.vertex_colors", 3), ("mesh.fill_cavities", "yes"),
+    ("mesh.level", "high"), ("mesh.level", float("nan")), ("mesh.level", True),
     ("metrics.tau_frac", 0), ("metrics.n_samples", 0),
     ("gif.frames", -1), ("gif.size", 0), ("gif.fps", 0), ("gif.elevation_deg", 100), ("gif.elevation_deg", "up"),
 ]
