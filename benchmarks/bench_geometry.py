@@ -94,9 +94,14 @@ SETTINGS = {
     # torus, the nut and lego too, whose steps then cost about twice as much
     "hit0.5": ["task.train.hit_fraction=0.5"],
     "no_curvature_hit0.5": ["task.train.weights.curvature=0", "task.train.hit_fraction=0.5"],
-    # the curvature term held constant (the default decays it from step 200 to 0 at step 1200):
+    # the curvature term held constant (the default decays it from step 200 to 0 at step 2500):
     # it costs lego's fine detail several dB
     "curvature_constant": ["task.train.curvature_decay=null"],
+    # the curvature term faded out by step 1200 (the default until 2026-12-15; now by 2500): lego
+    # 28.76 dB at 600 s against 27.90, the nut's NC 0.966 against 0.973
+    "decay1200": ["task.train.curvature_decay=[200,1200]"],
+    # faded out by step 4000: the nut's NC 0.977 at 600 s (ad hoc, one run), but lego 26.34 dB
+    "curvature_long": ["task.train.curvature_decay=[200,4000]"],
     # closed bubbles inside the solid left in the mesh (the default meshes them solid)
     "no_fill_cavities": ["task.mesh.fill_cavities=false"],
     # NeuS's density in place of VolSDF's: its opacity along a ray that grazes the surface is ½

@@ -53,9 +53,10 @@ task:
     gradient: numerical       # eikonal (and curvature) by central differences one finest-grid cell
                               # wide (Neuralangelo: a cell-sized bump costs), or autograd
     fd_step: null             # the difference step in network units (null: the finest grid cell in use)
-    curvature_decay: [200, 1200]  # [start, end] steps: the curvature weight falls linearly to 0 (null:
+    curvature_decay: [200, 2500]  # [start, end] steps: the curvature weight falls linearly to 0 (null:
                               # constant): smooth while the shape forms, then let detail in (lego
-                              # 128² at 600 s: 28.6 dB without the term, 24 dB with it constant)
+                              # 128² at 600 s: 28.6 dB without the term, 24 dB with it constant,
+                              # 28.8 ending at step 1200, 27.9 at 2500, where the nut's faces are flat: NC 0.973)
     n_eik_uniform: 512        # eikonal points uniform in the network's box
     n_eik_near: 512           # eikonal points drawn from the samples the renderer evaluated
     off_surface_scale: 100.0

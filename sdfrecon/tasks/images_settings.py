@@ -75,7 +75,7 @@ class ImageTrainSettings(TrainSettings):
     gradient: str = "numerical"
     fd_step: float | None = None
     #: (start_step, end_step), or None: a constant curvature weight
-    curvature_decay: tuple[int, int] | None = (200, 1200)
+    curvature_decay: tuple[int, int] | None = (200, 2500)
     n_eik_uniform: int = 512
     n_eik_near: int = 512
     checkpoint_every: int = 250
