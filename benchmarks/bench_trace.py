@@ -124,6 +124,7 @@ def main() -> None:
     rows, results = [], []
     for name in args.scenes.split(","):
         scfg = yaml.safe_load((ROOT / "conf/scene" / f"{name}.yaml").read_text())
+        scfg.pop("defaults", None)  # the schema (Hydra's defaults list), not a scene key
         for size in map(int, args.sizes.split(",")):
             cams = cameras(scfg, size, max(args.frames, args.brute_frames))
             case = {"scene": name, "size": size}

@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
-from sdfrecon.config import register_resolvers
+from sdfrecon.schemas import register_resolvers
 
 ROOT = Path(__file__).resolve().parents[1]
 

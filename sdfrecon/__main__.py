@@ -29,7 +29,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from sdfrecon.config import register_resolvers
+from sdfrecon.schemas import register_resolvers
 from sdfrecon.errors import SdfreconError
 from sdfrecon.runs import RunRecord
 from sdfrecon.sweep import FAILED_JOBS, concurrent_jobs, job_threads, previous_attempts
@@ -99,7 +99,7 @@ def run_task(cfg: DictConfig) -> None:
         if resolve_error is not None:
             raise resolve_error
         launcher = OmegaConf.to_container(hc.launcher, resolve=True) if multirun else None
-        threads = job_threads(cfg.get("threads", "auto"), launcher, multirun)  # type: ignore[arg-type]
+        threads = job_threads(cfg.threads, launcher, multirun)  # the root schema holds every root key
         if threads is not None:
             import torch
 
@@ -195,6 +195,23 @@ def _compose(argv: list[str]) -> tuple[DictConfig | None, Exception | None]:
         return None, e
 
 
+def describe_config_error(err: BaseException) -> str:
+    """One line for a config that does not compose: the schema's complaint first, naming the key
+    (``task.train.steps: Value 'abc' of type 'str' could not be converted to Integer``), then
+    Hydra's context (``Error merging override task.train.steps=abc``)."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    def one_line(e: BaseException) -> str:
+        if isinstance(e, OmegaConfBaseException) and getattr(e, "full_key", None):
+            return f"{e.full_key}: {str(e).strip().splitlines()[0]}"  # type: ignore[attr-defined]
+        return " ".join(str(e).strip().splitlines())
+
+    cause = err.__cause__ or err.__context__
+    if cause is not None and isinstance(cause, OmegaConfBaseException):
+        return f"{one_line(cause)} ({one_line(err)})"
+    return one_line(err)
+
+
 def _is_multirun(argv: list[str]) -> bool:
     """Return True when the command line makes a multirun without ``-m``: a config it selects
     (``+sweep=beta``) sets ``hydra.mode: MULTIRUN``. Sweep-valued overrides (``a=1,2``) are left
@@ -250,7 +267,7 @@ def _preflight(argv: list[str], cfg: DictConfig | None) -> None:
         return  # printing help or a config writes nothing
     runs_dir = Path(str(cfg.runs_dir)) if cfg is not None else Path(_arg(argv, "runs_dir", "runs"))
     try:
-        min_free = float(cfg.get("min_free_mb", 512) if cfg is not None else _arg(argv, "min_free_mb", "512"))
+        min_free = float(cfg.min_free_mb if cfg is not None else _arg(argv, "min_free_mb", "512"))
     except (TypeError, ValueError):
         min_free = 512.0
     try:
@@ -309,8 +326,7 @@ def main() -> None:
                 rec.finish("failed", err)
             except OSError as e:  # the runs directory itself is unwritable: say so, keep the cause
                 where = f"no record written: {runs_dir}: {e.strerror or e}"
-            msg = str(err).strip().splitlines()
-            print(f"error: invalid configuration: {' '.join(msg)}\n({where})", file=sys.stderr)
+            print(f"error: invalid configuration: {describe_config_error(err)}\n({where})", file=sys.stderr)
             sys.exit(2)
     _preflight(argv, cfg)
     app()

@@ -270,7 +270,7 @@ def record_job_failure(cfg: DictConfig, error: BaseException) -> Path:
     attempts = previous_attempts(run_dir)
     record = RunRecord.create(run_dir, task=str(OmegaConf.select(cfg, "task.name", default="unknown")),
                               scene=_select(cfg, "task.subject"),
-                              runs_root=str(cfg.get("runs_dir", run_dir)), overrides=list(hc.overrides.task),
+                              runs_root=str(cfg.runs_dir), overrides=list(hc.overrides.task),
                               config=config,  # type: ignore[arg-type]
                               sweep={"name": cfg.get("sweep_name"), "dir": str(Path(hc.sweep.dir)), "job": hc.job.num})
     if attempts:

@@ -1,8 +1,11 @@
-"""OmegaConf resolvers used by the configs under ``conf/`` (registered once, idempotently), plain
-conversion, project paths, and the check of command-line values against their defaults."""
+"""The resolver functions the configs under ``conf/`` use (:func:`stem`; registered, with the
+schemas, by :func:`sdfrecon.schemas.register_resolvers`), the root config's settings
+(:class:`RootSettings`), plain conversion, project paths, and the check of command-line values
+against their defaults."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,11 +24,33 @@ def stem(path: Any) -> str:
     return s[len("procedural:"):] if s.startswith("procedural:") else Path(s).stem
 
 
-def register_resolvers() -> None:
-    """Register ``${stem:path}`` (:func:`stem`: a file name without directory and suffix, or a
-    procedural mesh's name)."""
-    if not OmegaConf.has_resolver("stem"):
-        OmegaConf.register_new_resolver("stem", stem)
+@dataclass(frozen=True)
+class RootSettings:
+    """The keys of the root config (``conf/config.yaml``) besides the config groups, which its
+    schema holds as ``Any`` (each group has its own): ``device`` (auto | cpu | cuda | cuda:N),
+    ``seed``, ``seeds`` (runs of each configuration in a sweep), ``runs_dir`` (run records),
+    ``sweep_name``, ``progress`` (bars), ``resume`` (null, true or a run directory),
+    ``min_free_mb`` (MB free under ``runs_dir`` to start), ``threads`` (auto or a count), and the
+    keys a profile or a sweep sets (``profile``, ``sweep_point``, ``sweep_points``)."""
+
+    dataset: Any = None
+    model: Any = None
+    scene: Any = None
+    camera: Any = None
+    renderer: Any = None
+    task: Any = None
+    device: str = "auto"
+    seed: int = 0
+    seeds: int = 1
+    runs_dir: str = "runs"
+    sweep_name: str = "adhoc"
+    progress: bool = True
+    resume: Any = None
+    min_free_mb: float = 512.0
+    threads: Any = "auto"
+    profile: str | None = None
+    sweep_point: Any = None
+    sweep_points: Any = None
 
 
 def to_plain(cfg: Any) -> Any:

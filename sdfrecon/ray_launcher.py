@@ -179,7 +179,7 @@ def _lost(idx: int, overrides: Sequence[str], what: str, sweep_config: DictConfi
     say so on stderr naming it (``what``: its own overrides) and return it as a finished job."""
     d = job_dir(sweep_config)
     reason = loss_reason(err, max_retries)
-    marked, status = mark_lost(d, f"Ray lost the job: {reason}", runs_root=str(sweep_config.get("runs_dir", d)),
+    marked, status = mark_lost(d, f"Ray lost the job: {reason}", runs_root=str(sweep_config.runs_dir),
                                overrides=list(overrides),
                                sweep={"name": sweep_config.get("sweep_name"), "dir": str(d.parent), "job": idx})
     if marked:

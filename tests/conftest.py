@@ -41,6 +41,7 @@ def load_scene_yaml(name: str) -> dict:
     if name not in _SCENE_CACHE:
         with open(CONF_DIR / "scene" / f"{name}.yaml", encoding="utf-8") as f:
             _SCENE_CACHE[name] = yaml.safe_load(f)
+            _SCENE_CACHE[name].pop("defaults", None)  # the schema (Hydra's defaults list), not a scene key
     return copy.deepcopy(_SCENE_CACHE[name])
 
 

@@ -16,7 +16,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from sdfrecon.cameras import cameras_from_config
-from sdfrecon.config import register_resolvers
+from sdfrecon.schemas import register_resolvers
 from sdfrecon.render.surface import SurfaceRenderOptions
 from sdfrecon.scenes.build import build_scene
 from sdfrecon.tasks import TASKS
@@ -53,7 +53,8 @@ def _overrides(group: str, name: str) -> list[str]:
     package = "" if _is_global(path) else group.replace("/", ".") + "."
     body = yaml.safe_load(path.read_text()) or {}
     fill = [f"{package}{k}=placeholder_{k}.xyz" for k, v in body.items() if v == "???"]
-    return [sel, *fill]
+    # a profile tunes task=fit_images' keys (its schema refuses them on other tasks)
+    return ["task=fit_images", sel, *fill] if group == "profile" else [sel, *fill]
 
 
 OPTIONS = [_option(p) for p in _config_files()]

@@ -18,7 +18,7 @@ from omegaconf import OmegaConf, open_dict
 from sdfrecon.cluster import (LOCK_ENV, EnvironmentMismatch, NodeCheckedTask, NodeReport, absolute_path,
                               check_env_mode, environment_differences, environment_fingerprint, is_local_path,
                               lock_path, missing_data_paths, missing_paths_error, resolve_job_paths)
-from sdfrecon.config import register_resolvers
+from sdfrecon.schemas import register_resolvers
 from sdfrecon.errors import ConfigError
 
 REPO = Path(__file__).resolve().parent.parent

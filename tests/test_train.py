@@ -81,7 +81,8 @@ def test_keep_checkpoint_weights_and_none(tmp_path, capsys):
     and says the continuation is not exact."""
     from hydra import compose, initialize_config_dir
 
-    from sdfrecon.config import register_resolvers, to_plain
+    from sdfrecon.config import to_plain
+    from sdfrecon.schemas import register_resolvers
     from sdfrecon.runs import RunRecord, read_record
     from sdfrecon.tasks.fit_points import build_fitter
     from sdfrecon.train import KEEP_CHECKPOINT, keep_checkpoint

@@ -1,4 +1,8 @@
 # One camera at `eye` looking at `target`.
+defaults:
+  - base_look_at   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 kind: look_at
 eye: [3.0, 0.0, 1.5]
 target: ${scene.view.target}

@@ -1,4 +1,8 @@
 # Cameras on a ring around the scene; defaults come from the scene's `view` block.
+defaults:
+  - base_orbit   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 kind: orbit
 n_views: ${scene.view.n_views}
 radius: ${scene.view.radius}

@@ -1,4 +1,8 @@
 # The assignment's bunny point cloud (10000 points, y-up, no normals): train on [::2], hold out [1::2].
+defaults:
+  - base_bunny   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: bunny
 kind: bunny
 path: ../shared/data/bunny_pointcloud.npz   # relative to the working directory or the project root

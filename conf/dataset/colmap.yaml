@@ -2,6 +2,10 @@
 #   python -m sdfrecon task=fit_images dataset=colmap dataset.root=/data/my_scene
 # SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV (rays through the distortion model);
 # training inside the unit bounding sphere; mesh.ply is written back in COLMAP's world.
+defaults:
+  - base_colmap   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: ${stem:${.root}}
 kind: colmap
 root: ???                  # relative to the working directory or the project root

@@ -2,6 +2,10 @@
 # root/cameras_sphere.npz (world_mat_i = K·[R|t], scale_mat_i: unit sphere → world).
 #   python -m sdfrecon task=fit_images dataset=dtu dataset.root=/data/dtu/scan24
 # Training happens inside the unit sphere of scale_mat; mesh.ply is written in the input's world.
+defaults:
+  - base_dtu   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: ${stem:${.root}}
 kind: dtu
 root: ???                  # relative to the working directory or the project root

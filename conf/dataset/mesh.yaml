@@ -1,6 +1,10 @@
 # Points sampled on a mesh's surface (with normals); the mesh is the ground truth.
 # Any .ply, .obj, .stl, .vtk mesh:  dataset=mesh dataset.path=/path/to/model.obj
 # or a procedural one (sdfrecon/data/procedural.py): dataset.path=procedural:hex_nut|plane|rods
+defaults:
+  - base_mesh   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: ${stem:${.path}}
 kind: mesh
 path: ../shared/data/cow.obj

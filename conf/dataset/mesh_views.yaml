@@ -4,6 +4,10 @@
 # 1% and 0.5% of its diagonal); world coordinates are the mesh's own (no normalisation).
 #   python -m sdfrecon task=fit_images dataset=mesh_views dataset.path=../shared/data/cow.obj dataset.up=[0,1,0]
 #   python -m sdfrecon task=fit_images dataset=mesh_views dataset.path=procedural:hex_nut   # or plane, rods
+defaults:
+  - base_mesh_views   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: ${stem:${.path}}       # the file's stem, or the procedural mesh's name
 kind: mesh_views
 path: ???                    # a mesh file (.ply/.obj/.stl/.vtk, relative to the working directory or the project root) or procedural:<hex_nut|plane|rods>

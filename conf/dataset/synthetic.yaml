@@ -1,6 +1,10 @@
 # Multi-view images of the analytic scene (scene=torus|complex) rendered by the sphere tracer
 # (Lambert shading under a fixed light, primitive colours, white background); the scene's exact
 # SDF is the ground truth for Chamfer and F-score.
+defaults:
+  - base_synthetic   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: ${scene.name}
 kind: synthetic
 camera:                    # cameras spread over a band of the view sphere (cameras.sphere_poses)

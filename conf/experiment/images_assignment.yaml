@@ -5,6 +5,7 @@
 # pre-training, eikonal 0.02, off-surface 0.1.
 #   python -m sdfrecon task=fit_images +experiment=images_assignment dataset=lego
 defaults:
+  - override /task: fit_images
   - override /model/sdf: assignment
   - override /model/color: assignment
 

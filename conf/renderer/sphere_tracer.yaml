@@ -1,4 +1,8 @@
 # Sphere tracing of the scene's SDF (sdfrecon/render/sphere_tracing.py).
+defaults:
+  - base_sphere_tracer   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: sphere_tracer
 eps: 1.0e-5           # convergence threshold |d| < eps (world units)
 max_iters: 128        # SDF evaluations per ray at most

@@ -1,5 +1,9 @@
 # Volume rendering of an SDF field (sdfrecon/render/volume_renderer.py), for task=fit_images. Read into
 # sdfrecon/render/settings.py (RendererSettings), whose defaults equal these values (tests/render/test_settings.py).
+defaults:
+  - base_volume   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: volume
 n_coarse: 32               # stratified samples per ray inside the bounding sphere (no gradients)
 n_fine: 32                 # importance samples drawn from the coarse weights

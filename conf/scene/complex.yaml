@@ -1,6 +1,10 @@
 # A scene of 158 primitives (12 tori, 144 spheres, 2 links), as in the reference writeup:
 # two interlocking chain links at the centre, and a ring of 12 upright tori facing outwards,
 # each circled by 12 spheres. Every primitive faces the camera at some point of a turntable.
+defaults:
+  - base_scene   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: complex
 bounds: null
 objects:

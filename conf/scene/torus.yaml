@@ -1,4 +1,8 @@
 # The reference writeup's torus: ring in the xy-plane, R = 1.0, r = 0.25, at the origin.
+defaults:
+  - base_scene   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: torus
 bounds: null          # computed from the primitives (radius R + r)
 objects:

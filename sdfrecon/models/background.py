@@ -17,10 +17,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError
 from sdfrecon.models.embedding import HarmonicEmbedding
-
-KINDS = ("auto", "constant", "directional")
+from sdfrecon.models.settings import BackgroundSettings
 
 
 class DirectionalBackground(nn.Module):
@@ -28,10 +26,12 @@ class DirectionalBackground(nn.Module):
     harmonic embedding of the direction (``n_frequencies`` octaves, ``n_layers`` ReLU layers of
     ``hidden``), its output bias set so it starts as ``init_color``."""
 
-    def __init__(self, n_frequencies: int = 4, hidden: int = 32, n_layers: int = 2,
+    def __init__(self, n_frequencies: int = BackgroundSettings.n_frequencies, hidden: int = BackgroundSettings.hidden,
+                 n_layers: int = BackgroundSettings.n_layers,
                  init_color: tuple[float, float, float] = (0.5, 0.5, 0.5)):
         super().__init__()
-        self.embed = HarmonicEmbedding(n_frequencies, 3)
+        BackgroundSettings(n_frequencies=n_frequencies, hidden=hidden, n_layers=n_layers)  # checks, naming keys
+        self.embed = HarmonicEmbedding(n_frequencies, 3, key="model.background.n_frequencies")
         dims = [self.embed.out_dim] + [hidden] * n_layers
         self.layers = nn.ModuleList([nn.Linear(a, b) for a, b in zip(dims[:-1], dims[1:])])
         self.head = nn.Linear(dims[-1], 3)
@@ -42,14 +42,10 @@ class DirectionalBackground(nn.Module):
 
     @classmethod
     def from_config(cls, cfg: Any, init_color: Any = (0.5, 0.5, 0.5)) -> "DirectionalBackground":
-        """Build from ``model.background`` (``n_frequencies``, ``hidden``, ``n_layers``)."""
-        vals = {}
-        for k, default, lo in (("n_frequencies", 4, 0), ("hidden", 32, 1), ("n_layers", 2, 0)):
-            v = cfg.get(k, default)
-            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-                raise ConfigError(f"model.background.{k}", f"must be an integer ≥ {lo}, got {v!r}")
-            vals[k] = v
-        return cls(vals["n_frequencies"], vals["hidden"], vals["n_layers"], tuple(float(c) for c in init_color))
+        """Build from ``model.background`` (a dict, DictConfig or :class:`BackgroundSettings`:
+        ``n_frequencies``, ``hidden``, ``n_layers``), starting as ``init_color``."""
+        s = BackgroundSettings.from_config(cfg)
+        return cls(s.n_frequencies, s.hidden, s.n_layers, tuple(float(c) for c in init_color))
 
     def forward(self, directions: Tensor) -> Tensor:
         h = self.embed(directions)
@@ -59,11 +55,6 @@ class DirectionalBackground(nn.Module):
 
 
 def background_kind(cfg: Any, has_masks: bool) -> str:
-    """The background a dataset gets: ``model.background.kind``, with ``auto`` → ``directional``
-    exactly when the dataset has no masks."""
-    kind = (cfg or {}).get("kind", "auto")
-    if kind not in KINDS:
-        raise ConfigError("model.background.kind", f"expected one of {KINDS}, got {kind!r}")
-    if kind == "auto":
-        return "constant" if has_masks else "directional"
-    return str(kind)
+    """The background a dataset gets from ``model.background`` (null: the defaults):
+    :meth:`BackgroundSettings.kind_for`."""
+    return BackgroundSettings.from_config(cfg).kind_for(has_masks)

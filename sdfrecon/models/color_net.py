@@ -11,35 +11,34 @@ directions are unit vectors in the same frame.
 """
 from __future__ import annotations
 
-import inspect
-
 from typing import Any
 
 import torch
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError, require_int
 from sdfrecon.models.embedding import HarmonicEmbedding
+from sdfrecon.models.settings import ColorSettings
+from sdfrecon.settings_base import as_settings
 
 
 class ColorNet(nn.Module):
     """MLP radiance field: ``forward(points, normals=None, view_dirs=None, features=None)`` →
     RGB in (0, 1), shape (N, 3)."""
 
-    def __init__(self, n_frequencies: int = 6, hidden: int = 128, n_layers: int = 5,
-                 n_features: int = 0, use_normals: bool = False, use_view_dirs: bool = False,
-                 view_frequencies: int = 4):
+    def __init__(self, n_frequencies: int = ColorSettings.n_frequencies, hidden: int = ColorSettings.hidden,
+                 n_layers: int = ColorSettings.n_layers, n_features: int = ColorSettings.n_features,
+                 use_normals: bool = ColorSettings.use_normals, use_view_dirs: bool = ColorSettings.use_view_dirs,
+                 view_frequencies: int = ColorSettings.view_frequencies):
         super().__init__()
-        hidden = require_int("model.color.hidden", hidden, 1)
-        n_layers = require_int("model.color.n_layers", n_layers, 1)
-        self.n_features = require_int("model.color.n_features", n_features, 0)
-        for name, v in (("use_normals", use_normals), ("use_view_dirs", use_view_dirs)):
-            if not isinstance(v, bool):
-                raise ConfigError(f"model.color.{name}", f"must be true or false, got {v!r}")
+        ColorSettings(n_frequencies=n_frequencies, hidden=hidden, n_layers=n_layers, n_features=n_features,
+                      use_normals=use_normals, use_view_dirs=use_view_dirs,
+                      view_frequencies=view_frequencies)  # checks every value, naming its key
+        self.n_features = n_features
         self.use_normals = use_normals
         self.use_view_dirs = use_view_dirs
-        self.embedding = HarmonicEmbedding(n_frequencies)
-        self.view_embedding = HarmonicEmbedding(view_frequencies) if use_view_dirs else None
+        self.embedding = HarmonicEmbedding(n_frequencies, key="model.color.n_frequencies")
+        self.view_embedding = HarmonicEmbedding(view_frequencies, key="model.color.view_frequencies") \
+            if use_view_dirs else None
         d_in = self.embedding.out_dim + self.n_features + (3 if use_normals else 0) + \
             (self.view_embedding.out_dim if self.view_embedding is not None else 0)
         self.in_dim = d_in
@@ -49,25 +48,18 @@ class ColorNet(nn.Module):
 
     @classmethod
     def features_of(cls, cfg: Any) -> int:
-        """The SDF features a net built from the ``model.color`` mapping ``cfg`` takes: its
-        ``n_features``, or the constructor's default when absent (the one default there is)."""
-        n = cfg["n_features"] if "n_features" in cfg else \
-            inspect.signature(cls.__init__).parameters["n_features"].default
-        return require_int("model.color.n_features", n, 0)
+        """The SDF features a net built from the ``model.color`` node ``cfg`` takes (its
+        ``n_features``; absent: :class:`ColorSettings`' default)."""
+        return as_settings(ColorSettings, cfg).n_features
 
     @classmethod
     def from_config(cls, cfg: Any, n_features: int | None = None) -> "ColorNet":
-        """Build from a ``model.color`` mapping; unknown keys are an error. ``n_features``, when
-        given, overrides the config's (it must match the SDF network's feature head)."""
-        keys = {"n_frequencies", "hidden", "n_layers", "n_features", "use_normals", "use_view_dirs",
-                "view_frequencies"}
-        unknown = set(cfg) - keys - {"name"}
-        if unknown:
-            raise ConfigError("model.color", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys)}")
-        kw = {k: cfg[k] for k in keys if k in cfg}
-        if n_features is not None:
-            kw["n_features"] = n_features
-        return cls(**kw)
+        """Build from a ``model.color`` node (a dict, DictConfig or :class:`ColorSettings`; unknown
+        keys are an error). ``n_features``, when given, overrides the node's (it must match the
+        SDF network's feature head)."""
+        s = as_settings(ColorSettings, cfg)
+        return cls(s.n_frequencies, s.hidden, s.n_layers, s.n_features if n_features is None else n_features,
+                   s.use_normals, s.use_view_dirs, s.view_frequencies)
 
     def forward(self, points: Tensor, normals: Tensor | None = None, view_dirs: Tensor | None = None,
                 features: Tensor | None = None) -> Tensor:

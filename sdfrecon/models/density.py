@@ -24,7 +24,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.models.settings import NeuSNaiveSettings, NeuSSettings, VolSDFSettings, density_settings
+from sdfrecon.settings_base import as_settings
 
 
 #: the distance a renderer gives samples it skips (empty space): far outside any surface, so every
@@ -47,12 +48,6 @@ def volsdf_density(d: Tensor, alpha: Tensor | float, beta: Tensor | float) -> Te
     return alpha * laplace_cdf(-d, beta)
 
 
-def _positive(value: Any, field: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (0 < float(value) < math.inf):
-        raise ConfigError(field, f"must be a positive finite number, got {value!r}")
-    return float(value)
-
-
 class VolSDFDensity(nn.Module):
     """VolSDF density with fixed or learnable α and β.
 
@@ -63,47 +58,33 @@ class VolSDFDensity(nn.Module):
     log) when ``learn_alpha``.
     """
 
-    def __init__(self, beta: float = 0.1, alpha: float | None = None, learn_beta: bool = True,
-                 learn_alpha: bool = False, beta_min: float = 1e-6):
+    def __init__(self, beta: float = VolSDFSettings.beta, alpha: float | None = VolSDFSettings.alpha,
+                 learn_beta: bool = VolSDFSettings.learn_beta, learn_alpha: bool = VolSDFSettings.learn_alpha,
+                 beta_min: float = VolSDFSettings.beta_min):
         super().__init__()
-        beta = _positive(beta, "model.density.beta")
-        if isinstance(beta_min, bool) or not isinstance(beta_min, (int, float)) or not 0 <= beta_min < math.inf:
-            raise ConfigError("model.density.beta_min", f"must be a non-negative number, got {beta_min!r}")
-        for name, v in (("learn_beta", learn_beta), ("learn_alpha", learn_alpha)):
-            if not isinstance(v, bool):
-                raise ConfigError(f"model.density.{name}", f"must be true or false, got {v!r}")
-        if alpha is None and learn_alpha:
-            raise ConfigError("model.density.learn_alpha", "alpha is tied to 1/beta (alpha: null); "
-                              "give a number for alpha to learn it")
+        checked = VolSDFSettings(beta=beta, alpha=alpha, learn_beta=learn_beta, learn_alpha=learn_alpha,
+                                 beta_min=beta_min)  # every check, naming its key
+        beta, alpha, beta_min = checked.beta, checked.alpha, checked.beta_min
         self.beta_min = float(beta_min)
         self.learn_beta = learn_beta
         self.tied_alpha = alpha is None
         if learn_beta:
-            if not beta > self.beta_min:
-                raise ConfigError("model.density.beta", f"a learnable beta must exceed beta_min "
-                                  f"({self.beta_min}), got {beta}")
             self.raw_beta = nn.Parameter(torch.tensor(math.log(beta - self.beta_min)))
         else:
-            if beta < self.beta_min:
-                raise ConfigError("model.density.beta", f"must be at least beta_min ({self.beta_min}), got {beta}")
             self.register_buffer("fixed_beta", torch.tensor(beta))
         if alpha is not None:
-            a = _positive(alpha, "model.density.alpha")
             if learn_alpha:
-                self.raw_alpha = nn.Parameter(torch.tensor(math.log(a)))
+                self.raw_alpha = nn.Parameter(torch.tensor(math.log(alpha)))
             else:
-                self.register_buffer("fixed_alpha", torch.tensor(a))
+                self.register_buffer("fixed_alpha", torch.tensor(alpha))
         self.learn_alpha = bool(learn_alpha)
 
     @classmethod
     def from_config(cls, cfg: Any) -> "VolSDFDensity":
-        """Build from a ``model.density`` mapping (``beta``, ``alpha`` (null: 1/β), ``learn_beta``,
-        ``learn_alpha``, ``beta_min``; ``name`` is ignored, anything else is an error)."""
-        keys = {"beta", "alpha", "learn_beta", "learn_alpha", "beta_min"}
-        unknown = set(cfg) - keys - {"name"}
-        if unknown:
-            raise ConfigError("model.density", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys)}")
-        return cls(**{k: cfg[k] for k in keys if k in cfg})
+        """Build from a ``model.density`` node (a dict, DictConfig or :class:`VolSDFSettings`;
+        unknown keys are an error)."""
+        c = as_settings(VolSDFSettings, cfg)
+        return cls(c.beta, c.alpha, c.learn_beta, c.learn_alpha, c.beta_min)
 
     @property
     def beta(self) -> Tensor:
@@ -137,20 +118,11 @@ class VolSDFDensity(nn.Module):
 
 # -- NeuS ------------------------------------------------------------------------------------------
 
-def _check_s(value: Any, field: str) -> float:
-    s = _positive(value, field)
-    if not 1e-6 <= s <= 1e8:
-        raise ConfigError(field, f"must lie in [1e-6, 1e8], got {s}")
-    return s
-
-
 class _SharpnessMixin(nn.Module):
     """``s`` fixed (a buffer) or learnable as ``s = exp(10·v)`` (NeuS's parametrisation: v moves
     slowly while s spans decades, and s stays positive)."""
 
     def _init_s(self, s: float, learn_s: bool) -> None:
-        if not isinstance(learn_s, bool):
-            raise ConfigError("model.density.learn_s", f"must be true or false, got {learn_s!r}")
         self.learn_s = learn_s
         if learn_s:
             self.raw_s = nn.Parameter(torch.tensor(math.log(s) / 10.0))
@@ -176,14 +148,16 @@ class NeuSNaiveDensity(_SharpnessMixin):
     sigmoids it cannot overflow for any s and d (each factor lies in [0, 1]); values and gradients
     are finite for s in [1e-2, 1e6] and |d| ≤ 1e4 (tested). Peaks at s/4 on the surface."""
 
-    def __init__(self, s: float = 50.0, learn_s: bool = True):
+    def __init__(self, s: float = NeuSNaiveSettings.s, learn_s: bool = NeuSNaiveSettings.learn_s):
         super().__init__()
-        self._init_s(_check_s(s, "model.density.s"), learn_s)
+        checked = NeuSNaiveSettings(s=s, learn_s=learn_s)
+        self._init_s(checked.s, learn_s)
 
     @classmethod
     def from_config(cls, cfg: Any) -> "NeuSNaiveDensity":
-        """Build from a ``model.density`` mapping (``s``, ``learn_s``; ``name`` ignored)."""
-        return cls(**_pick(cfg, {"s", "learn_s"}))
+        """Build from a ``model.density`` node (a dict, DictConfig or :class:`NeuSNaiveSettings`)."""
+        c = as_settings(NeuSNaiveSettings, cfg)
+        return cls(c.s, c.learn_s)
 
     def forward(self, d: Tensor) -> Tensor:
         """Return densities σ ≥ 0 (same shape as the signed distances ``d``)."""
@@ -203,15 +177,18 @@ class NeuSDensity(_SharpnessMixin):
     A renderer uses :meth:`interval_optical_depth` (this density is not a function of d alone);
     calling the module on distances gives the naive logistic density, for plots."""
 
-    def __init__(self, s: float = 20.0, learn_s: bool = True, max_slope: float = 1e3):
+    def __init__(self, s: float = NeuSSettings.s, learn_s: bool = NeuSSettings.learn_s,
+                 max_slope: float = NeuSSettings.max_slope):
         super().__init__()
-        self._init_s(_check_s(s, "model.density.s"), learn_s)
-        self.max_slope = _positive(max_slope, "model.density.max_slope")
+        checked = NeuSSettings(s=s, learn_s=learn_s, max_slope=max_slope)
+        self._init_s(checked.s, learn_s)
+        self.max_slope = checked.max_slope
 
     @classmethod
     def from_config(cls, cfg: Any) -> "NeuSDensity":
-        """Build from a ``model.density`` mapping (``s``, ``learn_s``, ``max_slope``)."""
-        return cls(**_pick(cfg, {"s", "learn_s", "max_slope"}))
+        """Build from a ``model.density`` node (a dict, DictConfig or :class:`NeuSSettings`)."""
+        c = as_settings(NeuSSettings, cfg)
+        return cls(c.s, c.learn_s, c.max_slope)
 
     def forward(self, d: Tensor) -> Tensor:
         """The logistic density s·Φ(d)·(1 − Φ(d)) (for inspection; rendering uses intervals)."""
@@ -242,19 +219,11 @@ class NeuSDensity(_SharpnessMixin):
         return tau.clamp_min(0.0)
 
 
-def _pick(cfg: Any, keys: set[str]) -> dict[str, Any]:
-    unknown = set(cfg) - keys - {"name"}
-    if unknown:
-        raise ConfigError("model.density", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys)}")
-    return {k: cfg[k] for k in keys if k in cfg}
-
-
 DENSITIES = {"volsdf": VolSDFDensity, "neus_naive": NeuSNaiveDensity, "neus": NeuSDensity}
 
 
 def density_from_config(cfg: Any) -> nn.Module:
-    """Build the density named by ``cfg.name`` (volsdf | neus_naive | neus)."""
-    name = cfg.get("name", "volsdf")
-    if name not in DENSITIES:
-        raise ConfigError("model.density.name", f"unknown density {name!r}; expected one of {sorted(DENSITIES)}")
-    return DENSITIES[name].from_config(cfg)
+    """Build the density a ``model.density`` node names (volsdf | neus_naive | neus; no name:
+    volsdf): :func:`~sdfrecon.models.settings.density_settings`."""
+    settings = density_settings(cfg)
+    return DENSITIES[settings.name].from_config(settings)

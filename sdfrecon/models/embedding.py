@@ -14,12 +14,15 @@ class HarmonicEmbedding(nn.Module):
     n = 6); ``n = 0`` passes the coordinates through unchanged.
     """
 
-    def __init__(self, n_frequencies: int = 6, in_dim: int = 3, include_input: bool = True):
+    def __init__(self, n_frequencies: int = 6, in_dim: int = 3, include_input: bool = True,
+                 key: str = "n_frequencies"):
+        """``key``: the config key ``n_frequencies`` comes from (``model.color.view_frequencies``, …),
+        which a bad value's error names."""
         super().__init__()
         if isinstance(n_frequencies, bool) or not isinstance(n_frequencies, int) or n_frequencies < 0:
-            raise ConfigError("model.sdf.n_frequencies", f"must be a non-negative integer, got {n_frequencies!r}")
+            raise ConfigError(key, f"must be a non-negative integer, got {n_frequencies!r}")
         if n_frequencies == 0 and not include_input:
-            raise ConfigError("model.sdf.include_input", "with no frequencies the input must be included")
+            raise ConfigError(key, "with no frequencies the input must be included")
         self.n_frequencies = n_frequencies
         self.in_dim = in_dim
         self.include_input = include_input

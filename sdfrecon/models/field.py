@@ -49,23 +49,22 @@ class SurfaceField(nn.Module):
         (optional) chooses the background: a learned directional one starts at
         ``background_color``; ``auto`` learns one when the dataset ``has_masks`` not."""
         from sdfrecon.errors import ConfigError
+        from sdfrecon.models.background import DirectionalBackground
+        from sdfrecon.models.density import density_from_config
+        from sdfrecon.models.sdf import sdf_from_config
+        from sdfrecon.models.settings import BackgroundSettings, ColorSettings
 
         for k in ("sdf", "color", "density"):
             if model_cfg.get(k) is None:
                 raise ConfigError(f"model.{k}", "missing (choose one, e.g. model/sdf=geometric)")
-        n_feat = ColorNet.features_of(model_cfg["color"])  # the SDF grows a feature head that wide
-        from sdfrecon.models.density import density_from_config
-
-        density = density_from_config(dict(model_cfg["density"]))
-        from sdfrecon.models.sdf import sdf_from_config
-
+        color = ColorSettings.from_config(model_cfg["color"])
+        n_feat = color.n_features  # the SDF grows a feature head that wide
+        density = density_from_config(model_cfg["density"])
         sdf = sdf_from_config(model_cfg["sdf"], n_features=n_feat)
-        from sdfrecon.models.background import DirectionalBackground, background_kind
-
-        bg_cfg = model_cfg.get("background") or {}
-        bg = DirectionalBackground.from_config(bg_cfg, background_color) \
-            if background_kind(bg_cfg, has_masks) == "directional" else None
-        return cls(sdf, ColorNet.from_config(model_cfg["color"], n_features=n_feat), density, center, scale, bg)
+        background = BackgroundSettings.from_config(model_cfg.get("background"))
+        bg = DirectionalBackground.from_config(background, background_color) \
+            if background.kind_for(has_masks) == "directional" else None
+        return cls(sdf, ColorNet.from_config(color), density, center, scale, bg)
 
     def to_net(self, x: Tensor) -> Tensor:
         """World → network coordinates."""

@@ -32,7 +32,13 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError, require_int
+from sdfrecon.models.settings import GridSdfSettings
+from sdfrecon.settings_base import as_settings
+
+
+def _seq(values: Any) -> Any:
+    """A list or tuple as a tuple (what the settings hold); anything else as given, for its check."""
+    return tuple(values) if isinstance(values, (list, tuple)) else values
 
 
 class EncodedSDF(nn.Module):
@@ -41,10 +47,6 @@ class EncodedSDF(nn.Module):
     the head starts at zero for the distance, so the network starts as the sphere's SDF."""
 
     def _build_mlp(self, d_enc: int, hidden: int, n_layers: int, init_radius: float, n_features: int) -> None:
-        require_int("model.sdf.hidden", hidden, 1)
-        require_int("model.sdf.n_layers", n_layers, 1)
-        if not init_radius > 0:
-            raise ConfigError("model.sdf.init_radius", f"must be positive, got {init_radius!r}")
         self.init_radius = float(init_radius)
         self.n_features = int(n_features)
         d_in = d_enc + 3
@@ -85,25 +87,22 @@ class EncodedSDF(nn.Module):
 class GridSDF(EncodedSDF):
     """Multi-resolution dense-grid SDF in the network's normalised coordinates ([-1, 1]³)."""
 
-    def __init__(self, resolutions: Sequence[int] = (32, 64, 128), channels: int = 4,
-                 hidden: int = 64, n_layers: int = 2, init_radius: float = 0.5,
-                 init_std: float = 1e-2, n_features: int = 0, level_steps: Sequence[int] | None = None):
+    def __init__(self, resolutions: Sequence[int] = GridSdfSettings.resolutions,
+                 channels: int = GridSdfSettings.channels, hidden: int = GridSdfSettings.hidden,
+                 n_layers: int = GridSdfSettings.n_layers, init_radius: float = GridSdfSettings.init_radius,
+                 init_std: float = GridSdfSettings.init_std, n_features: int = 0,
+                 level_steps: Sequence[int] | None = None):
+        """``level_steps`` None: every level from step 0 (the YAML's default schedule is
+        :class:`GridSdfSettings`', which :meth:`from_config` applies)."""
         super().__init__()
-        res = [int(r) for r in resolutions]
-        if not res or any(r < 2 for r in res):
-            raise ConfigError("model.sdf.resolutions", f"need one or more resolutions ≥ 2, got {list(resolutions)}")
-        steps = [0] * len(res) if level_steps is None else list(level_steps)
-        if len(steps) != len(res) or any(isinstance(v, bool) or not isinstance(v, int) or v < 0 for v in steps):
-            raise ConfigError("model.sdf.level_steps", f"need one integer ≥ 0 per resolution ({len(res)}), "
-                              f"got {list(level_steps or [])}")
-        if steps[0] != 0:
-            raise ConfigError("model.sdf.level_steps", f"the first level must be used from step 0, got {steps[0]}")
+        checked = GridSdfSettings(resolutions=_seq(resolutions), channels=channels, hidden=hidden, n_layers=n_layers,
+                                  init_radius=init_radius, init_std=init_std, level_steps=_seq(level_steps))
+        res, steps = list(checked.resolutions), list(checked.level_steps)  # type: ignore[arg-type]
         self.level_steps = steps
         # the training step the network is at (set by the fitter; a fresh network uses every level
         # whose step is 0); a buffer, so checkpoints carry it
         self.register_buffer("step", torch.tensor(0, dtype=torch.long))
         self._step = 0  # the same as a Python int: no device sync per lookup
-        require_int("model.sdf.channels", channels, 1)
         self.resolutions = res
         self.grids = nn.ParameterList(
             [nn.Parameter(torch.randn(1, channels, r, r, r) * float(init_std)) for r in res])
@@ -111,16 +110,11 @@ class GridSDF(EncodedSDF):
 
     @classmethod
     def from_config(cls, cfg: Any, n_features: int = 0) -> "GridSDF":
-        """Build from a ``model.sdf`` mapping (``name: grid``; unknown keys are an error)."""
-        keys = {"resolutions", "channels", "hidden", "n_layers", "init_radius", "init_std", "level_steps"}
-        unknown = set(cfg) - keys - {"name", "lr_factor"}
-        if unknown:
-            raise ConfigError("model.sdf", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys | {'lr_factor'})}")
-        kw = {k: cfg[k] for k in keys if k in cfg}
-        for k in ("resolutions", "level_steps"):
-            if kw.get(k) is not None:
-                kw[k] = list(kw[k])
-        return cls(n_features=n_features, **kw)
+        """Build from a ``model.sdf`` node (``name: grid``; a dict, DictConfig or
+        :class:`GridSdfSettings`; unknown keys are an error) with a feature head of ``n_features``."""
+        s = as_settings(GridSdfSettings, cfg)
+        return cls(s.resolutions, s.channels, s.hidden, s.n_layers, s.init_radius, s.init_std, n_features,
+                   s.level_steps)
 
     def set_step(self, step: int) -> None:
         """Tell the network the training step it is at (which levels it uses)."""

@@ -27,7 +27,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError, require_int
+from sdfrecon.models.settings import HashGridSdfSettings
+from sdfrecon.settings_base import as_settings
 from sdfrecon.models.grid_sdf import EncodedSDF
 
 # Instant-NGP's hash primes (the first is 1: the x coordinate keeps its cache coherence)
@@ -39,20 +40,18 @@ _CORNERS = torch.tensor([[(c >> 2) & 1, (c >> 1) & 1, c & 1] for c in range(8)],
 class HashGridSDF(EncodedSDF):
     """Multi-resolution hash-grid SDF in the network's normalised coordinates ([-1, 1]³)."""
 
-    def __init__(self, n_levels: int = 16, n_features_per_level: int = 2, log2_table_size: int = 19,
-                 base_resolution: int = 16, max_resolution: int = 512, hidden: int = 64,
-                 n_layers: int = 2, init_radius: float = 0.5, init_std: float = 1e-4,
-                 n_features: int = 0):
+    def __init__(self, n_levels: int = HashGridSdfSettings.n_levels,
+                 n_features_per_level: int = HashGridSdfSettings.n_features_per_level,
+                 log2_table_size: int = HashGridSdfSettings.log2_table_size,
+                 base_resolution: int = HashGridSdfSettings.base_resolution,
+                 max_resolution: int = HashGridSdfSettings.max_resolution, hidden: int = HashGridSdfSettings.hidden,
+                 n_layers: int = HashGridSdfSettings.n_layers, init_radius: float = HashGridSdfSettings.init_radius,
+                 init_std: float = HashGridSdfSettings.init_std, n_features: int = 0):
         super().__init__()
-        for name, v, lo in (("n_levels", n_levels, 1), ("n_features_per_level", n_features_per_level, 1),
-                            ("log2_table_size", log2_table_size, 4), ("base_resolution", base_resolution, 2),
-                            ("max_resolution", max_resolution, 2)):
-            require_int(f"model.sdf.{name}", v, lo)
-        if log2_table_size > 26:
-            raise ConfigError("model.sdf.log2_table_size", f"at most 26 (2^26 rows a level), got {log2_table_size}")
-        if max_resolution < base_resolution:
-            raise ConfigError("model.sdf.max_resolution",
-                              f"must be ≥ base_resolution ({base_resolution}), got {max_resolution}")
+        HashGridSdfSettings(n_levels=n_levels, n_features_per_level=n_features_per_level,  # checks, naming keys
+                            log2_table_size=log2_table_size, base_resolution=base_resolution,
+                            max_resolution=max_resolution, hidden=hidden, n_layers=n_layers,
+                            init_radius=init_radius, init_std=init_std)
         growth = math.exp((math.log(max_resolution) - math.log(base_resolution)) / max(n_levels - 1, 1))
         self.resolutions = [int(math.floor(base_resolution * growth ** level)) for level in range(n_levels)]
         cap = 2 ** int(log2_table_size)
@@ -65,13 +64,11 @@ class HashGridSDF(EncodedSDF):
 
     @classmethod
     def from_config(cls, cfg: Any, n_features: int = 0) -> "HashGridSDF":
-        """Build from a ``model.sdf`` mapping (``name: hashgrid``; unknown keys are an error)."""
-        keys = {"n_levels", "n_features_per_level", "log2_table_size", "base_resolution", "max_resolution",
-                "hidden", "n_layers", "init_radius", "init_std"}
-        unknown = set(cfg) - keys - {"name", "lr_factor"}
-        if unknown:
-            raise ConfigError("model.sdf", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys | {'lr_factor'})}")
-        return cls(n_features=n_features, **{k: cfg[k] for k in keys if k in cfg})
+        """Build from a ``model.sdf`` node (``name: hashgrid``; a dict, DictConfig or
+        :class:`HashGridSdfSettings`; unknown keys are an error) with a feature head of ``n_features``."""
+        s = as_settings(HashGridSdfSettings, cfg)
+        return cls(s.n_levels, s.n_features_per_level, s.log2_table_size, s.base_resolution, s.max_resolution,
+                   s.hidden, s.n_layers, s.init_radius, s.init_std, n_features)
 
     def cell_size(self) -> float:
         """The finest level's vertex spacing (network units), the finite-difference step of

@@ -12,23 +12,25 @@ from typing import Any
 
 from torch import nn
 
-GRID_MODELS = ("grid", "hashgrid")
+from sdfrecon.models.settings import GridSdfSettings, HashGridSdfSettings, sdf_settings
+
 
 
 def sdf_from_config(cfg: Any, n_features: int = 0) -> nn.Module:
-    """Build the SDF network of a ``model.sdf`` mapping with a feature head of ``n_features``."""
-    name = cfg.get("name")
-    if name == "grid":
+    """Build the SDF network of a ``model.sdf`` node (a dict, DictConfig or settings object:
+    :func:`~sdfrecon.models.settings.sdf_settings`) with a feature head of ``n_features``."""
+    settings = sdf_settings(cfg)
+    if isinstance(settings, GridSdfSettings):
         from sdfrecon.models.grid_sdf import GridSDF
 
-        return GridSDF.from_config(cfg, n_features=n_features)
-    if name == "hashgrid":
+        return GridSDF.from_config(settings, n_features=n_features)
+    if isinstance(settings, HashGridSdfSettings):
         from sdfrecon.models.hash_grid_sdf import HashGridSDF
 
-        return HashGridSDF.from_config(cfg, n_features=n_features)
+        return HashGridSDF.from_config(settings, n_features=n_features)
     from sdfrecon.models.sdf_net import SDFNet
 
-    return SDFNet.from_config(cfg, n_features=n_features)
+    return SDFNet.from_config(settings, n_features=n_features)
 
 
 def param_groups(model: nn.Module, lr: float, grid_lr_factor: float = 1.0) -> list[dict[str, Any]]:

@@ -17,30 +17,24 @@ from typing import Any, Sequence
 import torch
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError
 from sdfrecon.models.embedding import HarmonicEmbedding
-
-ACTIVATIONS = ("relu", "softplus")
+from sdfrecon.models.settings import MlpSdfSettings
 
 
 class SDFNet(nn.Module):
     """MLP SDF in the network's normalised coordinates ([-1, 1]³)."""
 
-    def __init__(self, n_frequencies: int = 6, hidden: int = 128, n_layers: int = 5,
-                 activation: str = "relu", softplus_beta: float = 100.0, init: str = "default",
-                 init_radius: float = 0.5, skips: Sequence[int] = (), n_features: int = 0):
+    def __init__(self, n_frequencies: int = MlpSdfSettings.n_frequencies, hidden: int = MlpSdfSettings.hidden,
+                 n_layers: int = MlpSdfSettings.n_layers, activation: str = MlpSdfSettings.activation,
+                 softplus_beta: float = MlpSdfSettings.softplus_beta, init: str = MlpSdfSettings.init,
+                 init_radius: float = MlpSdfSettings.init_radius, skips: Sequence[int] = MlpSdfSettings.skips,
+                 n_features: int = 0):
         super().__init__()
-        if activation not in ACTIVATIONS:
-            raise ConfigError("model.sdf.activation", f"expected one of {ACTIVATIONS}, got {activation!r}")
-        if init not in ("default", "geometric"):
-            raise ConfigError("model.sdf.init", f"expected default or geometric, got {init!r}")
-        if int(n_layers) < 1 or int(hidden) < 1:
-            raise ConfigError("model.sdf", f"n_layers and hidden must be positive, got {n_layers}, {hidden}")
-        skips = tuple(int(s) for s in skips)
-        for s in skips:
-            if not 0 < s < n_layers:
-                raise ConfigError("model.sdf.skips", f"skip layer {s} must lie in 1..{n_layers - 1}")
-        self.embedding = HarmonicEmbedding(int(n_frequencies))
+        cfg = MlpSdfSettings(n_frequencies=n_frequencies, hidden=hidden, n_layers=n_layers, activation=activation,
+                             softplus_beta=softplus_beta, init=init, init_radius=init_radius,
+                             skips=tuple(skips) if isinstance(skips, (list, tuple)) else skips)
+        n_frequencies, hidden, n_layers, skips = cfg.n_frequencies, cfg.hidden, cfg.n_layers, cfg.skips
+        self.embedding = HarmonicEmbedding(n_frequencies, key="model.sdf.n_frequencies")
         self.skips = skips
         self.n_features = int(n_features)
         d_in = self.embedding.out_dim
@@ -50,22 +44,17 @@ class SDFNet(nn.Module):
             layers.append(nn.Linear(fan_in, hidden))
         self.layers = nn.ModuleList(layers)
         self.head = nn.Linear(hidden, 1 + self.n_features)
-        self.act: nn.Module = nn.ReLU() if activation == "relu" else nn.Softplus(beta=softplus_beta)
-        if init == "geometric":
-            self._geometric_init(init_radius)
+        self.act: nn.Module = nn.ReLU() if cfg.activation == "relu" else nn.Softplus(beta=cfg.softplus_beta)
+        if cfg.init == "geometric":
+            self._geometric_init(cfg.init_radius)
 
     @classmethod
     def from_config(cls, cfg: Any, n_features: int = 0) -> "SDFNet":
-        """Build from a ``model.sdf`` config mapping (unknown keys are an error)."""
-        keys = {"n_frequencies", "hidden", "n_layers", "activation", "softplus_beta", "init",
-                "init_radius", "skips"}
-        unknown = set(cfg) - keys - {"name"}
-        if unknown:
-            raise ConfigError("model.sdf", f"unknown option(s) {sorted(unknown)}; expected {sorted(keys)}")
-        kw = {k: cfg[k] for k in keys if k in cfg}
-        if "skips" in kw:
-            kw["skips"] = list(kw["skips"] or [])
-        return cls(n_features=n_features, **kw)
+        """Build from a ``model.sdf`` node (a dict, DictConfig or :class:`MlpSdfSettings`; unknown
+        keys are an error) with a feature head of ``n_features``."""
+        s = cfg if isinstance(cfg, MlpSdfSettings) else MlpSdfSettings.from_config(cfg)
+        return cls(s.n_frequencies, s.hidden, s.n_layers, s.activation, s.softplus_beta, s.init, s.init_radius,
+                   s.skips, n_features=n_features)
 
     @torch.no_grad()
     def _geometric_init(self, radius: float) -> None:

@@ -26,7 +26,6 @@ import sys
 import time
 from collections.abc import Mapping
 from dataclasses import InitVar, dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,16 +38,16 @@ from sdfrecon.cameras import Camera, orbit_poses
 from sdfrecon.config import to_plain
 from sdfrecon.data.split import ViewSplit, load_multiview
 from sdfrecon.data.settings import MultiViewSettings
-from sdfrecon.device import resolve_device
 from sdfrecon.errors import ConfigError
 from sdfrecon.losses import curvature_loss, eikonal_loss, finite_differences, off_surface_loss
 from sdfrecon.mesh import Mesh
-from sdfrecon.mesh_error import GroundTruth, write_mesh_error
+from sdfrecon.mesh_error import GroundTruth
 from sdfrecon.meshing import MeshingError, extract_mesh
 from sdfrecon.silhouette_level import SilhouetteLevel, silhouette_level
 from sdfrecon.metrics import psnr, ssim, surface_metrics
 from sdfrecon.models.field import SurfaceField
 from sdfrecon.models.sdf import set_step
+from sdfrecon.models.settings import sdf_settings
 from sdfrecon.render.volume import ray_sphere_near_far
 from sdfrecon.render.occupancy import OccupancyGrid, density_band
 from sdfrecon.render.settings import Rays, RendererSettings
@@ -57,8 +56,8 @@ from sdfrecon.runs import RunRecord
 from sdfrecon.settings_base import as_settings
 from sdfrecon.tasks.fit_settings import MetricsSettings
 from sdfrecon.tasks.images_settings import ImageMeshSettings, ImageTaskSettings, ImageTrainSettings
-from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, keep_checkpoint, make_optimizer,
-                            make_scheduler, seed_everything, start_training, train_loop)
+from sdfrecon.tasks.fit_run import FitRun
+from sdfrecon.train import CheckpointMixin, NanGuard, make_optimizer, make_scheduler
 
 
 def mask_keep(masks: Tensor, edge_px: int) -> Tensor:
@@ -158,8 +157,8 @@ class ImageFitter(CheckpointMixin):
             if self.hit_rays.numel() else 0.0
         if not int(hit.sum()):
             raise ConfigError("dataset.bound_radius", "no training ray meets the bounding sphere")
-        # a model option, absent from the MLPs' YAML: the grids' learning rate is this times lr
-        lr_factor = float((self.model_cfg.get("sdf") or {}).get("lr_factor", 1.0))
+        # the grids' learning rate is this times lr (an MLP has no grids: 1)
+        lr_factor = sdf_settings(self.model_cfg["sdf"]).lr_factor
         self.opt = make_optimizer(self.field.param_groups(t.lr, lr_factor), t)
         self.sched = make_scheduler(self.opt, t, t.steps)
         self.guard = NanGuard(t.max_nan_steps)
@@ -172,7 +171,7 @@ class ImageFitter(CheckpointMixin):
             return self.train.fd_step
         cell = getattr(self.field.sdf_net, "cell_size", None)
         if cell is None:
-            raise ConfigError("task.train.fd_step", f"model.sdf={self.model_cfg['sdf'].get('name')} has no grid "
+            raise ConfigError("task.train.fd_step", f"model.sdf={sdf_settings(self.model_cfg['sdf']).name} has no grid "
                               "to take the step from: give task.train.fd_step or use gradient=autograd")
         return float(cell())
 
@@ -468,108 +467,107 @@ def _side_by_side(gt: Tensor, out: ViewRender) -> np.ndarray:
     return np.concatenate([to_uint8(gt.numpy()), to_uint8(out.rgb.numpy()), depth, normal], axis=1)
 
 
-def run(cfg: DictConfig, record: RunRecord) -> None:
-    """Fit, evaluate during training, and write the final mesh (with vertex colours when
-    ``task.mesh.vertex_colors``), metrics, images and GIFs. Then, with everything written, apply
-    the collapse rule (:mod:`sdfrecon.collapse`): a collapsed fit is recorded as
-    ``summary.collapsed`` with its ``collapse_reason`` and, when ``task.eval.fail_on_collapse``,
-    raises :class:`~sdfrecon.train.CollapseError` (the run is recorded as failed)."""
-    from sdfrecon.collapse import collapse_message
-    from sdfrecon.models.field import vertex_colors
-    from sdfrecon.train import CollapseError
-    from sdfrecon.viz import save_gif, save_png, to_uint8, turntable_frames
+class ImageFitRun(FitRun):
+    """``task=fit_images``: fit, evaluate held-out views (and the geometry, where the truth is
+    known) during training, then every evaluation view beside its ground truth, the mesh (with
+    vertex colours when ``task.mesh.vertex_colors``) in the input's world, its metrics, the colour
+    and geometry turntables, and last the collapse rule (:mod:`sdfrecon.collapse`): a collapsed
+    fit is recorded as ``summary.collapsed`` with its ``collapse_reason`` and, when
+    ``task.eval.fail_on_collapse``, raises :class:`~sdfrecon.train.CollapseError` (the run is
+    recorded as failed) once everything is written."""
 
-    settings = ImageTaskSettings.from_config(cfg.task)  # every value checked before any work
-    t, ev, mesh_cfg, metrics_cfg, gif = settings.train, settings.eval, settings.mesh, settings.metrics, settings.gif
-    rule = ev.collapse_rule()
-    device = resolve_device(cfg.device)
-    seed_everything(int(cfg.seed))
-    fitter = build_fitter(cfg, device, settings)
-    out_dir = Path(record.dir)
-    ckpt_path = out_dir / CHECKPOINT_NAME
-    split = fitter.split
-    record.update_summary(device=str(device), views=split.describe(),
-                          training_rays=int(fitter.rays["o"].shape[0]), pixels=fitter.n_rays_total,
-                          parameters=sum(p.numel() for p in fitter.field.parameters()))
-    start_training(fitter, record, ckpt_path, resume=bool(cfg.get("resume")))
-    geometry = ev.geometry and split.gt_points is not None
+    SETTINGS = ImageTaskSettings
 
-    def log_eval(tag: str) -> None:
-        m, _ = fitter.evaluate_views(ev.n_views)
+    def build_fitter(self) -> ImageFitter:
+        return build_fitter(self.cfg, self.device, self.settings)
+
+    def subject(self) -> str:
+        return self.fitter.split.full.name
+
+    def describe(self) -> dict[str, Any]:
+        f = self.fitter
+        return dict(views=f.split.describe(), training_rays=int(f.rays["o"].shape[0]), pixels=f.n_rays_total,
+                    parameters=sum(p.numel() for p in f.field.parameters()))
+
+    @staticmethod
+    def postfix(x: dict[str, float]) -> dict[str, str]:
+        return {"psnr": f"{x['psnr_batch']:.1f}", **{k: f"{x[k]:.3g}" for k in ("beta", "s") if k in x},
+                "loss": f"{x['loss']:.2e}"}
+
+    def evaluate(self) -> dict[str, Any]:
+        s, f = self.settings, self.fitter
+        m, _ = f.evaluate_views(s.eval.n_views)
         row = {k: v for k, v in m.items() if not k.endswith("_views")}
-        if geometry:
-            _, g = fitter.evaluate_geometry(ev.resolution, mesh_cfg, metrics_cfg, ev.n_samples)
+        if s.eval.geometry and f.split.gt_points is not None:
+            _, g = f.evaluate_geometry(s.eval.resolution, s.mesh, s.metrics, s.eval.n_samples)
             row.update(g)
-        record.log_metrics(step=fitter.step_count, kind="eval", at=tag, train_seconds=fitter.train_seconds,
-                           **fitter.field.density.log_values(), **row)
+        return {**f.field.density.log_values(), **row}
 
-    train_loop(fitter, record, steps=t.steps, max_seconds=t.max_seconds, eval_every=ev.every_steps,
-               eval_marks=list(ev.at_seconds), checkpoint_every=t.checkpoint_every, checkpoint_path=ckpt_path,
-               log_eval=log_eval, device=device, desc=f"fit {split.full.name}", progress=bool(cfg.progress),
-               postfix=lambda x: {"psnr": f"{x['psnr_batch']:.1f}",
-                                  **{k: f"{x[k]:.3g}" for k in ("beta", "s") if k in x},
-                                  "loss": f"{x['loss']:.2e}"})
+    def empty_scene_psnr(self) -> float:
+        """The held-out PSNR of an empty scene (the background alone, a learned one seen along
+        each evaluation ray): the floor a diverged run sits at (the collapse rule)."""
+        f, device = self.fitter, self.device
+        with torch.no_grad():
+            return float(np.mean([psnr(f.background_of(c.rays(device=device)[1]).cpu().expand(
+                img.shape[0] * img.shape[1], 3).reshape(img.shape), img)
+                for c, img in zip(f.split.eval.cameras, f.split.eval.images)]))
 
-    # final evaluation: every evaluation view with normals, saved beside its ground truth
-    views, renders = fitter.evaluate_views(None, normals=True)
-    for name, gt, out in renders:
-        record.add_artifact(save_png(out_dir / "eval" / f"{name}.png", _side_by_side(gt, out)), "image")
-    final: dict[str, Any] = {k: v for k, v in views.items()}
-    # did it learn anything? the PSNR of an empty scene (the background everywhere) is the floor
-    # a diverged run (e.g. a learning rate far too high, without NaNs) sits at (the collapse rule)
-    ev_views = fitter.split.eval
-    with torch.no_grad():  # the background alone (a learned one seen along each eval ray)
-        empty = float(np.mean([psnr(fitter.background_of(c.rays(device=device)[1]).cpu().expand(
-            img.shape[0] * img.shape[1], 3).reshape(img.shape), img)
-            for c, img in zip(ev_views.cameras, ev_views.images)]))
-    final["psnr_empty_scene"] = empty
-    mesh, geo = fitter.evaluate_geometry(mesh_cfg.resolution, mesh_cfg, metrics_cfg)
-    if mesh is not None and mesh_cfg.vertex_colors:
-        # the colour net as seen head-on from outside, per vertex (in the images' colour space)
-        mesh.colors = vertex_colors(fitter.field, mesh, device)
-    final.update(geo)
-    record.log_metrics(step=fitter.step_count, kind="eval", at="final", train_seconds=fitter.train_seconds,
-                       **fitter.field.density.log_values(),
-                       **{k: v for k, v in final.items() if not k.endswith("_views")})
-    if mesh is not None:
-        # in the input's world coordinates (a loader's normalisation undone), for the user's own tools
-        t_world = split.full.world_from_scene
-        out_mesh = mesh if t_world is None else mesh.similarity(t_world)
-        record.add_artifact(out_mesh.save_ply(out_dir / "mesh.ply"), "mesh")
-        if t_world is not None:
-            record.update_summary(world_from_scene=t_world.tolist())
-        if split.gt_points is not None and "diagonal" in geo:
-            # per-vertex distance to the ground truth and the ground truth itself, for the viewer
-            write_mesh_error(record, mesh, GroundTruth(split.gt_mesh, split.full.gt_sdf, split.gt_points),
-                             float(geo["diagonal"]), "mesh.ply", t_world)
-    coarse = {}
-    if mesh is not None and mesh.n_faces and split.gt_points is not None:
-        coarse["collapse_recall"] = rule.coarse_recall(mesh, split.gt_points)
-    reasons = rule.reasons(views["psnr"], empty, mesh, geo.get("mesh_error"), split.full.bound_radius,
-                           coarse.get("collapse_recall"))
-    record.data["summary"].pop("collapse_reason", None)  # a resumed run's earlier verdict is stale
-    record.update_summary(steps=fitter.step_count, train_seconds=fitter.train_seconds,
-                          nan_steps=fitter.guard.count, **fitter.field.density.log_values(),
-                          **final, **coarse, collapsed=bool(reasons),
-                          **({"collapse_reason": "; ".join(reasons)} if reasons else {}))
-    if gif.frames > 1:
-        up = MultiViewSettings.from_config(cfg.dataset).up  # (a 3-vector; an axis name in the YAML)
-        cams = turntable_cameras(split, gif.frames, gif.size, up, gif.elevation_deg)
-        frames = [to_uint8(fitter.render_camera(c).rgb.numpy())
-                  for c in tqdm(cams, desc="turntable", disable=not cfg.progress, unit="frame")]
-        record.add_artifact(save_gif(out_dir / "turntable_color.gif", frames, fps=gif.fps), "gif")
+    def finish(self) -> None:
+        from sdfrecon.collapse import collapse_message
+        from sdfrecon.models.field import vertex_colors
+        from sdfrecon.train import CollapseError
+        from sdfrecon.viz import save_png, to_uint8
+
+        fitter, split, s, record = self.fitter, self.fitter.split, self.settings, self.record
+        mesh_cfg, ev, gif = s.mesh, s.eval, s.gif
+        rule = ev.collapse_rule()
+        # final evaluation: every evaluation view with normals, saved beside its ground truth
+        views, renders = fitter.evaluate_views(None, normals=True)
+        for name, gt, out in renders:
+            record.add_artifact(save_png(self.out_dir / "eval" / f"{name}.png", _side_by_side(gt, out)), "image")
+        final: dict[str, Any] = {k: v for k, v in views.items()}
+        empty = final["psnr_empty_scene"] = self.empty_scene_psnr()
+        mesh, geo = fitter.evaluate_geometry(mesh_cfg.resolution, mesh_cfg, s.metrics)
+        if mesh is not None and mesh_cfg.vertex_colors:
+            # the colour net as seen head-on from outside, per vertex (in the images' colour space)
+            mesh.colors = vertex_colors(fitter.field, mesh, self.device)
+        final.update(geo)
+        self.log_row("final", {**fitter.field.density.log_values(),
+                               **{k: v for k, v in final.items() if not k.endswith("_views")}})
         if mesh is not None:
-            frames = turntable_frames(mesh=mesh, n_frames=gif.frames, size=gif.size, up=tuple(float(u) for u in up))
-            record.add_artifact(save_gif(out_dir / "turntable_geometry.gif", frames, fps=gif.fps), "gif")
-    # every output is written: only now may a collapsed fit stop the run
-    if reasons:
-        message = collapse_message(reasons, fitter.field.density.log_values(),
-                                   fitter.occupancy.fraction() if fitter.occupancy is not None else None,
-                                   fitter.step_count, mesh, failing=ev.fail_on_collapse)
-        if ev.fail_on_collapse:
-            raise CollapseError(message)
-        print(f"warning: {message}", file=sys.stderr)
-    if mesh is None:
-        raise MeshingError(f"final mesh: {geo['mesh_error']}")
-    # completed: the checkpoint shrinks to what task.train.keep_checkpoint keeps
-    keep_checkpoint(fitter, record, ckpt_path, t.keep_checkpoint)
+            # in the input's world coordinates (a loader's normalisation undone), for the user's own tools
+            known = split.gt_points is not None and "diagonal" in geo
+            self.save_mesh(mesh, GroundTruth(split.gt_mesh, split.full.gt_sdf, split.gt_points) if known else None,
+                           geo.get("diagonal"), split.full.world_from_scene)
+        coarse = {}
+        if mesh is not None and mesh.n_faces and split.gt_points is not None:
+            coarse["collapse_recall"] = rule.coarse_recall(mesh, split.gt_points)
+        reasons = rule.reasons(views["psnr"], empty, mesh, geo.get("mesh_error"), split.full.bound_radius,
+                               coarse.get("collapse_recall"))
+        record.data["summary"].pop("collapse_reason", None)  # a resumed run's earlier verdict is stale
+        self.close_summary(**fitter.field.density.log_values(), **final, **coarse, collapsed=bool(reasons),
+                           **({"collapse_reason": "; ".join(reasons)} if reasons else {}))
+        if gif.frames > 1:
+            up = MultiViewSettings.from_config(self.cfg.dataset).up  # (a 3-vector; an axis name in the YAML)
+            cams = turntable_cameras(split, gif.frames, gif.size, up, gif.elevation_deg)
+            frames = [to_uint8(fitter.render_camera(c).rgb.numpy())
+                      for c in tqdm(cams, desc="turntable", disable=not self.cfg.progress, unit="frame")]
+            self.save_turntable("turntable_color.gif", frames)
+            if mesh is not None:
+                self.mesh_turntable("turntable_geometry.gif", mesh=mesh, up=up)
+        # every output is written: only now may a collapsed fit stop the run
+        if reasons:
+            message = collapse_message(reasons, fitter.field.density.log_values(),
+                                       fitter.occupancy.fraction() if fitter.occupancy is not None else None,
+                                       fitter.step_count, mesh, failing=ev.fail_on_collapse)
+            if ev.fail_on_collapse:
+                raise CollapseError(message)
+            print(f"warning: {message}", file=sys.stderr)
+        if mesh is None:
+            raise MeshingError(f"final mesh: {geo['mesh_error']}")
+
+
+def run(cfg: DictConfig, record: RunRecord) -> None:
+    """Fit, evaluate during training, and write the final mesh, metrics, images and GIFs
+    (:class:`ImageFitRun`)."""
+    ImageFitRun(cfg, record).run()

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -34,20 +33,20 @@ from sdfrecon.carving import OutsideCarving
 from sdfrecon.config import to_plain
 from sdfrecon.data.points import Normalization, PointCloud, estimate_normals, load_point_cloud
 from sdfrecon.data.settings import PointDatasetSettings
-from sdfrecon.device import resolve_device
 from sdfrecon.losses import (curvature_loss, eikonal_loss, finite_differences, free_space_loss, normal_loss,
                              off_surface_loss, surface_loss, unsigned_distance_loss)
 from sdfrecon.mesh import Mesh
-from sdfrecon.mesh_error import GroundTruth, write_mesh_error
+from sdfrecon.mesh_error import GroundTruth
 from sdfrecon.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
 from sdfrecon.metrics import surface_metrics
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
+from sdfrecon.models.settings import sdf_settings
 from sdfrecon.runs import RunRecord
 from sdfrecon.settings_base import as_settings
 from sdfrecon.tasks.fit_settings import MetricsSettings
 from sdfrecon.tasks.points_settings import MeshSettings, PointTaskSettings, PointTrainSettings
-from sdfrecon.train import (CHECKPOINT_NAME, CheckpointMixin, NanGuard, keep_checkpoint, make_optimizer,
-                            make_scheduler, seed_everything, start_training, train_loop)
+from sdfrecon.tasks.fit_run import FitRun
+from sdfrecon.train import CheckpointMixin, NanGuard, make_optimizer, make_scheduler
 
 
 @dataclass
@@ -91,8 +90,8 @@ class PointFitter(CheckpointMixin):
         carve = t.carve
         self.carving = OutsideCarving(self.tree, carve.clearance * self.spacing, carve.resolution) \
             if carve.clearance else None
-        # a model option, absent from the MLPs' YAML: the grids' learning rate is this times lr
-        lr_factor = float(self.model_cfg.get("lr_factor", 1.0))
+        # the grids' learning rate is this times lr (an MLP has no grids: 1)
+        lr_factor = sdf_settings(self.model_cfg).lr_factor
         self.opt = make_optimizer(param_groups(self.model, t.lr, lr_factor), t)
         self.sched = make_scheduler(self.opt, t, t.steps)
         self.guard = NanGuard(t.max_nan_steps)
@@ -272,51 +271,50 @@ def build_fitter(cfg: DictConfig, device: torch.device, settings: PointTaskSetti
     return PointFitter(cloud, norm, to_plain(cfg.model.sdf), settings.train, device)
 
 
+class PointFitRun(FitRun):
+    """``task=fit_points``: fit, evaluate against the held-out points during training, then the
+    final mesh (at the resolution its thinnest part needs), its metrics and the turntables of
+    the mesh and of the points."""
+
+    SETTINGS = PointTaskSettings
+
+    def build_fitter(self) -> PointFitter:
+        return build_fitter(self.cfg, self.device, self.settings)
+
+    def subject(self) -> str:
+        return self.fitter.cloud.name
+
+    def describe(self) -> dict[str, Any]:
+        c = self.fitter.cloud
+        return dict(dataset=c.name, source=c.source, n_train=len(c.points),
+                    n_held_out=0 if c.held_out is None else len(c.held_out), has_normals=c.normals is not None,
+                    normalization=self.fitter.norm.as_dict(),
+                    parameters=sum(p.numel() for p in self.fitter.model.parameters()))
+
+    def evaluate(self) -> dict[str, Any]:
+        s = self.settings
+        return self.fitter.evaluate(s.eval.resolution, s.mesh, s.metrics, s.eval.n_samples)[1]
+
+    def finish(self) -> None:
+        fitter, c, s = self.fitter, self.fitter.cloud, self.settings
+        resolution, thinnest = fitter.mesh_resolution(s.mesh)
+        mesh, metrics = fitter.evaluate(resolution, s.mesh, s.metrics)
+        # the thinnest part probed, in the input's units (None: every part thicker than the probe)
+        metrics |= {"mesh_resolution": resolution,
+                    "thinnest_part": thinnest / fitter.norm.scale if np.isfinite(thinnest) else None}
+        if mesh is None:
+            raise MeshingError(f"final mesh: {metrics['mesh_error']}")
+        self.log_row("final", metrics)
+        # per-vertex error and the ground truth beside the mesh, for the viewer's colours and overlay
+        self.save_mesh(mesh, GroundTruth(c.gt_mesh, c.gt_sdf, c.held_out if c.held_out is not None else c.points),
+                       float(metrics["diagonal"]))
+        self.close_summary(**metrics)
+        if s.gif.frames > 1:
+            up = PointDatasetSettings.from_config(self.cfg.dataset).up  # (a 3-vector; an axis name in the YAML)
+            self.mesh_turntable("turntable.gif", mesh=mesh, up=up)
+            self.mesh_turntable("points.gif", points=c.points, up=up)
+
+
 def run(cfg: DictConfig, record: RunRecord) -> None:
     """Fit, evaluate during training, and write the final mesh, metrics and pictures."""
-    from sdfrecon.viz import save_gif, turntable_frames
-
-    settings = PointTaskSettings.from_config(cfg.task)  # every value checked before any work
-    device = resolve_device(cfg.device)
-    seed_everything(int(cfg.seed))
-    fitter = build_fitter(cfg, device, settings)
-    t, ev, mesh_cfg, metrics_cfg = settings.train, settings.eval, settings.mesh, settings.metrics
-    out_dir = Path(record.dir)
-    ckpt_path = out_dir / CHECKPOINT_NAME
-    c = fitter.cloud
-    record.update_summary(device=str(device), dataset=c.name, source=c.source, n_train=len(c.points),
-                          n_held_out=0 if c.held_out is None else len(c.held_out),
-                          has_normals=c.normals is not None, normalization=fitter.norm.as_dict(),
-                          parameters=sum(p.numel() for p in fitter.model.parameters()))
-    start_training(fitter, record, ckpt_path, resume=bool(cfg.get("resume")))
-
-    def log_eval(tag: str) -> None:
-        _, m = fitter.evaluate(ev.resolution, mesh_cfg, metrics_cfg, ev.n_samples)
-        record.log_metrics(step=fitter.step_count, kind="eval", at=tag, train_seconds=fitter.train_seconds, **m)
-
-    train_loop(fitter, record, steps=t.steps, max_seconds=t.max_seconds, eval_every=ev.every_steps,
-               eval_marks=list(ev.at_seconds), checkpoint_every=t.checkpoint_every, checkpoint_path=ckpt_path,
-               log_eval=log_eval, device=device, desc=f"fit {c.name}", progress=bool(cfg.progress))
-    resolution, thinnest = fitter.mesh_resolution(mesh_cfg)
-    mesh, metrics = fitter.evaluate(resolution, mesh_cfg, metrics_cfg)
-    # the thinnest part probed, in the input's units (None: every part thicker than the probe)
-    metrics |= {"mesh_resolution": resolution,
-                "thinnest_part": thinnest / fitter.norm.scale if np.isfinite(thinnest) else None}
-    if mesh is None:
-        raise MeshingError(f"final mesh: {metrics['mesh_error']}")
-    record.log_metrics(step=fitter.step_count, kind="eval", at="final", train_seconds=fitter.train_seconds, **metrics)
-    record.add_artifact(mesh.save_ply(out_dir / "mesh.ply"), "mesh")
-    # per-vertex error and the ground truth beside the mesh, for the viewer's colours and overlay
-    write_mesh_error(record, mesh, GroundTruth(c.gt_mesh, c.gt_sdf, c.held_out if c.held_out is not None
-                                               else c.points), float(metrics["diagonal"]), "mesh.ply")
-    record.update_summary(steps=fitter.step_count, train_seconds=fitter.train_seconds,
-                          nan_steps=fitter.guard.count, **{k: v for k, v in metrics.items()})
-    gif = settings.gif
-    if gif.frames > 1:
-        up = PointDatasetSettings.from_config(cfg.dataset).up  # (a 3-vector; an axis name in the YAML)
-        frames = turntable_frames(mesh=mesh, n_frames=gif.frames, size=gif.size, up=up)
-        record.add_artifact(save_gif(out_dir / "turntable.gif", frames, fps=gif.fps), "gif")
-        frames = turntable_frames(points=c.points, n_frames=gif.frames, size=gif.size, up=up)
-        record.add_artifact(save_gif(out_dir / "points.gif", frames, fps=gif.fps), "gif")
-    # completed: the checkpoint shrinks to what task.train.keep_checkpoint keeps
-    keep_checkpoint(fitter, record, ckpt_path, t.keep_checkpoint)
+    PointFitRun(cfg, record).run()

@@ -14,10 +14,10 @@ from tqdm import tqdm
 
 from sdfrecon.cameras import cameras_from_config
 from sdfrecon.device import resolve_device
-from sdfrecon.errors import ConfigError
 from sdfrecon.render.surface import SurfaceRenderOptions, render_surface
 from sdfrecon.runs import RunRecord
 from sdfrecon.scenes.build import build_scene
+from sdfrecon.tasks.render_settings import RenderTaskSettings
 from sdfrecon.viz import colorize, save_gif, save_png
 
 
@@ -25,9 +25,7 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     """Render ``cfg.scene`` from ``cfg.camera`` with ``cfg.renderer``; record everything."""
     device = resolve_device(cfg.device)
     opts = SurfaceRenderOptions.from_config(cfg.renderer)
-    fps = cfg.task.fps
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not fps > 0:
-        raise ConfigError("task.fps", f"must be a positive number, got {fps!r}")
+    task = RenderTaskSettings.from_config(cfg.task)
     scene = build_scene(cfg.scene, device=device)
     cameras = cameras_from_config(cfg.camera)
     out_dir = Path(record.dir)
@@ -47,15 +45,15 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                            mean_iterations=mean_it, hit_rate=out.trace.hit_rate)
         if out.rgb is not None:
             frames.append(out.rgb)
-        if cfg.task.save_views:
+        if task.save_views:
             if out.rgb is not None:
                 record.add_artifact(save_png(out_dir / "views" / f"rgb_{i:03d}.png", out.rgb), "image")
-            if cfg.task.save_depth:
+            if task.save_depth:
                 record.add_artifact(save_png(out_dir / "views" / f"depth_{i:03d}.png",
                                              colorize(out.depth, out.mask)), "image")
         record.heartbeat()
-    if cfg.task.gif and len(frames) > 1:
-        record.add_artifact(save_gif(out_dir / "turntable.gif", frames, fps=float(cfg.task.fps)), "gif")
+    if task.gif and len(frames) > 1:
+        record.add_artifact(save_gif(out_dir / "turntable.gif", frames, fps=task.fps), "gif")
     timed = secs[1:] if len(secs) > 1 else secs  # the first frame includes warm-up (grid build)
     spf = sum(timed) / len(timed)
     record.update_summary(seconds_per_frame=spf, first_frame_seconds=secs[0],

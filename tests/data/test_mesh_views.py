@@ -252,7 +252,8 @@ def test_gt_mesh_on_a_nerf_synthetic_scene(tmp_path):
 def test_config_file_composes_with_a_procedural_name():
     from hydra import compose, initialize_config_dir
 
-    from sdfrecon.config import PROJECT_ROOT, register_resolvers, to_plain
+    from sdfrecon.config import PROJECT_ROOT, to_plain
+    from sdfrecon.schemas import register_resolvers
 
     register_resolvers()
     with initialize_config_dir(config_dir=str(PROJECT_ROOT / "conf"), version_base="1.3"):

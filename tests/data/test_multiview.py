@@ -204,6 +204,7 @@ def test_blender_scene_as_downloaded_trains_and_evaluates_on_its_test_split(tmp_
     make_blender(tmp_path / "ds", n=3, size=16, split="test")
     make_blender(tmp_path / "ds", n=2, size=8, split="val")
     cfg = OmegaConf.load(Path(__file__).resolve().parents[2] / "conf/dataset/nerf_synthetic.yaml")
+    cfg.pop("defaults")  # the schema (Hydra's defaults list)
     cfg.root, cfg.size, cfg.cache_dir, cfg.name = str(tmp_path / "ds"), 8, str(tmp_path / "cache"), "ds"
     split = load_multiview(cfg)
     assert split.train_idx == list(range(6)) and split.eval.names == ["test_r_0", "test_r_1", "test_r_2"]

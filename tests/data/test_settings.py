@@ -34,7 +34,8 @@ def yaml_node(name: str) -> dict:
     if "defaults" in node:  # lego.yaml: nerf_synthetic.yaml, then its own keys
         base = {}
         for d in node.pop("defaults"):
-            base |= yaml_node(d) if d != "_self_" else node
+            if not d.startswith("base_"):  # base_*: the schema (sdfrecon/schemas.py), no file
+                base |= yaml_node(d) if d != "_self_" else node
         return base
     return node
 
@@ -72,7 +73,8 @@ def test_defaults_are_the_yaml_values_key_by_key(name):
 def _composed(*overrides: str):
     from hydra import compose, initialize_config_dir
 
-    from sdfrecon.config import register_resolvers, to_plain
+    from sdfrecon.config import to_plain
+    from sdfrecon.schemas import register_resolvers
 
     register_resolvers()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):

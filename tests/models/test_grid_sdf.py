@@ -43,7 +43,8 @@ def test_points_outside_the_box_read_the_border():
 
 
 def test_config_and_field_param_groups():
-    cfg = {"name": "grid", "resolutions": [8, 16], "channels": 2, "hidden": 8, "n_layers": 1, "lr_factor": 10.0}
+    cfg = {"name": "grid", "resolutions": [8, 16], "level_steps": [0, 0], "channels": 2, "hidden": 8, "n_layers": 1,
+           "lr_factor": 10.0}
     net = GridSDF.from_config(cfg, n_features=3)
     assert net.resolutions == [8, 16] and net.n_features == 3
     with pytest.raises(ConfigError, match="model.sdf"):

@@ -24,7 +24,9 @@ YAML = Path(__file__).resolve().parents[2] / "conf" / "renderer" / "volume.yaml"
 
 
 def _yaml() -> dict:
-    return yaml.safe_load(YAML.read_text())
+    y = yaml.safe_load(YAML.read_text())
+    y.pop("defaults")  # the schema (Hydra's defaults list), not a renderer key
+    return y
 
 
 def _flat_keys(cls: type) -> set[str]:

@@ -95,6 +95,7 @@ def test_options_from_config_defaults_match_the_yaml(conf_dir):
     import yaml
 
     cfg = yaml.safe_load((conf_dir / "renderer" / "sphere_tracer.yaml").read_text())
+    cfg.pop("defaults")  # the schema (Hydra's defaults list)
     opts = SurfaceRenderOptions.from_config(cfg)
     assert opts == SurfaceRenderOptions()
     assert SurfaceRenderOptions.from_config({"name": "x", "light_dir": [0, 0, 1]}).light_dir == (0.0, 0.0, 1.0)

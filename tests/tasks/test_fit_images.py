@@ -13,7 +13,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from sdfrecon.config import register_resolvers
+from sdfrecon.schemas import register_resolvers
 from sdfrecon.errors import ConfigError
 from sdfrecon.mesh import load_mesh
 from sdfrecon.tasks.fit_images import build_fitter, mask_keep

@@ -12,7 +12,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from sdfrecon.config import register_resolvers
+from sdfrecon.schemas import register_resolvers
 from sdfrecon.runs import current_umask
 from sdfrecon.tasks.fit_points import build_fitter
 from sdfrecon.train import TrainingError
@@ -118,9 +118,11 @@ def test_carving_signs_the_free_space_term_outside(tmp_path):
     assert "free_space" in f.step()
     from sdfrecon.errors import ConfigError
 
-    for key, bad in (("carve.clearance", "-1"), ("carve.resolution", "4"), ("carve.clearance", "abc")):
+    for key, bad in (("carve.clearance", "-1"), ("carve.resolution", "4")):
         with pytest.raises(ConfigError, match=f"task.train.{key}"):
             build_fitter(cfg_for(sphere_file(tmp_path), f"task.train.{key}={bad}"), torch.device("cpu"))
+    with pytest.raises(Exception, match="task.train.carve.clearance"):  # not a number: the schema refuses it
+        cfg_for(sphere_file(tmp_path), "task.train.carve.clearance=abc")
     with pytest.raises(ConfigError, match="task.train.carve"):
         build_fitter(cfg_for(sphere_file(tmp_path), "+task.train.carve.radius=1"), torch.device("cpu"))
 

@@ -30,7 +30,7 @@ def composed_task(*overrides: str):
     """The app's resolved ``task`` node (a DictConfig) of ``task=fit_images`` with ``overrides``."""
     from hydra import compose, initialize_config_dir
 
-    from sdfrecon.config import register_resolvers
+    from sdfrecon.schemas import register_resolvers
 
     register_resolvers()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):

@@ -69,7 +69,7 @@ def test_the_composed_app_config_reads():
     """The app's resolved ``task`` node (a DictConfig) reads, with the overrides in it."""
     from hydra import compose, initialize_config_dir
 
-    from sdfrecon.config import register_resolvers
+    from sdfrecon.schemas import register_resolvers
 
     register_resolvers()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):

@@ -1,4 +1,8 @@
 # softplus(β=100) MLP with geometric initialisation (starts as the SDF of a sphere).
+defaults:
+  - base_mlp   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: geometric
 n_frequencies: 0
 hidden: 128

@@ -1,5 +1,9 @@
 # Dense multi-resolution feature grids + a small ReLU MLP (sdfrecon/models/grid_sdf.py); starts as
 # the SDF of a sphere. Fast on a CPU (make bench-volsdf): the project's default for task=fit_images.
+defaults:
+  - base_grid   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: grid
 resolutions: [32, 64, 128]   # grid vertices per axis, one grid per level, over the network's [-1, 1]^3
 channels: 4                  # features per level

@@ -1,6 +1,10 @@
 # Multi-resolution hash encoding (Instant-NGP, pure PyTorch: sdfrecon/models/hash_grid_sdf.py) + a
 # small ReLU MLP; starts as the SDF of a sphere. Optional: on this 2-core CPU the dense grids
 # (model/sdf=grid) win at equal time (make bench-volsdf, the hashgrid setting; BENCHMARKS.md).
+defaults:
+  - base_hashgrid   # the schema (sdfrecon/schemas.py): types and keys checked
+  - _self_
+
 name: hashgrid
 n_levels: 16                 # resolutions from base_resolution to max_resolution, geometric steps
 n_features_per_level: 2
