@@ -108,6 +108,9 @@ SETTINGS = {
     # exactly at the zero level, where VolSDF's Laplace tail puts the rendered silhouette about
     # 2–3 β outside it (the images then pull the surface inward by as much)
     "neus": ["model/density=neus"],
+    # no masks (torus_sky): without the background-match term, a surface painted the learned
+    # background's colour (the torus's hole filled, the starting sphere's underside) costs nothing
+    "no_background_match": ["task.train.weights.background_match=0"],
 }
 # settings of the points part: the default recipe uses the normals the input has; ``raw`` drops
 # them (a raw scan); ablations switch one part of the recipe off

@@ -48,6 +48,7 @@ task:
       off_surface: 0.0        # the assignment's exp(-100|d|) on uniform samples
       mask: 0.01              # opacity vs coverage (alpha / hit masks): no background-coloured solids
       curvature: 5.0e-4       # mean |Δf| near the surface (needs gradient=numerical): flat faces stay flat
+      background_match: 0.01  # no masks: optical depth of rays whose pixel the learned background explains
     mask_loss: bce            # bce (in optical depth: carves thick solids) | l1
     mask_edge_px: 1           # the mask term skips pixels this close to a coverage edge (0: none):
                               # there a grazing ray's opacity pulls the surface in by a few β

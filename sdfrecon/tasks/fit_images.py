@@ -291,6 +291,15 @@ class ImageFitter(CheckpointMixin):
                 losses["mask"] = ((m * miss + (1 - m) * tau) * b["mask_keep"]).mean()
             else:
                 losses["mask"] = ((out.opacity - m).abs() * b["mask_keep"]).mean()
+        if w["background_match"] > 0 and self.field.background_net is not None and not self.has_masks:
+            # no masks: a pixel the learned background (seen along its ray) already explains is
+            # a pseudo-miss, so a surface painted the background's colour (filling a hole, a
+            # leftover of the starting sphere) costs optical depth; the weight fades with the
+            # colour difference (σ = 0.05), and neither the background nor the weight learns here
+            with torch.no_grad():
+                seen = self.field.background_net(b["d"])
+                p_bg = torch.exp(-((seen - b["rgb"]) ** 2).sum(-1) / (2 * 0.05 ** 2))
+            losses["background_match"] = (p_bg * out.optical_depth.clamp(max=50.0)).mean()
         net = self.field.sdf_net
         n_uni, n_near = t.n_eik_uniform, t.n_eik_near
         pts = []

@@ -40,13 +40,15 @@ def _choice(field: str, value: object, choices: tuple[str, ...]) -> None:
 class ImageLossWeights(Weights):
     """``task.train.weights``: the weight of each loss term (non-negative; 0: the term is off):
     photometric ``rgb``, ``eikonal``, the assignment's ``off_surface`` exp(−scale·|d|), ``mask``
-    (opacity against coverage) and ``curvature`` (mean |Δd| near the surface)."""
+    (opacity against coverage), ``curvature`` (mean |Δd| near the surface) and, without masks,
+    ``background_match`` (optical depth of rays whose pixel the learned background explains)."""
 
     rgb: float = 1.0
     eikonal: float = 0.1
     off_surface: float = 0.0
     mask: float = 0.01
     curvature: float = 5.0e-4
+    background_match: float = 0.01
 
 
 #: the loss terms of ``task.train.weights``

@@ -601,3 +601,19 @@ def test_unmasked_views_over_an_environment_learn_the_background():
         assert ("mask" in losses) == (kind == "constant")
         out[kind] = f.evaluate_views()[0]["psnr"]
     assert out["auto"] > out["constant"] + 2.0, out
+
+
+def test_background_match_costs_the_optical_depth_of_pixels_the_background_explains():
+    """``task.train.weights.background_match`` (no masks only): a ray whose pixel the learned
+    background already explains costs its optical depth, weighted by how well it matches; the
+    term is absent with masks (the mask term says the same with the truth) and at weight 0."""
+    from sdfrecon.train import seed_everything
+
+    unmasked = ["dataset.environment=sky", "dataset.use_masks=false"]
+    for extra, weight, present in ((unmasked, 0.01, True), (unmasked, 0.0, False), ([], 0.01, False)):
+        seed_everything(0)
+        f = build_fitter(cfg_for(*extra, f"task.train.weights.background_match={weight}"), torch.device("cpu"))
+        losses = f.step()
+        assert ("background_match" in losses) == present, (extra, weight)
+        if present:
+            assert math.isfinite(losses["background_match"]) and losses["background_match"] >= 0.0
