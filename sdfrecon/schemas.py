@@ -16,6 +16,7 @@ composing (:func:`register_resolvers` does, with the configs' resolvers).
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import sys
 import types
@@ -101,19 +102,11 @@ def schema_fields(cls: type, prefix: str = "", exclude: tuple[str, ...] = ()) ->
             spec = dataclasses.field(default_factory=tp)
             tp = Optional[tp]  # null: the settings class decides (off, computed, …)
         elif isinstance(default, (list, dict)):
-            spec = dataclasses.field(default_factory=lambda d=default: _copy(d))
+            spec = dataclasses.field(default_factory=lambda d=default: copy.deepcopy(d))
         else:
             spec = dataclasses.field(default=default)
         out.append((prefix + f.name, tp, spec))
     return out
-
-
-def _copy(value: Any) -> Any:
-    if isinstance(value, list):
-        return [_copy(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _copy(v) for k, v in value.items()}
-    return value
 
 
 def make_schema(name: str, fields: list[tuple[str, Any, Any]]) -> type:
