@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-threads bench-disk bench-sweep sweep-views test-cluster serve clean help
+.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-threads bench-disk bench-sweep sweep-views test-cluster serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
@@ -19,6 +19,7 @@ help:
 	@echo "make bench-points neural SDF from points: error vs training time, assignment vs default recipe"
 	@echo "make bench-volsdf volume rendering (lego 128², torus from 100 views): error vs time, assignment vs default (~31 min)"
 	@echo "make bench-geometry surfaces from VTK views of meshes (cow, hex nut, thin plane) + torus, and from points on them: error vs time"
+	@echo "make bench-layouts the cow's views in the Blender, DTU, nerfstudio, COLMAP layouts: one surface in each world (~25 min)"
 	@echo "make bench-hashgrid the optional hash-grid encoding against the default's dense grids, lego, first minute (~6 min)"
 	@echo "make serve        results service on http://127.0.0.1:8000/ (PORT=..., RUNS=...)"
 	@echo "make bench-service  load benchmark of the results service (500 runs, 2000 requests)"
@@ -53,7 +54,7 @@ stress: setup
 sweeps-quick: setup
 	rc=0; for s in beta s views density; do $(PY) -m sdfrecon +sweep=$$s +profile=quick || rc=1; done; exit $$rc
 
-bench: bench-trace bench-points bench-volsdf bench-geometry bench-skips bench-service bench-threads bench-disk bench-sweep
+bench: bench-trace bench-points bench-volsdf bench-geometry bench-layouts bench-skips bench-service bench-threads bench-disk bench-sweep
 	$(PY) benchmarks/report.py
 
 # every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
@@ -87,6 +88,10 @@ bench-geometry: setup
 	$(PY) benchmarks/bench_geometry.py --datasets points:plane,points:rods --points-settings no_carve,raw_no_carve,raw_fixed_resolution --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:plane --points-settings no_normal_term,no_free_space,raw_no_free_space,raw_constant_eikonal,grid --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:hex_nut --points-settings curvature --out benchmarks/results/geometry.json
+
+# the cow's views in the Blender, DTU, nerfstudio and COLMAP layouts, each in its own world: the same surface?
+bench-layouts: setup
+	$(PY) benchmarks/bench_layouts.py --out benchmarks/results/layouts.json
 
 # two fits sharing the cores: step rates alone and side by side, OpenMP waiters spinning or sleeping
 bench-threads: setup

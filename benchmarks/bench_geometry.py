@@ -5,9 +5,10 @@ Views of meshes rendered off-screen by VTK (``dataset=mesh_views``: Phong shadin
 term, 60 training views of 128² on a Fibonacci sphere, 10 held out): the shared cow, a hex nut
 (flat faces, sharp edges, a hole: ``procedural:hex_nut``) and an aircraft whose wings and tail are
 plates about 1% of the diagonal thick (``procedural:plane``); and the analytic torus from 100 views
-of the project's own tracer (its exact SDF as ground truth). Training is paused at each mark
-(training time, evaluation excluded) to mesh the SDF (marching cubes at ``--resolution``) and score
-it: Chamfer-L1, accuracy and completeness (% of the bounding-box diagonal), F-score at 0.5% and 1%,
+of the project's own tracer (its exact SDF as ground truth). Each case is a run of the task
+(``python -m sdfrecon``; ``benchmarks/common.py``), which evaluates at each mark (training time,
+evaluation excluded) by meshing the SDF (marching cubes at ``--resolution``) and scoring it into
+its ``metrics.jsonl``: Chamfer-L1, accuracy and completeness (% of the bounding-box diagonal), F-score at 0.5% and 1%,
 normal consistency, connected components, and held-out PSNR.
 
 Settings (each a set of overrides of ``task=fit_images``; rows of one run, so they compare as
@@ -257,7 +258,7 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     merged = results if args.no_merge else merge(out, results)
     meta = machine_meta("geometry", TARGETS)
-    meta["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    meta["peak_rss_mib"] = max(resource.getrusage(w).ru_maxrss for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024  # the runs are children
     atomic_write_json(out, {"meta": meta, "results": merged})
     png = out.with_suffix(".png")
     from report import plot_geometry

@@ -2,9 +2,9 @@
 
 On the bunny (train on [::2], score on the held-out half) and the cow (points sampled on the
 mesh, scored against the mesh), for the assignment's recipe (``+experiment=points_assignment``)
-and the project's default recipe (``task=fit_points``), training is paused at 10, 30, 60 and
-120 s of training time (evaluation excluded) to extract a mesh at the task's final resolution
-(256³, raised to resolve the thinnest part) and score it: held-out point-to-mesh distance,
+and the project's default recipe (``task=fit_points``), each run of the task (``python -m
+sdfrecon``) evaluates at 10, 30, 60 and 120 s of training time (evaluation excluded): a mesh at
+the task's final resolution (256³, raised to resolve the thinnest part), scored by held-out point-to-mesh distance,
 Chamfer-L1, F-score at 1% of the diagonal, connected components.
 
     python benchmarks/bench_points.py --out benchmarks/results/points.json    (make bench-points)
@@ -15,16 +15,11 @@ import argparse
 import sys
 from pathlib import Path
 
-import torch
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from common import compose_cfg, machine_meta  # noqa: E402
+from common import machine_meta, run_marks  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
-from sdfrecon.config import to_plain  # noqa: E402
-from sdfrecon.tasks.fit_points import build_fitter  # noqa: E402
-from sdfrecon.train import seed_everything, start_training, train_until  # noqa: E402
 
 RECIPES = {"assignment": ["+experiment=points_assignment"], "default": ["task=fit_points"]}
 DATASETS = {"bunny": ["dataset=bunny"], "cow": ["dataset=mesh"]}
@@ -34,29 +29,37 @@ TARGETS = {  # the issue's targets on this machine
 }
 
 
-def run_case(overrides: list[str], marks: list[float], resolution: int | None) -> list[dict]:
-    """Train one recipe and score its mesh at each mark (training seconds); ``resolution`` None:
-    the task's own final resolution (``task.mesh``: raised to resolve the thinnest part)."""
-    cfg = compose_cfg(overrides)
-    seed_everything(int(cfg.seed))
-    fitter = build_fitter(cfg, torch.device("cpu"))
-    mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
-    start_training(fitter)
-    rows = []
-    steps = fitter.train.steps
-    for mark in marks:
-        train_until(fitter, mark, max_steps=steps)  # a recipe may finish early
-        res = resolution or fitter.mesh_resolution(mesh_cfg)[0]
-        _, m = fitter.evaluate(res, mesh_cfg, metrics_cfg)
-        row = {"seconds": mark, "train_seconds": fitter.train_seconds, "steps": fitter.step_count, "resolution": res,
-               **{k: m.get(k) for k in (
-            "held_out_distance_frac", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore", "fscore_05",
-            "components", "mesh_error", "normal_consistency", "mesh_seconds")}}
-        rows.append(row)
-        print(f"    {mark:5.0f}s  steps {fitter.step_count:5d}  {res}³  held-out {100 * (row['held_out_distance_frac'] or float('nan')):.3f}%"
-              f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%  F {row['fscore'] or float('nan'):.4f}"
-              f"  comps {row['components']}", file=sys.stderr, flush=True)
-    return rows
+def run_case(overrides: list[str], marks: list[float], resolution: int | None, work: Path | None = None) -> list[dict]:
+    """Run one recipe through the task (``python -m sdfrecon``, :func:`common.run_marks`) and score
+    its mesh at each mark (training seconds; a recipe that finishes sooner is scored as it ended);
+    ``resolution`` None: the task's own final resolution (``task.mesh``: raised to resolve the
+    thinnest part). Rows: ``metrics.jsonl``'s evaluations."""
+    import shutil
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="sdfrecon-bench-")) if work is None else Path(work)
+    ev = [f"task.eval.resolution={'null' if resolution is None else resolution}",
+          "task.eval.n_samples=${task.metrics.n_samples}", "task.gif.frames=0"]
+    try:
+        res, evals = run_marks(overrides, marks, tmp, "case", ev, clock_only=False)
+        if res["status"] != "completed":
+            print(f"    run {res['status']}: {res['error']}", file=sys.stderr, flush=True)
+        rows = []
+        for e in evals:
+            row = {"seconds": e["seconds"], "train_seconds": e.get("train_seconds"), "steps": e["steps"],
+                   "resolution": e.get("mesh_resolution"), **{k: e.get(k) for k in (
+                       "held_out_distance_frac", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore",
+                       "fscore_05", "components", "mesh_error", "normal_consistency", "mesh_seconds")},
+                   "status": res["status"]}
+            rows.append(row)
+            print(f"    {row['seconds']:5.0f}s  steps {row['steps']:5d}  {row['resolution']}³  held-out "
+                  f"{100 * (row['held_out_distance_frac'] or float('nan')):.3f}%"
+                  f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%  F {row['fscore'] or float('nan'):.4f}"
+                  f"  comps {row['components']}", file=sys.stderr, flush=True)
+        return rows
+    finally:
+        if work is None:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def main() -> None:

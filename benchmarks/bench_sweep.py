@@ -28,20 +28,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import machine_meta  # noqa: E402
+from common import cpu_model, machine_meta  # noqa: E402
 
 TARGET_S = 30 * 60
-
-
-def cpu_model() -> str:
-    """The CPU's model name (lscpu / /proc/cpuinfo), for the results' meta block."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
 
 
 def newest_sweep(runs_dir: Path, name: str) -> Path:

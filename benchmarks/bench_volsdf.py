@@ -4,8 +4,9 @@ On lego at 128×128 (all 90 training views; the 10 held-out frames scored by PSN
 on the synthetic torus (PSNR, SSIM on its evaluation views; Chamfer-L1 and F-score at 1% of the
 diagonal against the exact surface), for the assignment's setting (``+experiment=images_assignment``:
 128 stratified samples a ray, 1024 rays a step, α = 10, β = 0.05, the reference networks) and the
-project's default (``task=fit_images``), training is paused at equal training times (evaluation
-excluded; lego at 15 s ... 10 min, the torus from 100 views at 1, 2, 5 min) to evaluate. The
+project's default (``task=fit_images``), each a run of the task (``python -m sdfrecon``;
+``benchmarks/common.py``), evaluated at equal training times (evaluation excluded; lego at 15 s
+... 10 min, the torus from 100 views at 1, 2, 5 min) into its ``metrics.jsonl``. The
 ``hashgrid`` setting (the default with the hash-grid encoding, ``model/sdf=hashgrid``, in place of
 its dense grids; lego, its first minute) runs beside the default when asked for (make
 bench-hashgrid). Prints a table, writes JSON and plots PSNR against time into a PNG.
@@ -21,17 +22,12 @@ import resource
 import sys
 from pathlib import Path
 
-import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from common import compose_cfg, machine_meta  # noqa: E402
-from sdfrecon.config import to_plain  # noqa: E402
+from common import machine_meta, run_marks  # noqa: E402
 from sdfrecon.runs import atomic_write_json  # noqa: E402
-from sdfrecon.silhouette_level import SilhouetteLevel  # noqa: E402
-from sdfrecon.tasks.fit_images import build_fitter  # noqa: E402
-from sdfrecon.train import seed_everything, start_training, train_until  # noqa: E402
 
 SETTINGS = {"assignment": ["task=fit_images", "+experiment=images_assignment"], "default": ["task=fit_images"],
             # the optional hash-grid encoding in place of the dense grids, all else the default's
@@ -77,44 +73,59 @@ GEOMETRY_KEYS = ("chamfer_l1_frac", "chamfer_l1", "accuracy_frac", "completeness
 
 
 def run_case(overrides: list[str], marks: list[float], geometry: bool, resolution: int,
-             n_eval_views: int | None, mesh_prefix: Path | None = None, zero_level: bool = False) -> list[dict]:
-    """Train one case, pausing at each of ``marks`` (training seconds) to evaluate its views
-    (``n_eval_views``; None: all) and, with ``geometry``, its mesh at ``resolution``³ (saved as
-    ``<mesh_prefix>_<mark>s.ply`` when given). ``zero_level``: also mesh the same fit at the zero
-    level, into the row's ``at_zero_level`` (the ablation of ``task.mesh.level=auto``)."""
-    cfg = compose_cfg(overrides)
-    seed_everything(int(cfg.seed))
-    fitter = build_fitter(cfg, torch.device("cpu"))
-    mesh_cfg, metrics_cfg = to_plain(cfg.task.mesh), to_plain(cfg.task.metrics)
-    start_training(fitter)
-    rows = []
-    for mark in marks:
-        train_until(fitter, mark)  # steps are ignored: only the clock stops a setting
-        m, _ = fitter.evaluate_views(n_eval_views)
-        row = {"seconds": mark, "train_seconds": fitter.train_seconds, "steps": fitter.step_count,
-               "psnr": m["psnr"], "ssim": m["ssim"], **fitter.field.density.log_values(),
-               "sdf_evals_per_ray": fitter.last_losses.get("sdf_evals_per_ray"),
-               "eval_render_seconds": m["eval_render_seconds"],
-               "render_seconds_per_view": m["eval_render_seconds"] / max(len(m["psnr_views"]), 1),
-               "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-        if geometry:
-            mesh, g = fitter.evaluate_geometry(resolution, mesh_cfg, metrics_cfg, 50000)
-            if mesh is not None and mesh_prefix is not None:  # to look at: <prefix>_<mark>s.ply
-                mesh_prefix.parent.mkdir(parents=True, exist_ok=True)
-                mesh.save_ply(mesh_prefix.with_name(f"{mesh_prefix.name}_{mark:.0f}s.ply"))
-            row.update({k: g.get(k) for k in GEOMETRY_KEYS})
-            if zero_level:
-                _, g0 = fitter.evaluate_geometry(resolution, mesh_cfg, metrics_cfg, 50000, SilhouetteLevel(0.0))
-                row["at_zero_level"] = {k: g0.get(k) for k in GEOMETRY_KEYS}
-        rows.append(row)
-        geo = "" if not geometry else (f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%"
-                                       f"  F {row['fscore'] or float('nan'):.4f}"
-                                       f"  level {row.get('mesh_level') or 0.0:.4g}")
-        if "at_zero_level" in row:
-            geo += f"  (zero level: CD-L1 {100 * (row['at_zero_level']['chamfer_l1_frac'] or float('nan')):.3f}%)"
-        print(f"    {mark:5.0f}s  steps {fitter.step_count:5d}  PSNR {row['psnr']:.2f}  SSIM {row['ssim']:.4f}"
-              f"  {sharpness(row)}{geo}", file=sys.stderr, flush=True)
-    return rows
+             n_eval_views: int | None, mesh_prefix: Path | None = None, zero_level: bool = False,
+             work: Path | None = None) -> list[dict]:
+    """Run one case through the task (``python -m sdfrecon``, :func:`common.run_marks`), training
+    until the last of ``marks`` (training seconds) and evaluating at each: its views
+    (``n_eval_views``; None: all) and, with ``geometry``, its mesh at ``resolution``³ on 50,000
+    samples (each evaluation's mesh kept as ``<mesh_prefix>_<mark>s.ply`` when given).
+    ``zero_level``: the same fit meshed at the zero level too, into each row's ``at_zero_level``
+    (the ablation of ``task.mesh.level=auto``). Rows: ``metrics.jsonl``'s evaluations, with the
+    run's status and the peak memory of the runs so far."""
+    import shutil
+    import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix="sdfrecon-bench-")) if work is None else Path(work)
+    name = "case"
+    ev = [f"task.eval.n_views={'null' if n_eval_views is None else n_eval_views}",
+          f"task.eval.geometry={str(geometry).lower()}", f"task.eval.resolution={resolution}",
+          "task.eval.n_samples=50000", f"task.eval.zero_level={str(zero_level).lower()}",
+          f"task.eval.save_meshes={str(mesh_prefix is not None).lower()}", "task.gif.frames=0"]
+    try:
+        res, evals = run_marks(overrides, marks, tmp, name, ev)
+        if res["status"] != "completed":
+            print(f"    run {res['status']}: {res['error']}", file=sys.stderr, flush=True)
+        rows = []
+        for e in evals:
+            row = {k: e.get(k) for k in ("seconds", "train_seconds", "steps", "psnr", "ssim", "beta", "s", "alpha",
+                                           "sdf_evals_per_ray", "eval_render_seconds") if k in e}
+            row["render_seconds_per_view"] = e["eval_render_seconds"] / max(int(e.get("eval_view_count") or 1), 1)
+            row["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+            row["status"] = res["status"]
+            if geometry:
+                row.update({k: e.get(k) for k in GEOMETRY_KEYS})
+                if zero_level:
+                    row["at_zero_level"] = {k: e.get(f"{k}_zero_level") for k in GEOMETRY_KEYS
+                                            if not k.startswith(("mesh_level", "silhouette"))}
+                    row["at_zero_level"].update(mesh_level=0.0, silhouette_error=e.get("silhouette_error_zero"))
+            rows.append(row)
+            geo = "" if not geometry else (f"  CD-L1 {100 * (row['chamfer_l1_frac'] or float('nan')):.3f}%"
+                                           f"  F {row['fscore'] or float('nan'):.4f}"
+                                           f"  level {row.get('mesh_level') or 0.0:.4g}")
+            if "at_zero_level" in row:
+                geo += f"  (zero level: CD-L1 {100 * (row['at_zero_level']['chamfer_l1_frac'] or float('nan')):.3f}%)"
+            print(f"    {row['seconds']:5.0f}s  steps {row['steps']:5d}  PSNR {row['psnr']:.2f}  SSIM {row['ssim']:.4f}"
+                  f"  {sharpness(row)}{geo}", file=sys.stderr, flush=True)
+        if mesh_prefix is not None:  # to look at: <prefix>_<mark>s.ply
+            mesh_prefix.parent.mkdir(parents=True, exist_ok=True)
+            for m in marks:
+                src = tmp / name / "eval" / f"mesh_{m:g}s.ply"
+                if src.is_file():
+                    shutil.copy(src, mesh_prefix.with_name(f"{mesh_prefix.name}_{m:.0f}s.ply"))
+        return rows
+    finally:
+        if work is None:
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def summarize(results: list[dict]) -> dict:
@@ -235,7 +246,7 @@ def main() -> None:
     for line in summary["lines"]:
         print(line)
     meta = machine_meta("volsdf", TARGETS)
-    meta["peak_rss_mib"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    meta["peak_rss_mib"] = max(resource.getrusage(w).ru_maxrss for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)) / 1024  # the runs are children
     out = Path(args.out)
     atomic_write_json(out, {"meta": meta, "results": results, "summary": summary})
     png = Path(args.plot) if args.plot else out.with_suffix(".png")

@@ -26,3 +26,68 @@ def machine_meta(benchmark: str, targets: dict[str, str]) -> dict:
     return {"benchmark": benchmark, "time": time.strftime("%Y-%m-%dT%H:%M:%S"), "python": platform.python_version(),
             "torch": torch.__version__, "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
             "processor": platform.processor(), "targets": targets}
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or the platform's processor string."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def run_task(overrides: list[str], run_dir: Path, log: Path | None = None) -> dict:
+    """Run ``python -m sdfrecon <overrides>`` (the project's own entry point: composition, the
+    task, the run record) into ``run_dir`` and return what it recorded: ``{"returncode",
+    "wall_s", "run_dir", "status", "summary", "error", "metrics"}``, the last the rows of
+    ``metrics.jsonl`` (``sdfrecon.runs.read_metrics``). The command's output goes to ``log``
+    (default ``run_dir``/../<name>.log)."""
+    import json
+    import subprocess
+    import sys
+
+    from sdfrecon.runs import read_metrics
+
+    run_dir = Path(run_dir)
+    run_dir.parent.mkdir(parents=True, exist_ok=True)
+    log = log or run_dir.with_suffix(".log")
+    cmd = [sys.executable, "-m", "sdfrecon", *overrides, f"hydra.run.dir={run_dir}", "progress=false"]
+    t0 = time.perf_counter()
+    with open(log, "w") as f:
+        proc = subprocess.run(cmd, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT, text=True)
+    wall = time.perf_counter() - t0
+    rec: dict = {}
+    if (run_dir / "run.json").is_file():
+        rec = json.loads((run_dir / "run.json").read_text())
+    return {"returncode": proc.returncode, "wall_s": wall, "run_dir": str(run_dir), "status": rec.get("status"),
+            "summary": rec.get("summary", {}), "error": rec.get("error"), "metrics": read_metrics(run_dir),
+            "command": "python -m sdfrecon " + " ".join(overrides)}
+
+
+def run_marks(overrides: list[str], marks: list[float], work: Path, name: str,
+              eval_overrides: list[str] = (), clock_only: bool = True) -> tuple[dict, list[dict]]:
+    """Run the task of ``overrides`` (a fit task) as a time budget: training stops at the last of
+    ``marks`` (seconds of training, evaluation excluded; ``task.train.max_seconds``) or, unless
+    ``clock_only``, at the recipe's own ``task.train.steps`` if sooner (``clock_only``: the step
+    count unbounded, the schedule over ``task.train.steps`` as configured), and evaluates when training
+    time passes each mark (``task.eval.at_seconds``; ``eval_overrides`` set what an evaluation
+    computes). Returns :func:`run_task`'s result and, per mark, the ``metrics.jsonl`` row of its
+    evaluation as ``{"seconds": mark, "steps": …, "train_seconds": …, **metrics}``; a mark the run
+    never reached (a recipe that ends by its steps) gets the final evaluation's row. The run's
+    directory is ``work/name``; its checkpoint is not kept."""
+    ov = [*overrides, f"task.train.max_seconds={marks[-1]:g}", *(["task.train.max_steps=1000000000"] * clock_only),
+          "task.eval.every_steps=0", "task.eval.at_seconds=[" + ",".join(f"{m:g}" for m in marks) + "]",
+          "task.train.keep_checkpoint=none", *eval_overrides]
+    res = run_task(ov, Path(work) / name)
+    evals = {r.get("at"): r for r in res["metrics"] if r.get("kind") == "eval"}
+    rows = []
+    for m in marks:
+        r = evals.get(f"{m:g}s") or evals.get("final")
+        if r is None:
+            continue
+        row = {k: v for k, v in r.items() if k not in ("kind", "at", "time", "step")}
+        rows.append({"seconds": m, "steps": r["step"], "train_seconds": r.get("train_seconds"), **row})
+    return res, rows

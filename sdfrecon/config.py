@@ -72,8 +72,6 @@ def resolve_path(path: str | Path) -> Path:
 
 # -- command-line values against the config's defaults -------------------------------------------
 
-#: keys whose default is not null but which accept null (documented in their YAML)
-NULLABLE = {"dataset.size", "renderer.light_dir"}
 #: keys that take several kinds (a name, a count or a list), checked by their loaders
 POLYMORPHIC = {"dataset.eval_views", "dataset.n_views"}
 
@@ -94,12 +92,27 @@ def _kind(v: Any) -> str:
     return type(v).__name__
 
 
+def declared_optional(cfg: Any, key: str) -> bool:
+    """Whether the schema of the composed ``cfg`` (:mod:`sdfrecon.schemas`) declares ``key`` a
+    typed field that admits null (``X | None`` in its settings class). Untyped (``Any``) fields,
+    the flags among them, do not count: their consumers check them."""
+    parent_key, _, leaf = key.rpartition(".")
+    try:
+        parent = OmegaConf.select(cfg, parent_key) if parent_key else cfg
+        node = parent._get_node(leaf) if isinstance(parent, DictConfig) else None
+    except Exception:  # an interpolation that needs more context
+        return False
+    if node is None:
+        return False
+    return bool(node._is_optional()) and node._metadata.ref_type not in (Any, None)
+
+
 def check_value_kinds(overrides: list[tuple[str, Any]], defaults: Any, cfg: Any) -> None:
     """Check command-line values (``key=value`` pairs as parsed) against the defaults they
     replace, so that a wrong kind of value fails up front with the key's name rather than deep
     in a task: a number where the default is a number (finite; an integer where it is one), a
     boolean for a boolean, a list for a list, a mapping for a mapping; null only where the
-    default is null or the key is :data:`NULLABLE`. String defaults and :data:`POLYMORPHIC` keys
+    default is null or the schema declares the key optional (:func:`declared_optional`). String defaults and :data:`POLYMORPHIC` keys
     are left to their consumers. Raises :class:`~sdfrecon.errors.ConfigError` naming the key."""
     missing = object()
     for key, _ in overrides:
@@ -116,7 +129,7 @@ def check_value_kinds(overrides: list[tuple[str, Any]], defaults: Any, cfg: Any)
         if dk in ("null", "string") or dk == vk and dk not in ("number",):
             continue
         if vk == "null":
-            if key in NULLABLE:
+            if declared_optional(cfg, key):
                 continue
             raise ConfigError(key, f"must not be null (its default is {default!r})")
         if dk == "number":

@@ -62,23 +62,24 @@ class TestOnOneCluster:
     """Sweeps joining the same cluster one after the other (the cluster is shut down after the
     class, before the node-kill tests start their own)."""
 
-    def test_two_job_sweep_spreads_over_two_nodes_of_an_existing_cluster(self, tmp_path, cluster):
+    def test_four_job_sweep_spreads_over_two_nodes_of_an_existing_cluster(self, tmp_path, cluster):
         env = dict(os.environ, RAY_ADDRESS=cluster.address, OMP_NUM_THREADS="1")
-        proc = subprocess.run(sweep_command(tmp_path), cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+        proc = subprocess.run(sweep_command(tmp_path, "seeds=2"), cwd=REPO, env=env, capture_output=True, text=True,
+                              timeout=600)
         assert proc.returncode == 0, proc.stderr[-3000:]
         assert "object_store_memory" not in proc.stderr
         sweep = only_sweep(tmp_path, "density")
-        recs = [json.loads((sweep / str(i) / "run.json").read_text()) for i in (0, 1)]
-        assert [r["status"] for r in recs] == ["completed", "completed"]
+        recs = [json.loads((sweep / str(i) / "run.json").read_text()) for i in range(4)]
+        assert [r["status"] for r in recs] == ["completed"] * 4
         nodes = {r["node"]["id"] for r in recs}
         assert len(nodes) == 2, [r["node"] for r in recs]  # one CPU a node and a job: both nodes worked
         # the same checkout everywhere: the same fingerprint as the driver's, no difference
         assert all(r["config"]["cluster"]["env_differences"] == [] for r in recs)
         assert all(r["config"]["cluster"]["environment"]["requirements_lock"] for r in recs)
-        assert json.loads((sweep / "report.json").read_text())["counts"] == {"completed": 2}
+        assert json.loads((sweep / "report.json").read_text())["counts"] == {"completed": 4}
         status = subprocess.run([sys.executable, "-m", "sdfrecon.status", str(sweep)], cwd=REPO,
                                 capture_output=True, text=True, timeout=60)
-        assert status.returncode == 0 and "2 runs: 2 completed" in status.stdout
+        assert status.returncode == 0 and "4 runs: 4 completed" in status.stdout
 
     def test_each_job_is_checked_on_its_node_against_the_driver(self, tmp_path, cluster):
         """A sweep started from another working directory than the node's (this process's),

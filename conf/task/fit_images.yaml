@@ -29,6 +29,7 @@ task:
 
   train:
     steps: 3500               # ~10 min on lego 128² on a 2-core CPU (make bench-volsdf)
+    max_steps: null           # stop after this many steps (null: steps, the schedule's length; a cosine holds its floor past it)
     max_seconds: null         # stop after this much training time (evaluation excluded)
     batch_rays: 1024
     hit_fraction: 0.25        # at least this share of each batch from rays whose pixel shows the object
@@ -75,6 +76,8 @@ task:
     n_views: 25               # evaluate on at most n eval views, evenly spaced (a Blender test split has
                               # 200: 90 s at 128²); null: all. The final evaluation always uses all
     geometry: true            # Chamfer / F-score of a mesh where the dataset has an exact surface
+    zero_level: false         # also score the same fit meshed at the zero level (<metric>_zero_level)
+    save_meshes: false        # keep each evaluation's mesh as eval/mesh_<at>.ply
     resolution: 96
     n_samples: 20000
     # collapse rule, applied after every output is written: held-out PSNR below the empty scene's

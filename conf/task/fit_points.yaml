@@ -15,6 +15,7 @@ task:
 
   train:
     steps: 1200               # ~30 s on a 2-core CPU (make bench-points)
+    max_steps: null           # stop after this many steps (null: steps, the schedule's length; a cosine holds its floor past it)
     max_seconds: null         # stop after this much training time (evaluation excluded)
     batch_points: 2500        # surface points per step (capped at the training set's size)
     n_uniform: 512            # eikonal / off-surface samples, uniform in the box
@@ -63,7 +64,7 @@ task:
   eval:
     every_steps: 400          # mesh + metrics logged to metrics.jsonl (0: never during training)
     at_seconds: []            # also evaluate when training time passes these marks
-    resolution: 128
+    resolution: 128           # marching cubes of these meshes (null: the final mesh's, raised for thin parts)
     n_samples: 20000
 
   mesh:

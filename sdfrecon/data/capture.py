@@ -19,9 +19,11 @@ CACHE_VERSION = 1
 
 
 def _resize(arr: np.ndarray, size: int | None) -> np.ndarray:
-    """(H, W, C) float32 → ``size`` pixels wide, the aspect kept (PIL ``BOX``: area averaging)."""
+    """(H, W, C) float32 → ``size`` pixels wide, the aspect kept (PIL ``BOX``: area averaging).
+    Never enlarged: an image no wider than ``size`` is kept as it is (upsampling adds rays, not
+    information)."""
     h0, w0 = arr.shape[:2]
-    if size is None or size == w0:
+    if size is None or size >= w0:
         return arr
     h = max(1, round(h0 * size / w0))
     return np.stack([np.asarray(Image.fromarray(np.ascontiguousarray(arr[..., c])).resize(

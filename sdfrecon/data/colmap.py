@@ -278,6 +278,33 @@ def write_model_binary(sparse: Path, cams: Sequence[Camera], names: Sequence[str
                 f.write(struct.pack("<QdddBBBdQ", k + 1, *p, 128, 128, 128, 0.5, 1) + struct.pack("<ii", 1, 0))
 
 
+def write_colmap(root: str | os.PathLike, ds: MultiViewDataset, world_from_scene: np.ndarray,
+                 points: np.ndarray | None = None, fmt: str = "bin") -> Path:
+    """Write ``ds`` (views in the scene's frame) as a COLMAP capture in the world that the
+    similarity ``world_from_scene`` (4×4) maps the scene into: ``images/img_NNN.png`` (RGBA when
+    ``ds`` has masks: straight colour, alpha the coverage, which the loader composites; else
+    RGB) and a sparse model in ``sparse/0`` (``fmt``: ``bin`` or ``txt``, OPENCV cameras, the
+    views' distortion) with ``points`` (N, 3, in the scene's frame) as its points3D. The inverse
+    of :func:`load_colmap`, for round trips and benchmarks."""
+    from PIL import Image
+
+    root = Path(root)
+    t = np.asarray(world_from_scene, np.float64)
+    cams = ds.transformed(t).cameras
+    names = [f"img_{i:03d}.png" for i in range(len(ds))]
+    (root / "images").mkdir(parents=True, exist_ok=True)
+    rgb = ds.straight_images().numpy()
+    for i, n in enumerate(names):
+        px = rgb[i] if ds.masks is None else np.dstack([rgb[i], ds.masks[i].numpy()])
+        Image.fromarray((px * 255.0 + 0.5).clip(0, 255).astype(np.uint8), "RGB" if ds.masks is None else "RGBA"
+                        ).save(root / "images" / n)
+    pts = None if points is None else np.asarray(points, np.float64).reshape(-1, 3) @ t[:3, :3].T + t[:3, 3]
+    if fmt not in ("bin", "txt"):
+        raise ValueError(f"fmt: expected 'bin' or 'txt', got {fmt!r}")
+    (write_model_binary if fmt == "bin" else write_model_text)(root / "sparse" / "0", cams, names, pts)
+    return root
+
+
 def _quaternion(r: np.ndarray) -> np.ndarray:
     """(w, x, y, z) of a rotation matrix (Shepperd's method, w ≥ 0)."""
     m = np.asarray(r, np.float64)

@@ -173,8 +173,9 @@ def write_dtu(root: str | os.PathLike, ds: MultiViewDataset, world_from_scene: n
     (root / "image").mkdir(parents=True, exist_ok=True)
     mats: dict[str, np.ndarray] = {}
     t = np.asarray(world_from_scene, np.float64)
+    straight = ds.straight_images()  # the loader composites onto the background again
     for i, cam in enumerate(ds.cameras):
-        img = (ds.images[i].numpy() * 255.0 + 0.5).clip(0, 255).astype(np.uint8)
+        img = (straight[i].numpy() * 255.0 + 0.5).clip(0, 255).astype(np.uint8)
         Image.fromarray(img, "RGB").save(root / "image" / f"{i:06d}.png")
         if ds.masks is not None:
             (root / "mask").mkdir(exist_ok=True)

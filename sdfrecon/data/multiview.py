@@ -137,6 +137,40 @@ class MultiViewDataset:
 
         return ray_sphere_near_far(origins, directions, self.bound_center, self.bound_radius, min_near)
 
+    def transformed(self, matrix: np.ndarray) -> "MultiViewDataset":
+        """Return the views in the frame a 4×4 similarity ``matrix`` (``[[s·R, t], [0, 1]]``) maps
+        this one into: camera poses ``matrix · c2w`` with the rotation's scale taken out (the
+        intrinsics are unchanged), the bounding sphere moved and scaled with them, and
+        ``world_from_scene`` composed so it still leads to the same input world."""
+        from sdfrecon.mesh import similarity_scale
+
+        m = np.asarray(matrix, dtype=np.float64)
+        s = similarity_scale(m)
+        if s is None:
+            raise ValueError("expected a 4×4 similarity (a scaled rotation and a shift)")
+        cams = []
+        for c in self.cameras:
+            pose = m @ c.c2w.numpy()
+            pose[:3, :3] /= s
+            cams.append(Camera(c.width, c.height, c.fx, c.fy, c.cx, c.cy, torch.from_numpy(pose), c.distortion))
+        center = m[:3, :3] @ self.bound_center.numpy() + m[:3, 3]
+        world = None if self.world_from_scene is None else self.world_from_scene @ np.linalg.inv(m)
+        return MultiViewDataset(self.name, self.images, cams, list(self.names), torch.from_numpy(center),
+                                self.bound_radius * s, self.masks, self.background, list(self.holdout), None,
+                                self.source, world)
+
+    def straight_images(self) -> Tensor:
+        """The views' own colours before compositing (N, H, W, 3) float32 in [0, 1]: where a pixel
+        has coverage ``a > 0``, ``(rgb − (1 − a)·background) / a``; elsewhere (and without masks)
+        the image as stored. What a writer stores beside the mask or as an RGBA image's colour, so
+        that a loader compositing onto the background gets back these images exactly."""
+        if self.masks is None:
+            return self.images
+        a = self.masks[..., None]
+        bg = torch.tensor(self.background, dtype=self.images.dtype)
+        straight = (self.images - (1.0 - a) * bg) / a.clamp_min(1e-6)
+        return torch.where(a > 0, straight.clamp(0.0, 1.0), self.images)
+
     def subset(self, indices: Sequence[int]) -> "MultiViewDataset":
         """Return the views ``indices`` as a new dataset (``holdout`` re-indexed to it)."""
         idx = [int(i) for i in indices]
@@ -464,6 +498,37 @@ def load_nerf_synthetic(root: str | os.PathLike, split: str = "train", size: int
         bound_center=torch.as_tensor(list(bound_center), dtype=torch.float64),
         bound_radius=float(bound_radius), masks=torch.from_numpy(alpha), background=bg,
         holdout=holdout, source=source)
+
+
+def write_nerf_synthetic(root: str | os.PathLike, ds: MultiViewDataset, test: Sequence[int] = ()) -> Path:
+    """Write ``ds`` as a NeRF-synthetic (Blender) scene, the inverse of :func:`load_nerf_synthetic`:
+    ``transforms_train.json`` with every view not in ``test`` and ``transforms_test.json`` with
+    those in ``test`` (when any), RGBA PNGs (straight colour, alpha the coverage mask or opaque)
+    under ``train/`` and ``test/``, Blender camera-to-world matrices. The views must share one
+    horizontal field of view with square pixels and a centred principal point (the layout has
+    no other intrinsics); the poses are written in ``ds``'s frame as they are."""
+    root = Path(root)
+    c0 = ds.cameras[0]
+    for i, c in enumerate(ds.cameras):
+        if (abs(c.fx - c.fy) > 1e-6 * c.fx or abs(c.cx - c.width / 2) > 1e-6 or abs(c.cy - c.height / 2) > 1e-6
+                or abs(c.camera_angle_x - c0.camera_angle_x) > 1e-9 or (c.width, c.height) != (c0.width, c0.height)):
+            raise ValueError(f"view {i}: the Blender layout needs one field of view, square pixels and a centred "
+                             "principal point for every view")
+    rgb = ds.straight_images().numpy()
+    alpha = np.ones(rgb.shape[:3], np.float32) if ds.masks is None else ds.masks.numpy()
+    held = {int(i) for i in test}
+    for split, idx in (("train", [i for i in range(len(ds)) if i not in held]), ("test", sorted(held))):
+        if not idx:
+            continue
+        (root / split).mkdir(parents=True, exist_ok=True)
+        frames = []
+        for k, i in enumerate(idx):
+            px = np.dstack([rgb[i], alpha[i]])
+            Image.fromarray((px * 255.0 + 0.5).clip(0, 255).astype(np.uint8), "RGBA").save(root / split / f"r_{k}.png")
+            frames.append({"file_path": f"./{split}/r_{k}", "transform_matrix": ds.cameras[i].blender_matrix().tolist()})
+        (root / f"transforms_{split}.json").write_text(json.dumps(
+            {"camera_angle_x": c0.camera_angle_x, "frames": frames}, indent=1))
+    return root
 
 
 # -- renders of analytic scenes -----------------------------------------------------------------

@@ -186,12 +186,14 @@ def load_nerfstudio(root: str | os.PathLike, size: int | None = 128, background:
 
 
 def write_nerfstudio(root: str | os.PathLike, ds: MultiViewDataset, applied_transform: np.ndarray | None = None,
-                     camera_model: str = "OPENCV", masks_as: str = "mask") -> Path:
+                     camera_model: str = "OPENCV", masks_as: str = "mask", points: np.ndarray | None = None) -> Path:
     """Write ``ds`` as a nerfstudio capture (the inverse of :func:`load_nerfstudio`): its poses
     in OpenGL axes, global intrinsics, per-frame masks (``masks_as="mask"``) or RGBA images
     (``"alpha"``). ``applied_transform`` (4×4 similarity) is recorded as the transform that took
     the capture's world to ``ds``'s frame (so that world is ``applied⁻¹ · frame``), as
-    ns-process-data records the one it applied to COLMAP's world."""
+    ns-process-data records the one it applied to COLMAP's world. ``points`` (N, 3), in the poses'
+    frame, are written as ``sparse_pc.ply`` and named by ``ply_file_path`` (the sparse points
+    ns-process-data exports, which bound the scene)."""
     from sdfrecon.cameras import opencv_to_blender
 
     root = Path(root)
@@ -203,8 +205,9 @@ def write_nerfstudio(root: str | os.PathLike, ds: MultiViewDataset, applied_tran
         meta.update(zip(("k1", "k2", "p1", "p2"), c0.distortion))
     if applied_transform is not None:
         meta["applied_transform"] = np.asarray(applied_transform, np.float64)[:3].tolist()
+    straight = ds.straight_images()  # the loader composites onto the background again
     for i, cam in enumerate(ds.cameras):
-        img = (ds.images[i].numpy() * 255.0 + 0.5).clip(0, 255).astype(np.uint8)
+        img = (straight[i].numpy() * 255.0 + 0.5).clip(0, 255).astype(np.uint8)
         name = f"images/frame_{i:05d}.png"
         frame: dict[str, Any] = {"file_path": name}
         if ds.masks is not None and masks_as == "alpha":
@@ -219,6 +222,12 @@ def write_nerfstudio(root: str | os.PathLike, ds: MultiViewDataset, applied_tran
                 frame["mask_path"] = f"masks/mask_{i:05d}.png"
         frame["transform_matrix"] = opencv_to_blender(cam.c2w).tolist()
         meta["frames"].append(frame)
+    if points is not None:
+        pts = np.asarray(points, np.float64).reshape(-1, 3)
+        (root / "sparse_pc.ply").write_text(
+            f"ply\nformat ascii 1.0\nelement vertex {len(pts)}\nproperty float x\nproperty float y\n"
+            "property float z\nend_header\n" + "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in pts.tolist()))
+        meta["ply_file_path"] = "sparse_pc.ply"
     (root / "transforms.json").write_text(json.dumps(meta, indent=1))
     return root
 

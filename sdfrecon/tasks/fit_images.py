@@ -358,7 +358,7 @@ class ImageFitter(CheckpointMixin):
             ss.append(ssim(out.rgb, gt))
             renders.append((ev.names[i], gt, out))
         return {"psnr": float(np.mean(ps)), "ssim": float(np.mean(ss)), "psnr_views": ps, "ssim_views": ss,
-                "eval_render_seconds": time.perf_counter() - t0}, renders
+                "eval_render_seconds": time.perf_counter() - t0, "eval_view_count": k}, renders
 
     def mesh_level(self, level: str | float) -> SilhouetteLevel:
         """The isosurface to mesh (world units): ``level`` itself when a number, else (``auto``)
@@ -503,13 +503,24 @@ class ImageFitRun(FitRun):
         return {"psnr": f"{x['psnr_batch']:.1f}", **{k: f"{x[k]:.3g}" for k in ("beta", "s") if k in x},
                 "loss": f"{x['loss']:.2e}"}
 
-    def evaluate(self) -> dict[str, Any]:
+    def evaluate(self, tag: str) -> dict[str, Any]:
         s, f = self.settings, self.fitter
         m, _ = f.evaluate_views(s.eval.n_views)
         row = {k: v for k, v in m.items() if not k.endswith("_views")}
+        row["sdf_evals_per_ray"] = f.last_losses.get("sdf_evals_per_ray")
         if s.eval.geometry and f.split.gt_points is not None:
-            _, g = f.evaluate_geometry(s.eval.resolution, s.mesh, s.metrics, s.eval.n_samples)
+            mesh, g = f.evaluate_geometry(s.eval.resolution, s.mesh, s.metrics, s.eval.n_samples)
             row.update(g)
+            if s.eval.save_meshes and mesh is not None:  # the surface as it forms, in the input's world
+                w = f.split.full.world_from_scene
+                self.record.add_artifact((mesh if w is None else mesh.similarity(w)).save_ply(
+                    self.out_dir / "eval" / f"mesh_{tag.replace(' ', '')}.ply"), "mesh")
+            if s.eval.zero_level:  # the same fit at the zero level: task.mesh.level's ablation, free of
+                # the spread between runs
+                _, g0 = f.evaluate_geometry(s.eval.resolution, s.mesh, s.metrics, s.eval.n_samples,
+                                            SilhouetteLevel(0.0))
+                row.update({f"{k}_zero_level": v for k, v in g0.items()
+                            if not k.startswith(("mesh_level", "silhouette"))})
         return {**f.field.density.log_values(), **row}
 
     def empty_scene_psnr(self) -> float:

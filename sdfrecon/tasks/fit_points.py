@@ -291,9 +291,10 @@ class PointFitRun(FitRun):
                     normalization=self.fitter.norm.as_dict(),
                     parameters=sum(p.numel() for p in self.fitter.model.parameters()))
 
-    def evaluate(self) -> dict[str, Any]:
+    def evaluate(self, tag: str) -> dict[str, Any]:
         s = self.settings
-        return self.fitter.evaluate(s.eval.resolution, s.mesh, s.metrics, s.eval.n_samples)[1]
+        res = s.eval.resolution or self.fitter.mesh_resolution(s.mesh)[0]
+        return {**self.fitter.evaluate(res, s.mesh, s.metrics, s.eval.n_samples)[1], "mesh_resolution": res}
 
     def finish(self) -> None:
         fitter, c, s = self.fitter, self.fitter.cloud, self.settings

@@ -59,8 +59,8 @@ class FitRun(ABC):
         """The name on the progress bar (the dataset's)."""
 
     @abstractmethod
-    def evaluate(self) -> dict[str, Any]:
-        """One evaluation during training: its metrics row."""
+    def evaluate(self, tag: str) -> dict[str, Any]:
+        """One evaluation during training (``tag``: its step or seconds mark): its metrics row."""
 
     @abstractmethod
     def finish(self) -> None:
@@ -75,7 +75,7 @@ class FitRun(ABC):
         t, ev = self.settings.train, self.settings.eval
         self.record.update_summary(device=str(self.device), **self.describe())
         start_training(self.fitter, self.record, self.checkpoint_path, resume=bool(self.cfg.resume))
-        train_loop(self.fitter, self.record, steps=t.steps, max_seconds=t.max_seconds,
+        train_loop(self.fitter, self.record, steps=t.stop_steps, max_seconds=t.max_seconds,
                    eval_every=ev.every_steps, eval_marks=list(ev.at_seconds), checkpoint_every=t.checkpoint_every,
                    checkpoint_path=self.checkpoint_path, log_eval=self.log_eval, device=self.device,
                    desc=f"fit {self.subject()}", progress=bool(self.cfg.progress), postfix=self.postfix)
@@ -85,7 +85,7 @@ class FitRun(ABC):
 
     def log_eval(self, tag: str) -> None:
         """Log one evaluation row (``at``: the step or seconds mark ``tag``)."""
-        self.log_row(tag, self.evaluate())
+        self.log_row(tag, self.evaluate(tag))
 
     # -- shared parts of finishing ----------------------------------------------------------------
     def log_row(self, tag: str, metrics: dict[str, Any]) -> None:

@@ -66,8 +66,11 @@ class Weights(Node):
 
 @dataclass(frozen=True, kw_only=True)
 class TrainSettings(OptimizerSettings):
-    """The ``task.train`` keys both tasks share: ``steps`` (each task's default), ``max_seconds`` of
-    training time (seconds, evaluation excluded; null: no limit), the optimiser and schedule
+    """The ``task.train`` keys both tasks share: ``steps`` (each task's default; the learning-rate
+    schedule's length, and where training stops unless ``max_steps`` says otherwise), ``max_steps``
+    (stop after this many steps; null: ``steps``; past ``steps`` the schedule goes on by its rule, a
+    cosine at its floor, so that ``max_seconds`` alone can end a run, as a time budget), ``max_seconds`` of training time
+    (seconds, evaluation excluded; null: no limit), the optimiser and schedule
     (:class:`~sdfrecon.train.OptimizerSettings`), ``off_surface_scale`` (the assignment's
     exp(−scale·|f|) term), the sphere pre-training (``pretrain_sphere_steps`` steps towards the
     SDF of a sphere of ``pretrain_radius`` network units), the NaN guard (abort after
@@ -75,6 +78,7 @@ class TrainSettings(OptimizerSettings):
     default; null or 0: only at the end) and what a completed run keeps (``keep_checkpoint``)."""
 
     steps: int
+    max_steps: int | None = None
     max_seconds: float | None = None
     off_surface_scale: float = 100.0
     pretrain_sphere_steps: int = 0
@@ -87,6 +91,8 @@ class TrainSettings(OptimizerSettings):
         super().__post_init__()
         p = "task.train."
         require_int(p + "steps", self.steps, 1)
+        if self.max_steps is not None:
+            require_int(p + "max_steps", self.max_steps, 1)
         set_frozen(self, "max_seconds", require_number(p + "max_seconds", self.max_seconds, nullable=True,
                                                        hint="null: no limit"))
         for name in ("off_surface_scale", "pretrain_radius"):
@@ -95,6 +101,11 @@ class TrainSettings(OptimizerSettings):
         require_int(p + "max_nan_steps", self.max_nan_steps, 0)
         set_frozen(self, "checkpoint_every", never_or_count(p + "checkpoint_every", self.checkpoint_every))
         check_keep_checkpoint(self.keep_checkpoint)
+
+    @property
+    def stop_steps(self) -> int:
+        """Where training stops: ``max_steps``, or ``steps``."""
+        return self.steps if self.max_steps is None else self.max_steps
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -105,6 +116,8 @@ class EvalSettings(Node):
     surface samples."""
 
     NODE: ClassVar[str] = "task.eval"
+    #: whether ``resolution`` may be null (a task's own meaning: fit_points, the final mesh's)
+    RESOLUTION_NULLABLE: ClassVar[bool] = False
 
     every_steps: int
     at_seconds: tuple[float, ...] = ()
@@ -117,7 +130,8 @@ class EvalSettings(Node):
         if not isinstance(marks, (list, tuple)):
             raise ConfigError("task.eval.at_seconds", f"expected a list of training seconds, got {marks!r}")
         set_frozen(self, "at_seconds", tuple(require_number("task.eval.at_seconds", x) for x in marks))
-        require_int("task.eval.resolution", self.resolution, 8)
+        if self.resolution is not None or not self.RESOLUTION_NULLABLE:
+            require_int("task.eval.resolution", self.resolution, 8)
         require_int("task.eval.n_samples", self.n_samples, 1)
 
 

@@ -115,7 +115,9 @@ class ImageEvalSettings(EvalSettings):
     """``task.eval``: PSNR/SSIM on ``n_views`` evaluation views evenly spaced (null: all; the final
     evaluation always uses all) and, with ``geometry`` where the dataset has an exact surface,
     Chamfer / F-score of a ``resolution``³ mesh on ``n_samples`` samples, every ``every_steps``
-    steps and at ``at_seconds``. The collapse rule (:mod:`sdfrecon.collapse`, applied after every
+    steps and at ``at_seconds``; ``zero_level``: the same fit meshed at the zero level too (its
+    figures as ``<metric>_zero_level``: the ablation of ``task.mesh.level``); ``save_meshes``: each
+    evaluation's mesh as ``eval/mesh_<at>.ply`` (the input's world). The collapse rule (:mod:`sdfrecon.collapse`, applied after every
     output is written): ``collapse_margin_db`` (dB over the empty scene's PSNR),
     ``collapse_min_extent`` (of the bounding sphere's diameter), ``collapse_min_recall`` within
     ``collapse_recall_tau_frac`` of the mesh's diagonal; with ``fail_on_collapse`` a collapsed fit
@@ -124,6 +126,8 @@ class ImageEvalSettings(EvalSettings):
     every_steps: int = 500
     n_views: int | None = 25
     geometry: bool = True
+    zero_level: bool = False
+    save_meshes: bool = False
     resolution: int = 96
     fail_on_collapse: bool = True
     collapse_margin_db: float = _RULE.margin_db
@@ -136,6 +140,8 @@ class ImageEvalSettings(EvalSettings):
         if self.n_views is not None:
             require_int("task.eval.n_views", self.n_views, 1)
         require_flag("task.eval.geometry", self.geometry)
+        require_flag("task.eval.zero_level", self.zero_level)
+        require_flag("task.eval.save_meshes", self.save_meshes)
         require_flag("task.eval.fail_on_collapse", self.fail_on_collapse)
         for name in ("collapse_margin_db", "collapse_min_extent", "collapse_min_recall", "collapse_recall_tau_frac"):
             set_frozen(self, name, require_number(f"task.eval.{name}", getattr(self, name)))

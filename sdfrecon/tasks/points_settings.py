@@ -109,10 +109,12 @@ class PointTrainSettings(TrainSettings):
 @dataclass(frozen=True, kw_only=True)
 class PointEvalSettings(EvalSettings):
     """``task.eval``: mesh + metrics every ``every_steps`` steps (0: never) and when training time
-    passes each of ``at_seconds``, at ``resolution`` with ``n_samples`` samples."""
+    passes each of ``at_seconds``, at ``resolution`` (null: the final mesh's, raised for thin
+    parts as ``task.mesh`` says) with ``n_samples`` samples."""
 
     every_steps: int = 400
-    resolution: int = 128
+    resolution: int | None = 128
+    RESOLUTION_NULLABLE: ClassVar[bool] = True
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -270,3 +270,28 @@ def test_bench_geometry_merges_rows_by_dataset_and_setting(tmp_path):
         ("cow", "baseline"): 2.0, ("cow", "default"): 3.0, ("points:cow", "default"): 4.0}
     path.write_text("not json")
     assert merge(path, [row("cow", "default", 5.0)]) == [row("cow", "default", 5.0)]  # a bad file is replaced
+
+
+def test_bench_layouts_quick(tmp_path):
+    """The cow's views written in the Blender and COLMAP layouts (tiny), each trained by the task
+    in its own world: rows with the figures, the world check and the difference from Blender's."""
+    path = tmp_path / "layouts.json"
+    views = ";".join(["dataset.camera.width=24", "dataset.camera.height=24", "dataset.camera.n_views=10",
+                      "dataset.eval_views=2", "dataset.supersample=1", f"dataset.cache_dir={tmp_path / 'cache'}"])
+    extra = ";".join(["task.train.batch_rays=128", "renderer.n_coarse=8", "renderer.n_fine=8",
+                      "task.mesh.resolution=32", "task.metrics.n_samples=2000", "task.eval.fail_on_collapse=false"])
+    _run("bench_layouts.py", "--layouts", "blender,colmap", "--steps", "5", "--views-extra", views, "--extra", extra,
+         "--work", str(tmp_path / "work"), "--out", str(path))
+    data = json.loads(path.read_text())
+    rows = {r["layout"]: r for r in data["results"]}
+    assert set(rows) == {"blender", "colmap"} and data["meta"]["n_train"] == 8
+    for r in rows.values():
+        f = r["figures"]
+        assert r["status"] == "completed" and f["steps"] == 5 and f["n_train"] == 8 and len(f["eval_names"]) == 2
+        assert f["chamfer_l1_frac"] is not None and f["world_chamfer_frac"] is not None
+    assert rows["blender"]["figures"]["delta_chamfer_frac"] == 0.0 and "within_target" in rows["colmap"]
+    assert rows["colmap"]["world_from_scene"] is not None and rows["blender"]["world_from_scene"] is None
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import report
+
+    assert "| colmap | completed |" in "\n".join(report.layouts(data))

@@ -144,3 +144,32 @@ def test_truncated_and_lying_binary_files(tmp_path):
     (sp / "cameras.bin").write_bytes(cams[:8] + struct.pack("<ii", 1, 42) + cams[16:])
     with pytest.raises(ConfigError, match=r"cameras.bin: camera 1: unknown model id 42"):
         load_colmap(tmp_path / "s", cache=False)
+
+
+def test_write_colmap_round_trips_rgba_views_and_bounds_from_points(tmp_path):
+    """write_colmap (the library's writer) is load_colmap's inverse: RGBA images whose alpha is
+    the coverage, the poses in the moved world, and the bounds from its points3D."""
+    from sdfrecon.data.colmap import load_colmap, write_colmap
+
+    ds = scene_views()
+    t = similarity(s=4.0)
+    pts = np.random.default_rng(0).normal(size=(400, 3))
+    pts = 0.8 * pts / np.linalg.norm(pts, axis=1, keepdims=True)
+    write_colmap(tmp_path / "cap", ds, t, points=pts)
+    back = load_colmap(tmp_path / "cap", size=None, cache=False)
+    assert back.masks is not None and torch.equal(back.masks, ds.masks)
+    assert (back.images - ds.images).abs().max() <= 1.5 / 255
+    w = back.world_from_scene
+    assert np.allclose(w[:3, :3] / np.cbrt(np.linalg.det(w[:3, :3])), np.eye(3))  # COLMAP's world is the moved one
+    centre = w[:3, 3]
+    assert np.linalg.norm(centre - t[:3, 3]) < 0.1 * 4.0  # the points' centre, in the moved world
+    for a, b in zip(ds.transformed(t).cameras, back.cameras):
+        assert np.allclose((w @ b.c2w.numpy())[:3, 3], a.c2w[:3, 3].numpy(), atol=1e-6)
+
+
+def test_small_images_are_not_enlarged(tmp_path):
+    from sdfrecon.data.colmap import load_colmap
+
+    write_capture(tmp_path / "cap", scene_views(), similarity(s=2.0))
+    back = load_colmap(tmp_path / "cap", size=128, cache=False)  # the views are 20 px wide
+    assert (back.width, back.height) == (20, 16) and back.cameras[0].fx == pytest.approx(23.0)

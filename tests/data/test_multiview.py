@@ -376,3 +376,59 @@ def test_shared_lego(tmp_path):
     assert ds.holdout == list(range(0, 100, 10))
     # the background pixels are white (alpha composited), the masks say where the model is
     assert torch.allclose(ds.images[ds.masks == 0], torch.ones(1, 3))
+
+
+def _soft_views(n: int = 5, w: int = 20, h: int = 20, bg=(1.0, 1.0, 1.0)) -> MultiViewDataset:
+    """Views with soft coverage (0, 1 and values between), composited onto ``bg`` as loaders do."""
+    from sdfrecon.cameras import fibonacci_poses
+
+    g = torch.Generator().manual_seed(3)
+    cams = [Camera.from_fov(w, h, 45.0, p) for p in fibonacci_poses(n, 3.0)]
+    color = torch.rand(n, h, w, 3, generator=g)
+    a = torch.rand(n, h, w, generator=g)
+    a = torch.where(a < 0.3, torch.zeros_like(a), torch.where(a > 0.7, torch.ones_like(a), a))
+    imgs = color * a[..., None] + (1 - a[..., None]) * torch.tensor(bg)
+    return MultiViewDataset("soft", imgs, cams, [f"v{i}" for i in range(n)], masks=a, background=bg)
+
+
+def test_straight_images_composite_back_to_the_views():
+    ds = _soft_views(bg=(0.2, 0.5, 0.9))
+    s = ds.straight_images()
+    a = ds.masks[..., None]
+    assert torch.allclose(s * a + (1 - a) * torch.tensor(ds.background), ds.images, atol=1e-5)
+    assert torch.equal(MultiViewDataset("x", ds.images, ds.cameras, ds.names).straight_images(), ds.images)
+
+
+def test_transformed_moves_cameras_and_bounds_with_the_world():
+    from tests.data.test_dtu import similarity
+
+    ds = _soft_views()
+    t = similarity(s=2.0)
+    moved = ds.transformed(t)
+    assert moved.bound_radius == pytest.approx(2.0 * ds.bound_radius)
+    assert np.allclose(moved.bound_center.numpy(), t[:3, 3])
+    o, d = ds.cameras[1].rays(dtype=torch.float64)
+    o2, d2 = moved.cameras[1].rays(dtype=torch.float64)
+    r = torch.from_numpy(t[:3, :3] / 2.0)
+    assert torch.allclose(o2, o @ (2.0 * r).T + torch.from_numpy(t[:3, 3]), atol=1e-9)
+    assert torch.allclose(d2, d @ r.T, atol=1e-9)
+    assert np.allclose(moved.transformed(np.linalg.inv(t)).cameras[1].c2w.numpy(), ds.cameras[1].c2w.numpy())
+
+
+def test_written_blender_scene_loads_back_with_its_test_split(tmp_path):
+    """write_nerf_synthetic is load_nerf_synthetic's inverse: the train and test frames, the
+    cameras, and soft coverage re-composited to the same images (8-bit PNGs)."""
+    from sdfrecon.data.multiview import write_nerf_synthetic
+
+    ds = _soft_views(n=6)
+    write_nerf_synthetic(tmp_path / "scene", ds, test=[4, 5])
+    assert (tmp_path / "scene" / "transforms_test.json").is_file()
+    back = load_nerf_synthetic(tmp_path / "scene", size=None, cache=False)
+    assert len(back) == 6 and back.holdout == [4, 5] and back.names[4] == "test_r_0"
+    for a, b in zip(ds.cameras, back.cameras):
+        assert torch.allclose(a.c2w, b.c2w, atol=1e-9) and abs(a.fx - b.fx) < 1e-6
+    assert (back.masks - ds.masks).abs().max() <= 0.5 / 255 + 1e-6
+    assert (back.images - ds.images).abs().max() <= 1.5 / 255
+    off = MultiViewDataset("x", ds.images, [Camera(20, 20, 30.0, 30.0, 9.0, 10.0, c.c2w) for c in ds.cameras], ds.names)
+    with pytest.raises(ValueError, match="centred principal point"):
+        write_nerf_synthetic(tmp_path / "off", off)

@@ -118,3 +118,17 @@ def test_bad_fields_get_one_clear_error(tmp_path, fn, match):
     with pytest.raises(ConfigError, match=match) as e:
         load_nerfstudio(root, size=None, cache=False)
     assert "transforms.json" in str(e.value) and "\n" not in str(e.value)
+
+
+def test_written_sparse_points_bound_the_scene(tmp_path):
+    from sdfrecon.data.nerfstudio import load_nerfstudio, write_nerfstudio
+    from tests.data.test_dtu import scene_views
+
+    pts = np.random.default_rng(1).normal(size=(500, 3)) * 0.3 + np.array([0.5, -0.2, 0.1])
+    write_nerfstudio(tmp_path / "ns", scene_views(), points=pts)
+    meta = json.loads((tmp_path / "ns" / "transforms.json").read_text())
+    assert meta["ply_file_path"] == "sparse_pc.ply"
+    back = load_nerfstudio(tmp_path / "ns", size=None, cache=False)
+    centre, radius = bounds_from_points(pts)  # the loader's own robust bounds, from the written points
+    assert np.allclose(back.world_from_scene[:3, 3], centre, atol=1e-5)
+    assert np.cbrt(np.linalg.det(back.world_from_scene[:3, :3])) == pytest.approx(radius, rel=1e-5)

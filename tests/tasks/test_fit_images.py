@@ -617,3 +617,35 @@ def test_background_match_costs_the_optical_depth_of_pixels_the_background_expla
         assert ("background_match" in losses) == present, (extra, weight)
         if present:
             assert math.isfinite(losses["background_match"]) and losses["background_match"] >= 0.0
+
+
+def test_max_steps_trains_past_the_schedule_and_evaluations_can_score_the_zero_level_and_keep_meshes(tmp_path):
+    """``task.train.max_steps`` goes on past ``steps`` (the cosine's length: the rate holds its
+    floor there); ``task.eval.zero_level`` adds the same fit's zero-level figures to each
+    evaluation row and ``task.eval.save_meshes`` keeps each evaluation's mesh (what the
+    benchmarks read instead of driving the fitter)."""
+    from sdfrecon.runs import RunRecord, read_metrics
+    from sdfrecon.tasks.fit_images import run
+
+    cfg = cfg_for("task.train.steps=6", "task.train.max_steps=10", "task.eval.every_steps=5",
+                  "task.eval.zero_level=true", "task.eval.save_meshes=true", "task.gif.frames=0",
+                  "task.eval.fail_on_collapse=false", "progress=false")
+    rec = RunRecord.create(tmp_path / "run", task="fit_images", runs_root=tmp_path)
+    run(cfg, rec)
+    assert rec.data["summary"]["steps"] == 10
+    rows = read_metrics(tmp_path / "run")
+    train = [r for r in rows if r["kind"] == "train"]
+    assert train[-1]["step"] == 10 and train[-1]["lr"] == pytest.approx(cfg.task.train.lr * cfg.task.train.min_lr_factor)
+    (ev,) = [r for r in rows if r["kind"] == "eval" and r["at"] == "step 5"]
+    for k in ("chamfer_l1_frac", "fscore", "normal_consistency"):
+        assert ev[f"{k}_zero_level"] is not None and ev[k] is not None
+    assert ev["eval_view_count"] == 2 and ev["sdf_evals_per_ray"] > 0
+    assert load_mesh(tmp_path / "run" / "eval" / "mesh_step5.ply").n_faces > 0
+
+
+def test_max_steps_must_be_a_positive_count():
+    from sdfrecon.tasks.images_settings import ImageTrainSettings
+
+    with pytest.raises(ConfigError, match="task.train.max_steps"):
+        ImageTrainSettings(max_steps=0)
+    assert ImageTrainSettings(steps=7).stop_steps == 7 and ImageTrainSettings(steps=7, max_steps=9).stop_steps == 9

@@ -320,3 +320,17 @@ def test_sigterm_records_interrupted_and_resume_finishes(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     rec = _record(run_dir)
     assert rec["status"] == "completed" and rec["summary"]["steps"] >= 20 and rec["resumes"]
+
+
+def test_evaluations_at_the_final_resolution(tmp_path):
+    """``task.eval.resolution=null`` meshes each evaluation as the final mesh is meshed (raised
+    for thin parts), and the row says at what resolution."""
+    from sdfrecon.runs import RunRecord, read_metrics
+    from sdfrecon.tasks.fit_points import run
+
+    cfg = cfg_for(sphere_file(tmp_path), "task.train.steps=20", "task.eval.every_steps=10", "task.eval.resolution=null",
+                  "task.mesh.resolution=40", "task.mesh.cells_across=0", "task.gif.frames=0", "progress=false")
+    rec = RunRecord.create(tmp_path / "run", task="fit_points", runs_root=tmp_path)
+    run(cfg, rec)
+    (ev,) = [r for r in read_metrics(tmp_path / "run") if r["kind"] == "eval" and r["at"] == "step 10"]
+    assert ev["mesh_resolution"] == 40 and ev["chamfer_l1_frac"] is not None

@@ -83,7 +83,8 @@ def test_nulls_and_normalised_values():
 
 BAD = [  # (key under task., a bad value) per family of settings
     ("name", "fit_points"), ("subject", 3),
-    ("train", 5), ("train.steps", 0), ("train.steps", 2.5), ("train.max_seconds", -1), ("train.batch_rays", 0),
+    ("train", 5), ("train.steps", 0), ("train.steps", 2.5), ("train.max_steps", 0), ("train.max_steps", 1.5),
+    ("train.max_seconds", -1), ("train.batch_rays", 0),
     ("train.batch_rays", 1.5), ("train.hit_fraction", 1.5), ("train.hit_fraction", "most"),
     ("train.photometric", "l3"), ("train.lr", 0), ("train.lr", "abc"), ("train.lr", float("nan")),
     ("train.weight_decay", -1), ("train.schedule", "linear"), ("train.min_lr_factor", None),
@@ -98,7 +99,8 @@ BAD = [  # (key under task., a bad value) per family of settings
     ("train.pretrain_sphere_steps", -1), ("train.pretrain_radius", 0), ("train.max_nan_steps", 2.5),
     ("train.checkpoint_every", -5), ("train.keep_checkpoint", "all"),
     ("eval", [1]), ("eval.every_steps", 1.5), ("eval.at_seconds", [-1]), ("eval.at_seconds", 10),
-    ("eval.n_views", 0), ("eval.n_views", "all"), ("eval.geometry", "yes"), ("eval.resolution", 4),
+    ("eval.n_views", 0), ("eval.n_views", "all"), ("eval.geometry", "yes"), ("eval.zero_level", 1), ("eval.save_meshes", "no"), ("eval.resolution", 4),
+    ("eval.resolution", None),
     ("eval.n_samples", 0), ("eval.fail_on_collapse", "sometimes"), ("eval.collapse_margin_db", -1),
     ("eval.collapse_min_extent", "big"), ("eval.collapse_min_recall", True),
     ("eval.collapse_recall_tau_frac", float("inf")),
