@@ -387,12 +387,15 @@ def sweep(data: dict) -> list[str]:
     meta = data["meta"]
     out = ["## Sweeps that answer (`make bench-sweep`)", "",
            _meta(meta) + (f", CPU {meta['cpu']}" if meta.get("cpu") else ""), "",
-           "`+sweep=views` (20 training views against all, VolSDF and NeuS, on the synthetic torus — 45 "
-           "training views of 64² — and lego — 90 of 128²) run as one command line with the default launcher "
+           "`+sweep=views` (20 training views against all, VolSDF and NeuS, on the synthetic torus and lego — 90 "
+           "training views of 128²) run as one command line with the default launcher "
            "(two jobs at once, one thread each), timed from start to the written report. Held-out PSNR per "
            "configuration as mean ± std over its seeds (initialisation and ray batches; the same views); a change is *beyond "
            "seed noise* when Welch's t-test puts it outside the seed-to-seed spread (two-sided p < 0.05, "
-           "`sdfrecon/replicates.py`).", ""]
+           "`sdfrecon/replicates.py`). The torus: `dataset=torus_views` since *torus_views* (anti-aliased "
+           "renders, 3×3 rays a pixel; 50 training views of 64², 10 held out); in the earlier *ranking, seeds=3* "
+           "`dataset=synthetic` (one ray a pixel, 45 training views, 5 held out), where 90–97% of an all-view "
+           "fit's squared error lay on the stair-stepped silhouette pixels.", ""]
     for r in data["results"]:
         out += [f"**{r['label']}** — `{r['command']}`: {r['wall_s'] / 60:.1f} min for "
                 f"{sum(r['counts'].values())} jobs ({', '.join(f'{n} {k}' for k, n in sorted(r['counts'].items()))})", "",

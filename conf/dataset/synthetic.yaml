@@ -26,6 +26,7 @@ environment: null          # null: the constant background; sky: a textured envi
                            # (a smooth pattern of the ray direction, the same from every view)
 use_masks: true            # false: drop the tracer's hit masks (an unmasked capture)
 bound_margin: 1.15         # the bounding sphere, widened by this, bounds the rays
+supersample: 1             # k: k×k rays a pixel, averaged (anti-aliased edges, soft masks); 1: one ray a pixel
 n_views: all               # training views: all, or a count
 eval_views: 5              # a count spread evenly over the views, or a list of indices
 view_seed: 0

@@ -4,8 +4,8 @@
 # cut short) on the grid model's 32³ and 64³ levels, and the outputs are trimmed to what the report
 # reads (the final evaluation on every held-out view, a 128³ mesh, 8-frame turntables). Measured
 # (make bench-sweep; BENCHMARKS.md, "Sweeps that answer"): the views sweep on both datasets with 3
-# seeds, 24 jobs two at a time on 2 cores, in 23.5 min; all views ahead of 20 on average everywhere,
-# beyond the seed-to-seed spread on lego, not yet on the torus. For the grid model (the default).
+# seeds, 24 jobs two at a time on 2 cores, in 17.4 min; all views ahead of 20 beyond the seed-to-seed
+# spread in all four configurations (torus_views and lego, VolSDF and NeuS). For the grid model (the default).
 #   python -m sdfrecon +sweep=views +profile=ranking seeds=3        (make sweep-views)
 profile: ranking
 task:

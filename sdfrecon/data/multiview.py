@@ -534,14 +534,17 @@ def write_nerf_synthetic(root: str | os.PathLike, ds: MultiViewDataset, test: Se
 # -- renders of analytic scenes -----------------------------------------------------------------
 
 def render_synthetic_views(scene: Any, cameras: Sequence[Camera], opts: Any = None, name: str | None = None,
-                           bound_margin: float = 1.1) -> MultiViewDataset:
+                           bound_margin: float = 1.1, supersample: int = 1) -> MultiViewDataset:
     """Render ``scene`` (a :class:`~sdfrecon.scenes.scene.Scene`) from ``cameras`` with the sphere
     tracer (``sdfrecon.render.surface.render_surface``) and return the views as a
     :class:`MultiViewDataset`: Lambert-shaded primitive colours on a white background under a fixed
     light (so the radiance does not depend on the view), masks from the hits, the scene's bounding
     sphere widened by ``bound_margin``, and ``gt_sdf`` the scene's exact SDF (world points (K, 3),
     numpy in → numpy float64 out, tensor in → tensor out). ``opts`` (``SurfaceRenderOptions``)
-    overrides the shading."""
+    overrides the shading. ``supersample`` k > 1 traces k×k rays a pixel (the camera at k× the
+    size) and box-averages colour and hits: anti-aliased edges and soft coverage masks, as a
+    camera integrates a pixel (one ray a pixel gives stair-stepped silhouettes that no smooth
+    field reproduces, which then dominate a fit's PSNR)."""
     from sdfrecon.render.surface import SurfaceRenderOptions, render_surface
 
     if not cameras:
@@ -551,11 +554,23 @@ def render_synthetic_views(scene: Any, cameras: Sequence[Camera], opts: Any = No
         raise ConfigError("camera", f"all views must share one image size, got {sorted(sizes)}")
     if opts is None:
         opts = SurfaceRenderOptions(light_dir=(0.4, 0.3, 1.0), ambient=0.3)
+    k = int(supersample)
+    if isinstance(supersample, bool) or k != supersample or k < 1:
+        raise ConfigError("dataset.supersample", f"must be an integer ≥ 1, got {supersample!r}")
     rgbs, masks = [], []
     for cam in cameras:
-        out = render_surface(scene, cam, opts)
-        rgbs.append(out.rgb)
-        masks.append(out.mask.float())
+        if k == 1:
+            out = render_surface(scene, cam, opts)
+            rgbs.append(out.rgb)
+            masks.append(out.mask.float())
+            continue
+        big = Camera(cam.width * k, cam.height * k, cam.fx * k, cam.fy * k, cam.cx * k, cam.cy * k, cam.c2w,
+                     cam.distortion)
+        out = render_surface(scene, big, opts)
+        pooled = torch.nn.functional.avg_pool2d(
+            torch.cat([out.rgb.float(), out.mask.float()[..., None]], -1).permute(2, 0, 1)[None], k)[0]
+        rgbs.append(pooled[:3].permute(1, 2, 0))
+        masks.append(pooled[3])
 
     def gt_sdf(x: Any) -> Any:
         if isinstance(x, Tensor):

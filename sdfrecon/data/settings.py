@@ -175,8 +175,9 @@ class SyntheticSettings(MultiViewSettings):
     ``view``; a :class:`~sdfrecon.cameras.CameraSettings`, ``kind: sphere`` unless given), Lambert
     shading with ``ambient`` (in [0, 1]) under a light towards ``light_dir``; ``environment``
     (null or ``sky``) replaces the background; ``use_masks`` false drops the hit masks;
-    ``bound_margin`` widens the scene's bounding sphere; ``n_gt_points`` samples of the exact
-    surface are the ground truth."""
+    ``bound_margin`` widens the scene's bounding sphere; ``supersample`` k traces k×k rays a
+    pixel and averages them (anti-aliased edges, soft masks; 1: one ray a pixel);
+    ``n_gt_points`` samples of the exact surface are the ground truth."""
 
     kind: str = "synthetic"
     camera: CameraSettings | None = None
@@ -185,6 +186,7 @@ class SyntheticSettings(MultiViewSettings):
     environment: str | None = None
     use_masks: bool = True
     bound_margin: float = 1.15
+    supersample: int = 1
     eval_views: int | str | tuple[int, ...] = 5
     n_gt_points: int = 20000
 
@@ -204,6 +206,7 @@ class SyntheticSettings(MultiViewSettings):
             raise ConfigError("dataset.environment", f"expected null or one of {sorted(ENVIRONMENTS)}, got {env!r}")
         require_flag("dataset.use_masks", self.use_masks)
         set_frozen(self, "bound_margin", _real("dataset.bound_margin", self.bound_margin, positive=True))
+        require_int("dataset.supersample", self.supersample, 1)
         require_int("dataset.n_gt_points", self.n_gt_points, MIN_POINTS)
 
 

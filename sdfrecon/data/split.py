@@ -87,7 +87,8 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
         except ConfigError as e:
             raise ConfigError(f"dataset.{e.field}", str(e)[len(e.field) + 2:]) from e
         opts = SurfaceRenderOptions(light_dir=s.light_dir, ambient=s.ambient, background=s.background)
-        ds = render_synthetic_views(scene, cams, opts, name=s.name or scene.name, bound_margin=s.bound_margin)
+        ds = render_synthetic_views(scene, cams, opts, name=s.name or scene.name, bound_margin=s.bound_margin,
+                                    supersample=s.supersample)
         if s.environment is not None:
             ds = with_environment(ds, ENVIRONMENTS[s.environment])
         if not s.use_masks:

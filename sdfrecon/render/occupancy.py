@@ -16,7 +16,9 @@ a surface cell, where the light has mostly stopped. The skipped density is there
 Pure PyTorch (no CUDA kernels): the grid is a (G, G, G) bool tensor on the renderer's device; a
 query is one floor and one gather per point. In training the grid is rebuilt every
 ``update_every`` steps from the current SDF (no gradients), after a dilation by ``dilate`` cells
-so that the surface may move between updates.
+so that the surface may move between updates. The grid owns that schedule, as nerfacc's
+estimators do: the trainer calls :meth:`OccupancyGrid.update_every_n_steps` each step, and the
+step of the last rebuild is part of the grid's state (an exact resume sees the same grid).
 """
 from __future__ import annotations
 
@@ -43,17 +45,22 @@ def density_band(density: object, band_scale: float = 10.0) -> float:
 
 class OccupancyGrid:
     """A ``resolution³`` boolean grid over the cube ``[center − radius, center + radius]³``
-    (world coordinates), all cells occupied until the first :meth:`update`."""
+    (world coordinates), all cells occupied until the first :meth:`update`; rebuilt every
+    ``update_every`` training steps by :meth:`update_every_n_steps`."""
 
     def __init__(self, center: Sequence[float] | Tensor, radius: float, resolution: int = 64,
                  lipschitz: float = 1.5, dilate: int = 1, device: torch.device | str = "cpu",
-                 never_starve: bool = True):
+                 never_starve: bool = True, update_every: int = 16):
         if isinstance(resolution, bool) or not isinstance(resolution, int) or not 4 <= resolution <= 512:
             raise ConfigError("renderer.occupancy.resolution", f"must be an integer in [4, 512], got {resolution!r}")
         if not (isinstance(lipschitz, (int, float)) and lipschitz >= 1.0 and math.isfinite(lipschitz)):
             raise ConfigError("renderer.occupancy.lipschitz", f"must be a number ≥ 1, got {lipschitz!r}")
         if isinstance(dilate, bool) or not isinstance(dilate, int) or dilate < 0:
             raise ConfigError("renderer.occupancy.dilate", f"must be an integer ≥ 0, got {dilate!r}")
+        if isinstance(update_every, bool) or not isinstance(update_every, int) or update_every < 1:
+            raise ConfigError("renderer.occupancy.update_every", f"must be an integer ≥ 1, got {update_every!r}")
+        self.update_every = update_every
+        self.last_step = -1  # the training step of the last rebuild (-1: none yet)
         # training rays whose target shows a surface but whose kept cells hold almost no opacity
         # are evaluated everywhere (the renderer reads this): see render/volume_renderer.py
         self.never_starve = bool(never_starve)
@@ -96,6 +103,17 @@ class OccupancyGrid:
         self.updates += 1
         return self.fraction()
 
+    def update_every_n_steps(self, step: int, sdf_fn: Callable[[Tensor], "Tensor | tuple[Tensor, Tensor]"],
+                             band: float, force: bool = False) -> bool:
+        """At training step ``step``: rebuild the grid (:meth:`update`) if it never was, if
+        ``update_every`` steps have passed since the last rebuild, or if ``force``; return
+        whether it did."""
+        if not (force or self.last_step < 0 or step - self.last_step >= self.update_every):
+            return False
+        self.update(sdf_fn, band)
+        self.last_step = int(step)
+        return True
+
     def fraction(self) -> float:
         """The occupied share of the cells."""
         return float(self.occupied.float().mean())
@@ -114,8 +132,9 @@ class OccupancyGrid:
         return self.query(points)
 
     def state_dict(self) -> dict:
-        return {"occupied": self.occupied.cpu(), "updates": self.updates}
+        return {"occupied": self.occupied.cpu(), "updates": self.updates, "last_step": self.last_step}
 
     def load_state_dict(self, state: dict) -> None:
         self.occupied = state["occupied"].to(self.device)
         self.updates = int(state.get("updates", 0))
+        self.last_step = int(state.get("last_step", self.last_step))

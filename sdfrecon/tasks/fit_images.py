@@ -117,10 +117,9 @@ class ImageFitter(CheckpointMixin):
                                               self.has_masks, ds.background).to(self.device)
         oc = self.renderer.occupancy
         self.occupancy: OccupancyGrid | None = None
-        self.occupancy_step = -1  # the step the grid was last rebuilt at
         if oc.enabled:
             self.occupancy = OccupancyGrid(ds.bound_center, ds.bound_radius, oc.resolution, oc.lipschitz,
-                                           oc.dilate, self.device, oc.never_starve)
+                                           oc.dilate, self.device, oc.never_starve, oc.update_every)
         self.background = torch.tensor(ds.background, dtype=torch.float32, device=self.device)
         # every training ray, precomputed once; rays that miss the bounding sphere see only the
         # background whatever the field, so they teach nothing and are left out
@@ -210,14 +209,13 @@ class ImageFitter(CheckpointMixin):
         return self.background if bg is None else bg(d)
 
     def refresh_occupancy(self, force: bool = False) -> None:
-        """Rebuild the occupancy grid from the current SDF when ``update_every`` steps have passed
-        since the last rebuild (or when forced); a no-op without a grid."""
-        if self.occupancy is None:
-            return
-        oc = self.renderer.occupancy
-        if force or self.occupancy_step < 0 or self.step_count - self.occupancy_step >= oc.update_every:
-            self.occupancy.update(self.field.sdf, density_band(self.field.density, oc.band_scale))
-            self.occupancy_step = self.step_count
+        """Rebuild the occupancy grid from the current SDF on its own schedule (every
+        ``update_every`` steps, :meth:`OccupancyGrid.update_every_n_steps`) or when forced; a
+        no-op without a grid."""
+        if self.occupancy is not None:
+            self.occupancy.update_every_n_steps(
+                self.step_count, self.field.sdf,
+                density_band(self.field.density, self.renderer.occupancy.band_scale), force)
 
     @torch.no_grad()
     def render_camera(self, cam: Camera, normals: bool = False) -> ViewRender:
@@ -434,13 +432,14 @@ class ImageFitter(CheckpointMixin):
         """The occupancy grid and when it was built (a resumed run must see the same grid)."""
         if self.occupancy is None:
             return {}
-        return {"occupancy": self.occupancy.state_dict(), "occupancy_step": self.occupancy_step}
+        return {"occupancy": self.occupancy.state_dict()}
 
     def load_state(self, st: dict[str, Any]) -> None:
         super().load_state(st)
         if self.occupancy is not None and "occupancy" in st:
             self.occupancy.load_state_dict(st["occupancy"])
-            self.occupancy_step = int(st["occupancy_step"])
+            if "occupancy_step" in st:  # a checkpoint from before the grid kept its own schedule
+                self.occupancy.last_step = int(st["occupancy_step"])
 
 
 def build_fitter(cfg: DictConfig, device: torch.device, settings: ImageTaskSettings | None = None) -> ImageFitter:

@@ -42,7 +42,7 @@ def test_bench_trace_quick(tmp_path):
 def test_bench_points_quick(tmp_path):
     path = tmp_path / "points.json"
     _run("bench_points.py", "--datasets", "bunny", "--recipes", "default", "--marks", "1",
-         "--resolution", "32", "--out", str(path))
+         "--resolution", "32", "--extra", "task.mesh.resolution=32;task.mesh.cells_across=0", "--out", str(path))
     data = json.loads(path.read_text())
     (case,) = data["results"]
     (ev,) = case["evals"]
@@ -54,7 +54,7 @@ def test_bench_volsdf_quick(tmp_path):
     path = tmp_path / "volsdf.json"
     extra = ";".join(["dataset.camera.width=16", "dataset.camera.height=16", "dataset.camera.n_views=8",
                       "dataset.eval_views=2", "dataset.n_gt_points=2000", "task.train.batch_rays=128",
-                      "renderer.n_coarse=8", "renderer.n_fine=8"])
+                      "renderer.n_coarse=8", "renderer.n_fine=8", "task.mesh.resolution=32"])
     _run("bench_volsdf.py", "--datasets", "torus", "--settings", "default", "--marks", "1",
          "--resolution", "32", "--extra", extra, "--out", str(path))
     data = json.loads(path.read_text())
@@ -67,7 +67,7 @@ def test_bench_volsdf_quick(tmp_path):
 
 TINY_IMAGES = ["dataset.camera.width=16", "dataset.camera.height=16", "dataset.camera.n_views=8",
                "dataset.eval_views=2", "dataset.n_gt_points=2000", "task.train.batch_rays=128",
-               "renderer.n_coarse=8", "renderer.n_fine=8", "renderer.occupancy.resolution=16"]
+               "renderer.n_coarse=8", "renderer.n_fine=8", "renderer.occupancy.resolution=16", "task.mesh.resolution=32"]
 
 
 def test_bench_volsdf_summary_compares_the_settings(tmp_path):
@@ -210,7 +210,7 @@ def test_bench_geometry_quick(tmp_path):
     extra = ";".join(["dataset.camera.width=24", "dataset.camera.height=24", "dataset.camera.n_views=8",
                       "dataset.eval_views=2", "dataset.n_gt_points=2000", "dataset.supersample=1",
                       "task.train.batch_rays=128", "renderer.n_coarse=8", "renderer.n_fine=8",
-                      f"dataset.cache_dir={tmp_path / 'cache'}"])
+                      "task.mesh.resolution=32", f"dataset.cache_dir={tmp_path / 'cache'}"])
     _run("bench_geometry.py", "--datasets", "hex_nut", "--settings", "default,baseline", "--marks", "1",
          "--resolution", "32", "--extra", extra, "--out", str(path))
     data = json.loads(path.read_text())
@@ -238,7 +238,8 @@ def test_bench_geometry_points_part(tmp_path):
     path.write_text(json.dumps({"results": [{"dataset": "cow", "setting": "default", "evals": [
         {"seconds": 1, "steps": 1, "psnr": 20.0, "chamfer_l1_frac": 0.01}]}]}))
     _run("bench_geometry.py", "--datasets", "points:hex_nut", "--points-settings", "default,raw", "--marks", "1",
-         "--resolution", "32", "--extra", "dataset.n_points=1000;dataset.n_held_out=1000", "--out", str(path))
+         "--resolution", "32", "--extra", "dataset.n_points=1000;dataset.n_held_out=1000;task.mesh.resolution=32;"
+         "task.mesh.cells_across=0", "--out", str(path))
     data = json.loads(path.read_text())
     rows = {(r["dataset"], r["setting"]): r for r in data["results"]}
     assert set(rows) == {("cow", "default"), ("points:hex_nut", "default"), ("points:hex_nut", "raw")}

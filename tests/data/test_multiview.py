@@ -346,6 +346,22 @@ def test_render_synthetic_views(torus_scene):
     assert abs(float(ds.gt_sdf(p[None])[0])) < 1e-4
 
 
+def test_supersampled_views_average_the_rays_of_each_pixel(torus_scene):
+    """``supersample`` k: k×k rays a pixel box-averaged: soft masks on the silhouette only, the
+    same coverage and colours as the one-ray render where a pixel is all inside or outside."""
+    cams = [Camera.from_fov(24, 24, 60.0, p) for p in orbit_poses(2, 3.0, 30.0, "z")]
+    one = render_synthetic_views(torus_scene, cams)
+    aa = render_synthetic_views(torus_scene, cams, supersample=3)
+    assert aa.images.shape == one.images.shape and aa.cameras[0].width == 24
+    soft = (aa.masks > 0) & (aa.masks < 1)
+    assert soft.any() and float(aa.masks.mean()) == pytest.approx(float(one.masks.mean()), abs=0.02)
+    assert torch.all(aa.images[aa.masks == 0] == 1.0)
+    inner = (aa.masks == 1) & (one.masks == 1)
+    assert float((aa.images[inner] - one.images[inner]).abs().mean()) < 0.02
+    with pytest.raises(ConfigError, match="dataset.supersample"):
+        render_synthetic_views(torus_scene, cams, supersample=0)
+
+
 def test_render_synthetic_views_bad_cameras(torus_scene):
     with pytest.raises(ConfigError, match="camera"):
         render_synthetic_views(torus_scene, [])

@@ -115,3 +115,23 @@ def test_a_starved_ray_keeps_its_gradient_unless_the_guard_is_off():
     assert off.sum() > 50
     assert grads[True] is not None and grads[True] < 0  # a larger sphere would cover them: grow it
     assert grads[False] is None or grads[False] == 0  # left to the grid: no gradient at all
+
+
+def test_the_grid_owns_its_update_schedule_and_keeps_it_in_its_state():
+    """``update_every_n_steps`` rebuilds at the first call, then every ``update_every`` steps (or
+    when forced), and the step of the last rebuild travels with the state (an exact resume)."""
+    calls = []
+
+    def sdf(x):
+        calls.append(len(x))
+        return x.norm(dim=-1) - 0.5
+
+    g = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=8, update_every=4)
+    done = [g.update_every_n_steps(step, sdf, band=0.05) for step in range(10)]
+    assert done == [True, False, False, False, True, False, False, False, True, False] and g.last_step == 8
+    assert g.update_every_n_steps(9, sdf, 0.05, force=True) and g.updates == 4
+    h = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=8, update_every=4)
+    h.load_state_dict(g.state_dict())
+    assert h.last_step == 9 and not h.update_every_n_steps(12, sdf, 0.05) and h.update_every_n_steps(13, sdf, 0.05)
+    with pytest.raises(ConfigError, match="update_every"):
+        OccupancyGrid((0.0, 0.0, 0.0), 1.0, update_every=0)
