@@ -513,7 +513,7 @@ class ImageFitRun(FitRun):
             if s.eval.save_meshes and mesh is not None:  # the surface as it forms, in the input's world
                 w = f.split.full.world_from_scene
                 self.record.add_artifact((mesh if w is None else mesh.similarity(w)).save_ply(
-                    self.out_dir / "eval" / f"mesh_{tag.replace(' ', '')}.ply"), "mesh")
+                    self.out_dir / "eval" / f"mesh_{tag.replace(' ', '')}.ply"), "eval_mesh")
             if s.eval.zero_level:  # the same fit at the zero level: task.mesh.level's ablation, free of
                 # the spread between runs
                 _, g0 = f.evaluate_geometry(s.eval.resolution, s.mesh, s.metrics, s.eval.n_samples,
