@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import machine_meta  # noqa: E402
+from common import cpu_model, machine_meta  # noqa: E402
 
 MODES = ("full", "weights", "none")
 TARGET_MB = 40.0
@@ -228,22 +228,10 @@ def main(argv: list[str] | None = None) -> None:
     out = {"meta": machine_meta("bench_disk", {"lego": f"a completed lego run keeps ≤ {TARGET_MB:.0f} MB "
                                                         "(keep_checkpoint=weights, the default)"}),
            "settings": {"job": JOB, "steps": args.steps if modes else None, "extra": extra},
-           "results": rows, "target_met": verdict, "cpu": _cpu_model()}
+           "results": rows, "target_met": verdict, "cpu": cpu_model()}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(out, indent=1))
     print(f"wrote {args.out}")
-
-
-def _cpu_model() -> str | None:
-    """The CPU's model name (``/proc/cpuinfo``), where Linux says it."""
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return os.environ.get("PROCESSOR_IDENTIFIER")
 
 
 if __name__ == "__main__":

@@ -112,8 +112,8 @@ def check_value_kinds(overrides: list[tuple[str, Any]], defaults: Any, cfg: Any)
     replace, so that a wrong kind of value fails up front with the key's name rather than deep
     in a task: a number where the default is a number (finite; an integer where it is one), a
     boolean for a boolean, a list for a list, a mapping for a mapping; null only where the
-    default is null or the schema declares the key optional (:func:`declared_optional`). String defaults and :data:`POLYMORPHIC` keys
-    are left to their consumers. Raises :class:`~sdfrecon.errors.ConfigError` naming the key."""
+    default is null or the schema declares the key optional (:func:`declared_optional`). String
+    defaults and :data:`POLYMORPHIC` keys are left to their consumers. Raises :class:`~sdfrecon.errors.ConfigError` naming the key."""
     missing = object()
     for key, _ in overrides:
         if key in POLYMORPHIC or key.startswith("hydra"):

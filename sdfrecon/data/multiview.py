@@ -558,12 +558,7 @@ def render_synthetic_views(scene: Any, cameras: Sequence[Camera], opts: Any = No
     if isinstance(supersample, bool) or k != supersample or k < 1:
         raise ConfigError("dataset.supersample", f"must be an integer ≥ 1, got {supersample!r}")
     rgbs, masks = [], []
-    for cam in cameras:
-        if k == 1:
-            out = render_surface(scene, cam, opts)
-            rgbs.append(out.rgb)
-            masks.append(out.mask.float())
-            continue
+    for cam in cameras:  # (k = 1: the camera itself, and the pooling keeps every value)
         big = Camera(cam.width * k, cam.height * k, cam.fx * k, cam.fy * k, cam.cx * k, cam.cy * k, cam.c2w,
                      cam.distortion)
         out = render_surface(scene, big, opts)

@@ -17,13 +17,7 @@ from tests.data.test_dtu import rotation, scene_views, similarity
 
 def moved(ds, t):
     """The views' cameras in the world ``t`` (4×4 similarity) maps the scene into."""
-    s = abs(np.linalg.det(t[:3, :3])) ** (1 / 3)
-    out = []
-    for c in ds.cameras:
-        m = t @ c.c2w.numpy()
-        m[:3, :3] /= s
-        out.append(Camera(c.width, c.height, c.fx, c.fy, c.cx, c.cy, torch.from_numpy(m), c.distortion))
-    return out
+    return ds.transformed(t).cameras
 
 
 def write_capture(root, ds, t, fmt="txt", points=True, masks=False):
