@@ -22,7 +22,7 @@ help:
 	@echo "make bench-layouts the cow's views in the Blender, DTU, nerfstudio, COLMAP layouts: one surface in each world (~25 min)"
 	@echo "make bench-hashgrid the optional hash-grid encoding against the default's dense grids, lego, first minute (~6 min)"
 	@echo "make serve        results service on http://127.0.0.1:8000/ (PORT=..., RUNS=...)"
-	@echo "make bench-service  load benchmark of the results service (500 runs, 2000 requests)"
+	@echo "make bench-service  results service: load test (500 runs, 2000 requests), then 1k/10k/100k records (~8 min)"
 	@echo "make bench-disk   disk a completed lego run keeps, by artifact, per keep_checkpoint mode (~8 min)"
 	@echo "make bench-sweep  the views sweep under +profile=ranking with 3 seeds, timed, verdicts read back (~30 min)"
 	@echo "make sweep-views  20 views against all, VolSDF and NeuS, torus and lego, 3 seeds: the answer in ~30 min"
@@ -65,7 +65,7 @@ bench-quick: setup
 	$(PY) benchmarks/bench_volsdf.py --datasets torus --marks 15,30 --assignment-marks 30 --resolution 96 --out $(Q)/volsdf.json
 	$(PY) benchmarks/bench_geometry.py --datasets hex_nut --marks 20 --resolution 128 --no-merge --out $(Q)/geometry.json
 	$(PY) benchmarks/bench_skips.py --dataset torus --train-seconds 15 --views 2 --steps 5 --out $(Q)/skips.json
-	$(PY) benchmarks/bench_service.py --runs 100 --requests 300 --out $(Q)/service.json
+	$(PY) benchmarks/bench_service.py --runs 100 --requests 300 --scale 300 --out $(Q)/service.json
 	$(PY) benchmarks/report.py --results $(Q) --out $(Q)/BENCHMARKS.md
 
 bench-trace: setup
@@ -120,7 +120,7 @@ bench-skips: setup
 	$(PY) benchmarks/bench_skips.py --out benchmarks/results/skips.json
 
 bench-service: setup
-	$(PY) benchmarks/bench_service.py --out benchmarks/results/service.json
+	$(PY) benchmarks/bench_service.py --scale 1000,10000,100000 --out benchmarks/results/service.json
 
 clean:
 	rm -rf runs/render runs/fit_points runs/fit_images runs/sweeps runs/failed .pytest_cache

@@ -6,7 +6,16 @@ Creates N synthetic run records (default 500) in a temporary directory, starts t
 connections), endpoint by endpoint. Prints a table (endpoint, requests, errors, req/s, p50, p99 ms)
 and the time to list all runs, and writes the figures as JSON.
 
+The scale part (``--scale 1000,10000,100000``) writes that many records copied from real ones
+(``benchmarks/templates/``: a fit_images and a render record written by the tasks themselves), 70%
+of them jobs of 25-job sweeps, with their own ids, times, statuses, swept overrides, configs and
+metrics. For each size it times the service's first build of its index and its first answer
+after a restart over the existing index, p50/p95 of list, filter and sort requests and of the
+list page, the service's memory, how soon a record written while it runs is listed, and the load
+test's errors over that tree.
+
     python benchmarks/bench_service.py --out benchmarks/results/service.json
+    python benchmarks/bench_service.py --scale 1000,10000,100000 --out benchmarks/results/service.json
 """
 from __future__ import annotations
 
@@ -99,14 +108,17 @@ def _free_port() -> int:
 class Server:
     """The service in a subprocess on 127.0.0.1."""
 
-    def __init__(self, root: Path, cache: Path, refresh_interval: float = 1.0, timeout_s: float = 60):
+    def __init__(self, root: Path, cache: Path, refresh_interval: float = 1.0, timeout_s: float = 60,
+                 capture: bool = False):
         self.port = _free_port()
         self.url = f"http://127.0.0.1:{self.port}"
+        self.started = time.perf_counter()
+        self._log = tempfile.TemporaryFile("w+") if capture else None
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "service", "--runs", str(root), "--host", "127.0.0.1",
              "--port", str(self.port), "--cache-dir", str(cache), "--refresh-interval", str(refresh_interval),
              "--log-level", "warning", "--no-access-log"],
-            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            cwd=REPO, stdout=subprocess.DEVNULL, stderr=self._log if capture else subprocess.PIPE)
         deadline = time.monotonic() + timeout_s
         while True:
             try:
@@ -114,10 +126,17 @@ class Server:
                     break
             except OSError:
                 if self.proc.poll() is not None or time.monotonic() > deadline:
-                    err = self.proc.stderr.read().decode() if self.proc.stderr else ""
+                    err = self.proc.stderr.read().decode() if self.proc.stderr else "\n".join(self.log_lines())
                     self.stop()
                     raise RuntimeError(f"the service did not start: {err}") from None
                 time.sleep(0.05)
+
+    def log_lines(self) -> list[str]:
+        """Return what the server wrote to stderr (with ``capture``)."""
+        if self._log is None:
+            return []
+        self._log.seek(0)
+        return self._log.read().splitlines()
 
     def stop(self) -> None:
         """Stop the server process."""
@@ -227,17 +246,19 @@ def in_process_timings(root: Path) -> dict[str, float]:
     from service.index import RunIndex
 
     t = time.perf_counter()
-    idx = RunIndex(root, refresh_interval_s=0)
-    snap = idx.refresh()
+    idx = RunIndex(root, refresh_interval_s=0, index_path=root.parent / "in-process-index.sqlite")
+    idx.refresh()
     build = (time.perf_counter() - t) * 1000
     t = time.perf_counter()
     idx.refresh()
     rescan = (time.perf_counter() - t) * 1000
     t = time.perf_counter()
-    pairs = q.select_runs(idx, q.RunFilter(), "rays_per_second", True)
-    items = [q.run_summary(e, s).model_dump() for e, s in pairs]
+    idx.refresh_interval_s = 60.0  # time the query alone, not a sync before it
+    total, page = q.select_runs(idx, q.RunFilter(), "rays_per_second", True, limit=1000)
+    items = [s.model_dump() for s in page]
     query = (time.perf_counter() - t) * 1000
-    assert len(items) == len(snap.entries)
+    assert len(items) == min(total, 1000) and total == idx.catalog.count()
+    idx.close()
     return {"index_build_ms": build, "rescan_unchanged_ms": rescan, "filter_sort_serialise_ms": query}
 
 
@@ -277,6 +298,227 @@ def run_benchmark(n_runs: int = 500, n_requests: int = 2000, concurrency: int = 
     }
 
 
+# -- the scale part ------------------------------------------------------------------------------------
+TEMPLATES = Path(__file__).resolve().parent / "templates"
+SWEEP_JOBS = 25
+SWEEP_SHARE = 0.7
+
+
+def _templates() -> dict[str, dict[str, Any]]:
+    return {p.name.split(".")[0]: json.loads(p.read_text()) for p in sorted(TEMPLATES.glob("*.run.json"))}
+
+
+def _perturb(summary: Any, rng: random.Random) -> Any:
+    """The summary with every float scaled by a random factor (ints and strings kept)."""
+    if isinstance(summary, dict):
+        return {k: _perturb(v, rng) for k, v in summary.items()}
+    if isinstance(summary, float):
+        return summary * rng.uniform(0.5, 1.5)
+    return summary
+
+
+def make_scale_runs(root: Path, n: int, seed: int = 0) -> dict[str, Any]:
+    """Write ``n`` records copied from the real templates under ``root`` (see the module
+    docstring); return what a probe needs (a run id, a swept value, the tasks)."""
+    rng = random.Random(seed)
+    tpl = _templates()
+    kinds = [("fit_images", "torus", "density.beta", [0.005, 0.01, 0.05, 0.1, 0.5]),
+             ("fit_images", "lego", "task.train.steps", [1000, 2000, 4000]),
+             ("render", "torus", "renderer.eps", [1e-4, 1e-5, 1e-6]),
+             ("render", "complex", "camera.n_views", [8, 16, 36])]
+    t0 = datetime(2026, 1, 1, tzinfo=timezone.utc)
+    now = datetime.now(timezone.utc)
+    n_sweep = int(n * SWEEP_SHARE) // SWEEP_JOBS * SWEEP_JOBS
+    metrics_line = "".join(json.dumps({"step": s, "loss": 1 / (s + 1), "psnr": 20 + s * 0.1}) + "\n" for s in range(10))
+    for i in range(n):
+        if i < n_sweep:
+            sweep_no, job = divmod(i, SWEEP_JOBS)
+            task, scene, key, values = kinds[sweep_no % len(kinds)]
+            name = f"{key.split('.')[-1]}{sweep_no}"
+            rel = Path("sweeps") / name / f"2026{sweep_no // 10000:04d}-{sweep_no % 10000:06d}" / str(job)
+            value = values[job % len(values)]
+            sweep = {"name": name, "dir": str(root / rel.parent), "job": job}
+            extra = [f"{key}={value}", f"seed={job // len(values)}", f"sweep_name={name}"]
+        else:
+            task, scene, key, values = kinds[i % len(kinds)]
+            rel = Path(task) / scene / f"2026{i // 1000000:04d}-{i % 1000000:06d}-{i:06d}"
+            value, sweep = rng.choice(values), None
+            extra = [f"{key}={value}"]
+        d = root / rel
+        d.mkdir(parents=True, exist_ok=True)
+        rec = json.loads(json.dumps(tpl[task]))
+        started = t0 + timedelta(seconds=30 * i)
+        status = rng.choices(["completed", "failed", "running", "stale"], weights=[85, 8, 2, 5])[0]
+        if status == "running":
+            started = now - timedelta(seconds=60)
+        rec.update(id=runs.run_id_for(d, root), scene=scene, sweep=sweep, host=f"node{i % 8}", pid=i,
+                   status="running" if status == "stale" else status,
+                   overrides=[f"task={task}", f"scene={scene}", *extra],
+                   started_at=started.isoformat(),
+                   heartbeat_at=(started + timedelta(seconds=(30 if status == "running" else 600))).isoformat(),
+                   ended_at=None if status in ("running", "stale") else (started + timedelta(seconds=600)).isoformat(),
+                   wall_time_s=None if status in ("running", "stale") else rng.uniform(60, 900),
+                   summary=_perturb(rec["summary"], rng),
+                   error={"type": "RuntimeError", "message": "collapsed"} if status == "failed" else None)
+        cfg = rec["config"]
+        cfg["seed"] = int(extra[1].split("=")[1]) if sweep else 0
+        if sweep:
+            cfg["sweep_name"] = sweep["name"]  # as Hydra resolves it: every job's config is its own
+        node = cfg
+        *path, leaf = key.split(".")
+        for part in path:
+            node = node.setdefault(part, {}) if isinstance(node.get(part, {}), dict) else {}
+        node[leaf] = value
+        (d / runs.RECORD_NAME).write_text(json.dumps(rec))
+        (d / runs.METRICS_NAME).write_text(metrics_line)
+    probe = root / "sweeps" if n_sweep else root
+    return {"n": n, "swept": kinds[0][2], "value": kinds[0][3][1], "records_bytes": None, "probe": str(probe)}
+
+
+def _rss_mb(pid: int) -> dict[str, float]:
+    out = {}
+    with open(f"/proc/{pid}/status") as f:
+        for line in f:
+            if line.startswith(("VmRSS:", "VmHWM:")):
+                out[line.split(":")[0]] = int(line.split()[1]) / 1024
+    return {"rss_mb": out.get("VmRSS"), "peak_rss_mb": out.get("VmHWM")}
+
+
+def _get(url: str, timeout: float = 120) -> tuple[int, bytes]:
+    with urllib.request.urlopen(url, timeout=timeout) as r:
+        return r.status, r.read()
+
+
+def _first_answer(srv: "Server", path: str, timeout_s: float = 600) -> float:
+    """Seconds from the server process's start to its first 200 answer to ``path``."""
+    while True:
+        try:
+            status, _ = _get(srv.url + path)
+            if status == 200:
+                return time.perf_counter() - srv.started
+        except OSError:
+            pass
+        if time.perf_counter() - srv.started > timeout_s:
+            raise RuntimeError(f"no answer to {path} in {timeout_s} s")
+        time.sleep(0.02)
+
+
+SCALE_REQUESTS = {
+    "list": ["/api/runs?limit=50", "/api/runs?limit=50&offset=5000", "/api/runs?limit=50&order=asc"],
+    "filter": ["/api/runs?task=render&limit=50", "/api/runs?status=interrupted&limit=50",
+               "/api/runs?scene=lego&status=completed&limit=50", "/api/runs?param=density.beta=0.01&limit=50",
+               "/api/runs?param=seed=1&limit=50", "/api/runs?sweep=beta0&limit=50", "/api/runs?q=beta1&limit=50"],
+    "sort": ["/api/runs?sort=psnr&limit=50", "/api/runs?sort=chamfer_l1_frac&order=asc&limit=50",
+             "/api/runs?sort=wall_time_s&limit=50", "/api/runs?sort=status&limit=50",
+             "/api/runs?task=fit_images&sort=fscore&limit=50"],
+    "page": ["/", "/?sort=psnr", "/?task=render&sort=hit_rate", "/?status=completed&offset=1000"],
+    # a summary key that is no task's headline metric: sorted by a scan of the listings (not a target)
+    "sort_other": ["/api/runs?sort=mesh_vertices&limit=50"],
+}
+
+
+def _pcts(ms: list[float]) -> dict[str, float]:
+    ms = sorted(ms)
+    at = lambda p: ms[min(len(ms) - 1, int(round(p / 100 * (len(ms) - 1))))]  # noqa: E731
+    return {"n": len(ms), "p50_ms": at(50), "p95_ms": at(95), "max_ms": ms[-1]}
+
+
+def scale_case(n: int, workdir: Path, repeats: int = 10, refresh_interval: float = 1.0,
+               load_requests: int = 1000, seed: int = 0) -> dict[str, Any]:
+    """Measure the service over ``n`` records (see the module docstring); return the figures."""
+    root = workdir / f"runs-{n}"
+    t = time.perf_counter()
+    info = make_scale_runs(root, n, seed)
+    make_s = time.perf_counter() - t
+    out: dict[str, Any] = {"n_runs": n, "make_records_s": make_s}
+    index = root / ".sdfrecon-index.sqlite"
+    srv = Server(root, workdir / "cache", refresh_interval=refresh_interval, capture=True, timeout_s=600)
+    try:
+        out["first_build_s"] = _first_answer(srv, "/api/runs?limit=50")
+    finally:
+        srv.stop()
+    out["build_log"] = [ln for ln in srv.log_lines() if "run index" in ln][-3:]
+    out["index_mb"] = sum(p.stat().st_size for p in root.glob(".sdfrecon-index.sqlite*")) / 2**20
+    srv = Server(root, workdir / "cache", refresh_interval=refresh_interval, capture=True, timeout_s=120)
+    try:
+        out["restart_first_answer_s"] = _first_answer(srv, "/api/runs?limit=50")
+        _get(srv.url + "/")  # warm the templates
+        lat: dict[str, list[float]] = {k: [] for k in SCALE_REQUESTS}
+        for _ in range(repeats):
+            for kind, paths in SCALE_REQUESTS.items():
+                for path in paths:
+                    t = time.perf_counter()
+                    status, body = _get(srv.url + path)
+                    lat[kind].append((time.perf_counter() - t) * 1000)
+                    if status != 200:
+                        raise RuntimeError(f"{path}: HTTP {status}")
+        out["latency"] = {k: _pcts(v) for k, v in lat.items()}
+        out["latency"]["api"] = _pcts(lat["list"] + lat["filter"] + lat["sort"])
+        out["per_request_p50_ms"] = {}  # each request's own median, to see which one is slow
+        i = 0
+        for kind, paths in SCALE_REQUESTS.items():
+            for j, path in enumerate(paths):
+                own = [lat[kind][r * len(paths) + j] for r in range(repeats)]
+                out["per_request_p50_ms"][path] = statistics.median(own)
+        total = json.loads(_get(srv.url + "/api/runs?limit=1")[1])["total"]
+        assert total == n, (total, n)
+        # a record written while the service runs is listed within the refresh interval
+        rel = "fit_images/torus/29990101-000000-000000"
+        t = time.perf_counter()
+        write_one(root, rel)
+        while True:
+            body = json.loads(_get(srv.url + "/api/runs?q=29990101-000000-000000")[1])
+            if body["total"] == 1:
+                break
+            if time.perf_counter() - t > 30:
+                raise RuntimeError("a new record was not listed within 30 s")
+            time.sleep(0.02)
+        out["new_record_listed_s"] = time.perf_counter() - t
+        out["refresh_interval_s"] = refresh_interval
+        # the load test's mix over this tree
+        ids = [it["id"] for it in json.loads(_get(srv.url + "/api/runs?limit=1000")[1])["items"]]
+        rng = random.Random(seed)
+        errors, samples = 0, []
+        for name, share in MIX.items():
+            paths = [p.replace("views/rgb_000.png", runs.METRICS_NAME) for p in  # the file every run has
+                     request_paths(ids, max(1, round(load_requests * share)), name, rng)]
+            res = fire(srv.url, paths, 20)
+            errors += res["errors"]
+            samples += res["error_samples"]
+        out["load_errors"] = errors
+        out["load_error_samples"] = samples[:5]
+        out["load_requests"] = load_requests
+        out.update(_rss_mb(srv.proc.pid))
+    finally:
+        srv.stop()
+    shutil.rmtree(root, ignore_errors=True)
+    return out
+
+
+def write_one(root: Path, rel: str) -> None:
+    """Write one more record (the fit_images template) at ``rel``, atomically."""
+    d = root / rel
+    d.mkdir(parents=True)
+    rec = _templates()["fit_images"]
+    rec.update(id=runs.run_id_for(d, root), status="completed", sweep=None,
+               started_at=datetime.now(timezone.utc).isoformat())
+    runs.atomic_write_json(d / runs.RECORD_NAME, rec)
+
+
+def print_scale(rows: list[dict[str, Any]]) -> None:
+    """Print the scale table."""
+    print(f"{'runs':>7} {'build s':>8} {'restart s':>9} {'api p50':>8} {'api p95':>8} {'list p95':>8} "
+          f"{'filter p95':>10} {'sort p95':>8} {'page p50':>8} {'page p95':>8} {'RSS MB':>7} {'new s':>6} "
+          f"{'index MB':>8} {'errors':>6}")
+    for r in rows:
+        la = r["latency"]
+        print(f"{r['n_runs']:>7} {r['first_build_s']:>8.1f} {r['restart_first_answer_s']:>9.2f} "
+              f"{la['api']['p50_ms']:>8.1f} {la['api']['p95_ms']:>8.1f} {la['list']['p95_ms']:>8.1f} "
+              f"{la['filter']['p95_ms']:>10.1f} {la['sort']['p95_ms']:>8.1f} {la['page']['p50_ms']:>8.1f} "
+              f"{la['page']['p95_ms']:>8.1f} {r['peak_rss_mb']:>7.0f} {r['new_record_listed_s']:>6.2f} "
+              f"{r['index_mb']:>8.1f} {r['load_errors']:>6}")
+
+
 def print_table(res: dict[str, Any]) -> None:
     """Print the per-endpoint table and the listing times."""
     print(f"results service, {res['n_runs']} runs, {res['requests']} requests, "
@@ -300,10 +542,33 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--requests", type=int, default=2000, help="requests in all (default 2000)")
     p.add_argument("--concurrency", type=int, default=20, help="concurrent clients (default 20)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--scale", default=None, metavar="N,N,...",
+                   help="also measure the service over this many records each, e.g. 1000,10000,100000")
+    p.add_argument("--scale-only", action="store_true", help="only the scale part (keeps the load test's "
+                   "rows of an existing --out)")
     p.add_argument("--out", type=Path, default=None, help="write the results as JSON here")
     a = p.parse_args(argv)
-    res = run_benchmark(a.runs, a.requests, a.concurrency, a.seed)
-    print_table(res)
+    if a.scale_only and a.out and a.out.is_file():
+        res = json.loads(a.out.read_text())
+    elif a.scale_only:
+        res = {"benchmark": "service", "errors": 0}
+    else:
+        res = run_benchmark(a.runs, a.requests, a.concurrency, a.seed)
+        print_table(res)
+    if a.scale:
+        rows = []
+        work = Path(tempfile.mkdtemp(prefix="sdf-bench-scale-"))
+        try:
+            for n in [int(x) for x in a.scale.split(",")]:
+                rows.append(scale_case(n, work, seed=a.seed))
+                print_scale(rows[-1:])
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+        from benchmarks.common import cpu_model
+        res["scale"] = {"date": datetime.now(timezone.utc).isoformat(timespec="seconds"), "cpu": cpu_model(),
+                        "rows": rows}
+        print_scale(rows)
+        res["errors"] = res.get("errors", 0) + sum(r["load_errors"] for r in rows)
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.write_text(json.dumps(res, indent=2) + "\n")

@@ -467,8 +467,40 @@ def service(data: dict) -> list[str]:
         out += ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
         for r in rows:
             out.append("| " + " | ".join(f"{r[k]:.1f}" if isinstance(r[k], float) else str(r[k]) for k in keys) + " |")
-    else:
+    elif "scale" not in data:
         out.append("```json\n" + json.dumps(data, indent=1)[:3000] + "\n```")
+    return out + [""] + service_scale(data.get("scale"))
+
+
+def service_scale(scale: dict | None) -> list[str]:
+    """The scale part of bench-service: the service over 1k-100k records copied from real ones."""
+    if not scale or not scale.get("rows"):
+        return []
+    out = ["### At scale: 1k, 10k and 100k run records", "",
+           f"{scale.get('date', '')}, {scale.get('cpu', '?')}; records copied from a real fit_images and a "
+           "render record (benchmarks/templates/), 70% of them jobs of 25-job sweeps, each with its own "
+           "config. The first build reads every record (the service's first answer waits for it); a "
+           "restart answers from the existing index. p50/p95 over the requests of "
+           "`SCALE_REQUESTS` in bench_service.py, 10 rounds each, one client; RSS is the service's peak. "
+           "Targets at 100k: restart ≤ 3 s, first build ≤ 60 s, list/filter/sort p95 ≤ 100 ms, list page "
+           "≤ 300 ms, RSS ≤ 1 GiB, 0 errors.", "",
+           "| runs | first build s | restart s | list p95 ms | filter p95 ms | sort p95 ms | all API p50/p95 ms "
+           "| list page p50/p95 ms | peak RSS MB | new record listed s | index MB | load-test errors |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in scale["rows"]:
+        la = r["latency"]
+        out.append(f"| {r['n_runs']:,} | {r['first_build_s']:.1f} | {r['restart_first_answer_s']:.2f} | "
+                   f"{la['list']['p95_ms']:.1f} | {la['filter']['p95_ms']:.1f} | {la['sort']['p95_ms']:.1f} | "
+                   f"{la['api']['p50_ms']:.1f} / {la['api']['p95_ms']:.1f} | "
+                   f"{la['page']['p50_ms']:.0f} / {la['page']['p95_ms']:.0f} | {r['peak_rss_mb']:.0f} | "
+                   f"{r['new_record_listed_s']:.2f} (interval {r['refresh_interval_s']:g}) | {r['index_mb']:.0f} | "
+                   f"{r['load_errors']} of {r['load_requests']} |")
+    last = scale["rows"][-1]
+    slow = sorted(last.get("per_request_p50_ms", {}).items(), key=lambda kv: -kv[1])[:4]
+    if slow:
+        out += ["", f"Slowest requests at {last['n_runs']:,} runs (median ms): " +
+                ", ".join(f"`{p}` {v:.0f}" for p, v in slow) + ". A summary key that is no task's headline "
+                "metric (`sort_other`) sorts by a scan of the listings and is not among the targets."]
     return out + [""]
 
 

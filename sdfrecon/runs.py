@@ -313,11 +313,19 @@ class RunInfo:
     problem: str | None = None
 
 
-def read_record(run_dir: str | os.PathLike) -> dict[str, Any]:
-    """Return the parsed ``run.json`` of ``run_dir``; raise ValueError naming the file if invalid."""
+def _no_constant(_: str) -> None:
+    return None
+
+
+def read_record(run_dir: str | os.PathLike, *, finite: bool = False) -> dict[str, Any]:
+    """Return the parsed ``run.json`` of ``run_dir``; raise ValueError naming the file if invalid.
+
+    ``finite``: read ``NaN`` and ``±Infinity`` (which Python's json writes and reads, but strict
+    JSON has not) as None."""
     path = Path(run_dir) / RECORD_NAME
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        data = json.loads(text, parse_constant=_no_constant) if finite else json.loads(text)
     except FileNotFoundError:
         raise
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
@@ -327,12 +335,14 @@ def read_record(run_dir: str | os.PathLike) -> dict[str, Any]:
     return data
 
 
-def read_run(run_dir: str | os.PathLike, runs_root: str | os.PathLike | None = None) -> RunInfo:
-    """Read one run directory without ever raising for a broken record."""
+def read_run(run_dir: str | os.PathLike, runs_root: str | os.PathLike | None = None, *,
+             finite: bool = False) -> RunInfo:
+    """Read one run directory without ever raising for a broken record (``finite``: as
+    :func:`read_record`)."""
     run_dir = Path(run_dir)
     rid = run_id_for(run_dir, Path(runs_root)) if runs_root else run_dir.name
     try:
-        rec = read_record(run_dir)
+        rec = read_record(run_dir, finite=finite)
     except FileNotFoundError:
         return RunInfo(run_dir, rid, "error", None, f"{run_dir / RECORD_NAME}: missing")
     except ValueError as e:

@@ -24,6 +24,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="rescan the runs directory at most this often (default: 1; 0: every request)")
     p.add_argument("--cache-dir", type=Path, default=None,
                    help=f"where converted GLB meshes are cached (default: {default_cache_dir()})")
+    p.add_argument("--index", type=Path, default=None, metavar="FILE",
+                   help="the run index (SQLite; default: RUNS/.sdfrecon-index.sqlite, or under the cache "
+                        "directory if RUNS is read-only; on a network file system give a local path)")
     p.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
     p.add_argument("--no-access-log", action="store_true", help="do not log every request")
     return p.parse_args(argv)
@@ -54,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
     settings = Settings(runs_dir=args.runs, stale_after_s=args.stale_after,
                         refresh_interval_s=args.refresh_interval,
-                        cache_dir=args.cache_dir or default_cache_dir())
+                        cache_dir=args.cache_dir or default_cache_dir(), index_path=args.index)
     app = create_app(settings)
     print(f"serving {args.runs.resolve()} on http://{args.host}:{args.port}/", flush=True)
     uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level,

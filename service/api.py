@@ -38,7 +38,7 @@ MaxPoints = Annotated[int | None, Query(ge=1, le=100_000, description="downsampl
 @router.get("/health", tags=["meta"], response_model=m.Health, summary="Liveness and number of indexed runs")
 def health(state: StateDep) -> m.Health:
     """Return ``ok`` with the runs directory and how many runs the index holds."""
-    return m.Health(runs_dir=str(state.index.root), n_runs=len(state.index.snapshot().entries))
+    return m.Health(runs_dir=str(state.index.root), n_runs=state.index.count())
 
 
 @router.get("/runs", tags=["runs"], response_model=m.RunList, responses=INVALID, summary="List and filter runs")
@@ -65,10 +65,8 @@ def list_runs(
         raise HTTPException(status_code=422, detail=str(e)) from None
     f = q.RunFilter(tasks=tuple(task or ()), scenes=tuple(scene or ()), statuses=tuple(status or ()),
                     sweeps=tuple(sweep or ()), params=params, q=q_ or None)
-    pairs = q.select_runs(index, f, sort, order == "desc")
-    page = pairs[offset: offset + limit]
-    return m.RunList(total=len(pairs), offset=offset, limit=limit,
-                     items=[q.run_summary(e, s) for e, s in page])
+    total, items = q.select_runs(index, f, sort, order == "desc", limit, offset)
+    return m.RunList(total=total, offset=offset, limit=limit, items=items)
 
 
 @router.get("/runs/{run_id}", tags=["runs"], response_model=m.RunDetail, responses=NOT_FOUND,

@@ -6,7 +6,9 @@ It reads run records through :mod:`sdfrecon.runs` and never imports torch.
 from __future__ import annotations
 
 import os
+from contextlib import asynccontextmanager
 from pathlib import Path
+from typing import AsyncIterator
 
 from fastapi import FastAPI, Request
 from fastapi.openapi.docs import get_swagger_ui_html
@@ -51,14 +53,25 @@ def _docs_page(settings: Settings) -> HTMLResponse:
 
 def create_app(settings: Settings) -> FastAPI:
     """Return the app serving ``settings.runs_dir``: ``/api/...``, pages, ``/docs`` (offline)."""
+    index = RunIndex(settings.runs_dir, stale_after_s=settings.stale_after_s,
+                     refresh_interval_s=settings.refresh_interval_s, index_path=settings.index_path,
+                     cache_dir=Path(settings.cache_dir).parent / "index")
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        if settings.refresh_interval_s > 0:
+            index.start()  # sync in the background from the start, not at the first request
+        try:
+            yield
+        finally:
+            index.close()
+
     app = FastAPI(
         title="sdfrecon results service",
         version="1.0",
         description="Browse runs, sweeps, metrics, renders and meshes of an sdfrecon runs directory.",
-        docs_url=None, redoc_url=None,
+        docs_url=None, redoc_url=None, lifespan=lifespan,
     )
-    index = RunIndex(settings.runs_dir, stale_after_s=settings.stale_after_s,
-                     refresh_interval_s=settings.refresh_interval_s)
     app.state.sdf = State(settings=settings, index=index, glb=GlbCache(settings.cache_dir))
     app.include_router(api.router)
     app.include_router(pages.router)
@@ -90,4 +103,6 @@ def create_app_from_env() -> FastAPI:
     """Return the app configured by ``SDFRECON_RUNS`` (default ``runs``), for ``uvicorn --factory``."""
     return create_app(Settings(runs_dir=Path(os.environ.get("SDFRECON_RUNS", "runs")),
                                stale_after_s=float(os.environ.get("SDFRECON_STALE_AFTER_S", 600)),
-                               refresh_interval_s=float(os.environ.get("SDFRECON_REFRESH_S", 1.0))))
+                               refresh_interval_s=float(os.environ.get("SDFRECON_REFRESH_S", 1.0)),
+                               index_path=Path(os.environ["SDFRECON_INDEX"]) if os.environ.get("SDFRECON_INDEX")
+                               else None))

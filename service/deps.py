@@ -33,6 +33,9 @@ class Settings:
     stale_after_s: float = DEFAULT_STALE_AFTER_S
     refresh_interval_s: float = 1.0
     cache_dir: Path = field(default_factory=default_cache_dir)
+    index_path: Path | None = None
+    """The run index's SQLite file (None: ``<runs_dir>/.sdfrecon-index.sqlite``, or under the cache
+    directory where the runs directory is read-only)."""
     web_modules: Path = field(default_factory=default_web_modules)
 
 

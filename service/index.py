@@ -1,9 +1,9 @@
-"""A cached, thread-safe index of the run records under a runs directory.
+"""The run records under a runs directory as the service sees them: entries and the index.
 
-Records are read only through :mod:`sdfrecon.runs`. The index rescans the directory tree at most
-every ``refresh_interval_s`` seconds (0: on every request) and re-reads a record only when the
-stat of its ``run.json`` (inode, size, mtime, ctime) changed, so listing hundreds of runs costs a
-few stats. A run's own endpoint revalidates that run's record on every request.
+Records are read only through :mod:`sdfrecon.runs`, into :class:`RunEntry` (normalised, never
+raising). :class:`RunIndex` keeps the persistent SQLite index of all runs
+(:mod:`service.catalog`) current and reads the records of the runs a request shows, revalidated
+against the stat of their ``run.json`` (inode, size, mtime, ctime) on every request.
 """
 from __future__ import annotations
 
@@ -12,12 +12,18 @@ import math
 import os
 import threading
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import cached_property
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, NamedTuple
+
+import orjson
 
 from sdfrecon import runs
+from sdfrecon.headline import HEADLINES
+from service.catalog import Catalog, SyncStats, stat_signature
 
 KNOWN_STATUSES = frozenset(runs.STATUSES)
 DEFAULT_STALE_AFTER_S = 600.0
@@ -26,6 +32,13 @@ DEFAULT_STALE_AFTER_S = 600.0
 # -- small value helpers ------------------------------------------------------------------------
 def clean_json(obj: Any) -> Any:
     """Return ``obj`` with non-finite floats replaced by None (strict-JSON safe)."""
+    t = type(obj)  # the types json.loads makes first: cheap checks on the records' thousands of leaves
+    if t is dict:
+        return {k if type(k) is str else str(k): clean_json(v) for k, v in obj.items()}
+    if t is list:
+        return [clean_json(v) for v in obj]
+    if t is str or t is int or t is bool or obj is None:
+        return obj
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, Mapping):
@@ -73,7 +86,7 @@ def flatten(obj: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     out: dict[str, Any] = {}
     for k, v in obj.items():
         key = f"{prefix}{k}"
-        if isinstance(v, Mapping) and v:
+        if (type(v) is dict or isinstance(v, Mapping)) and v:
             out.update(flatten(v, key + "."))
         else:
             out[key] = v
@@ -135,9 +148,8 @@ MESH_KINDS = ("mesh", "gt_mesh")
 """Artifact kinds served as meshes (PLY, and GLB for the viewer)."""
 
 
-@dataclass(frozen=True)
-class Artifact:
-    """An artifact entry of a record, normalised."""
+class Artifact(NamedTuple):
+    """An artifact entry of a record, normalised (a named tuple: a record has dozens)."""
 
     path: str
     kind: str
@@ -165,18 +177,17 @@ class RunEntry:
     ended_at: str | None = None
     heartbeat_at: str | None = None
     started_ts: float | None = None
+    ended_ts: float | None = None
     heartbeat_ts: float | None = None
     wall_time_s: float | None = None
     summary: dict[str, Any] = field(default_factory=dict)
     overrides: tuple[str, ...] = ()
     config: dict[str, Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
-    flat_config: dict[str, Any] = field(default_factory=dict)
-    artifacts: tuple[Artifact, ...] = ()
     sweep_id: str | None = None
     sweep_name: str | None = None
     sweep_job: int | str | None = None
-    signature: tuple | None = None
+    signature: str | None = None
 
     def effective_status(self, now: float, stale_after_s: float) -> str:
         """Return the status to show: ``interrupted`` for a running record with a stale heartbeat."""
@@ -185,6 +196,30 @@ class RunEntry:
             if beat is None or now - beat > stale_after_s:
                 return "interrupted"
         return self.status
+
+    @cached_property
+    def artifacts(self) -> tuple[Artifact, ...]:
+        """The record's artifacts, normalised (read when first asked: a listing needs their count)."""
+        return _artifacts(self.record.get("artifacts")) if self.record else ()
+
+    @cached_property
+    def artifact_counts(self) -> tuple[int, int]:
+        """``(artifacts, meshes)``: how many :attr:`artifacts` and :attr:`meshes` there are,
+        counted without building them."""
+        raw = self.record.get("artifacts") if self.record else None
+        n = m = 0
+        if type(raw) is list:
+            for a in raw:
+                if type(a) is dict and type(p := a.get("path")) is str and p:
+                    n += 1
+                    m += a.get("kind") in MESH_KINDS
+        return n, m
+
+    @cached_property
+    def flat_config(self) -> dict[str, Any]:
+        """The resolved config flattened (``{"renderer.eps": 1e-5, ...}``; computed when first asked:
+        listing and indexing never need it)."""
+        return flatten(self.config)
 
     @property
     def meshes(self) -> tuple[Artifact, ...]:
@@ -202,19 +237,14 @@ class RunEntry:
         return (val is not None), val
 
 
-def _stat_signature(path: Path) -> tuple | None:
-    try:
-        st = os.stat(path)
-    except OSError:
-        return None
-    return (st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+_stat_signature = stat_signature
 
 
 def _artifacts(raw: Any) -> tuple[Artifact, ...]:
     out = []
-    if isinstance(raw, list):
+    if type(raw) is list:
         for a in raw:
-            if isinstance(a, Mapping) and isinstance(a.get("path"), str) and a["path"]:
+            if type(a) is dict and type(a.get("path")) is str and a["path"]:
                 kind = a.get("kind")
                 if not isinstance(kind, str) or not kind:
                     kind = Path(a["path"]).suffix.lstrip(".").lower() or "file"
@@ -236,12 +266,29 @@ def sweep_id_for(run_dir: Path, root: Path, record: Mapping[str, Any] | None) ->
     return "--".join(rel.parts[:-1])
 
 
+def read_run(run_dir: Path) -> runs.RunInfo:
+    """Read a run directory as :func:`sdfrecon.runs.read_run` does with ``finite=True`` (never
+    raising; NaN and infinities read as None), parsing a well-formed record with orjson (the index
+    reads 100,000 of them) and anything else the records layer's way, for its messages."""
+    try:
+        rec = orjson.loads((run_dir / runs.RECORD_NAME).read_bytes())
+    except (OSError, orjson.JSONDecodeError):  # missing, unreadable, NaN (not strict JSON), ...
+        return runs.read_run(run_dir, finite=True)
+    if type(rec) is not dict or "status" not in rec or "task" not in rec:
+        return runs.read_run(run_dir, finite=True)
+    return runs.RunInfo(run_dir, str(rec.get("id", run_dir.name)), str(rec.get("status")), rec)
+
+
 def make_entry(run_dir: Path, root: Path) -> RunEntry:
     """Read one run directory (never raising) and return its index entry."""
     sig = _stat_signature(run_dir / runs.RECORD_NAME)
-    info = runs.read_run(run_dir, root)
-    rid = runs.run_id_for(run_dir, root)
-    rel = run_dir.relative_to(root).as_posix()
+    info = read_run(run_dir)
+    try:  # runs.run_id_for without resolving: run_dir was found under the (resolved) root
+        rel_path = run_dir.relative_to(root)
+    except ValueError:
+        rel_path = run_dir.resolve().relative_to(root.resolve())
+    rid = "--".join(rel_path.parts)
+    rel = rel_path.as_posix()
     rec = info.record
     if rec is None:
         parts = run_dir.relative_to(root).parts
@@ -252,7 +299,6 @@ def make_entry(run_dir: Path, root: Path) -> RunEntry:
                         sweep_job=parts[-1] if sweep_id else None,
                         task=parts[0] if len(parts) == 3 and parts[0] not in ("sweeps", "failed") else None,
                         scene=parts[1] if len(parts) == 3 and parts[0] not in ("sweeps", "failed") else None)
-    rec = clean_json(rec)
     raw_status = _str_or_none(rec.get("status"))
     status, problem = raw_status or "error", None
     if raw_status not in KNOWN_STATUSES:
@@ -277,22 +323,28 @@ def make_entry(run_dir: Path, root: Path) -> RunEntry:
         record_id=_str_or_none(rec.get("id")),
         started_at=_str_or_none(rec.get("started_at")), ended_at=_str_or_none(rec.get("ended_at")),
         heartbeat_at=_str_or_none(rec.get("heartbeat_at")),
-        started_ts=parse_time(rec.get("started_at")), heartbeat_ts=parse_time(rec.get("heartbeat_at")),
+        started_ts=parse_time(rec.get("started_at")), ended_ts=parse_time(rec.get("ended_at")),
+        heartbeat_ts=parse_time(rec.get("heartbeat_at")),
         wall_time_s=wall, summary=summary, overrides=overrides, config=config,
-        params=parse_overrides(overrides), flat_config=flatten(config),
-        artifacts=_artifacts(rec.get("artifacts")), sweep_id=sweep_id, sweep_name=sweep_name,
+        params=parse_overrides(overrides),
+        sweep_id=sweep_id, sweep_name=sweep_name,
         sweep_job=sweep_job, signature=sig)
 
 
 # -- the index ------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Snapshot:
-    """An immutable view of the index: entries sorted by directory, by id, and sweeps by id."""
+SORT_KEYS = frozenset(m.key for ms in HEADLINES.values() for m in ms)
+"""Summary keys the index sorts by an index (the tasks' headline metrics); any other key sorts by
+a scan of the listings."""
 
-    entries: tuple[RunEntry, ...]
-    by_id: dict[str, RunEntry]
-    sweeps: dict[str, tuple[RunEntry, ...]]
-    taken_at: float
+def listing_fields(e: RunEntry) -> dict[str, Any]:
+    """Return what a runs list shows of ``e`` (the fields of ``service.models.RunSummary`` but the
+    URL, with the status as recorded), as stored in the index."""
+    return {"id": e.id, "task": e.task, "scene": e.scene, "status": e.status,
+            "record_status": e.record_status, "started_at": e.started_at, "ended_at": e.ended_at,
+            "heartbeat_at": e.heartbeat_at, "wall_time_s": e.wall_time_s,
+            "sweep": {"id": e.sweep_id, "name": e.sweep_name, "job": e.sweep_job} if e.sweep_id else None,
+            "summary": e.summary, "problem": e.problem, "n_artifacts": e.artifact_counts[0],
+            "n_meshes": e.artifact_counts[1]}
 
 
 @dataclass(frozen=True)
@@ -304,86 +356,153 @@ class MetricTable:
     steps: list[float]
 
 
-@dataclass
-class _MetricsCache:
-    signature: tuple | None
-    table: MetricTable
+class _LRU:
+    """A small thread-safe least-recently-used map."""
+
+    def __init__(self, size: int):
+        self.size = size
+        self._d: OrderedDict[Any, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: Any) -> Any:
+        with self._lock:
+            v = self._d.get(key)
+            if v is not None:
+                self._d.move_to_end(key)
+            return v
+
+    def put(self, key: Any, value: Any) -> None:
+        with self._lock:
+            self._d[key] = value
+            self._d.move_to_end(key)
+            while len(self._d) > self.size:
+                self._d.popitem(last=False)
 
 
 class RunIndex:
-    """Index of the runs under ``root``; thread-safe, refreshed on stat changes."""
+    """The runs under ``root``: a persistent SQLite index (:mod:`service.catalog`) kept up to date
+    from the records, and the records themselves for the runs a request shows.
+
+    ``refresh_interval_s`` > 0: a background thread syncs the index that often, and requests never
+    wait for it (only the very first build of a new index is waited for); 0: every request syncs
+    first (small trees, tests). Entries and metric tables of recently shown runs are cached (at
+    most ``cache_size``) and revalidated against their files' stat on every use.
+    """
 
     def __init__(self, root: str | os.PathLike, *, stale_after_s: float = DEFAULT_STALE_AFTER_S,
-                 refresh_interval_s: float = 1.0):
+                 refresh_interval_s: float = 1.0, index_path: str | os.PathLike | None = None,
+                 cache_dir: str | os.PathLike | None = None, verify_fraction: float = 1 / 30,
+                 cache_size: int = 256, log: Any = None):
         self.root = Path(root).resolve()
         self.stale_after_s = float(stale_after_s)
         self.refresh_interval_s = float(refresh_interval_s)
-        self._lock = threading.Lock()
-        self._snapshot: Snapshot | None = None
-        self._metrics: dict[Path, _MetricsCache] = {}
-        self._metrics_lock = threading.Lock()
-        self.scans = 0  # how many rescans of the tree (for tests)
-        self.reads = 0  # how many records were (re-)read
+        self.catalog = Catalog(self.root, Path(index_path) if index_path else None, make_entry=make_entry,
+                               listing=listing_fields, sort_keys=SORT_KEYS, cache_dir=Path(cache_dir) if cache_dir else None,
+                               verify_fraction=verify_fraction, log=log)
+        self._entries = _LRU(cache_size)
+        self._metrics = _LRU(cache_size)
+        self._thread: threading.Thread | None = None
+        self._thread_lock = threading.Lock()
+        self._stop = threading.Event()
+        self._ready = threading.Event()
+        self.last_sync: SyncStats | None = None
+        self.sync_error: str | None = None
+        self.entry_reads = 0  # records read to show a run
 
-    # snapshots
-    def snapshot(self) -> Snapshot:
-        """Return the current snapshot, rescanning the tree if the refresh interval has passed."""
-        snap = self._snapshot
-        if snap is not None and time.monotonic() - snap.taken_at < self.refresh_interval_s:
-            return snap
-        return self.refresh(max_age_s=self.refresh_interval_s)
+    @property
+    def reads(self) -> int:
+        """How many records were read, into the index or to show a run."""
+        return self.catalog.reads + self.entry_reads
 
-    def refresh(self, max_age_s: float = 0.0) -> Snapshot:
-        """Rescan the runs directory unless the snapshot is younger than ``max_age_s``; re-read the
-        records whose ``run.json`` changed; return the (new) snapshot."""
-        with self._lock:
-            snap = self._snapshot
-            if snap is not None and max_age_s > 0 and time.monotonic() - snap.taken_at < max_age_s:
-                return snap  # another thread refreshed while we waited
-            old = {e.dir: e for e in snap.entries} if snap else {}
-            entries = []
-            for d in runs.scan_run_dirs(self.root):
-                prev = old.get(d)
-                if prev is not None and prev.signature is not None and \
-                        prev.signature == _stat_signature(d / runs.RECORD_NAME):
-                    entries.append(prev)
-                else:
-                    entries.append(make_entry(d, self.root))
-                    self.reads += 1
-            self.scans += 1
-            self._snapshot = self._build(entries)
-            return self._snapshot
+    @property
+    def scans(self) -> int:
+        """How many syncs of the index with the tree ran in this process."""
+        return self.catalog.syncs
 
-    def _build(self, entries: list[RunEntry]) -> Snapshot:
-        by_id: dict[str, RunEntry] = {}
-        sweeps: dict[str, list[RunEntry]] = {}
-        for e in entries:
-            by_id[e.id] = e
-            if e.sweep_id:
-                sweeps.setdefault(e.sweep_id, []).append(e)
-        # a record id that differs from the path id (a copied runs directory) also finds the run
-        for e in entries:
-            if e.record_id and e.record_id not in by_id:
-                by_id[e.record_id] = e
-        return Snapshot(tuple(entries), by_id, {k: tuple(v) for k, v in sweeps.items()},
-                        time.monotonic())
+    # keeping the index fresh
+    def refresh(self) -> SyncStats:
+        """Sync the index with the tree now, stat'ing every record; return what it did."""
+        self.last_sync = self.catalog.sync(verify_all=True)
+        self._ready.set()
+        return self.last_sync
+
+    def fresh(self) -> None:
+        """Make the index current enough for a request (see the class docstring)."""
+        if self.refresh_interval_s <= 0:
+            self.refresh()
+            return
+        self.start()
+        if not self._ready.is_set():
+            self._ready.wait()
+
+    def start(self) -> None:
+        """Start the background sync thread (once)."""
+        with self._thread_lock:
+            if self._thread is not None:
+                return
+            if self.catalog.built():
+                self._ready.set()  # serve the existing index while the first sync runs
+            self._thread = threading.Thread(target=self._loop, name="run-index-sync", daemon=True)
+            self._thread.start()
+
+    def _loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.last_sync = self.catalog.sync()
+                self.sync_error = None
+            except Exception as e:  # keep serving the index as it is; say why it is not current
+                self.sync_error = f"{type(e).__name__}: {e}"
+                self.catalog.log(f"run index: sync failed: {self.sync_error}")
+            self._ready.set()
+            self._stop.wait(self.refresh_interval_s)
+        self.catalog.close()
+
+    def close(self) -> None:
+        """Stop the background thread."""
+        self._stop.set()
+        t = self._thread
+        if t is not None and t is not threading.current_thread():
+            t.join(timeout=30)
+        self.catalog.close()
+
+    # runs
+    def count(self) -> int:
+        """Return how many runs the index holds."""
+        self.fresh()
+        return self.catalog.count()
 
     def get(self, run_id: str) -> RunEntry | None:
-        """Return the entry of ``run_id`` with its record revalidated now, or None if unknown."""
-        e = self.snapshot().by_id.get(run_id)
-        if e is None and self.refresh_interval_s > 0 and self._looks_new(run_id):
-            e = self.refresh().by_id.get(run_id)  # a run newer than the snapshot
-        if e is None or not e.dir.is_dir():
+        """Return the entry of ``run_id`` (a path id or a record's id) read now, or None if unknown."""
+        self.fresh()
+        rel = self.catalog.find(run_id)
+        if rel is None and self._looks_new(run_id):  # a run newer than the last sync
+            rel = "/".join(run_id.split("--"))
+        if rel is None:
             return None
-        if e.signature is None or e.signature != _stat_signature(e.dir / runs.RECORD_NAME):
-            e = make_entry(e.dir, self.root)
-            self.reads += 1
+        return self.entry(rel)
+
+    def entry(self, rel: str) -> RunEntry | None:
+        """Return the entry of run directory ``rel`` (cached while its record's stat is unchanged);
+        a record that changed since the index read it is written into the index too."""
+        d = self.root / rel
+        if not d.is_dir():
+            return None
+        sig = _stat_signature(d / runs.RECORD_NAME)
+        e = self._entries.get(rel)
+        if e is None or e.signature is None or e.signature != sig:
+            e = make_entry(d, self.root)
+            self.entry_reads += 1
+            self._entries.put(rel, e)
+            stored = self.catalog.rows("SELECT sig FROM runs WHERE rel = ?", (rel,))
+            if not stored or stored[0][0] != e.signature:
+                self.catalog.put(rel, e)
         return e
 
     def _looks_new(self, run_id: str) -> bool:
         """Return whether ``run_id`` names a run directory on disk (so a rescan would find it)."""
         parts = run_id.split("--")
-        if any(p in ("", ".", "..") or "/" in p or "\\" in p or "\x00" in p for p in parts):
+        if any(p in ("", ".", "..") or p.startswith(".") or "/" in p or "\\" in p or "\x00" in p
+               for p in parts):
             return False
         d = self.root.joinpath(*parts)
         try:
@@ -400,15 +519,13 @@ class RunIndex:
         """Return ``e``'s metrics with their numeric keys and steps (cached until the file changes)."""
         path = e.dir / runs.METRICS_NAME
         sig = _stat_signature(path)
-        with self._metrics_lock:
-            c = self._metrics.get(e.dir)
-            if c is not None and c.signature == sig:
-                return c.table
+        c = self._metrics.get(e.dir)
+        if c is not None and c[0] == sig:
+            return c[1]
         rows = [clean_json(r) for r in runs.read_metrics(e.dir) if isinstance(r, dict)] \
             if sig is not None else []
         table = MetricTable(rows, metric_keys(rows), steps_of(rows))
-        with self._metrics_lock:
-            self._metrics[e.dir] = _MetricsCache(sig, table)
+        self._metrics.put(e.dir, (sig, table))
         return table
 
     def metrics(self, e: RunEntry) -> list[dict[str, Any]]:

@@ -107,26 +107,23 @@ def runs_page(request: Request, index: IndexDep,
         params, error = (), str(e)
     f = q.RunFilter(tasks=clean(task), scenes=clean(scene), statuses=clean(status),
                     sweeps=clean(sweep), params=params, q=q_ or None)
-    pairs = q.select_runs(index, f, sort, order != "asc")
-    snap = index.snapshot()
-    counts: Counter[str] = Counter()
-    for e, _ in pairs:
-        counts.update(k for k, v in flatten(e.summary).items() if as_number(v) is not None)
-    # the headline metrics of the listed tasks that some listed run has (sdfrecon/headline.py), or
-    # the columns asked for (col=…); a summary key sorted by is always shown
+    total, page = q.select_runs(index, f, sort, order != "asc", limit, offset)
+    # the numeric summary keys of the listed tasks (kept by the index per task), for the columns
+    # and the sort menu
+    counts = q.summary_key_counts(index, f)
+    tasks = sorted({s.task for s in page if s.task} | {t for t in counts.tasks if t})
+    # the headline metrics of the listed tasks that some run of theirs has (sdfrecon/headline.py),
+    # or the columns asked for (col=…); a summary key sorted by is always shown
     picked = clean(col)
     if picked:
         columns = [Column.of(k) for k in picked]
     else:
-        columns = [Column(m.key, m.label, m.format) for m in metrics_for(sorted({e.task for e, _ in pairs
-                                                                                   if e.task}))
-                   if counts[m.key]]
+        columns = [Column(m.key, m.label, m.format) for m in metrics_for(tasks) if counts.n.get(m.key)]
         if not columns:  # tasks without a headline: the most common numeric keys
-            columns = [Column.of(k) for k, _ in counts.most_common(5)]
+            columns = [Column.of(k) for k, _ in Counter(counts.n).most_common(5)]
     if sort not in q.BUILTIN_SORTS and sort not in {c.key for c in columns}:
         columns.insert(0, Column.of(sort))
-    page = pairs[offset: offset + limit]
-    rows = [(e, s, q.run_summary(e, s), flatten(e.summary)) for e, s in page]
+    rows = [(s, flatten(s.summary)) for s in page]
 
     def link(**change: Any) -> str:
         items = [(k, v) for k, v in request.query_params.multi_items() if k not in change]
@@ -134,15 +131,14 @@ def runs_page(request: Request, index: IndexDep,
         return "/?" + urlencode(items)
 
     return TEMPLATES.TemplateResponse(request, "runs.html", {
-        "rows": rows, "total": len(pairs), "offset": offset, "limit": limit, "columns": columns,
+        "rows": rows, "total": total, "offset": offset, "limit": limit, "columns": columns,
         "sort": sort, "order": order, "link": link, "error": error,
-        "tasks": sorted({e.task for e in snap.entries if e.task}),
-        "scenes": sorted({e.scene for e in snap.entries if e.scene}),
-        "sweeps": sorted({e.sweep_id for e in snap.entries if e.sweep_id}),
+        "tasks": q.distinct(index, "task"), "scenes": q.distinct(index, "scene"),
+        "sweeps": q.distinct(index, "sweep_id"),
         "statuses": STATUSES, "sel": {"task": clean(task), "scene": clean(scene),
                                       "status": clean(status), "sweep": clean(sweep)},
         "params": list(clean(param)), "q": q_ or "", "picked": list(picked),
-        "sort_options": list(q.BUILTIN_SORTS) + sorted(counts), "metric_keys": sorted(counts),
+        "sort_options": list(q.BUILTIN_SORTS) + sorted(counts.n), "metric_keys": sorted(counts.n),
     })
 
 
@@ -300,7 +296,7 @@ def compare_page(request: Request, state: StateDep,
     time_url = ("/api/compare?" + urlencode(runs_q + [("metric", k) for k in time_keys] +
                                             [("x", "train_seconds"), ("max_points", 400)])) \
         if time_keys and "train_seconds" in keys else None
-    recent = [e for e, _ in q.select_runs(index, q.RunFilter())[:50]]
+    recent = q.recent_runs(index, 50)
     side = entries[:SIDE_BY_SIDE]
     details = [q.run_detail(index, e) for e in side]
     flats = [flatten(e.summary) for e in side]

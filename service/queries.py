@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import os
 import time
-import weakref
 from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 from urllib.parse import quote
 
 from sdfrecon.replicates import group_replicates
 from service import models as m
+from service import sql
 from service.files import MESH_SUFFIXES, media_type_for, safe_path
 from service.index import (
     MESH_KINDS,
@@ -17,15 +17,14 @@ from service.index import (
     RunIndex,
     as_number,
     flatten,
-    lookup,
+    listing_fields,
     lttb_indices,
     parse_scalar,
-    parse_time,
     uniform_indices,
     values_equal,
 )
 
-BUILTIN_SORTS = ("started_at", "ended_at", "wall_time_s", "id", "task", "scene", "status")
+BUILTIN_SORTS = sql.BUILTIN_SORTS
 
 
 # -- urls ---------------------------------------------------------------------------------------
@@ -83,86 +82,58 @@ def parse_param_filters(raw: Iterable[str]) -> tuple[tuple[str, Any], ...]:
     return tuple(out)
 
 
-def matches(e: RunEntry, f: RunFilter, status: str) -> bool:
-    """Return whether run ``e`` (shown with ``status``) passes filter ``f``."""
-    if f.tasks and e.task not in f.tasks:
-        return False
-    if f.scenes and e.scene not in f.scenes:
-        return False
-    if f.statuses and status not in f.statuses:
-        return False
-    if f.sweeps and not (e.sweep_id in f.sweeps or (e.sweep_name is not None and e.sweep_name in f.sweeps)):
-        return False
-    if f.q and f.q.lower() not in e.id.lower():
-        return False
-    for key, want in f.params:
-        found, have = e.param(key)
-        if not found or not values_equal(have, want):
-            return False
-    return True
+def select_runs(index: RunIndex, f: RunFilter, sort: str = "started_at", descending: bool = True,
+                limit: int = 100, offset: int = 0) -> tuple[int, list[m.RunSummary]]:
+    """Return ``(number of runs passing f, the page [offset, offset + limit) of them)``, sorted by a
+    built-in field or any summary metric (numbers, then text; runs without the value last)."""
+    index.fresh()
+    total, page = sql.select(index.catalog, sql.Where(**vars(f)), sort, descending, limit, offset,
+                             now=time.time(), stale_after_s=index.stale_after_s)
+    return total, [summary_of(r.listing, r.status) for r in page]
 
 
-def _sort_value(e: RunEntry, key: str, status: str) -> Any:
-    if key == "started_at":
-        return e.started_ts
-    if key == "ended_at":
-        return parse_time(e.ended_at)
-    if key == "wall_time_s":
-        return e.wall_time_s
-    if key == "status":
-        return status
-    if key in ("id", "task", "scene"):
-        return getattr(e, key)
-    return lookup(e.summary, key.removeprefix("summary."))
+@dataclass(frozen=True)
+class KeyCounts:
+    """The tasks of the runs passing a filter and, over all runs of those tasks, how many hold a
+    number at each summary key (flattened)."""
+
+    tasks: tuple[str | None, ...]
+    n: dict[str, int]
 
 
-def sort_runs(items: list[tuple[RunEntry, str]], sort: str, descending: bool) -> list[tuple[RunEntry, str]]:
-    """Return ``(entry, status)`` pairs sorted by a built-in field or any summary metric.
-
-    Numbers sort numerically, then text; runs without the value always come last (by id).
-    """
-    have, missing = [], []
-    for pair in items:
-        v = _sort_value(pair[0], sort, pair[1])
-        num = as_number(v)
-        if num is not None:
-            have.append(((0, num, ""), pair))
-        elif isinstance(v, str):
-            have.append(((1, 0.0, v), pair))
-        else:
-            missing.append(pair)
-    have.sort(key=lambda t: (t[0], t[1][0].id), reverse=descending)
-    missing.sort(key=lambda p: p[0].id)
-    return [p for _, p in have] + missing
+def summary_key_counts(index: RunIndex, f: RunFilter) -> KeyCounts:
+    """Return the :class:`KeyCounts` of the runs passing ``f`` (kept per task by the index, so the
+    cost does not grow with the number of runs)."""
+    index.fresh()
+    tasks = tuple(sql.tasks_of(index.catalog, sql.Where(**vars(f)), now=time.time(),
+                               stale_after_s=index.stale_after_s))
+    return KeyCounts(tasks, sql.key_counts(index.catalog, tasks))
 
 
-def select_runs(index: RunIndex, f: RunFilter, sort: str = "started_at",
-                descending: bool = True) -> list[tuple[RunEntry, str]]:
-    """Return ``(entry, shown status)`` of every indexed run that passes ``f``, sorted."""
-    now = time.time()
-    pairs = [(e, index.status_of(e, now)) for e in index.snapshot().entries]
-    return sort_runs([p for p in pairs if matches(p[0], f, p[1])], sort, descending)
+def distinct(index: RunIndex, column: str) -> list[str]:
+    """Return the distinct tasks, scenes or sweep ids (``column``) of the indexed runs."""
+    index.fresh()
+    return sql.distinct(index.catalog, column)
+
+
+def recent_runs(index: RunIndex, limit: int) -> list[RunEntry]:
+    """Return the entries of the ``limit`` runs started last."""
+    index.fresh()
+    rels = sql.select_rels(index.catalog, sql.Where(), "started_at", True, limit,
+                           now=time.time(), stale_after_s=index.stale_after_s)
+    return [e for e in (index.entry(r) for r in rels) if e is not None]
 
 
 # -- run models ---------------------------------------------------------------------------------
-_summary_cache: "weakref.WeakKeyDictionary[RunEntry, m.RunSummary]" = weakref.WeakKeyDictionary()
-
-
-def _sweep_ref(e: RunEntry) -> m.SweepRef | None:
-    return m.SweepRef(id=e.sweep_id, name=e.sweep_name, job=e.sweep_job) if e.sweep_id else None
+def summary_of(listing: dict[str, Any], status: str) -> m.RunSummary:
+    """Return the listing model of a run from its listing fields (:func:`listing_fields`), shown
+    with ``status``."""
+    return m.RunSummary(**{**listing, "status": status}, url=run_page_url(listing["id"]))
 
 
 def run_summary(e: RunEntry, status: str) -> m.RunSummary:
-    """Return the listing model of ``e`` shown with ``status`` (cached per entry)."""
-    base = _summary_cache.get(e)
-    if base is None:
-        base = m.RunSummary(
-            id=e.id, task=e.task, scene=e.scene, status=e.status, record_status=e.record_status,
-            started_at=e.started_at, ended_at=e.ended_at, heartbeat_at=e.heartbeat_at,
-            wall_time_s=e.wall_time_s, sweep=_sweep_ref(e), summary=e.summary, problem=e.problem,
-            n_artifacts=len(e.artifacts), n_meshes=len(e.meshes), url=run_page_url(e.id))
-        _summary_cache[e] = base
-    return base if base.status == status else base.model_copy(update={"status": status})
+    """Return the listing model of ``e`` shown with ``status``."""
+    return summary_of(listing_fields(e), status)
 
 
 def _file_info(e: RunEntry, rel: str) -> tuple[bool, int | None]:
@@ -323,56 +294,87 @@ def varying_params(jobs: Sequence[RunEntry]) -> list[str]:
     The overrides of the jobs are compared first (a Hydra sweep's swept keys are there); if none
     differ, the scalar values of the resolved configs are compared.
     """
-    def differing(per_job: list[dict[str, Any]]) -> list[str]:
-        keys: dict[str, None] = {}
-        for p in per_job:
-            keys.update(dict.fromkeys(p))
-        out = []
-        for k in keys:
-            vals = [p.get(k, _MISSING) for p in per_job]
-            if any(v is _MISSING for v in vals) or \
-                    any(not values_equal(vals[0], v) for v in vals[1:]):
-                out.append(k)
-        return out
-
     if len(jobs) < 2:
         return []
-    found = differing([e.params for e in jobs])
+    found = _differing([e.params for e in jobs])
     if found:
         return found
     scalars = [{k: v for k, v in e.flat_config.items() if not isinstance(v, (list, dict))} for e in jobs]
-    return differing(scalars)
+    return _differing(scalars)
+
+
+def _differing(per_job: list[dict[str, Any]]) -> list[str]:
+    """The keys whose values are not the same in every one of ``per_job`` (or missing in some)."""
+    keys: dict[str, None] = {}
+    for p in per_job:
+        keys.update(dict.fromkeys(p))
+    out = []
+    for k in keys:
+        vals = [p.get(k, _MISSING) for p in per_job]
+        if any(v is _MISSING for v in vals) or any(not values_equal(vals[0], v) for v in vals[1:]):
+            out.append(k)
+    return out
 
 
 
-def _sweep_base(index: RunIndex, sid: str, jobs: Sequence[RunEntry], now: float) -> dict[str, Any]:
+def _sweep_base(sid: str, rows: Sequence[sql.SweepRow], params: list[str]) -> dict[str, Any]:
     statuses: dict[str, int] = {}
-    for e in jobs:
-        s = index.status_of(e, now)
-        statuses[s] = statuses.get(s, 0) + 1
-    starts = [(e.started_ts, e.started_at) for e in jobs if e.started_ts is not None]
-    name = next((e.sweep_name for e in jobs if e.sweep_name), None)
-    return dict(id=sid, name=name, n_jobs=len(jobs), statuses=statuses,
-                started_at=min(starts)[1] if starts else None, params=varying_params(jobs),
+    for r in rows:
+        statuses[r.status] = statuses.get(r.status, 0) + 1
+    starts = [(r.started_ts, r.started_at) for r in rows if r.started_ts is not None]
+    name = next((r.sweep_name for r in rows if r.sweep_name), None)
+    return dict(id=sid, name=name, n_jobs=len(rows), statuses=statuses,
+                started_at=min(starts)[1] if starts else None, params=params,
                 url=f"/sweeps/{quote(sid, safe='')}")
+
+
+def _varying(index: RunIndex, rows: Sequence[sql.SweepRow]) -> list[str]:
+    """The parameters that differ between a sweep's jobs (:func:`varying_params` on the index)."""
+    if len(rows) < 2:
+        return []
+    found = _differing([r.params for r in rows])
+    if found:
+        return found
+    configs: dict[int | None, dict[str, Any]] = {}
+    for r in rows:
+        if r.cid not in configs:
+            configs[r.cid] = index.catalog.config_scalars(r.cid)
+    return _differing([configs[r.cid] for r in rows])
+
+
+def _sweep_rows(index: RunIndex, sweep_id: str | None = None) -> dict[str, list[sql.SweepRow]]:
+    index.fresh()
+    out: dict[str, list[sql.SweepRow]] = {}
+    for r in sql.sweep_rows(index.catalog, now=time.time(), stale_after_s=index.stale_after_s,
+                            sweep_id=sweep_id):
+        out.setdefault(r.sweep_id, []).append(r)
+    return out
 
 
 def list_sweeps(index: RunIndex) -> m.SweepList:
     """Return every sweep of the index, newest first."""
-    snap, now = index.snapshot(), time.time()
-    items = [m.SweepSummary(**_sweep_base(index, sid, jobs, now)) for sid, jobs in snap.sweeps.items()]
+    items = [m.SweepSummary(**_sweep_base(sid, rows, _varying(index, rows)))
+             for sid, rows in _sweep_rows(index).items()]
     items.sort(key=lambda s: (s.started_at or "", s.id), reverse=True)
     return m.SweepList(total=len(items), items=items)
 
 
+def sweep_entries(index: RunIndex, sid: str) -> tuple[RunEntry, ...]:
+    """Return the entries of sweep ``sid``'s jobs (read now), in job order."""
+    index.fresh()
+    found = (index.entry(r) for r in sql.sweep_rels(index.catalog, sid))
+    return tuple(sorted((e for e in found if e is not None), key=_job_key))
+
+
 def sweep_detail(index: RunIndex, sid: str) -> m.SweepDetail | None:
     """Return sweep ``sid``: its jobs with only the varying parameters and final metrics, or None."""
-    jobs = index.snapshot().sweeps.get(sid)
+    jobs = sweep_entries(index, sid)
     if not jobs:
         return None
-    jobs = tuple(index.get(e.id) or e for e in sorted(jobs, key=_job_key))
     now = time.time()
-    base = _sweep_base(index, sid, jobs, now)
+    rows = [sql.SweepRow(sid, e.sweep_name, index.status_of(e, now), e.started_ts, e.started_at, e.params, None)
+            for e in jobs]
+    base = _sweep_base(sid, rows, varying_params(jobs))
     metric_names: dict[str, None] = {}
     out_jobs = []
     for e in jobs:

@@ -110,7 +110,9 @@ def test_sigkill_leaves_a_stale_running_record_and_resume_matches_uninterrupted(
     assert record(run_dir)["status"] == "running"  # SIGKILL cannot be caught
     time.sleep(1.2)
     index = RunIndex(runs, stale_after_s=1.0)
-    (entry,) = index.refresh().entries
+    index.refresh()
+    (rel,) = [r for (r,) in index.catalog.rows("SELECT rel FROM runs")]
+    entry = index.entry(rel)
     assert index.status_of(entry) == "interrupted"  # the service shows the dead run as interrupted
     resume_and_compare(tmp, runs, run_dir, full)
 

@@ -38,9 +38,8 @@ def test_scan_of_a_missing_root_is_empty(tmp_path):
 
 def test_broken_records_are_listed_with_an_error_status(runs_tree):
     idx = RunIndex(runs_tree, refresh_interval_s=0)
-    by_id = idx.snapshot().by_id
-    for rid in (CORRUPT, ORPHAN, NOT_A_RECORD, WEIRD):
-        e = by_id[rid]
+    by_id = {rid: idx.get(rid) for rid in (CORRUPT, ORPHAN, NOT_A_RECORD, WEIRD)}
+    for rid, e in by_id.items():
         assert e.status == "error" and e.problem, rid
     assert "unreadable" in by_id[CORRUPT].problem
     assert "missing" in by_id[ORPHAN].problem
@@ -49,67 +48,81 @@ def test_broken_records_are_listed_with_an_error_status(runs_tree):
     weird = by_id[WEIRD]  # wrong types everywhere are normalised, not raised
     assert weird.summary == {} and weird.artifacts == () and weird.config == {}
     assert weird.started_at == "12" and weird.started_ts is None and weird.wall_time_s is None
+    total, listed = q.select_runs(idx, q.RunFilter(statuses=("error",)), "id", False, 100, 0)
+    assert {s.id for s in listed} == {CORRUPT, ORPHAN, NOT_A_RECORD, WEIRD} and total == 4
 
 
 def test_stale_running_run_is_interrupted(runs_tree):
     idx = RunIndex(runs_tree, refresh_interval_s=0, stale_after_s=600)
-    snap = idx.snapshot()
-    assert idx.status_of(snap.by_id[RUNNING]) == "running"
-    assert idx.status_of(snap.by_id[STALE]) == "interrupted"
+    assert idx.status_of(idx.get(RUNNING)) == "running"
+    assert idx.status_of(idx.get(STALE)) == "interrupted"
+    _, listed = q.select_runs(idx, q.RunFilter(statuses=("interrupted",)))
+    assert [s.id for s in listed] == [STALE]  # the same rule in SQL
     strict = RunIndex(runs_tree, refresh_interval_s=0, stale_after_s=1)
-    assert strict.status_of(strict.snapshot().by_id[RUNNING]) == "interrupted"
+    assert strict.status_of(strict.get(RUNNING)) == "interrupted"
+    _, listed = q.select_runs(strict, q.RunFilter(statuses=("interrupted",)), "id", False)
+    assert [s.id for s in listed] == [RUNNING, STALE]
 
 
 def test_unchanged_records_are_not_read_again(fresh_tree):
     idx = RunIndex(fresh_tree, refresh_interval_s=0)
-    n = len(idx.snapshot().entries)
-    reads = idx.reads
-    idx.snapshot()
-    idx.snapshot()
+    idx.refresh()
+    n, reads = idx.catalog.count(), idx.reads
+    assert reads == n  # the first build read every record once
+    idx.refresh()
+    idx.refresh()
     assert idx.scans == 3
-    # only the record-less directories (nothing to stat) are re-read
-    assert idx.reads - reads == 2 * 1  # the orphan; corrupt/other files have a signature
-    assert len(idx.snapshot().entries) == n
+    # only the record-less directory (no run.json to stat: the orphan) is read again
+    assert idx.reads - reads == 2 * 1
+    assert idx.count() == n
 
 
 def test_new_and_changed_runs_show_up_without_restart(fresh_tree):
     idx = RunIndex(fresh_tree, refresh_interval_s=0)
-    before = len(idx.snapshot().entries)
+    before = idx.count()
+    rid = "render--torus--20990101-000000-000000"
     write_run(fresh_tree, "render/torus/20990101-000000-000000", summary={"hit_rate": 0.1})
-    snap = idx.snapshot()
-    assert len(snap.entries) == before + 1
-    assert snap.by_id["render--torus--20990101-000000-000000"].summary == {"hit_rate": 0.1}
-    # an atomic rewrite of a record is picked up
+    assert idx.count() == before + 1
+    assert idx.get(rid).summary == {"hit_rate": 0.1}
+    # an atomic rewrite of a record is picked up, by the list as well as by the run's own lookup
     d = fresh_tree / "render/torus/20990101-000000-000000"
     rec = runs.read_record(d)
     rec["status"], rec["summary"] = "failed", {"hit_rate": 0.2}
     runs.atomic_write_json(d / runs.RECORD_NAME, rec)
-    e = idx.snapshot().by_id["render--torus--20990101-000000-000000"]
+    _, listed = q.select_runs(idx, q.RunFilter(q=rid))
+    assert [(s.status, s.summary) for s in listed] == [("failed", {"hit_rate": 0.2})]
+    e = idx.get(rid)
     assert e.status == "failed" and e.summary == {"hit_rate": 0.2}
     # a record corrupted in place, then deleted run directory
     (d / runs.RECORD_NAME).write_text("{")
-    assert idx.snapshot().by_id["render--torus--20990101-000000-000000"].status == "error"
+    assert idx.get(rid).status == "error"
     import shutil
     shutil.rmtree(d)
-    assert "render--torus--20990101-000000-000000" not in idx.snapshot().by_id
-    assert len(idx.snapshot().entries) == before
+    assert idx.get(rid) is None
+    assert idx.count() == before
 
 
 def test_refresh_interval_throttles_scans_but_get_finds_new_runs(fresh_tree):
     idx = RunIndex(fresh_tree, refresh_interval_s=60)
-    idx.snapshot()
-    scans = idx.scans
-    for _ in range(5):
-        idx.snapshot()
-    assert idx.scans == scans  # cached
-    write_run(fresh_tree, "render/torus/20990101-000000-000001")
-    assert idx.get("render--torus--20990101-000000-000001") is not None  # rescans for an unknown id
-    # a run's own lookup revalidates its record even inside the interval
-    d = fresh_tree / "render/torus/20990101-000000-000001"
-    rec = runs.read_record(d)
-    rec["status"] = "failed"
-    runs.atomic_write_json(d / runs.RECORD_NAME, rec)
-    assert idx.get("render--torus--20990101-000000-000001").status == "failed"
+    try:
+        n = idx.count()  # starts the background sync and waits for the first build
+        scans = idx.scans
+        for _ in range(5):
+            assert idx.count() == n
+        assert idx.scans == scans == 1  # no request syncs: the thread does, once a minute
+        write_run(fresh_tree, "render/torus/20990101-000000-000001")
+        assert idx.get("render--torus--20990101-000000-000001") is not None  # found on disk, indexed
+        assert idx.catalog.count() == n + 1
+        # a run's own lookup revalidates its record even inside the interval
+        d = fresh_tree / "render/torus/20990101-000000-000001"
+        rec = runs.read_record(d)
+        rec["status"] = "failed"
+        runs.atomic_write_json(d / runs.RECORD_NAME, rec)
+        assert idx.get("render--torus--20990101-000000-000001").status == "failed"
+        _, listed = q.select_runs(idx, q.RunFilter(q="20990101-000000-000001"))
+        assert [s.status for s in listed] == ["failed"]  # and the index learnt it from that lookup
+    finally:
+        idx.close()
 
 
 def test_record_id_alias(fresh_tree):
@@ -134,9 +147,11 @@ def test_metrics_are_cached_until_the_file_changes(fresh_tree):
 
 def test_sweep_grouping_and_varying_params(runs_tree):
     idx = RunIndex(runs_tree, refresh_interval_s=0)
-    jobs = idx.snapshot().sweeps[SWEEP]
+    jobs = q.sweep_entries(idx, SWEEP)
     assert len(jobs) == 3 and {e.sweep_name for e in jobs} == {"eps"}
     assert q.varying_params(jobs) == ["renderer.eps"]
+    (listed,) = [s for s in q.list_sweeps(idx).items if s.id == SWEEP]
+    assert listed.params == ["renderer.eps"] and listed.n_jobs == 3 and listed.statuses == {"completed": 3}
     d = q.sweep_detail(idx, SWEEP)
     assert [j.job for j in d.jobs] == [0, 1, 2]
     assert [j.params for j in d.jobs] == [{"renderer.eps": 1e-4}, {"renderer.eps": 1e-5}, {"renderer.eps": 1e-6}]
@@ -150,8 +165,10 @@ def test_varying_params_fall_back_to_config(fresh_tree):
                   config={"renderer": {"max_iters": it, "eps": 1e-5}, "objects": [job]},
                   sweep={"name": "iters", "job": job})
     idx = RunIndex(fresh_tree, refresh_interval_s=0)
-    jobs = idx.snapshot().sweeps["sweeps--iters--20990101-000000-000000"]
-    assert q.varying_params(jobs) == ["renderer.max_iters"]  # lists are not parameters
+    sid = "sweeps--iters--20990101-000000-000000"
+    assert q.varying_params(q.sweep_entries(idx, sid)) == ["renderer.max_iters"]  # lists are not parameters
+    (listed,) = [s for s in q.list_sweeps(idx).items if s.id == sid]
+    assert listed.params == ["renderer.max_iters"]  # the same from the index's stored configs
 
 
 def test_parse_and_compare_values():

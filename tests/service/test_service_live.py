@@ -8,6 +8,7 @@ import socket
 
 import pytest
 
+from sdfrecon import runs
 from tests.service.svc_helpers import REPO, SECRET, TORUS, LiveServer, write_run
 
 FILES = f"/api/runs/{TORUS}/files"
@@ -145,3 +146,27 @@ def test_cli_binds_to_loopback_by_default():
     assert (str(a.runs), a.host, a.port, a.stale_after) == ("x", "0.0.0.0", 9, 5.0)
     assert is_loopback("127.0.0.1") and is_loopback("::1") and is_loopback("localhost")
     assert not is_loopback("0.0.0.0") and not is_loopback("example.org")
+
+
+def test_scale_part_measures_what_the_issue_asks(tmp_path):
+    bench = load_bench()
+    r = bench.scale_case(120, tmp_path, repeats=1, load_requests=60)
+    assert r["n_runs"] == 120 and r["load_errors"] == 0  # every listed run was served
+    assert r["first_build_s"] > 0 and r["restart_first_answer_s"] > 0 and r["index_mb"] > 0
+    assert r["new_record_listed_s"] < 30 and r["refresh_interval_s"] == 1.0
+    assert all(r["latency"][k]["n"] > 0 for k in ("list", "filter", "sort", "page", "api"))
+    assert set(r["per_request_p50_ms"]) == {p for ps in bench.SCALE_REQUESTS.values() for p in ps}
+    assert r["peak_rss_mb"] >= r["rss_mb"] > 0
+    assert any("120 runs indexed" in line for line in r["build_log"])  # the first build says so
+
+
+def test_scale_records_are_the_templates_shape(tmp_path):
+    bench = load_bench()
+    bench.make_scale_runs(tmp_path / "runs", 60)
+    dirs = list(runs.scan_run_dirs(tmp_path / "runs"))
+    assert len(dirs) == 60 and sum("sweeps" in d.parts for d in dirs) == 25  # 70%, in whole sweeps of 25
+    tpl = bench._templates()
+    for d in dirs:
+        rec = runs.read_record(d)
+        assert set(rec["summary"]) == set(tpl[rec["task"]]["summary"])
+        assert rec["id"] == runs.run_id_for(d, tmp_path / "runs")
