@@ -57,16 +57,8 @@ def mesh_url(run_id: str, name: str, fmt: str) -> str:
 
 
 # -- filters ------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class RunFilter:
-    """What ``GET /api/runs`` filters on; every given field must match (values within one field: any)."""
-
-    tasks: tuple[str, ...] = ()
-    scenes: tuple[str, ...] = ()
-    statuses: tuple[str, ...] = ()
-    sweeps: tuple[str, ...] = ()
-    params: tuple[tuple[str, Any], ...] = ()
-    q: str | None = None
+RunFilter = sql.Where
+"""What ``GET /api/runs`` filters on (:class:`service.sql.Where`)."""
 
 
 def parse_param_filters(raw: Iterable[str]) -> tuple[tuple[str, Any], ...]:
@@ -87,7 +79,7 @@ def select_runs(index: RunIndex, f: RunFilter, sort: str = "started_at", descend
     """Return ``(number of runs passing f, the page [offset, offset + limit) of them)``, sorted by a
     built-in field or any summary metric (numbers, then text; runs without the value last)."""
     index.fresh()
-    total, page = sql.select(index.catalog, sql.Where(**vars(f)), sort, descending, limit, offset,
+    total, page = sql.select(index.catalog, f, sort, descending, limit, offset,
                              now=time.time(), stale_after_s=index.stale_after_s)
     return total, [summary_of(r.listing, r.status) for r in page]
 
@@ -105,7 +97,7 @@ def summary_key_counts(index: RunIndex, f: RunFilter) -> KeyCounts:
     """Return the :class:`KeyCounts` of the runs passing ``f`` (kept per task by the index, so the
     cost does not grow with the number of runs)."""
     index.fresh()
-    tasks = tuple(sql.tasks_of(index.catalog, sql.Where(**vars(f)), now=time.time(),
+    tasks = tuple(sql.tasks_of(index.catalog, f, now=time.time(),
                                stale_after_s=index.stale_after_s))
     return KeyCounts(tasks, sql.key_counts(index.catalog, tasks))
 
