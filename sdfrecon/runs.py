@@ -25,7 +25,7 @@ import traceback as tb
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import IO, Any, Iterator, Mapping
+from typing import IO, Any, Iterable, Iterator, Mapping
 
 RECORD_NAME = "run.json"
 METRICS_NAME = "metrics.jsonl"
@@ -389,9 +389,30 @@ def list_runs(runs_root: str | os.PathLike) -> list[RunInfo]:
 RUN_MARKERS = (RECORD_NAME, METRICS_NAME, ".hydra")
 
 
-def _is_run_dir(names: set[str]) -> bool:
+def is_run_dir_names(names: Iterable[str]) -> bool:
+    """Return whether a directory holding the entries ``names`` is a run directory (a mark of
+    :data:`RUN_MARKERS`, or the temporary file of an interrupted atomic write of the record)."""
+    names = set(names)
     return any(m in names for m in RUN_MARKERS) or \
         any(n.startswith(f".{RECORD_NAME}.") and n.endswith(".tmp") for n in names)
+
+
+def list_dir(path: str | os.PathLike) -> tuple[list[str], list[str]] | None:
+    """Return ``(every entry's name, the names of the visible subdirectories that are not symbolic
+    links)`` of ``path``, or None if it cannot be listed."""
+    try:
+        with os.scandir(path) as it:
+            entries = list(it)
+    except OSError:
+        return None
+    subdirs = []
+    for e in entries:
+        try:
+            if not e.name.startswith(".") and e.is_dir(follow_symlinks=False):
+                subdirs.append(e.name)
+        except OSError:
+            continue
+    return [e.name for e in entries], subdirs
 
 
 def scan_run_dirs(runs_root: str | os.PathLike) -> Iterator[Path]:
@@ -409,21 +430,13 @@ def scan_run_dirs(runs_root: str | os.PathLike) -> Iterator[Path]:
     stack = [root]
     while stack:
         d = stack.pop()
-        try:
-            with os.scandir(d) as it:
-                entries = list(it)
-        except OSError:
+        listed = list_dir(d)
+        if listed is None:
             continue
-        if d != root and _is_run_dir({e.name for e in entries}):
+        names, subdirs = listed
+        if d != root and is_run_dir_names(names):
             yield d
             continue
-        subdirs = []
-        for e in entries:
-            try:
-                if not e.name.startswith(".") and e.is_dir(follow_symlinks=False):
-                    subdirs.append(e.name)
-            except OSError:
-                continue
         stack.extend(d / name for name in sorted(subdirs, reverse=True))
 
 

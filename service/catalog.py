@@ -202,28 +202,8 @@ def stat_signature(path: Path) -> str | None:
     return f"{st.st_ino}:{st.st_size}:{st.st_mtime_ns}:{st.st_ctime_ns}"
 
 
-def is_run_dir_names(names: Iterable[str]) -> bool:
-    """Return whether a directory holding ``names`` is a run directory (:func:`runs.scan_run_dirs`)."""
-    s = set(names)
-    return any(m in s for m in runs.RUN_MARKERS) or \
-        any(n.startswith(f".{runs.RECORD_NAME}.") and n.endswith(".tmp") for n in s)
-
-
-def _list_dir(path: Path) -> tuple[list[str], list[str]] | None:
-    """Return ``(all names, names of visible subdirectories that are not links)``, or None."""
-    try:
-        with os.scandir(path) as it:
-            entries = list(it)
-    except OSError:
-        return None
-    subdirs = []
-    for e in entries:
-        try:
-            if not e.name.startswith(".") and e.is_dir(follow_symlinks=False):
-                subdirs.append(e.name)
-        except OSError:
-            continue
-    return [e.name for e in entries], subdirs
+is_run_dir_names = runs.is_run_dir_names
+_list_dir = runs.list_dir
 
 
 def _join(parent: str, name: str) -> str:
