@@ -27,6 +27,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import IO, Any, Iterable, Iterator, Mapping
 
+import orjson
+
 RECORD_NAME = "run.json"
 METRICS_NAME = "metrics.jsonl"
 STATUSES = ("running", "completed", "failed", "interrupted")
@@ -321,11 +323,18 @@ def read_record(run_dir: str | os.PathLike, *, finite: bool = False) -> dict[str
     """Return the parsed ``run.json`` of ``run_dir``; raise ValueError naming the file if invalid.
 
     ``finite``: read ``NaN`` and ``±Infinity`` (which Python's json writes and reads, but strict
-    JSON has not) as None."""
+    JSON has not) as None; a strict-JSON record is then parsed by orjson, several times faster
+    (the results service's index reads 100,000 of them)."""
     path = Path(run_dir) / RECORD_NAME
     try:
-        text = path.read_text(encoding="utf-8")
-        data = json.loads(text, parse_constant=_no_constant) if finite else json.loads(text)
+        if finite:
+            raw = path.read_bytes()
+            try:
+                data = orjson.loads(raw)
+            except orjson.JSONDecodeError:  # NaN, or not JSON: the standard library says which
+                data = json.loads(raw.decode("utf-8"), parse_constant=_no_constant)
+        else:
+            data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:

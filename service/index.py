@@ -19,8 +19,6 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterable, Mapping, NamedTuple
 
-import orjson
-
 from sdfrecon import runs
 from sdfrecon.headline import HEADLINES
 from service.catalog import Catalog, SyncStats, stat_signature
@@ -237,9 +235,6 @@ class RunEntry:
         return (val is not None), val
 
 
-_stat_signature = stat_signature
-
-
 def _artifacts(raw: Any) -> tuple[Artifact, ...]:
     out = []
     if type(raw) is list:
@@ -266,23 +261,10 @@ def sweep_id_for(run_dir: Path, root: Path, record: Mapping[str, Any] | None) ->
     return "--".join(rel.parts[:-1])
 
 
-def read_run(run_dir: Path) -> runs.RunInfo:
-    """Read a run directory as :func:`sdfrecon.runs.read_run` does with ``finite=True`` (never
-    raising; NaN and infinities read as None), parsing a well-formed record with orjson (the index
-    reads 100,000 of them) and anything else the records layer's way, for its messages."""
-    try:
-        rec = orjson.loads((run_dir / runs.RECORD_NAME).read_bytes())
-    except (OSError, orjson.JSONDecodeError):  # missing, unreadable, NaN (not strict JSON), ...
-        return runs.read_run(run_dir, finite=True)
-    if type(rec) is not dict or "status" not in rec or "task" not in rec:
-        return runs.read_run(run_dir, finite=True)
-    return runs.RunInfo(run_dir, str(rec.get("id", run_dir.name)), str(rec.get("status")), rec)
-
-
 def make_entry(run_dir: Path, root: Path) -> RunEntry:
     """Read one run directory (never raising) and return its index entry."""
-    sig = _stat_signature(run_dir / runs.RECORD_NAME)
-    info = read_run(run_dir)
+    sig = stat_signature(run_dir / runs.RECORD_NAME)
+    info = runs.read_run(run_dir, finite=True)  # NaN and infinities read as None: strict-JSON safe
     try:  # runs.run_id_for without resolving: run_dir was found under the (resolved) root
         rel_path = run_dir.relative_to(root)
     except ValueError:
@@ -291,7 +273,7 @@ def make_entry(run_dir: Path, root: Path) -> RunEntry:
     rel = rel_path.as_posix()
     rec = info.record
     if rec is None:
-        parts = run_dir.relative_to(root).parts
+        parts = rel_path.parts
         sweep_id = sweep_id_for(run_dir, root, None)
         return RunEntry(id=rid, dir=run_dir, rel=rel, record_status=None, status="error",
                         problem=info.problem, record=None, signature=sig, sweep_id=sweep_id,
@@ -487,7 +469,7 @@ class RunIndex:
         d = self.root / rel
         if not d.is_dir():
             return None
-        sig = _stat_signature(d / runs.RECORD_NAME)
+        sig = stat_signature(d / runs.RECORD_NAME)
         e = self._entries.get(rel)
         if e is None or e.signature is None or e.signature != sig:
             e = make_entry(d, self.root)
@@ -518,7 +500,7 @@ class RunIndex:
     def metric_table(self, e: RunEntry) -> MetricTable:
         """Return ``e``'s metrics with their numeric keys and steps (cached until the file changes)."""
         path = e.dir / runs.METRICS_NAME
-        sig = _stat_signature(path)
+        sig = stat_signature(path)
         c = self._metrics.get(e.dir)
         if c is not None and c[0] == sig:
             return c[1]

@@ -24,8 +24,9 @@ _ORDER_INDEX = {"started_at": "runs_started", "ended_at": "runs_ended", "wall_ti
 SCAN_ROWS = 20_000
 """A page of a filtered list is read by walking the sort's index in order while that visits at
 most about this many runs (else the filter's own index picks the rows and they are sorted)."""
-STATUS_SQL = ("(CASE WHEN r.status = 'running' AND (COALESCE(r.beat_ts, r.started_ts) IS NULL OR "
-              ":now - COALESCE(r.beat_ts, r.started_ts) > :stale) THEN 'interrupted' ELSE r.status END)")
+_STALE = "(COALESCE(r.beat_ts, r.started_ts) IS NULL OR :now - COALESCE(r.beat_ts, r.started_ts) > :stale)"
+"""A heartbeat (else the start) older than the staleness limit (RunEntry.effective_status)."""
+STATUS_SQL = f"(CASE WHEN r.status = 'running' AND {_STALE} THEN 'interrupted' ELSE r.status END)"
 """The status a run is shown with (:meth:`service.index.RunEntry.effective_status`)."""
 
 
@@ -62,7 +63,6 @@ class _Args:
                                   for col, v in match_alternatives(want))
 
 
-_STALE = "(COALESCE(r.beat_ts, r.started_ts) IS NULL OR :now - COALESCE(r.beat_ts, r.started_ts) > :stale)"
 _SHOWN = {  # the runs shown with each status, as conditions on the stored one (an index can serve them)
     "completed": "r.status = 'completed'", "failed": "r.status = 'failed'", "error": "r.status = 'error'",
     "running": f"(r.status = 'running' AND NOT {_STALE})",

@@ -241,3 +241,17 @@ def test_list_runs_finds_nested_runs_sorted_and_flags_broken(tmp_path):
 def test_run_id_outside_root_uses_directory_name(tmp_path):
     """A run directory outside the runs root gets its own name as id."""
     assert runs.run_id_for(tmp_path / "x" / "myrun", tmp_path / "elsewhere") == "myrun"
+
+
+def test_read_record_finite_reads_non_finite_numbers_as_none(tmp_path):
+    (tmp_path / "run.json").write_text('{"task": "render", "status": "completed", '
+                                       '"summary": {"a": NaN, "b": Infinity, "c": 1.5}}')
+    assert read_record(tmp_path, finite=True)["summary"] == {"a": None, "b": None, "c": 1.5}
+    assert math.isnan(read_record(tmp_path)["summary"]["a"])  # the default keeps what json reads
+    (tmp_path / "run.json").write_text('{"task": "render", "status": "compl')
+    for finite in (True, False):  # a broken record names its file either way
+        with pytest.raises(ValueError, match="run.json: unreadable run record"):
+            read_record(tmp_path, finite=finite)
+    (tmp_path / "run.json").write_bytes(b'{"task": "r\xff", "status": "completed"}')
+    with pytest.raises(ValueError, match="unreadable"):
+        read_record(tmp_path, finite=True)
