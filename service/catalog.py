@@ -4,7 +4,8 @@ A row holds what listing, filtering and sorting need: the run's id, task, scene,
 times, its sweep, its summary's leaves (the headline metrics, table ``metric``), its overrides
 (table ``param``) and the scalar leaves of its resolved config (table ``config_kv``, stored once
 per distinct config: a sweep's jobs share most of theirs), plus the listing itself as JSON. A
-page of 100,000 runs, filtered and sorted by any metric, is then one SQL query.
+page of 100,000 runs, filtered and sorted by a headline metric, is then a few indexed SQL queries
+(:mod:`service.sql`). What a row holds is derived in :mod:`service.index_rows`.
 
 The records stay the source of truth. :meth:`Catalog.sync` brings the index up to date with the
 tree, reading a record only when the stat of its ``run.json`` changed:
@@ -28,8 +29,6 @@ give the index a local path. Torch-free, like the rest of the service.
 from __future__ import annotations
 
 import hashlib
-from collections import deque
-import json
 import math
 import os
 import sqlite3
@@ -37,15 +36,17 @@ import sys
 import threading
 import time
 import warnings
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
-import pickle
 
 import orjson
 
 from sdfrecon import runs
+from service.index_rows import (ABSENT, INSERT_RUN, Row, diff_leaves, flat_leaves, parent_of, read_rows,
+                                rows_of, dumps, row_of, stored_value, value_columns)
 
 INDEX_NAME = ".sdfrecon-index.sqlite"
 FORMAT = 8
@@ -130,66 +131,13 @@ CREATE INDEX IF NOT EXISTS config_base ON config(base) WHERE base IS NOT NULL
 up to date row by row while 100,000 records go in), then kept up to date."""
 
 
-def dumps(obj: Any, sort_keys: bool = False) -> str:
-    """Return ``obj`` as JSON text (orjson: several times the standard library's speed; the
-    standard library for what orjson refuses, such as integers past 64 bits)."""
-    try:
-        return orjson.dumps(obj, option=orjson.OPT_SORT_KEYS if sort_keys else 0).decode()
-    except TypeError:
-        return json.dumps(obj, sort_keys=sort_keys, default=str)
 
 
 # -- values as stored ------------------------------------------------------------------------------
-def value_columns(v: Any) -> tuple[float | None, str, str]:
-    """Return ``(num, text, kind)`` of a parameter or metric value as the index stores it.
-
-    ``num`` is set for real numbers (not bools); ``text`` is the string itself for strings and the
-    JSON text of anything else (``true``, ``null``, ``[0, 3, 2]``); ``kind`` is ``n`` (number),
-    ``s`` (string), ``b`` (bool), ``z`` (null) or ``j`` (a list or mapping)."""
-    t = type(v)
-    if t is str:
-        return None, v, "s"
-    if t is float:  # repr is json.dumps' text of a finite float
-        return (v, repr(v), "n") if math.isfinite(v) else (None, json.dumps(v), "n")
-    if t is int:
-        return float(v), str(v), "n"
-    if isinstance(v, bool):
-        return None, "true" if v else "false", "b"
-    if isinstance(v, (int, float)):
-        f = float(v)
-        return (f if math.isfinite(f) else None), json.dumps(v), "n"
-    if isinstance(v, str):
-        return None, str(v), "s"
-    if v is None:
-        return None, "null", "z"
-    return None, json.dumps(v, sort_keys=True, default=str), "j"
 
 
-def stored_value(text: str, kind: str) -> Any:
-    """Return the Python value of a stored ``(text, kind)`` (the inverse of :func:`value_columns`)."""
-    if kind == "s":
-        return text
-    try:
-        return json.loads(text)
-    except ValueError:
-        return text
 
 
-def match_alternatives(want: Any) -> list[tuple[str, Any]]:
-    """Return ``[(column, value), ...]``: a stored value equals ``want`` the way
-    :func:`service.index.values_equal` compares (numbers numerically, a string against the text of
-    a value) when any one of these columns holds its value. One column each, so that each
-    alternative is one index search, not a scan of the key's rows."""
-    num, text, kind = value_columns(want)
-    if kind == "n" and num is not None:
-        return [("num", num), ("text", str(want))]
-    if kind == "s":
-        try:
-            f = float(want)
-        except ValueError:
-            return [("text", text)]
-        return [("text", text), ("num", f)] if math.isfinite(f) else [("text", text)]
-    return [("text", text)]
 
 
 # -- stat signatures ---------------------------------------------------------------------------------
@@ -210,8 +158,6 @@ def _join(parent: str, name: str) -> str:
     return f"{parent}/{name}" if parent else name
 
 
-def _parent(rel: str) -> str:
-    return rel.rpartition("/")[0]
 
 
 def _under(prefix: str) -> tuple[str, list[str]]:
@@ -235,58 +181,14 @@ class SyncStats:
         return bool(self.read or self.removed)
 
 
-@dataclass(frozen=True)
-class Row:
-    """What the index stores of one run, derived from its entry (:func:`row_of`; picklable, so
-    worker processes can read records while the main process writes)."""
-
-    rel: str
-    values: tuple          # the ``runs`` columns of _RUN_COLUMNS
-    listing: str           # the listing fields as JSON
-    metrics: list[tuple]   # (key, text, num) of the summary's text and numeric leaves at the sort keys
-    numeric: list[str]     # the summary's keys holding a number (all of them: the list page's columns)
-    params: list[tuple]    # (key, num, text) of the overrides
-    task: str
-    config_hash: str | None
-    config_json: str | None   # the config as JSON, sorted keys (its leaves are stored once, when new)
 
 
-_RUN_COLUMNS = ("rel", "parent", "id", "id_lower", "record_id", "sig", "task", "scene", "status",
-                "started_ts", "ended_ts", "beat_ts", "wall_time_s", "sweep_id", "sweep_name", "params",
-                "started_at", "hot")
-_INSERT_RUN = (f"INSERT INTO runs ({', '.join(_RUN_COLUMNS)}, cid, numeric) "
-               f"VALUES ({', '.join('?' * (len(_RUN_COLUMNS) + 2))})")
 
 
-def row_of(rel: str, e: Any, listing: Callable[[Any], dict[str, Any]], sort_keys: frozenset[str]) -> Row:
-    """Return the :class:`Row` of run directory ``rel`` read as entry ``e`` (summary leaves kept as
-    rows for the keys of ``sort_keys``)."""
-    hot = e.status == "running" or e.record is None or e.status == "error"
-    values = (rel, _parent(rel), e.id, e.id.lower(), e.record_id if e.record_id != e.id else None,
-              e.signature, e.task, e.scene, e.status, e.started_ts, e.ended_ts, e.heartbeat_ts,
-              e.wall_time_s, e.sweep_id, e.sweep_name, dumps(e.params, sort_keys=True), e.started_at, int(hot))
-    leaves: list[tuple] = []
-    _summary_leaves(e.summary, "", leaves)
-    metrics = [m for m in leaves if m[0] in sort_keys]
-    numeric = [m[0] for m in leaves if m[2] is not None]
-    params = [(k, *value_columns(v)[:2]) for k, v in e.params.items()]
-    h = text = None
-    if e.config:
-        text = dumps(e.config, sort_keys=True)
-        h = hashlib.blake2b(text.encode(), digest_size=16).hexdigest()
-    return Row(rel, values, dumps(listing(e)), metrics, numeric, params, e.task or "", h, text)
 
 
-def _read_rows(root: str, rels: list[str], make_entry: Callable[[Path, Path], Any],
-               listing: Callable[[Any], dict[str, Any]], sort_keys: frozenset[str]) -> bytes:
-    """Read the runs ``rels`` under ``root`` into rows, pickled (in a worker process: one object
-    crosses the pipe, not thousands)."""
-    r = Path(root)
-    return pickle.dumps([row_of(rel, make_entry(r / rel, r), listing, sort_keys) for rel in rels], protocol=5)
 
 
-def _rows_of(packed: bytes) -> list[Row]:
-    return pickle.loads(packed)
 
 
 PARALLEL_MIN = 2000
@@ -519,7 +421,7 @@ class Catalog:
         children: dict[str, list[str]] = {}
         for rel in known:
             if rel:
-                children.setdefault(_parent(rel), []).append(rel)
+                children.setdefault(parent_of(rel), []).append(rel)
         stack = [""]
         now_ns = time.time_ns()
         while stack:
@@ -748,16 +650,16 @@ class _Writer:
             with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
                 window: deque = deque()  # a few chunks in flight: rows wait in memory only that long
                 for i in range(len(chunks)):
-                    window.append(pool.submit(_read_rows, root, chunks[i], mk, ls, sk))
+                    window.append(pool.submit(read_rows, root, chunks[i], mk, ls, sk))
                     while window and (len(window) > 2 * workers or i == len(chunks) - 1):
-                        rows = _rows_of(window.popleft().result())
+                        rows = rows_of(window.popleft().result())
                         done += 1
                         self._added(len(rows))
                         yield from rows
         except (BrokenProcessPool, OSError, RuntimeError) as e:  # e.g. a __main__ that spawn cannot import
             self.cat.log(f"run index: worker processes failed ({type(e).__name__}: {e}); reading in this one")
             for chunk in chunks[done:]:
-                rows = _rows_of(_read_rows(root, chunk, mk, ls, sk))
+                rows = rows_of(read_rows(root, chunk, mk, ls, sk))
                 self._added(len(rows))
                 yield from rows
 
@@ -830,7 +732,7 @@ class _Writer:
     def _put(self, c: sqlite3.Connection, row: Row) -> None:
         self._remove(c, "rel = ?", [row.rel], replaced=True)
         cid = self._config_id(c, row) if row.config_hash else None
-        rid = c.execute(_INSERT_RUN, (*row.values, cid, dumps(row.numeric))).lastrowid
+        rid = c.execute(INSERT_RUN, (*row.values, cid, dumps(row.numeric))).lastrowid
         c.execute("INSERT INTO listing VALUES (?, ?)", (rid, row.listing))
         if not self.bulk:
             c.execute("INSERT INTO run_ids (rowid, id) VALUES (?, ?)", (rid, row.values[2]))
@@ -854,83 +756,26 @@ class _Writer:
         base = self.cat._base_of(c, task, self.bases_checked)
         if base is not None:
             bcid, bconfig = base
-            delta = [(k, *(value_columns(v) if v is not _ABSENT else (None, "", "x")))
-                     for k, v in _diff(config, bconfig)]
-            if len(delta) <= 8 or len(delta) <= sum(1 for _ in _flat_leaves(config)) // 4:
+            delta = [(k, *(value_columns(v) if v is not ABSENT else (None, "", "x")))
+                     for k, v in diff_leaves(config, bconfig)]
+            if len(delta) <= 8 or len(delta) <= sum(1 for _ in flat_leaves(config)) // 4:
                 cid = c.execute("INSERT INTO config (hash, base, refs) VALUES (?, ?, 1)", (h, bcid)).lastrowid
                 self.base_refs[bcid] = self.base_refs.get(bcid, 0) + 1
                 c.executemany("INSERT INTO config_kv VALUES (?,?,?,?,?)", [(cid, *d) for d in delta])
                 return cid
         cid = c.execute("INSERT INTO config (hash, base, refs) VALUES (?, NULL, 1)", (h,)).lastrowid
         c.executemany("INSERT INTO config_kv VALUES (?,?,?,?,?)",
-                      [(cid, k, *value_columns(v)) for k, v in _flat_leaves(config)])
+                      [(cid, k, *value_columns(v)) for k, v in flat_leaves(config)])
         self.cat._bases[task] = (cid, config)
         return cid
 
 
-_ABSENT = object()
 
 
-def _diff(new: dict[str, Any], base: dict[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
-    """Yield ``(flat key, leaf of new)`` where the flattened leaves of ``new`` differ from those of
-    ``base``, and ``(flat key, _ABSENT)`` for base's leaves that ``new`` lacks. Equal subtrees are
-    skipped whole (one C-level comparison), so a sweep job's config costs its few changes."""
-    for k, v in new.items():
-        key = f"{prefix}{k}"
-        b = base.get(k, _ABSENT)
-        v_tree, b_tree = type(v) is dict and bool(v), type(b) is dict and bool(b)
-        if v_tree and b_tree:
-            if v != b:
-                yield from _diff(v, b, key + ".")
-            continue
-        if v_tree:
-            yield from _flat_leaves(v, key + ".")
-        elif not (type(v) is type(b) and v == b):
-            yield key, v
-        if b_tree:
-            yield from ((bk, _ABSENT) for bk, _ in _flat_leaves(b, key + "."))
-        elif v_tree and b is not _ABSENT:
-            yield key, _ABSENT
-    for k, b in base.items():
-        if k not in new:
-            key = f"{prefix}{k}"
-            if type(b) is dict and b:
-                yield from ((bk, _ABSENT) for bk, _ in _flat_leaves(b, key + "."))
-            else:
-                yield key, _ABSENT
 
 
-def _summary_leaves(obj: dict[str, Any], prefix: str, out: list[tuple]) -> None:
-    """Append ``(flat key, text, num)`` of the text and finite numeric leaves of a summary."""
-    for k, v in obj.items():
-        t = type(v)
-        if t is float:
-            if math.isfinite(v):
-                out.append((prefix + k, None, v))
-        elif t is int:
-            out.append((prefix + k, None, float(v)))
-        elif t is str:
-            out.append((prefix + k, v, None))
-        elif t is dict:
-            if v:
-                _summary_leaves(v, f"{prefix}{k}.", out)
-        elif isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
-            out.append((prefix + k, None, float(v)))
-        elif isinstance(v, str):
-            out.append((prefix + k, str(v), None))
 
 
-def _flat_leaves(obj: Any, prefix: str = "") -> Iterator[tuple[str, Any]]:
-    """Yield ``("a.b.c", leaf)`` of a nested mapping (lists and empty mappings are leaves), as
-    :func:`service.index.flatten` does."""
-    if not isinstance(obj, dict):
-        return
-    for k, v in obj.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict) and v:
-            yield from _flat_leaves(v, key + ".")
-        else:
-            yield key, v
 
 
 def default_index_path(root: Path, cache_dir: Path | None = None) -> Path:

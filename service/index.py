@@ -22,6 +22,7 @@ from typing import Any, Iterable, Mapping, NamedTuple
 from sdfrecon import runs
 from sdfrecon.headline import HEADLINES
 from service.catalog import Catalog, SyncStats, stat_signature
+from service.index_rows import flat_leaves
 
 KNOWN_STATUSES = frozenset(runs.STATUSES)
 DEFAULT_STALE_AFTER_S = 600.0
@@ -81,14 +82,7 @@ def values_equal(a: Any, b: Any) -> bool:
 
 def flatten(obj: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """Return ``{"a.b.c": leaf}`` for a nested mapping (lists are leaves)."""
-    out: dict[str, Any] = {}
-    for k, v in obj.items():
-        key = f"{prefix}{k}"
-        if (type(v) is dict or isinstance(v, Mapping)) and v:
-            out.update(flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
+    return dict(flat_leaves(obj, prefix))
 
 
 def parse_overrides(overrides: Iterable[Any]) -> dict[str, Any]:

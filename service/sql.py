@@ -13,7 +13,8 @@ import orjson
 from dataclasses import dataclass
 from typing import Any, Sequence
 
-from service.catalog import Catalog, match_alternatives
+from service.catalog import Catalog
+from service.index_rows import match_alternatives
 
 BUILTIN_SORTS = ("started_at", "ended_at", "wall_time_s", "id", "task", "scene", "status")
 _BUILTIN_COLUMNS = {"started_at": "r.started_ts", "ended_at": "r.ended_ts", "wall_time_s": "r.wall_time_s",
