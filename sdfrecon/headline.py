@@ -144,24 +144,37 @@ def best_index(values: Sequence[Any], better: str) -> int | None:
 class PairRow:
     """One configuration of a sweep at each value of a parameter (e.g. 20 views and all): the
     other swept parameters' values (``group``) and, per value (as text), the job that stands for it
-    (``jobs``: the first), every job of it (``runs``: one per seed where the sweep repeats over
-    seeds), its metrics (``metrics``: the mean over those runs of each number) and their spread
-    (``stats``: metric key → :class:`~sdfrecon.replicates.Stat`)."""
+    (``jobs``: the first survivor), every surviving job of it (``runs``: one per seed where the
+    sweep repeats over seeds), those that ended without a result (``failed``: failed, collapsed,
+    interrupted), its metrics (``metrics``: the mean over the survivors of each number) and their
+    spread (``stats``: metric key → :class:`~sdfrecon.replicates.Stat`, n of N = survivors of all
+    ended jobs)."""
 
     group: dict[str, Any]
     jobs: dict[str, Any]
     metrics: dict[str, Mapping[str, Any]]
     runs: dict[str, list[Any]] = field(default_factory=dict)
     stats: dict[str, dict[str, Stat]] = field(default_factory=dict)
+    failed: dict[str, list[Any]] = field(default_factory=dict)
 
     @property
     def seeds(self) -> int:
-        """The fewest runs behind any value of the row (1: no repeats)."""
-        return min((len(v) for v in self.runs.values()), default=1)
+        """The fewest ended runs behind any value of the row, failures included (1: no repeats)."""
+        values = set(self.runs) | set(self.failed)
+        return min((self.total(v) for v in values), default=1)
+
+    def total(self, value: str) -> int:
+        """N at ``value``: its ended jobs, survivors and failures."""
+        return len(self.runs.get(value, ())) + len(self.failed.get(value, ()))
+
+    def completed(self, value: str) -> str:
+        """``"2 of 4 completed"`` at ``value``."""
+        return f"{len(self.runs.get(value, ()))} of {self.total(value)} completed"
 
     def difference(self, metric: str, a: str, b: str) -> Difference | None:
-        """Value ``b`` against value ``a`` for ``metric`` over the seeds
-        (:func:`~sdfrecon.replicates.difference`); None where a side lacks the metric."""
+        """Value ``b`` against value ``a`` for ``metric`` over the seeds' survivors, with both
+        success rates (:func:`~sdfrecon.replicates.difference`: unequal rates name the counts and
+        never let the less reliable side win); None where a side lacks the metric."""
         sa, sb = self.stats.get(a, {}).get(metric), self.stats.get(b, {}).get(metric)
         return None if sa is None or sb is None else difference(sa, sb)
 
@@ -172,31 +185,39 @@ def _text(v: Any) -> str:
     return str(v)
 
 
-def pair_table(jobs: Sequence[tuple[Any, Mapping[str, Any], Mapping[str, Any]]], key: str,
+def pair_table(jobs: Sequence[Sequence[Any]], key: str,
                params: Sequence[str]) -> tuple[list[str], list[PairRow]]:
     """Pair the jobs of a sweep that differ only in parameter ``key`` (``dataset.n_views``: the
-    writeup's 20 views against all). ``jobs`` are (job id, parameters, metrics); ``params`` the swept
+    writeup's 20 views against all). ``jobs`` are (job id, parameters, metrics[, outcome]), the
+    outcome as :func:`~sdfrecon.replicates.outcome` gives it (True: survivor, False: ended without
+    a result, None: still running, left out; a row of three is a survivor); ``params`` the swept
     parameters. Jobs that differ only in a replicate key (``seed``, and what follows it, see
-    :func:`~sdfrecon.replicates.split_replicates`) are repeats of one configuration: their metrics
-    are averaged and their spread kept. Returns the values of ``key`` in order (numbers ascending,
-    then the others, e.g. ``all``, as first seen) and one row per configuration that has at least
-    two of them."""
-    config_keys, _ = split_replicates([p for p in params if p != key], jobs, lambda row, k: row[1].get(k))
+    :func:`~sdfrecon.replicates.split_replicates`) are repeats of one configuration: their
+    survivors' metrics are averaged and their spread kept, out of every ended job (n of N).
+    Returns the values of ``key`` in order (numbers ascending, then the others, e.g. ``all``, as
+    first seen) and one row per configuration that has at least two of them."""
+    rows_in = [r for r in jobs if (True if len(r) < 4 else r[3]) is not None]
+    config_keys, _ = split_replicates([p for p in params if p != key], rows_in, lambda row, k: row[1].get(k))
     rows: dict[str, PairRow] = {}
     seen: dict[str, None] = {}
-    for job, ps, ms in jobs:
+    for r in rows_in:
+        job, ps, ms = r[0], r[1], r[2]
         if key not in ps:
             continue
         value = _text(ps[key])
         seen.setdefault(value)
         group = {p: ps.get(p) for p in config_keys}
         row = rows.setdefault(repr(sorted((k, _text(v)) for k, v in group.items())), PairRow(group, {}, {}))
-        row.jobs.setdefault(value, job)
-        row.runs.setdefault(value, []).append((job, ms))
+        if len(r) < 4 or r[3]:
+            row.jobs.setdefault(value, job)
+            row.runs.setdefault(value, []).append((job, ms))
+        else:
+            row.failed.setdefault(value, []).append(job)
     for row in rows.values():
         for value, runs in row.runs.items():
+            n_all = len(runs) + len(row.failed.get(value, ()))
             keys = dict.fromkeys(k for _, ms in runs for k in ms)
-            stats = {k: st for k in keys if (st := stat(ms.get(k) for _, ms in runs)) is not None}
+            stats = {k: st for k in keys if (st := stat((ms.get(k) for _, ms in runs), n_all)) is not None}
             row.stats[value] = stats
             row.metrics[value] = ({k: st.mean for k, st in stats.items()} if len(runs) > 1 else runs[0][1])
         row.runs = {v: [j for j, _ in runs] for v, runs in row.runs.items()}
@@ -208,4 +229,4 @@ def pair_table(jobs: Sequence[tuple[Any, Mapping[str, Any], Mapping[str, Any]]],
             return (1, 0.0, list(seen).index(v))
 
     values = sorted(seen, key=order)
-    return values, [r for r in rows.values() if len(r.jobs) >= 2]
+    return values, [r for r in rows.values() if len(set(r.runs) | set(r.failed)) >= 2]

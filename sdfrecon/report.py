@@ -10,6 +10,9 @@ Reads the run records of a sweep directory (``<sweep dir>/<job>/run.json``, ``me
   training and wall time; the best job of each dataset by its task's first headline metric of
   :mod:`sdfrecon.headline` starred), the 20-views-against-all pairs (``dataset.n_views``) side by
   side with their change, failed jobs with their error, the best job per dataset, the figures;
+  where the sweep repeats configurations over seeds, each configuration once ("Over seeds") as
+  mean ± std over its completed jobs with its success rate ("2 of 4 completed": failed and
+  collapsed jobs count), ranked by the rule of :mod:`sdfrecon.replicates`: success rate first;
 * ``report.csv`` and ``report.json`` -- the same table for other tools;
 * ``metrics.png`` -- PSNR and Chamfer of every job side by side;
 * ``vs_beta.png`` / ``vs_s.png`` -- PSNR, Chamfer and surface bias against VolSDF's beta / NeuS's
@@ -39,7 +42,8 @@ from pathlib import Path
 from typing import Any, Iterable, Sequence
 
 from sdfrecon.headline import Metric, best_index, metrics_for, pair_table
-from sdfrecon.replicates import REPLICATE_KEYS, group_replicates, split_replicates
+from sdfrecon.replicates import (REPLICATE_KEYS, ReplicateGroup, best_group, group_replicates, most_reliable, outcome,
+                                 split_replicates)
 from sdfrecon.runs import atomic_file, atomic_write_json, atomic_write_text, sweep_jobs
 
 #: config keys never shown as swept: the sweep's own bookkeeping and derived names
@@ -73,9 +77,21 @@ class Job:
     mesh_thumb: Path | None = None
     task: str | None = None
     summary: dict[str, Any] = field(default_factory=dict)  # the flattened summary (headline.py keys)
+    collapsed: bool = False  # summary.collapsed: the fit collapsed (recorded failed, or completed)
+    collapse_reason: str | None = None  # summary.collapse_reason
 
     def get(self, key: str, default: Any = None) -> Any:
         return self.params.get(key, default)
+
+    @property
+    def outcome(self) -> bool | None:
+        """How the job counts in its configuration's statistics (:func:`sdfrecon.replicates.outcome`):
+        True completed, False failed or collapsed, None still running."""
+        return outcome(self.status, self.collapsed)
+
+    def row(self, keys: Sequence[str]) -> tuple[str, dict[str, Any], dict[str, Any], bool | None]:
+        """(number, values of ``keys``, summary, outcome): a row for the grouping of replicates."""
+        return (self.num, {k: self.params.get(k) for k in keys}, self.summary, self.outcome)
 
 
 # -- reading ------------------------------------------------------------------------------------
@@ -153,7 +169,9 @@ def load_jobs(sweep_dir: str | Path, records: Sequence[dict[str, Any]] | None = 
                         params=flatten(rec.get("config") or {}), metrics=m, error=_error_line(rec),
                         curve=_curve(d), eval_image=evals[0] if evals else None,
                         mesh_thumb=gif if gif.is_file() else None, task=rec.get("task"),
-                        summary={k: v for k, v in flatten(s).items() if _number(v) is not None}))
+                        summary={k: v for k, v in flatten(s).items() if _number(v) is not None},
+                        collapsed=s.get("collapsed") is True,
+                        collapse_reason=str(s["collapse_reason"]) if s.get("collapse_reason") else None))
     return jobs
 
 
@@ -231,20 +249,35 @@ def score_metric(jobs: Sequence[Job]) -> Metric | None:
     return None
 
 
-def best_jobs(jobs: Sequence[Job]) -> set[str]:
-    """The numbers of the best completed job of each dataset by :func:`score_metric`."""
+def contenders(jobs: Sequence[Job], keys: Sequence[str], metric: str) -> list[Job]:
+    """The jobs that may be the best by summary key ``metric``: the survivors (completed, not
+    collapsed) holding it and, where the sweep repeats configurations over seeds, only those of the
+    configurations with the highest success rate (:func:`sdfrecon.replicates.most_reliable`): a
+    configuration that fails more often never wins by its survivors."""
+    ok = [j for j in jobs if j.outcome and _number(j.summary.get(metric)) is not None]
+    _, groups = group_replicates([j.row(keys) for j in jobs], keys)
+    if not groups:
+        return ok
+    allowed = {n for g in most_reliable(groups, metric) for n in g.jobs}
+    return [j for j in ok if j.num in allowed]
+
+
+def best_jobs(jobs: Sequence[Job], keys: Sequence[str] | None = None) -> set[str]:
+    """The numbers of the best job of each dataset by :func:`score_metric`, among its
+    :func:`contenders` (``keys``: the swept parameters, :func:`swept_params` when None)."""
     m = score_metric(jobs)
     if m is None:
         return set()
+    keys = swept_params(jobs) if keys is None else keys
     by_ds: dict[str, list[Job]] = {}
     for j in jobs:
-        if j.status == "completed":
-            by_ds.setdefault(str(j.params.get("dataset.name", "?")), []).append(j)
+        by_ds.setdefault(str(j.params.get("dataset.name", "?")), []).append(j)
     out = set()
     for js in by_ds.values():
-        i = best_index([j.summary.get(m.key) for j in js], m.better)
+        cs = contenders(js, keys, m.key)
+        i = best_index([j.summary.get(m.key) for j in cs], m.better)
         if i is not None:
-            out.add(js[i].num)
+            out.add(cs[i].num)
     return out
 
 
@@ -256,13 +289,13 @@ def pairs_markdown(jobs: Sequence[Job], keys: Sequence[str], key: str = "dataset
     :mod:`sdfrecon.replicates`). None when the sweep has no such pairs."""
     if key not in keys:
         return None
-    ok = [j for j in jobs if j.status == "completed"]
-    values, rows = pair_table([(j.num, {k: j.params.get(k) for k in keys}, j.summary) for j in ok], key, keys)
+    ok = [j for j in jobs if j.outcome]
+    values, rows = pair_table([j.row(keys) for j in jobs], key, keys)
     metrics = [m for m in metrics_for(sorted({j.task or "fit_images" for j in ok}))
                if m.better != "none" and any(m.key in j.summary for j in ok)][:4]
     if not rows or not metrics:
         return None
-    best, score = best_jobs(jobs), score_metric(jobs)
+    best, score = best_jobs(jobs, keys), score_metric(jobs)
     repeated = any(r.seeds > 1 for r in rows)
     others = list(rows[0].group)
     header = [short(k) for k in others] + (["seeds"] if repeated else [])
@@ -278,12 +311,10 @@ def pairs_markdown(jobs: Sequence[Job], keys: Sequence[str], key: str = "dataset
             star = score is not None and m.key == score.key and not repeated  # the best job, where it ranks
             for v, x in zip(values, vals):
                 if v not in r.jobs:
-                    cells.append("—")
+                    cells.append(f"— ({r.completed(v)})" if v in r.failed else "—")
                     continue
                 st = r.stats.get(v, {}).get(m.key)
-                text = m.format(x)
-                if st is not None and st.n > 1:
-                    text += " ± " + m.format(st.std)
+                text = m.format(x) if st is None else st.describe(m.format)
                 cells.append(text + (" ★" if star and r.jobs[v] in best else ""))
             a, b = _number(vals[0]), _number(vals[-1])
             cells.append("—" if a is None or b is None else ("+" if b >= a else "−") + m.format(abs(b - a)))
@@ -300,9 +331,9 @@ def pair_verdicts(jobs: Sequence[Job], keys: Sequence[str], key: str = "dataset.
     as plain data for ``report.json`` and the findings."""
     if key not in keys:
         return []
-    ok = [j for j in jobs if j.status == "completed"]
+    ok = [j for j in jobs if j.outcome]
     score = score_metric(jobs)
-    values, rows = pair_table([(j.num, {k: j.params.get(k) for k in keys}, j.summary) for j in ok], key, keys)
+    values, rows = pair_table([j.row(keys) for j in jobs], key, keys)
     if score is None or not rows:
         return []
     by_num = {j.num: j for j in ok}
@@ -319,40 +350,89 @@ def pair_verdicts(jobs: Sequence[Job], keys: Sequence[str], key: str = "dataset.
                     "dataset": first.params.get("dataset.name") if first else None,
                     "density": first.params.get("model.density.name") if first else None,
                     "better": score.better, "values": [a, b],
-                    "a": {"mean": sa.mean, "std": sa.std, "n": sa.n, "jobs": r.runs.get(a, [])},
-                    "b": {"mean": sb.mean, "std": sb.std, "n": sb.n, "jobs": r.runs.get(b, [])},
+                    "a": _stat_json(sa, r.runs.get(a, []), r.failed.get(a, [])),
+                    "b": _stat_json(sb, r.runs.get(b, []), r.failed.get(b, [])),
                     "delta": d.delta if d else None, "t": d.t if d else None, "df": d.df if d else None,
                     "p": d.p if d else None,
                     "beyond_noise": d.beyond_noise if d else None,
+                    # the rule: unequal success rates → the more reliable value wins, whatever the means
+                    "success_differs": d.success_differs,
+                    "winner": {"a": a, "b": b}.get(d.winner(score.better) or ""),
                     "text": f"{' '.join(fmt(v) for v in r.group.values())}: {score.label} at {key.rsplit('.', 1)[-1]}={b} "
-                            f"{score.format(sb.mean)}" + (f" ± {score.format(sb.std)}" if sb.n > 1 else "")
-                            + f" against {score.format(sa.mean)}" + (f" ± {score.format(sa.std)}" if sa.n > 1 else "")
+                            f"{sb.describe(score.format)} against {sa.describe(score.format)}"
                             + f" at {a}: Δ {'+' if d.delta >= 0 else '−'}{score.format(abs(d.delta))}, {d.verdict()}"
                             + ("" if d.t is None else f" (Welch t = {d.t:+.1f}, p = {d.p:.2g}, {sa.n}+{sb.n} seeds)")})
     return out
 
 
+def _stat_json(st: Any, jobs: Sequence[Any] | None = None, failed: Sequence[Any] | None = None) -> dict[str, Any]:
+    """A :class:`~sdfrecon.replicates.Stat` for ``report.json``: mean, std, n of N, success rate
+    and, given, its surviving and its failed jobs."""
+    out = {"mean": st.mean, "std": st.std, "n": st.n, "total": st.total, "success_rate": st.success_rate,
+           "completed": st.completed}
+    return out | ({} if jobs is None else {"jobs": list(jobs)}) | ({} if failed is None else {"failed": list(failed)})
+
+
+def seed_groups(jobs: Sequence[Job], keys: Sequence[str]) -> tuple[list[str], list[ReplicateGroup]]:
+    """The sweep's configurations repeated over seeds (:func:`sdfrecon.replicates.group_replicates`
+    over every job with its outcome: failed and collapsed jobs count in N, running ones not yet),
+    job numbers as ids; ``[]`` when none has two jobs."""
+    config, groups = group_replicates([j.row(keys) for j in jobs], keys)
+    return config, groups if any(g.total > 1 for g in groups) else []
+
+
+def best_groups(jobs: Sequence[Job], groups: Sequence[ReplicateGroup]) -> list[int]:
+    """The indices in ``groups`` of the best configuration of each dataset by :func:`score_metric`,
+    by the rule of :mod:`sdfrecon.replicates` (:func:`~sdfrecon.replicates.best_group`): success
+    rate first, then the survivors' mean."""
+    score = score_metric(jobs)
+    if score is None:
+        return []
+    by_num = {j.num: j for j in jobs}
+    by_ds: dict[str, list[int]] = {}
+    for i, g in enumerate(groups):
+        first = by_num.get(next(iter(g.jobs + g.failed), None))
+        by_ds.setdefault(str(first.params.get("dataset.name", "?")) if first else "?", []).append(i)
+    out = []
+    for idx in by_ds.values():
+        b = best_group([groups[i] for i in idx], score.key, score.better)
+        if b is not None:
+            out.append(next(i for i in idx if groups[i] is b))
+    return sorted(out)
+
+
 def seeds_markdown(jobs: Sequence[Job], keys: Sequence[str]) -> str | None:
-    """Each configuration of a sweep repeated over seeds (``seeds=N``) once: its completed
-    runs' headline metrics as mean ± std over the seeds (the seeds given). None when no
-    configuration has two completed runs."""
-    ok = [j for j in jobs if j.status == "completed"]
-    config, groups = group_replicates([(j, j.params, j.summary) for j in ok], keys)
-    if not any(len(g.jobs) > 1 for g in groups):
+    """Each configuration of a sweep repeated over seeds (``seeds=N``) once: the seeds it ran, its
+    success rate ("2 of 4 completed": failed and collapsed jobs count), its survivors' headline
+    metrics as mean ± std, the best configuration of each dataset starred (:func:`best_groups`:
+    success rate first). None when no configuration has two jobs."""
+    config, groups = seed_groups(jobs, keys)
+    if not groups:
         return None
-    _, reps = split_replicates(keys, ok, lambda j, k: j.params.get(k))
-    metrics = [m for m in metrics_for(sorted({j.task or "fit_images" for j in ok}))
+    ok = [j for j in jobs if j.outcome]
+    by_num = {j.num: j for j in jobs}
+    _, reps = split_replicates(keys, list(jobs), lambda j, k: j.params.get(k))
+    metrics = [m for m in metrics_for(sorted({j.task or "fit_images" for j in ok or jobs}))
                if m.better != "none" and any(m.key in j.summary for j in ok)][:5]
-    header = [short(k) for k in config] + ["seeds"] + [m.label for m in metrics]
+    score, best = score_metric(jobs), set(best_groups(jobs, groups))
+    header = [short(k) for k in config] + ["seeds", "success rate"] + [m.label for m in metrics]
     lines = []
-    for g in groups:
+    for i, g in enumerate(groups):
         cells = [fmt(g.group.get(k)) for k in config]
-        cells.append(", ".join(fmt(j.params.get(reps[0])) for j in g.jobs))
+        cells.append(", ".join(fmt(by_num[n].params.get(reps[0])) for n in sorted(g.jobs + g.failed, key=_job_order)))
+        cells.append(f"{g.success_rate:.0%} ({g.completed})")
         for m in metrics:
             st = g.stats.get(m.key)
-            cells.append("—" if st is None else m.format(st.mean) + (f" ± {m.format(st.std)}" if st.n > 1 else ""))
+            text = "—" if st is None else m.format(st.mean) + (f" ± {m.format(st.std)}" if st.n > 1 else "")
+            if st is not None and st.n != len(g.jobs):  # a survivor without this metric
+                text += f" ({st.completed})"
+            cells.append(text + (" ★" if i in best and score is not None and m.key == score.key else ""))
         lines.append(cells)
     return markdown_table(header, lines)
+
+
+def _job_order(num: str) -> tuple[int, int, str]:
+    return (0, int(num), "") if num.isdigit() else (1, 0, num)
 
 
 def table_rows(jobs: Sequence[Job], keys: Sequence[str]) -> tuple[list[str], list[list[str]]]:
@@ -360,8 +440,9 @@ def table_rows(jobs: Sequence[Job], keys: Sequence[str]) -> tuple[list[str], lis
     dropped; the best job of each dataset (:func:`best_jobs`) is starred."""
     used = [(c, h, f) for c, h, f in METRICS if any(j.metrics.get(c) is not None for j in jobs)]
     header = ["job", "status", *[short(k) for k in keys], *[h for _, h, _ in used]]
-    best = best_jobs(jobs)
-    rows = [[j.num + (" ★" if j.num in best else ""), j.status, *[fmt(j.params.get(k)) for k in keys],
+    best = best_jobs(jobs, keys)
+    rows = [[j.num + (" ★" if j.num in best else ""), j.status + (" (collapsed)" if j.collapsed else ""),
+             *[fmt(j.params.get(k)) for k in keys],
              *[fmt(j.metrics.get(c), f) for c, _, f in used]] for j in jobs]
     return header, rows
 
@@ -373,16 +454,19 @@ def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 
 
 def findings(jobs: Sequence[Job], keys: Sequence[str]) -> list[str]:
-    """Plain statements read off the table: per dataset the best job by PSNR and by Chamfer, the
-    bias at the ends of a beta or s range, and the failed jobs."""
+    """Plain statements read off the table: per dataset the best job by PSNR and by Chamfer (among
+    the :func:`contenders`: a configuration that fails more often offers none), the bias at the
+    ends of a beta or s range, the success rate of each configuration repeated over seeds that
+    lost jobs, and the failed jobs."""
     out = []
     by_ds: dict[str, list[Job]] = {}
     for j in jobs:
         by_ds.setdefault(str(j.params.get("dataset.name", "?")), []).append(j)
     for ds, js in by_ds.items():
-        ok = [j for j in js if j.status == "completed"]
+        ok = [j for j in js if j.outcome]
         for metric, better, unit in (("psnr", max, " dB"), ("chamfer_l1_pct", min, "% of the diagonal")):
-            scored = [j for j in ok if j.metrics.get(metric) is not None]
+            allowed = {j.num for j in contenders(js, keys, metric.replace("_pct", "_frac"))}
+            scored = [j for j in ok if j.metrics.get(metric) is not None and j.num in allowed]
             if len(scored) >= 2:
                 b = better(scored, key=lambda j: j.metrics[metric])
                 name = "highest PSNR" if metric == "psnr" else "lowest Chamfer-L1"
@@ -398,9 +482,18 @@ def findings(jobs: Sequence[Job], keys: Sequence[str]) -> list[str]:
                 out.append(f"{ds}: surface bias {lo.metrics['surface_bias_pct']:+.3f}% at {sym}={lo.params[pkey]} "
                            f"vs {hi.metrics['surface_bias_pct']:+.3f}% at {sym}={hi.params[pkey]} "
                            f"(> 0: the surface lies outside the true one)")
+    _, groups = seed_groups(jobs, keys)
+    for g in groups:
+        if len(g.jobs) < g.total:
+            label = " ".join(str(v) if k.endswith(".name") else f"{k.rsplit('.', 1)[-1]}={v}"
+                             for k, v in g.group.items()) or "the configuration"
+            out.append(f"{label}: {g.completed} (success rate {g.success_rate:.0%}; failed or collapsed: "
+                       f"job{'s' if len(g.failed) > 1 else ''} {', '.join(g.failed)}); its mean ± std is "
+                       "over the survivors, and it ranks below every configuration that fails less")
     for j in jobs:
-        if j.status != "completed":
-            out.append(f"job {j.num} ({job_label(j, keys)}) {j.status}: {j.error or 'no error recorded'}")
+        if j.status != "completed" or j.collapsed:
+            out.append(f"job {j.num} ({job_label(j, keys)}) {j.status}{' (collapsed)' if j.collapsed else ''}: "
+                       f"{j.error or j.collapse_reason or 'no error recorded'}")
     return out
 
 
@@ -594,7 +687,7 @@ def plot_parallel(jobs: Sequence[Job], keys: Sequence[str], path: Path) -> Path 
     if len(axes) < 2:
         return None
     plt = _plt()
-    score, best = score_metric(ok), best_jobs(jobs)
+    score, best = score_metric(ok), best_jobs(jobs, keys)
     fig, ax = plt.subplots(figsize=(max(6.0, 1.7 * len(axes)), 3.8))
     cols = [_axis_positions(vals) for _, vals in axes]
     svals = [j.summary.get(score.key) if score else None for j in ok]
@@ -642,7 +735,7 @@ def plot_vs_params(jobs: Sequence[Job], keys: Sequence[str], path: Path,
     metrics = [score] + [m for m in metrics_for(sorted({j.task or "fit_images" for j in ok}))
                          if m.key == "chamfer_l1_frac" and m.key != score.key and any(m.key in j.summary for j in ok)]
     plt = _plt()
-    best = best_jobs(jobs)
+    best = best_jobs(jobs, keys)
     fig, axes = plt.subplots(len(metrics), len(params), figsize=(3.6 * len(params) + 0.6, 2.8 * len(metrics)),
                              squeeze=False)
     for c, k in enumerate(params):
@@ -768,27 +861,36 @@ def write_report(sweep_dir: str | Path, jobs: Sequence[dict[str, Any]] | None = 
                 "vs_params": "Against each swept parameter", "contact_sheet": "Contact sheet: evaluation render "
                 "(ground truth | prediction | depth | normals) and mesh of each job"}
     md = [f"# Sweep report: {root}", "",
-          f"{len(js)} jobs: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items())) + ".",
+          f"{len(js)} jobs: " + ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
+          + (f"; {n_collapsed} collapsed" if (n_collapsed := sum(j.collapsed for j in js)) else "") + ".",
           "Swept: " + (", ".join(f"`{k}`" for k in keys) or "nothing varies between the jobs") + ".",
           "Metrics are the final evaluation of each job: PSNR/SSIM on its held-out views; Chamfer-L1, "
           "F-score at 1% and the surface's signed bias (mean exact SDF on the mesh) against the exact "
           "surface where the dataset has one, as % of its bounding-box diagonal.", "",
           markdown_table(header, rows), ""]
     score = score_metric(js)
-    if score is not None and best_jobs(js):
-        md += [f"★ the best job of its dataset by {score.label} ({score.better} is better).", ""]
+    if score is not None and best_jobs(js, keys):
+        md += [f"★ the best job of its dataset by {score.label} ({score.better} is better)"
+               + (", from the configurations with the highest success rate." if seed_groups(js, keys)[1] else ".")
+               , ""]
     seeds = seeds_markdown(js, keys)
     if seeds:
         md += ["## Over seeds", "",
-               "Each configuration once: mean ± sample standard deviation of its completed runs over "
-               "the seeds listed (`seeds=N` repeats every configuration with seed = 0 … N−1).", "", seeds, ""]
+               "Each configuration once: its success rate (n of N completed: a failed or collapsed job "
+               "counts in N) and the mean ± sample standard deviation of its completed runs over "
+               "the seeds listed (`seeds=N` repeats every configuration with seed = 0 … N−1)."
+               + (f" ★ the best configuration of its dataset by {score.label}: the highest success rate "
+                  "first, then the mean — one that fails more often never wins by its survivors."
+                  if score is not None else ""), "", seeds, ""]
     pairs = pairs_markdown(js, keys)
     if pairs:
         md += ["## 20 views against all", "",
                "Each configuration at each number of training views (`dataset.n_views`); Δ = the last "
                "count's value minus the first's."
-               + (" Values are mean ± std over seeds; a Δ is *beyond seed noise* when Welch's t-test "
-                  "puts it outside the seed-to-seed spread (two-sided p < 0.05)."
+               + (" Values are mean ± std over seeds (with n of N completed where jobs failed); a Δ is "
+                  "*beyond seed noise* when Welch's t-test puts it outside the seed-to-seed spread "
+                  "(two-sided p < 0.05); where the two success rates differ the verdict says so and the "
+                  "side that fails more often does not win."
                   if seeds else ""), "", pairs, ""]
     verdicts = pair_verdicts(js, keys)
     f = findings(js, keys) + [v["text"] for v in verdicts]
@@ -807,9 +909,15 @@ def write_report(sweep_dir: str | Path, jobs: Sequence[dict[str, Any]] | None = 
         w.writerow([j.num, j.status, *[j.params.get(k) for k in keys],
                     *[j.metrics.get(c) for c, _, _ in METRICS], j.error or "", str(j.dir)])
     atomic_write_text(root / "report.csv", buf.getvalue())
+    _, groups = seed_groups(js, keys)
+    best_g = set(best_groups(js, groups))
     atomic_write_json(root / "report.json", {
         "sweep_dir": str(root), "swept": keys, "counts": counts, "findings": f,
         "figures": {k: p.name for k, p in out.items()}, "pairs": verdicts,
+        "seed_groups": [{"group": g.group, "jobs": g.jobs, "failed": g.failed, "n": len(g.jobs), "total": g.total,
+                         "success_rate": g.success_rate, "completed": g.completed, "best": i in best_g,
+                         "metrics": {k: _stat_json(st) for k, st in g.stats.items()}}
+                        for i, g in enumerate(groups)],
         "jobs": [{"job": j.num, "status": j.status, "dir": str(j.dir), "error": j.error,
                   "params": {k: j.params.get(k) for k in keys}, "metrics": j.metrics,
                   "curve": j.curve} for j in js]})

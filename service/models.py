@@ -160,23 +160,42 @@ class SweepJob(BaseModel):
     status: RunStatus
     params: dict[str, Any]
     metrics: dict[str, float | None]
+    collapsed: bool = Field(False, description="the fit collapsed (summary.collapsed), whatever its status")
+    survived: bool = Field(False, description=(
+        "completed and not collapsed: the job counts in its configuration's statistics (n); a job "
+        "that ended otherwise counts only in N"))
+    group: int | None = Field(None, description="its configuration: an index into seed_groups (None if none)")
 
 
 class MetricStat(BaseModel):
-    """A metric over a configuration's seeds."""
+    """A metric over a configuration's seeds: mean ± std over its survivors, n of N."""
 
-    mean: float
+    mean: float = Field(description="over the n survivors")
     std: float = Field(description="sample standard deviation (0 for one run)")
-    n: int = Field(description="runs with a finite value")
+    n: int = Field(description="runs that completed (not collapsed) with a finite value")
+    total: int = Field(description="N: every ended job of the configuration, failed and collapsed ones included")
+    success_rate: float = Field(description="n / N")
+    completed: str = Field(description='"n of N completed"')
 
 
 class SeedGroup(BaseModel):
     """One configuration of a sweep repeated over seeds (``seeds=N``): its parameters (the varying
-    ones less the seed), its completed jobs and each final metric's mean ± std over them."""
+    ones less the seed), its completed and its failed jobs, its success rate and each final
+    metric's mean ± std over the survivors; its rank among the configurations by the sweep's
+    ``rank_metric`` — success rate first, then the mean: one that fails more often never ranks
+    above one that fails less, whatever its survivors' mean."""
 
     params: dict[str, Any]
-    jobs: list[int | str | None]
+    jobs: list[int | str | None] = Field(description="the survivors: completed, not collapsed")
+    failed: list[int | str | None] = Field(default_factory=list, description=(
+        "the jobs that ended without a result: failed (a collapsed fit included), interrupted, unreadable"))
+    n_jobs: int = Field(0, description="N: its ended jobs (a running one is not counted until it ends)")
+    n_completed: int = Field(0, description="n: its survivors")
+    success_rate: float = Field(0.0, description="n / N")
+    completed: str = Field("", description='"n of N completed"')
     metrics: dict[str, MetricStat]
+    rank: int | None = Field(None, description="1 = best by rank_metric (success rate first); None without one")
+    best: bool = Field(False, description="the best configuration by rank_metric (no tie with the next)")
 
 
 class SweepDetail(SweepSummary):
@@ -185,8 +204,12 @@ class SweepDetail(SweepSummary):
     metrics: list[str] = Field(description="numeric final metrics of its jobs")
     jobs: list[SweepJob]
     seed_groups: list[SeedGroup] = Field(default_factory=list, description=(
-        "the completed jobs by configuration, with mean ± std over seeds; empty unless the sweep "
-        "repeats configurations over seeds"))
+        "the jobs by configuration, with their success rate and mean ± std over the survivors; "
+        "empty unless the sweep repeats configurations over seeds"))
+    rank_metric: str | None = Field(None, description=(
+        "the metric that ranks jobs and configurations (the tasks' first headline metric with a "
+        "direction); configurations rank by success rate first, then by it"))
+    rank_better: Literal["higher", "lower"] | None = None
 
 
 class SeriesOut(BaseModel):

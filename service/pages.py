@@ -20,7 +20,7 @@ from service.files import IMAGE_SUFFIXES
 from service.index import as_number, flatten, lookup
 from sdfrecon.headline import (HEADLINES, best_index, better_of, group_metrics, headline, metrics_for,
                                pair_table)
-from sdfrecon.replicates import group_replicates
+from sdfrecon.replicates import outcome
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parent / "templates"))
 router = APIRouter(include_in_schema=False)
@@ -209,22 +209,26 @@ def sweep_page(request: Request, index: IndexDep, sweep_id: str) -> HTMLResponse
     ordered = head_keys + [k for k in s.metrics if k not in head_keys]
     columns = [mm.key for mm in heads] + [k for k in s.metrics if k not in {mm.key for mm in heads}]
     better = {k: better_of(k) for k in s.metrics}
-    score = next((k for k in ordered if better[k] != "none"), None)
-    best = best_index([j.metrics.get(score) for j in s.jobs], better[score]) if score else None
+    score = s.rank_metric  # the first of ordered with a direction (q.score_key)
+    # the best job: among the contenders only (survivors; of the most reliable configurations
+    # where the sweep repeats them over seeds: one that fails more often never wins by its survivors)
+    cands = q.contenders(s, score) if score else []
+    i = best_index([s.jobs[c].metrics.get(score) for c in cands], better[score]) if score else None
+    best = None if i is None else cands[i]
     pairs = None
     for key in PAIR_KEYS:
         if key in s.params:
-            values, rows = pair_table([(j.job, j.params, j.metrics) for j in s.jobs], key, s.params)
+            values, rows = pair_table([(j.job, j.params, j.metrics, outcome(j.status, j.collapsed)) for j in s.jobs],
+                                      key, s.params)
             shown = [mm for mm in heads if mm.better != "none"][:4]
             if rows and shown:
                 pairs = {"key": key, "values": values, "rows": rows, "metrics": shown,
                          "others": list(rows[0].group), "repeated": any(r.seeds > 1 for r in rows)}
             break
-    config_keys, groups = group_replicates([(j.job, j.params, j.metrics) for j in s.jobs if j.status == "completed"],
-                                           s.params)
     seeds = None
-    if any(len(g.jobs) > 1 for g in groups):
-        seeds = {"keys": config_keys, "groups": groups, "metrics": [mm for mm in heads if mm.better != "none"][:5]}
+    if s.seed_groups:
+        seeds = {"keys": list(s.seed_groups[0].params), "groups": s.seed_groups,
+                 "metrics": [mm for mm in heads if mm.better != "none"][:5]}
     return TEMPLATES.TemplateResponse(request, "sweep.html", {
         "sweep": s, "seeds": seeds, "api_url": f"/api/sweeps/{quote(s.id, safe='')}", "ordered": ordered,
         "all_better": better, "best_job": None if best is None else s.jobs[best].job, "score": score,

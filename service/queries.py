@@ -7,7 +7,8 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 from urllib.parse import quote
 
-from sdfrecon.replicates import group_replicates
+from sdfrecon.headline import better_of, metrics_for
+from sdfrecon.replicates import best_group, group_replicates, outcome, rank_groups
 from service import models as m
 from service import sql
 from service.files import MESH_SUFFIXES, media_type_for, safe_path
@@ -376,19 +377,58 @@ def sweep_detail(index: RunIndex, sid: str) -> m.SweepDetail | None:
         for k in base["params"]:
             found, v = e.param(k)
             params[k] = v if found else None
-        out_jobs.append(m.SweepJob(run_id=e.id, job=e.sweep_job, status=index.status_of(e, now),
-                                   params=params, metrics=fm))
+        status = index.status_of(e, now)
+        collapsed = isinstance(e.summary, dict) and e.summary.get("collapsed") is True
+        out_jobs.append(m.SweepJob(run_id=e.id, job=e.sweep_job, status=status, params=params, metrics=fm,
+                                   collapsed=collapsed, survived=outcome(status, collapsed) is True))
     def varies(k: str) -> bool:
         vals = [j.metrics.get(k) for j in out_jobs]
         return any(v is None or not values_equal(v, vals[0]) for v in vals[1:])
 
     names = sorted(metric_names, key=lambda k: not varies(k))  # varying metrics first (stable)
-    _, groups = group_replicates([(j.job, j.params, j.metrics) for j in out_jobs if j.status == "completed"],
-                                 base["params"])
-    seed_groups = [m.SeedGroup(params=g.group, jobs=g.jobs,
-                               metrics={k: m.MetricStat(mean=st.mean, std=st.std, n=st.n) for k, st in g.stats.items()})
-                   for g in groups] if any(len(g.jobs) > 1 for g in groups) else []
-    return m.SweepDetail(**base, metrics=names, jobs=out_jobs, seed_groups=seed_groups)
+    score = score_key([e.task for e in jobs], names)
+    better = better_of(score) if score else None
+    # every job with its outcome (failed and collapsed ones count in N, running ones not yet), by index
+    _, groups = group_replicates([(i, j.params, j.metrics, outcome(j.status, j.collapsed))
+                                  for i, j in enumerate(out_jobs)], base["params"])
+    seed_groups: list[m.SeedGroup] = []
+    if any(g.total > 1 for g in groups):
+        ranked = rank_groups(groups, score, better) if score and better in ("higher", "lower") else []
+        top = best_group(groups, score, better) if score and better else None
+        for gi, g in enumerate(groups):
+            for i in g.jobs + g.failed:
+                out_jobs[i].group = gi
+            seed_groups.append(m.SeedGroup(
+                params=g.group, jobs=[out_jobs[i].job for i in g.jobs], failed=[out_jobs[i].job for i in g.failed],
+                n_jobs=g.total, n_completed=len(g.jobs), success_rate=g.success_rate, completed=g.completed,
+                metrics={k: m.MetricStat(mean=st.mean, std=st.std, n=st.n, total=st.total,
+                                         success_rate=st.success_rate, completed=st.completed)
+                         for k, st in g.stats.items()},
+                rank=next((r + 1 for r, x in enumerate(ranked) if x is g), None), best=g is top))
+    return m.SweepDetail(**base, metrics=names, jobs=out_jobs, seed_groups=seed_groups, rank_metric=score,
+                         rank_better=better if better in ("higher", "lower") else None)
+
+
+def score_key(tasks: Iterable[str | None], metrics: Sequence[str]) -> str | None:
+    """The metric that ranks a sweep's jobs: the first headline metric of its ``tasks`` with a
+    direction among ``metrics``, else the first of ``metrics`` with one (:func:`better_of`)."""
+    heads = [mm.key for mm in metrics_for(sorted({t for t in tasks if t})) if mm.key in metrics and mm.better != "none"]
+    return next(iter(heads), None) or next((k for k in metrics if better_of(k) != "none"), None)
+
+
+def contenders(s: m.SweepDetail, metric: str) -> list[int]:
+    """The indices of ``s.jobs`` that may be its best job by ``metric``: survivors (completed, not
+    collapsed) with a finite value and, where the sweep repeats configurations over seeds, only
+    those of the configurations with the highest success rate for it
+    (:func:`sdfrecon.replicates.most_reliable`): one that fails more often never wins by its survivors."""
+    ok = [i for i, j in enumerate(s.jobs) if j.survived and as_number(j.metrics.get(metric)) is not None]
+    if not s.seed_groups:
+        return ok
+    rates = {gi: g.metrics[metric].success_rate for gi, g in enumerate(s.seed_groups) if metric in g.metrics}
+    top = max(rates.values(), default=None)
+    allowed = {gi for gi, r in rates.items() if r == top}
+    ok = [i for i in ok if s.jobs[i].group in allowed]
+    return ok
 
 
 # -- comparisons --------------------------------------------------------------------------------------

@@ -23,6 +23,11 @@ if str(REPO_ROOT) not in sys.path:  # import sdfrecon from the checkout, whereve
 from sdfrecon.cameras import Camera, look_at, orbit_poses  # noqa: E402
 from sdfrecon.scenes.build import build_scene  # noqa: E402
 from sdfrecon.scenes.scene import Scene  # noqa: E402
+from sdfrecon.schemas import register_resolvers  # noqa: E402
+
+# the configs' schemas and resolvers, as the CLI registers them: a test module that composes
+# configs must not depend on another having registered them first
+register_resolvers()
 
 # The tensors here are small (≤ 64×64 rays): extra intra-op threads bring nothing, and on a busy
 # 2-core machine they oversubscribe the CPU and slow every kernel down by ~50×. One thread keeps

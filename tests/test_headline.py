@@ -65,3 +65,25 @@ def test_pairs_over_seeds_are_means_with_their_spread():
     d = r.difference("psnr", "20", "all")
     assert d.delta == pytest.approx(26.0333 - 24.0667, abs=1e-3) and d.beyond_noise is True and d.t > 5
     assert r.difference("ssim", "20", "all") is None
+
+
+def test_pairs_count_failed_jobs_and_unequal_success_names_the_counts():
+    """A pair row's value with collapsed jobs: its mean is over the survivors, n of N counts every
+    ended job (a running one not yet), and the comparison with a fully completed value names both
+    counts and lets the more reliable value win."""
+    from sdfrecon.headline import pair_table
+
+    jobs = [(j, {"d": "neus", "n": n, "seed": s}, {"psnr": p}, ok) for j, (n, s, p, ok) in enumerate([
+        (20, 0, 25.0, True), (20, 1, 25.3, True), (20, 2, 24.9, True), (20, 3, 25.2, True),
+        ("all", 0, 27.0, True), ("all", 1, 9.0, False), ("all", 2, 27.4, True), ("all", 3, 9.1, False),
+        ("all", 4, None, None)])]
+    values, rows = pair_table(jobs, "n", ["d", "n", "seed"])
+    r = rows[0]
+    assert r.runs == {"20": [0, 1, 2, 3], "all": [4, 6]} and r.failed == {"all": [5, 7]}
+    assert r.seeds == 4 and r.completed("all") == "2 of 4 completed" and r.metrics["all"]["psnr"] == pytest.approx(27.2)
+    st = r.stats["all"]["psnr"]
+    assert (st.n, st.total, st.success_rate) == (2, 4, 0.5)
+    d = r.difference("psnr", "20", "all")
+    assert d.success_differs and d.winner("higher") == "a" and d.verdict().startswith("unequal success: 2 of 4")
+    dead = pair_table([(0, {"n": 20}, {"psnr": 20.0}, True), (1, {"n": "all"}, {"psnr": 9.0}, False)], "n", ["n"])[1]
+    assert dead[0].jobs == {"20": 0} and dead[0].failed == {"all": [1]}  # the row stays, its failure shown

@@ -8,7 +8,8 @@ import statistics
 import pytest
 from scipy import stats as sps
 
-from sdfrecon.replicates import (Stat, difference, group_replicates, split_replicates, stat, t_two_sided_p)
+from sdfrecon.replicates import (Stat, best_group, difference, group_replicates, most_reliable, outcome, rank_groups,
+                                 split_replicates, stat, t_two_sided_p)
 
 
 def test_stat_is_mean_and_sample_std_of_the_finite_numbers():
@@ -65,5 +66,61 @@ def test_group_replicates():
     keys, groups = group_replicates(jobs, ["n", "seed"])
     assert keys == ["n"] and [g.group for g in groups] == [{"n": 20}, {"n": "all"}]
     assert [g.jobs for g in groups] == [[0, 1, 2], [3, 4]]
-    assert groups[0].stats["psnr"] == Stat(25.0, 1.0, 3) and groups[1].stats["psnr"] == Stat(27.0, 0.0, 1)
+    # a completed job without the metric counts in N, not in n
+    assert groups[0].stats["psnr"] == Stat(25.0, 1.0, 3) and groups[1].stats["psnr"] == Stat(27.0, 0.0, 1, 2)
     assert group_replicates(jobs, ["n"]) == (["n"], [])  # no seed swept: nothing repeats
+
+
+def test_outcome_of_a_job():
+    assert outcome("completed") is True and outcome("completed", collapsed=True) is False
+    assert [outcome(s) for s in ("failed", "interrupted", "error", "missing")] == [False] * 4
+    assert outcome("running") is None  # not ended: not counted yet
+
+
+def test_stat_counts_n_of_all_jobs():
+    s = stat([24.0, 26.0, None], total=4)
+    assert (s.n, s.total, s.success_rate, s.completed) == (2, 4, 0.5, "2 of 4 completed")
+    assert s.describe("{:.1f}".format) == "25.0 ± 1.4 (2 of 4 completed)"
+    assert stat([24.0, 26.0]).describe("{:.1f}".format) == "25.0 ± 1.4"  # n = N: no count shown
+    assert Stat(1.0, 0.0, 2).total == 2
+    with pytest.raises(ValueError):
+        Stat(1.0, 0.0, 3, 2)
+
+
+def collapsed_sweep():
+    """Two configurations of four seeds each: ``steady`` completes all four; ``flaky`` has two fits
+    collapse (recorded failed, with their floor PSNR in the summary) and its two survivors score
+    higher than any of steady's; one more flaky job still runs (not counted)."""
+    rows = [(j, {"m": "steady", "seed": s}, {"psnr": p}, outcome("completed"))
+            for j, (s, p) in enumerate(zip(range(4), [24.0, 24.2, 23.9, 24.1]))]
+    rows += [(4, {"m": "flaky", "seed": 0}, {"psnr": 27.0}, outcome("completed")),
+             (5, {"m": "flaky", "seed": 1}, {"psnr": 9.0}, outcome("failed", collapsed=True)),
+             (6, {"m": "flaky", "seed": 2}, {"psnr": 27.4}, outcome("completed")),
+             (7, {"m": "flaky", "seed": 3}, {"psnr": 9.1}, outcome("completed", collapsed=True)),
+             (8, {"m": "flaky", "seed": 4}, {}, outcome("running"))]
+    return rows
+
+
+def test_collapsed_jobs_count_and_the_less_reliable_configuration_never_wins():
+    keys, groups = group_replicates(collapsed_sweep(), ["m", "seed"])
+    steady, flaky = groups
+    assert keys == ["m"] and flaky.group == {"m": "flaky"}
+    assert flaky.jobs == [4, 6] and flaky.failed == [5, 7]  # the running job 8 is not counted yet
+    st = flaky.stats["psnr"]
+    assert (st.n, st.total, st.success_rate, st.completed) == (2, 4, 0.5, "2 of 4 completed")
+    assert st.mean == pytest.approx(27.2)  # over the survivors only: the collapsed floors are not averaged in
+    assert (flaky.total, flaky.success_rate, flaky.completed) == (4, 0.5, "2 of 4 completed")
+    assert steady.stats["psnr"].success_rate == 1.0 and steady.completed == "4 of 4 completed"
+    # ranking: success rate first, then the mean; flaky's better survivors do not make it the winner
+    assert rank_groups(groups, "psnr", "higher") == [steady, flaky]
+    assert best_group(groups, "psnr", "higher") is steady and most_reliable(groups, "psnr") == [steady]
+    assert best_group([steady], "psnr", "higher") is None and best_group(groups, "psnr", "none") is None
+    # the pairwise comparison: Welch's says beyond noise among survivors, the rule names the counts
+    d = difference(steady.stats["psnr"], flaky.stats["psnr"])
+    assert d.delta > 0 and d.beyond_noise is True and d.success_differs and d.more_reliable == "a"
+    assert d.winner("higher") == "a" and d.winner("lower") == "a"
+    assert d.verdict().startswith("unequal success: 2 of 4 completed against 4 of 4; no win by survivors")
+    assert "beyond seed noise among them" in d.verdict() and not d.verdict().startswith("beyond")
+    same = difference(stat([20.1, 20.4, 20.2], 4), stat([22.0, 21.6, 22.3], 4))  # 3 of 4 each: equal rates
+    assert not same.success_differs and same.verdict() == "beyond seed noise" and same.winner("higher") == "b"
+    assert same.winner("lower") == "a"

@@ -175,7 +175,8 @@ def test_views_sweep_over_seeds_reports_mean_std_and_whether_the_change_beats_th
     md = paths["markdown"].read_text()
     assert "`seed`" in md and "view_seed" not in md  # the seed numbers the repeats; its follower is hidden
     seeds = md[md.index("## Over seeds"):md.index("## 20 views against all")]
-    assert "| density.name | dataset.n_views | seeds | PSNR |" in seeds or "| dataset.n_views | density.name | seeds |" in seeds
+    assert "| density.name | dataset.n_views | seeds | success rate | PSNR |" in seeds or "| dataset.n_views | density.name | seeds |" in seeds
+    assert "| 100% (3 of 3 completed) |" in seeds and "of 3 completed)" not in seeds.replace("| 100% (3 of 3 completed) |", "")
     assert "0, 1, 2" in seeds and "24.07 dB ± 0.31 dB" in seeds and "26.03 dB ± 0.25 dB" in seeds
     pairs = md[md.index("## 20 views against all"):]
     assert "| density.name | seeds | PSNR @20 | PSNR @all | PSNR Δ |" in pairs and "PSNR Δ vs seed spread |" in pairs
@@ -190,3 +191,60 @@ def test_views_sweep_over_seeds_reports_mean_std_and_whether_the_change_beats_th
     assert v["volsdf"]["delta"] == pytest.approx(26.0333 - 24.0667, abs=1e-3)
     assert any("volsdf: PSNR at n_views=all 26.03 dB ± 0.25 dB against 24.07 dB ± 0.31 dB at 20" in f
                and "beyond seed noise" in f for f in data["findings"])
+
+
+def collapse(job_dir: Path, status: str = "failed") -> None:
+    """Make a job a collapsed fit: ``summary.collapsed`` with its reason and the floor PSNR, recorded
+    ``failed`` (fail_on_collapse, the default) or ``completed`` (fail_on_collapse=false)."""
+    rec = json.loads((job_dir / "run.json").read_text())
+    rec["status"] = status
+    rec["summary"] = {"psnr": 9.0, "ssim": 0.1, "steps": 200, "collapsed": True,
+                      "collapse_reason": "PSNR 9.0 dB is not above the empty scene's 9.0 dB + 1 dB"}
+    rec["error"] = {"type": "CollapseError", "message": "the fit collapsed after 200 steps"} if status == "failed" else None
+    (job_dir / "run.json").write_text(json.dumps(rec))
+
+
+def test_a_configuration_losing_jobs_to_collapse_counts_them_and_never_wins_by_its_survivors(tmp_path):
+    """seeds=4: NeuS with all views loses 2 of its 4 fits to collapse (one recorded failed, one
+    completed under fail_on_collapse=false), and its 2 survivors average higher than any other
+    configuration. The report says 2 of 4 completed (success rate 50%), takes the mean over the
+    survivors only, and neither the best configuration, the best job nor the 20-against-all verdict
+    goes to it."""
+    psnr = {("volsdf", 20): [24.0, 24.2, 23.9, 24.1], ("volsdf", "all"): [26.0, 26.3, 25.8, 26.1],
+            ("neus", 20): [25.0, 25.3, 24.9, 25.2], ("neus", "all"): [27.0, 27.5, 27.4, 27.6]}
+    sweep = write_seeded_views_sweep(tmp_path / "views", psnr)  # jobs 12-15: neus, all views
+    collapse(sweep / "13", "failed")
+    collapse(sweep / "15", "completed")
+    paths = write_report(sweep)
+    md = paths["markdown"].read_text()
+    seeds = md[md.index("## Over seeds"):md.index("## 20 views against all")]
+    rows = {(line.split(" | ")[0].strip("| "), line.split(" | ")[1]): line for line in seeds.splitlines()
+            if line.startswith(("| volsdf", "| neus"))}
+    neus_all, volsdf_all = rows[("neus", "all")], rows[("volsdf", "all")]
+    assert "| 0, 1, 2, 3 | 50% (2 of 4 completed) | 27.20 dB ± 0.28 dB |" in neus_all  # survivors 27.0, 27.4
+    assert "★" not in neus_all and "| 100% (4 of 4 completed) | 26.05 dB ± 0.21 dB ★ |" in volsdf_all
+    assert "never wins by its survivors" in seeds
+    table = md[:md.index("## Over seeds")]
+    assert "| 5 ★ | completed |" in table and "| 14 | completed |" in table  # 26.3 dB wins, not neus's 27.4
+    assert "| 13 | failed (collapsed) |" in table and "| 15 | completed (collapsed) |" in table
+    pairs = md[md.index("## 20 views against all"):md.index("## Findings")]
+    neus = next(line for line in pairs.splitlines() if line.startswith("| neus |"))
+    assert "27.20 dB ± 0.28 dB (2 of 4 completed)" in neus
+    assert "unequal success: 2 of 4 completed against 4 of 4; no win by survivors (beyond seed noise among them)" in neus
+    volsdf = next(line for line in pairs.splitlines() if line.startswith("| volsdf |"))
+    assert "beyond seed noise (t = " in volsdf and "unequal" not in volsdf
+    findings = md[md.index("## Findings"):]
+    assert "torus: highest PSNR 26.3 dB — job 5" in findings
+    assert "neus n_views=all: 2 of 4 completed (success rate 50%; failed or collapsed: jobs 13, 15)" in findings
+    assert "job 15 (neus seed=3 n_views=all) completed (collapsed): PSNR 9.0 dB is not above" in findings
+    assert "16 jobs: 15 completed, 1 failed; 2 collapsed." in md
+    data = json.loads(paths["json"].read_text())
+    g = {(x["group"]["model.density.name"], str(x["group"]["dataset.n_views"])): x for x in data["seed_groups"]}
+    assert (g[("neus", "all")]["n"], g[("neus", "all")]["total"], g[("neus", "all")]["success_rate"]) == (2, 4, 0.5)
+    assert g[("neus", "all")]["completed"] == "2 of 4 completed" and g[("neus", "all")]["failed"] == ["13", "15"]
+    assert g[("neus", "all")]["metrics"]["psnr"]["mean"] == pytest.approx(27.2)
+    assert [k for k, x in g.items() if x["best"]] == [("volsdf", "all")]
+    v = {p["group"]["model.density.name"]: p for p in data["pairs"]}
+    assert v["neus"]["success_differs"] is True and v["neus"]["winner"] == "20"  # the reliable side, though lower
+    assert v["neus"]["b"]["completed"] == "2 of 4 completed" and v["neus"]["b"]["success_rate"] == 0.5
+    assert v["volsdf"]["success_differs"] is False and v["volsdf"]["winner"] == "all"

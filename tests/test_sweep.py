@@ -194,8 +194,8 @@ def test_quick_two_job_sweep_completes_and_its_report_lists_both(tmp_path):
                for j in report["jobs"])
     md = (sweep / "report.md").read_text()
     # (★ marks the best job of its dataset)
-    assert re.search(r"\| 0( ★)? \| completed \| 0\.01 \| False \|", md), md
-    assert re.search(r"\| 1( ★)? \| completed \| 0\.05 \| True \|", md), md
+    assert re.search(r"\| 0( ★)? \| completed( \(collapsed\))? \| 0\.01 \| False \|", md), md
+    assert re.search(r"\| 1( ★)? \| completed( \(collapsed\))? \| 0\.05 \| True \|", md), md
     for png in ("metrics.png", "vs_beta.png", "psnr_vs_time.png", "contact_sheet.png"):
         assert (sweep / png).stat().st_size > 1000, png
     assert f"sweep report: {sweep / 'report.md'}" in proc.stdout
@@ -205,15 +205,19 @@ def test_views_sweep_over_two_seeds_reports_mean_and_spread(tmp_path):
     """`seeds=2` through Hydra's sweeper and the joblib launcher: every configuration runs with seed
     0 and 1 (on the same training views), and the report groups them: the pairs table gives mean ±
     std and Welch's verdict, report.json the same as data."""
-    proc = run_sweep(tmp_path, "+sweep=views", "dataset=synthetic", "model/density=volsdf", "dataset.n_views=3,all",
-                     "seeds=2", *TINY)
+    # four steps learn little: the collapse rule relaxed, so that every job survives to be grouped
+    # (a collapsed job counts as a failure: n of N completed; three views' hull is a blob darker
+    # than the empty scene until trained, six views' is not)
+    proc = run_sweep(tmp_path, "+sweep=views", "dataset=synthetic", "model/density=volsdf", "dataset.n_views=6,all",
+                     "seeds=2", *TINY, "task.eval.collapse_margin_db=0", "task.eval.collapse_min_extent=0",
+                     "task.eval.collapse_min_recall=0")
     assert proc.returncode == 0, proc.stderr[-3000:]
     sweep = only_sweep(tmp_path, "views")
     recs = [json.loads((sweep / str(i) / "run.json").read_text()) for i in range(4)]
     assert all(r["status"] == "completed" for r in recs)
     assert sorted(((r["config"]["dataset"]["n_views"], r["config"]["seed"]) for r in recs), key=str) == \
-        [("all", 0), ("all", 1), (3, 0), (3, 1)]
-    three = [r for r in recs if r["config"]["dataset"]["n_views"] == 3]
+        [("all", 0), ("all", 1), (6, 0), (6, 1)]
+    three = [r for r in recs if r["config"]["dataset"]["n_views"] == 6]
     assert three[0]["summary"]["views"]["train_views"] == three[1]["summary"]["views"]["train_views"]
     assert three[0]["summary"]["psnr"] != three[1]["summary"]["psnr"]  # another initialisation and batches
     report = json.loads((sweep / "report.json").read_text())

@@ -33,7 +33,10 @@ fill_intensity: 0.5
 smooth_shading: false        # false: flat triangles (flat faces look flat); true: interpolated normals
 supersample: 3               # rendered at 3× the size; RGB and coverage box-averaged down (anti-aliasing, soft masks)
 background: [1.0, 1.0, 1.0]
-bound_margin: 1.15           # the bounding sphere (half the bbox diagonal) widened by this bounds the rays
+bound: views                 # the bounding sphere from what a capture has: views (the training masks' visual
+                             # hull, or without masks the sphere all cameras see); truth (the rendered
+                             # scene's own extent: help no capture has)
+bound_margin: 1.15           # the sphere (about the hull, or half the bbox diagonal) widened by this bounds the rays
 n_views: all                 # training views: all, or a count chosen evenly among the non-eval views
 eval_views: 10               # a count spread evenly over the views (70 - 10 = 60 train), or a list of indices
 view_seed: 0

@@ -25,6 +25,9 @@ background: [1.0, 1.0, 1.0]
 environment: null          # null: the constant background; sky: a textured environment at infinity
                            # (a smooth pattern of the ray direction, the same from every view)
 use_masks: true            # false: drop the tracer's hit masks (an unmasked capture)
+bound: views               # the bounding sphere from what a capture has: views (the training masks' visual
+                             # hull, or without masks the sphere all cameras see); truth (the rendered
+                             # scene's own extent: help no capture has)
 bound_margin: 1.15         # the bounding sphere, widened by this, bounds the rays
 supersample: 1             # k: k×k rays a pixel, averaged (anti-aliased edges, soft masks); 1: one ray a pixel
 n_views: all               # training views: all, or a count

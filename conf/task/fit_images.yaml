@@ -63,6 +63,15 @@ task:
     n_eik_uniform: 512        # eikonal points uniform in the network's box
     n_eik_near: 512           # eikonal points drawn from the samples the renderer evaluated
     off_surface_scale: 100.0
+    start: auto               # the SDF's start shape: hull (the training masks' visual hull, written into the
+                              # grid SDF as its prior: thin and separate parts exist at step 0), sphere
+                              # (model.sdf.init_radius), or auto (hull where the views have masks and the SDF is a grid)
+    hull:                     # the visual hull (sdfrecon/data/visual_hull.py)
+      resolution: 128         # vertices per axis over the bounding sphere's box
+      min_votes: 2            # carve a vertex that this many cameras see outside their masks (1: the strict hull)
+      dilate_px: 1            # a mask pixel counts as object within this many pixels of coverage > threshold
+      threshold: 0.05
+      min_seen: 0.25          # and a vertex under this share of the cameras see (the frames' edges: no side view carves it)
     pretrain_sphere_steps: 0  # regress a sphere's SDF first (the assignment's initialisation)
     pretrain_radius: 0.5
     max_nan_steps: 20

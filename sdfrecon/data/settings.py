@@ -168,6 +168,18 @@ class MultiViewSettings(_Kinds):
         return list(ev) if isinstance(ev, tuple) else ev  # type: ignore[return-value]
 
 
+#: where a rendered dataset's bounding sphere comes from: ``views``, what a capture has (the
+#: training masks' visual hull, or without masks the sphere all cameras see:
+#: :func:`sdfrecon.data.visual_hull.bound_from_views`); ``truth``, the scene's or the mesh's own
+#: extent (the benchmarks before issue 31: help no capture has)
+BOUNDS = ("views", "truth")
+
+
+def _bound_choice(value: object) -> None:
+    if value not in BOUNDS:
+        raise ConfigError("dataset.bound", f"expected {' or '.join(BOUNDS)}, got {value!r}")
+
+
 @dataclass(frozen=True)
 class SyntheticSettings(MultiViewSettings):
     """``kind: synthetic`` (``conf/dataset/synthetic.yaml``): the scene (``scene=…``) rendered by
@@ -175,7 +187,7 @@ class SyntheticSettings(MultiViewSettings):
     ``view``; a :class:`~sdfrecon.cameras.CameraSettings`, ``kind: sphere`` unless given), Lambert
     shading with ``ambient`` (in [0, 1]) under a light towards ``light_dir``; ``environment``
     (null or ``sky``) replaces the background; ``use_masks`` false drops the hit masks;
-    ``bound_margin`` widens the scene's bounding sphere; ``supersample`` k traces k×k rays a
+    ``bound`` (:data:`BOUNDS`) and ``bound_margin`` the bounding sphere; ``supersample`` k traces k×k rays a
     pixel and averages them (anti-aliased edges, soft masks; 1: one ray a pixel);
     ``n_gt_points`` samples of the exact surface are the ground truth."""
 
@@ -185,6 +197,7 @@ class SyntheticSettings(MultiViewSettings):
     ambient: float = 0.3
     environment: str | None = None
     use_masks: bool = True
+    bound: str = "views"
     bound_margin: float = 1.15
     supersample: int = 1
     eval_views: int | str | tuple[int, ...] = 5
@@ -205,6 +218,7 @@ class SyntheticSettings(MultiViewSettings):
         if env is not None and (not isinstance(env, str) or env not in ENVIRONMENTS):
             raise ConfigError("dataset.environment", f"expected null or one of {sorted(ENVIRONMENTS)}, got {env!r}")
         require_flag("dataset.use_masks", self.use_masks)
+        _bound_choice(self.bound)
         set_frozen(self, "bound_margin", _real("dataset.bound_margin", self.bound_margin, positive=True))
         require_int("dataset.supersample", self.supersample, 1)
         require_int("dataset.n_gt_points", self.n_gt_points, MIN_POINTS)
@@ -315,8 +329,8 @@ _SHADING = tuple(f.name for f in fields(MeshRenderOptions))
 class MeshViewsSettings(MultiViewSettings):
     """``kind: mesh_views`` (``conf/dataset/mesh_views.yaml``): the mesh at ``path`` (a mesh file
     or ``procedural:<name>``; required) rendered by VTK from ``camera``, shaded as
-    :class:`MeshRenderOptions` (whose defaults these are), the bounding sphere (half the bounding
-    box's diagonal) widened by ``bound_margin``; renders cached under ``cache_dir`` (null:
+    :class:`MeshRenderOptions` (whose defaults these are), the bounding sphere by ``bound``
+    (:data:`BOUNDS`) widened by ``bound_margin``; renders cached under ``cache_dir`` (null:
     ``~/.cache/sdfrecon/multiview``) when ``cache``. The mesh is the ground truth."""
 
     kind: str = "mesh_views"
@@ -332,6 +346,7 @@ class MeshViewsSettings(MultiViewSettings):
     fill_intensity: float = MeshRenderOptions.fill_intensity
     smooth_shading: bool = MeshRenderOptions.smooth_shading
     supersample: int = MeshRenderOptions.supersample
+    bound: str = "views"
     bound_margin: float = 1.15
     cache: bool = True
     cache_dir: str | None = None
@@ -352,6 +367,7 @@ class MeshViewsSettings(MultiViewSettings):
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not 1.0 <= m < math.inf:
             raise ConfigError("dataset.bound_margin", f"must be a number ≥ 1, got {m!r}")
         set_frozen(self, "bound_margin", float(m))
+        _bound_choice(self.bound)
         require_flag("dataset.cache", self.cache)
         set_frozen(self, "cache_dir", _text("dataset.cache_dir", self.cache_dir, nullable=True))
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import torch
 
 from sdfrecon.data.multiview import (ENVIRONMENTS, MultiViewDataset, load_nerf_synthetic, render_synthetic_views,
                                      select_views, with_environment)
@@ -128,5 +129,20 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
     train_idx, eval_idx = select_views(len(ds), s.n_views, s.eval_views_for(ds.holdout, ds.source), s.view_seed)
     if not eval_idx:
         raise ConfigError("dataset.eval_views", "no evaluation views: PSNR/SSIM need at least one")
+    if getattr(s, "bound", None) == "views":
+        ds = _bound_from_training_views(ds, train_idx, s.bound_margin)  # type: ignore[attr-defined]
     return ViewSplit(ds, ds.subset(train_idx), ds.subset(eval_idx), train_idx, eval_idx,
                      gt_points, gt_normals, gt_mesh, gt_src)
+
+
+def _bound_from_training_views(ds: MultiViewDataset, train_idx: list[int], margin: float) -> MultiViewDataset:
+    """``ds`` with the bounding sphere a capture would have: from the training views' cameras and
+    masks (:func:`~sdfrecon.data.visual_hull.bound_from_views`), not from the scene or mesh the
+    views were rendered from, which enters scoring only (``dataset.bound: views``)."""
+    from sdfrecon.data.visual_hull import bound_from_views
+
+    masks = None if ds.masks is None else ds.masks[train_idx]
+    c, r, _ = bound_from_views([ds.cameras[i] for i in train_idx], masks, margin)
+    ds.bound_center = torch.as_tensor(c, dtype=torch.float64)
+    ds.bound_radius = float(r)
+    return ds

@@ -12,7 +12,10 @@ network's box [-1, 1]³::
 
 The MLP's last layer starts at zero, so the network starts as the exact SDF of a sphere of radius
 ``init_radius`` (VolSDF's geometric initialisation, for a grid) whatever the grids hold; the grids
-start at small random values.
+start at small random values. A fit may give the network a **prior** instead of the sphere
+(:meth:`EncodedSDF.set_prior`): a fixed grid of signed distances (the masks' visual hull,
+:mod:`sdfrecon.data.visual_hull`) read trilinearly, ``d(x) = prior(x) + h₀(x)``; it is a buffer,
+so a checkpoint carries it.
 
 Coarse to fine (``level_steps``): level l joins at training step ``level_steps[l]``; before, its
 features are zero and its grid is neither read nor given a gradient. The finest grid costs more
@@ -49,6 +52,8 @@ class EncodedSDF(nn.Module):
     def _build_mlp(self, d_enc: int, hidden: int, n_layers: int, init_radius: float, n_features: int) -> None:
         self.init_radius = float(init_radius)
         self.n_features = int(n_features)
+        # the start shape's signed distance (1, 1, R, R, R) over [-1, 1]³, or empty: the sphere
+        self.register_buffer("prior", torch.zeros(0))
         d_in = d_enc + 3
         self.layers = nn.ModuleList([nn.Linear(d_in if i == 0 else hidden, hidden) for i in range(n_layers)])
         self.head = nn.Linear(hidden, 1 + self.n_features)
@@ -60,15 +65,52 @@ class EncodedSDF(nn.Module):
     def encode(self, x: Tensor) -> Tensor:  # pragma: no cover - every subclass overrides it
         raise NotImplementedError
 
+    def set_prior(self, distance: Tensor | None) -> None:
+        """Start from ``distance`` (R, R, R): signed distances (network units, negative inside) at
+        the vertices of [−1, 1]³ indexed along (x, y, z), in place of the sphere; None: the sphere."""
+        if distance is None:
+            self.prior = self.prior.new_zeros(0)
+            return
+        d = torch.as_tensor(distance, dtype=torch.float32)
+        if d.dim() != 3 or len(set(d.shape)) != 1 or d.shape[0] < 2 or not torch.isfinite(d).all():
+            raise ValueError(f"a prior is a finite (R, R, R) grid, got shape {tuple(d.shape)}")
+        # grid_sample reads a (1, C, D, H, W) volume at (x, y, z) → (W, H, D): store it as [z, y, x]
+        self.prior = d.permute(2, 1, 0).contiguous().reshape(1, 1, *d.shape).to(self.prior.device)
+
+    @property
+    def has_prior(self) -> bool:
+        return self.prior.numel() > 0
+
+    def base_distance(self, x: Tensor) -> Tensor:
+        """The start shape's signed distance (N,) at network points (N, 3): the prior (beyond the
+        box, its border value plus the distance to the box) or the sphere ``‖x‖ − r₀``."""
+        if not self.has_prior:
+            # sqrt(|x|² + ε): the norm's gradient is undefined at the origin
+            return torch.sqrt((x * x).sum(-1) + 1e-12) - self.init_radius
+        xc = x.clamp(-1.0, 1.0)
+        d = F.grid_sample(self.prior, xc.reshape(1, -1, 1, 1, 3), mode="bilinear", padding_mode="border",
+                          align_corners=True).reshape(-1)
+        beyond = x - xc
+        return d + torch.sqrt((beyond * beyond).sum(-1) + 1e-12) - 1e-6
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # the prior's size is the checkpoint's (a network built from its config alone has none);
+        # checkpoints from before priors started from the sphere
+        key = prefix + "prior"
+        if key in state_dict:
+            self.prior = self.prior.new_zeros(state_dict[key].shape)
+        else:
+            state_dict[key] = self.prior.new_zeros(0)
+            self.prior = self.prior.new_zeros(0)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
     def forward_with_features(self, x: Tensor) -> tuple[Tensor, Tensor]:
         """Return (signed distances (N,), features (N, n_features)) at normalised points (N, 3)."""
         h = torch.cat([self.encode(x), x], dim=-1)
         for lin in self.layers:
             h = F.relu(lin(h))
         out = self.head(h)
-        # sqrt(|x|² + ε): the norm's gradient is undefined at the origin
-        r = torch.sqrt((x * x).sum(-1) + 1e-12)
-        return r - self.init_radius + out[:, 0], out[:, 1:]
+        return self.base_distance(x) + out[:, 0], out[:, 1:]
 
     def forward(self, x: Tensor) -> Tensor:
         """Return signed distances (N,) at normalised points (N, 3)."""

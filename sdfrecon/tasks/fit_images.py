@@ -115,6 +115,7 @@ class ImageFitter(CheckpointMixin):
         self.has_masks = self.split.train.masks is not None
         self.field = SurfaceField.from_config(self.model_cfg, ds.bound_center.float(), ds.bound_radius,
                                               self.has_masks, ds.background).to(self.device)
+        self.start = self.start_shape()
         oc = self.renderer.occupancy
         self.occupancy: OccupancyGrid | None = None
         if oc.enabled:
@@ -234,6 +235,33 @@ class ImageFitter(CheckpointMixin):
                           out.normal.detach().reshape(h, w, 3).cpu(), out.opacity.detach().reshape(h, w).cpu())
 
     # -- initialisation -----------------------------------------------------------------------
+    def start_shape(self) -> dict[str, Any]:
+        """Give the SDF its start shape (``task.train.start``): the training masks' visual hull,
+        written into the network as its prior, or the sphere of ``model.sdf.init_radius``; returns
+        what was done (``kind``, and for a hull its vertex share ``fraction`` and ``seconds``),
+        for the run's summary. ``auto`` takes the hull where the views have masks and the SDF can
+        hold a prior (the grid SDFs); ``hull`` without either is a ConfigError."""
+        t, net = self.train, self.field.sdf_net
+        holds = hasattr(net, "set_prior")
+        want = t.start
+        if want == "auto":
+            want = "hull" if self.has_masks and holds else "sphere"
+        if want == "sphere":
+            return {"kind": "sphere"}
+        if not self.has_masks:
+            raise ConfigError("task.train.start", "hull needs masks (the dataset has none; use start=sphere or auto)")
+        if not holds:
+            raise ConfigError("task.train.start", f"hull needs a grid SDF (model.sdf={sdf_settings(self.model_cfg['sdf']).name} "
+                              "cannot hold a prior; use start=sphere or auto)")
+        from sdfrecon.data.visual_hull import visual_hull
+        t0 = time.perf_counter()
+        ds, tr, h = self.split.full, self.split.train, t.hull
+        hull = visual_hull(tr.cameras, tr.masks, ds.bound_center, ds.bound_radius, h.resolution, h.min_votes,
+                           h.dilate_px, h.threshold, h.min_seen)
+        net.set_prior(torch.from_numpy(hull.signed_distance()))
+        net.to(self.device)
+        return {"kind": "hull", "fraction": round(hull.fraction, 6), "seconds": round(time.perf_counter() - t0, 3)}
+
     def pretrain_sphere(self) -> None:
         """The assignment's initialisation: regress the SDF of a sphere (once; not on resume)."""
         steps, rad = self.train.pretrain_sphere_steps, self.train.pretrain_radius
@@ -495,7 +523,7 @@ class ImageFitRun(FitRun):
     def describe(self) -> dict[str, Any]:
         f = self.fitter
         return dict(views=f.split.describe(), training_rays=int(f.rays["o"].shape[0]), pixels=f.n_rays_total,
-                    parameters=sum(p.numel() for p in f.field.parameters()))
+                    parameters=sum(p.numel() for p in f.field.parameters()), start=f.start)
 
     @staticmethod
     def postfix(x: dict[str, float]) -> dict[str, str]:

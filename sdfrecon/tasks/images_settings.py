@@ -22,7 +22,7 @@ from typing import ClassVar
 
 from sdfrecon.collapse import CollapseRule
 from sdfrecon.errors import ConfigError, require_flag, require_int, set_frozen
-from sdfrecon.settings_base import field_names, require_number
+from sdfrecon.settings_base import Node, field_names, require_number
 from sdfrecon.tasks.fit_settings import (EvalSettings, MarchingCubesSettings, MetricsSettings, TaskSettings,
                                          TrainSettings, TurntableSettings, Weights, nested, step_ramp)
 
@@ -54,6 +54,35 @@ class ImageLossWeights(Weights):
 #: the loss terms of ``task.train.weights``
 LOSS_TERMS = tuple(field_names(ImageLossWeights))
 
+STARTS = ("auto", "hull", "sphere")
+
+
+@dataclass(frozen=True)
+class HullSettings(Node):
+    """``task.train.hull``: the masks' visual hull a fit may start from
+    (:func:`sdfrecon.data.visual_hull.visual_hull`): ``resolution``³ vertices over the network's
+    box; a vertex is carved where at least ``min_votes`` cameras see it outside their mask, or
+    where under ``min_seen`` of the cameras (a share) see it; a pixel is object where its coverage
+    exceeds ``threshold`` within ``dilate_px`` pixels."""
+
+    NODE: ClassVar[str] = "task.train.hull"
+
+    resolution: int = 128
+    min_votes: int = 2
+    dilate_px: int = 1
+    threshold: float = 0.05
+    min_seen: float = 0.25
+
+    def __post_init__(self) -> None:
+        p = "task.train.hull."
+        require_int(p + "resolution", self.resolution, 8)
+        require_int(p + "min_votes", self.min_votes, 1)
+        require_int(p + "dilate_px", self.dilate_px, 0)
+        set_frozen(self, "threshold", require_number(p + "threshold", self.threshold, 0.0, 1.0, open_high=True,
+                                                     hint="a coverage in [0, 1)"))
+        set_frozen(self, "min_seen", require_number(p + "min_seen", self.min_seen, 0.0, 1.0,
+                                                    hint="a share of the training cameras"))
+
 
 @dataclass(frozen=True, kw_only=True)
 class ImageTrainSettings(TrainSettings):
@@ -65,7 +94,9 @@ class ImageTrainSettings(TrainSettings):
     (autograd, or numerical: central differences of ``fd_step`` network units, null: the finest
     grid cell in use); the curvature weight falling linearly to 0 over the steps
     ``curvature_decay`` ([start, end]; null: constant); ``n_eik_uniform`` eikonal points uniform in
-    the network's box and ``n_eik_near`` from the renderer's samples."""
+    the network's box and ``n_eik_near`` from the renderer's samples; the ``start`` shape (``hull``:
+    the training masks' visual hull, with ``hull`` its settings; ``sphere``: ``model.sdf.init_radius``;
+    ``auto``: the hull where the views have masks and the SDF a grid to hold it, else the sphere)."""
 
     steps: int = 3500
     batch_rays: int = 1024
@@ -81,6 +112,8 @@ class ImageTrainSettings(TrainSettings):
     n_eik_uniform: int = 512
     n_eik_near: int = 512
     checkpoint_every: int = 250
+    start: str = "auto"
+    hull: HullSettings = field(default_factory=HullSettings)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -99,6 +132,8 @@ class ImageTrainSettings(TrainSettings):
         set_frozen(self, "curvature_decay", step_ramp(p + "curvature_decay", self.curvature_decay))
         for name in ("n_eik_uniform", "n_eik_near"):
             require_int(p + name, getattr(self, name), 0)
+        _choice(p + "start", self.start, STARTS)
+        nested(self, "hull", HullSettings)
 
     @property
     def numerical(self) -> bool:

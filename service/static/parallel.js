@@ -2,7 +2,7 @@
    metric; each job is a line through its values (log axes for positive values spanning > 20×,
    evenly spaced categories for text). Drag along an axis to keep only the jobs inside that range
    (brushing; the table's rows dim with their lines), double-click an axis to clear its brush. The
-   best job by the metric chosen above is drawn bold and starred in the table. */
+   best job by the metric chosen above (among the contenders: success rate first) is drawn bold and starred in the table. */
 (function () {
   "use strict";
   const box = document.getElementById("sweep-parallel");
@@ -33,10 +33,25 @@
     return { kind: "category", cats, pos: v => cats.length < 2 ? 0.5 : cats.indexOf(JSON.stringify(v)) / (cats.length - 1) };
   }
 
+  // the jobs that may be the best by a metric (service/queries.py contenders): survivors (completed,
+  // not collapsed) with a number and, where the sweep repeats configurations over seeds, only those
+  // of the configurations with the highest success rate for it: one that fails more often never
+  // wins by its survivors
+  function contenders(d, metric) {
+    const ok = d.jobs.filter(j => j.survived !== false && typeof j.metrics[metric] === "number" && isFinite(j.metrics[metric]));
+    const groups = d.seed_groups || [];
+    if (!groups.length) return ok;
+    const rate = gi => (groups[gi] && groups[gi].metrics[metric]) ? groups[gi].metrics[metric].success_rate : null;
+    const rates = ok.map(j => (j.group === null || j.group === undefined) ? null : rate(j.group)).filter(r => r !== null);
+    if (!rates.length) return [];
+    const top = Math.max(...rates);
+    return ok.filter(j => j.group !== null && j.group !== undefined && rate(j.group) === top);
+  }
+
   function bestJob(metric) {
     const dir = better[metric] || "higher";
     let best = null;
-    data.jobs.forEach(j => {
+    contenders(data, metric).forEach(j => {
       const v = j.metrics[metric];
       if (typeof v !== "number" || !isFinite(v) || dir === "none") return;
       if (best === null || (dir === "lower" ? v < best.metrics[metric] : v > best.metrics[metric])) best = j;

@@ -1,11 +1,26 @@
 /* Sweep page: the chosen final metric against each varying parameter, the best job (by that
-   metric's direction, data-better) drawn again as a dark point and named in the legend. */
+   metric's direction, data-better, among the contenders: success rate first) drawn again as a dark
+   point and named in the legend. */
 (function () {
   "use strict";
   const box = document.getElementById("sweep-plots"), pick = document.getElementById("sweep-metric");
   if (!box || !pick) return;
   const better = JSON.parse(box.dataset.better || "{}");
   let data = null;
+  // the jobs that may be the best by a metric (service/queries.py contenders): survivors (completed,
+  // not collapsed) with a number and, where the sweep repeats configurations over seeds, only those
+  // of the configurations with the highest success rate for it: one that fails more often never
+  // wins by its survivors
+  function contenders(d, metric) {
+    const ok = d.jobs.filter(j => j.survived !== false && typeof j.metrics[metric] === "number" && isFinite(j.metrics[metric]));
+    const groups = d.seed_groups || [];
+    if (!groups.length) return ok;
+    const rate = gi => (groups[gi] && groups[gi].metrics[metric]) ? groups[gi].metrics[metric].success_rate : null;
+    const rates = ok.map(j => (j.group === null || j.group === undefined) ? null : rate(j.group)).filter(r => r !== null);
+    if (!rates.length) return [];
+    const top = Math.max(...rates);
+    return ok.filter(j => j.group !== null && j.group !== undefined && rate(j.group) === top);
+  }
   function best(jobs, metric) {
     const dir = better[metric];
     if (dir !== "higher" && dir !== "lower") return null;
@@ -16,7 +31,8 @@
     box.innerHTML = "";
     const metric = pick.value;
     const scored = data.jobs.filter(j => typeof j.metrics[metric] === "number" && isFinite(j.metrics[metric]));
-    const top = scored.length > 1 ? best(scored, metric) : null;
+    const cands = contenders(data, metric);
+    const top = scored.length > 1 && cands.length ? best(cands, metric) : null;
     data.params.forEach(p => {
       const jobs = scored.slice();
       const numeric = jobs.every(j => typeof j.params[p] === "number");

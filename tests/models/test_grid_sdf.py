@@ -113,3 +113,29 @@ def test_the_cell_size_is_the_finest_level_in_use():
         net.set_step(step)
         sizes.append(net.cell_size())
     assert sizes == [0.5, 0.25, 0.125]  # 2 / (R − 1): the box [−1, 1] has R − 1 cells a side
+
+
+def test_a_prior_replaces_the_sphere_and_travels_with_the_weights():
+    """``set_prior``: the network starts as the prior's trilinear interpolation (exact at its
+    vertices); a checkpoint carries it into a network built without one; an old state dict
+    without a prior loads as the sphere."""
+    torch.manual_seed(0)
+    r = 9
+    lin = torch.linspace(-1, 1, r)
+    gx, gy, gz = torch.meshgrid(lin, lin, lin, indexing="ij")
+    prior = (gx - 0.2).abs() + 0.5 * gy - 0.3 + 0.1 * gz  # not symmetric in the axes: the order matters
+    net = GridSDF(resolutions=(4, 8), channels=2, hidden=8, n_layers=1, init_radius=0.4)
+    old_state = {k: v for k, v in net.state_dict().items() if k != "prior"}
+    net.set_prior(prior)
+    assert net.has_prior
+    pts = torch.stack([gx, gy, gz], -1).reshape(-1, 3)
+    assert torch.allclose(net(pts), prior.reshape(-1), atol=1e-5)
+    far = torch.tensor([[2.0, 0.0, 0.0]])  # beyond the box: the border value plus the way out
+    assert torch.allclose(net(far), net(torch.tensor([[1.0, 0.0, 0.0]])) + 1.0, atol=1e-5)
+    fresh = GridSDF(resolutions=(4, 8), channels=2, hidden=8, n_layers=1, init_radius=0.4)
+    fresh.load_state_dict(net.state_dict())
+    assert torch.allclose(fresh(pts), net(pts))
+    net.load_state_dict(old_state)
+    assert not net.has_prior and torch.allclose(net(pts), pts.norm(dim=-1) - 0.4, atol=1e-5)
+    with pytest.raises(ValueError, match="R, R, R"):
+        net.set_prior(torch.zeros(4, 4, 5))

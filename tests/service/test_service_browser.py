@@ -211,3 +211,29 @@ def test_sweep_parallel_coordinates_draw_brush_and_mark_the_best(server, browser
         assert browser.console_errors() == []
     finally:
         srv.stop()
+
+
+def test_sweep_best_job_in_the_browser_comes_from_the_most_reliable_configuration(server, browser, tmp_path_factory):
+    """seeds=4, two configurations: ``flaky`` loses 2 of 4 fits to collapse and its survivors score
+    highest. The plots and the parallel coordinates star steady's best job, not flaky's."""
+    root = tmp_path_factory.mktemp("flaky-runs")
+    from tests.service.svc_helpers import write_run
+    runs_of = [("steady", 24.0 + 0.1 * s, "completed", False) for s in range(4)]
+    runs_of += [("flaky", 27.0, "completed", False), ("flaky", 9.0, "failed", True),
+                ("flaky", 27.4, "completed", False), ("flaky", 9.1, "completed", True)]
+    for job, (dens, psnr, status, collapsed) in enumerate(runs_of):
+        write_run(root, f"sweeps/flaky/20990101-000000-000000/{job}", task="fit_images", scene="lego", status=status,
+                  overrides=[f"model/density={dens}", f"seed={job % 4}"], sweep={"name": "flaky", "job": job},
+                  summary={"psnr": psnr, "train_seconds": 60.0, **({"collapsed": True} if collapsed else {})})
+    srv = LiveServer(root, tmp_path_factory.mktemp("flaky-cache") / "glb")
+    try:
+        browser.goto(f"{srv.url}/sweeps/sweeps--flaky--20990101-000000-000000")
+        browser.wait_for("document.getElementById('sweep-parallel').dataset.state === 'ready'"
+                         " && document.getElementById('sweep-plots').dataset.state === 'ready'", 30)
+        assert browser.evaluate("document.querySelector('#sweep-parallel path.job.best').dataset.job") == "3"
+        assert browser.evaluate("document.querySelector('#sweep-table tr.best').dataset.job") == "3"
+        assert browser.evaluate("document.getElementById('sweep-plots').dataset.best") == "3"
+        assert "50% (2 of 4 completed)" in browser.evaluate("document.getElementById('sweep-seeds').textContent")
+        assert browser.console_errors() == []
+    finally:
+        srv.stop()

@@ -21,13 +21,17 @@ def sphere(r: float) -> Mesh:
 
 
 def scored_run(root, rel: str, *, psnr: float, chamfer: float, gt: bool = True, views: int | str = "all",
-               sweep: dict | None = None, density: str = "volsdf", seed: int | None = None):
+               sweep: dict | None = None, density: str = "volsdf", seed: int | None = None,
+               status: str = "completed", collapsed: bool = False):
     """A fit_images run with a mesh (and, with ``gt``, its error against the unit sphere) and an
-    evaluation image; metrics rows carry train_seconds."""
-    d = write_run(root, rel, task="fit_images", scene="sphere", sweep=sweep,
+    evaluation image; metrics rows carry train_seconds. ``collapsed``: a collapsed fit (its
+    summary says so, with the reason), recorded with ``status``."""
+    d = write_run(root, rel, task="fit_images", scene="sphere", sweep=sweep, status=status,
                   overrides=[f"model/density={density}", f"dataset.n_views={views}"]
                   + ([] if seed is None else [f"seed={seed}"]),
-                  summary={"psnr": psnr, "ssim": 0.9, "chamfer_l1_frac": chamfer, "fscore": 0.8, "train_seconds": 60.0},
+                  summary={"psnr": psnr, "ssim": 0.9, "chamfer_l1_frac": chamfer, "fscore": 0.8, "train_seconds": 60.0,
+                           **({"collapsed": True, "collapse_reason": "PSNR at the empty scene's"} if collapsed else {})},
+                  error={"type": "CollapseError", "message": "the fit collapsed"} if status == "failed" else None,
                   metrics=[{"step": 10 * k, "kind": "eval", "train_seconds": 5.0 * k, "psnr": psnr - 4 + k}
                            for k in range(1, 5)] + [{"step": 45, "kind": "train", "loss": 0.1}],
                   artifacts=[{"path": "eval/view_000.png", "kind": "image"}])
@@ -139,7 +143,7 @@ def test_sweep_over_seeds_shows_mean_std_and_the_verdict(tmp_path):
     with make_client(root, tmp_path / "cache") as c:
         html = c.get("/sweeps/sweeps--views--20990102-000000-000000").text
         seeds = html[html.index('id="sweep-seeds"'):html.index("</table>", html.index('id="sweep-seeds"'))]
-        assert seeds.count("<tr>") == 1 + 4 and "24.07 dB ± 0.31 dB" in seeds and 'title="jobs 0, 1, 2"' in seeds
+        assert seeds.count("<tr") == 1 + 4 and "24.07 dB ± 0.31 dB" in seeds and 'title="jobs 0, 1, 2"' in seeds
         pairs = html[html.index('id="sweep-pairs"'):html.index("</table>", html.index('id="sweep-pairs"'))]
         assert pairs.count("<tr>") == 2 + 2 and "26.03 dB ± 0.25 dB" in pairs
         assert "beyond seed noise (t = +8." in pairs and "within seed noise" in pairs and "★" not in pairs
@@ -151,3 +155,50 @@ def test_sweep_over_seeds_shows_mean_std_and_the_verdict(tmp_path):
         assert st["n"] == 3 and st["mean"] == pytest.approx(24.0667, abs=1e-4) and st["std"] == pytest.approx(0.3055, abs=1e-4)
         plain = c.get("/api/sweeps/sweeps--views--20990101-000000-000000")
         assert plain.status_code == 404 or plain.json()["seed_groups"] == []
+
+
+def test_sweep_over_seeds_counts_collapsed_jobs_and_ranks_success_first(tmp_path):
+    """seeds=4: NeuS with all views loses 2 of its 4 fits to collapse (one recorded failed, one
+    completed under fail_on_collapse=false) and its 2 survivors average the highest PSNR. The API
+    and the page give its success rate (2 of 4 completed), its mean over the survivors only, and
+    rank it last: neither the best configuration, the best job nor the pair verdict goes to it."""
+    root = tmp_path / "runs"
+    sid = "sweeps/views/20990103-000000-000000"
+    psnr = {("volsdf", 20): [24.0, 24.2, 23.9, 24.1], ("volsdf", "all"): [26.0, 26.3, 25.8, 26.1],
+            ("neus", 20): [25.0, 25.3, 24.9, 25.2], ("neus", "all"): [27.0, 9.0, 27.4, 9.1]}
+    job = 0
+    for (dens, nv), ps in psnr.items():
+        for seed, p in enumerate(ps):
+            fate = {13: ("failed", True), 15: ("completed", True)}.get(job, ("completed", False))
+            scored_run(root, f"{sid}/{job}", psnr=p, chamfer=0.01, views=nv, density=dens, seed=seed, gt=False,
+                       sweep={"name": "views", "job": job}, status=fate[0], collapsed=fate[1])
+            job += 1
+    with make_client(root, tmp_path / "cache") as c:
+        api = c.get("/api/sweeps/sweeps--views--20990103-000000-000000").json()
+        assert api["rank_metric"] == "psnr" and api["rank_better"] == "higher"
+        groups = {(g["params"]["model/density"], str(g["params"]["dataset.n_views"])): g for g in api["seed_groups"]}
+        flaky = groups[("neus", "all")]
+        assert (flaky["n_jobs"], flaky["n_completed"], flaky["success_rate"], flaky["completed"]) == (4, 2, 0.5, "2 of 4 completed")
+        assert flaky["jobs"] == [12, 14] and flaky["failed"] == [13, 15]
+        st = flaky["metrics"]["psnr"]
+        assert (st["n"], st["total"], st["success_rate"], st["completed"]) == (2, 4, 0.5, "2 of 4 completed")
+        assert st["mean"] == pytest.approx(27.2)  # the collapsed floors are not averaged in
+        assert flaky["rank"] == 4 and not flaky["best"]  # the highest mean, ranked last: success rate first
+        assert groups[("volsdf", "all")]["rank"] == 1 and groups[("volsdf", "all")]["best"]
+        assert groups[("volsdf", "all")]["success_rate"] == 1.0
+        jobs = {j["job"]: j for j in api["jobs"]}
+        assert (jobs[13]["status"], jobs[13]["collapsed"], jobs[13]["survived"]) == ("failed", True, False)
+        assert (jobs[15]["status"], jobs[15]["collapsed"], jobs[15]["survived"]) == ("completed", True, False)
+        assert jobs[14]["survived"] and jobs[14]["group"] == jobs[13]["group"] == api["seed_groups"].index(flaky)
+        html = c.get("/sweeps/sweeps--views--20990103-000000-000000").text
+        seeds = html[html.index('id="sweep-seeds"'):html.index("</table>", html.index('id="sweep-seeds"'))]
+        assert "success rate" in seeds and "50% (2 of 4 completed)" in seeds and "27.20 dB ± 0.28 dB" in seeds
+        best_row = seeds[seeds.index('class="best"'):]
+        best_row = best_row[:best_row.index("</tr>")]
+        assert "100% (4 of 4 completed)" in best_row and "26.05 dB ± 0.21 dB ★" in best_row and seeds.count("★") == 1
+        table = html[html.index('id="sweep-table"'):]
+        assert 'data-job="5" class="best"' in table and 'data-job="14" class="best"' not in table  # 26.3, not 27.4
+        pairs = html[html.index('id="sweep-pairs"'):html.index("</table>", html.index('id="sweep-pairs"'))]
+        assert "27.20 dB ± 0.28 dB (2 of 4 completed)" in pairs
+        assert "unequal success: 2 of 4 completed against 4 of 4; no win by survivors" in pairs
+        assert 'class="verdict unequal"' in pairs and 'class="verdict beyond"' in pairs  # volsdf: equal rates

@@ -231,7 +231,7 @@ def test_a_run_that_learns_nothing_fails_as_collapsed(tmp_path):
     assert not (run / "mesh.ply").exists()
 
 
-SPECK = ["task.train.steps=2", "task.eval.every_steps=0", "model.sdf.init_radius=0.05",
+SPECK = ["task.train.steps=2", "task.eval.every_steps=0", "model.sdf.init_radius=0.05", "task.train.start=sphere",
          "task.mesh.vertex_colors=false"]
 
 
@@ -511,7 +511,8 @@ def sphere_reference():
     from sdfrecon.train import seed_everything
 
     # the bounding sphere made the unit sphere (0.6 × 5/3), the frame the capture layouts train in
-    cfg = cfg_for("task.train.steps=60", "task.eval.every_steps=0", "task.gif.frames=0", "dataset.bound_margin=1.6666666666666667")
+    cfg = cfg_for("task.train.steps=60", "task.eval.every_steps=0", "task.gif.frames=0", "dataset.bound=truth",
+                  "dataset.bound_margin=1.6666666666666667")
     seed_everything(int(cfg.seed))
     a = build_fitter(cfg, torch.device("cpu"))
     for _ in range(60):
