@@ -57,7 +57,6 @@ sweeps-quick: setup
 
 bench: bench-trace bench-points bench-volsdf bench-geometry bench-layouts bench-robust bench-skips bench-service bench-threads bench-disk bench-sweep
 	$(PY) benchmarks/report.py
-	$(PY) benchmarks/bench_robust.py --md-only --md benchmarks/BENCHMARKS.md
 
 # every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
 Q := benchmarks/results/quick
