@@ -66,8 +66,8 @@ MD_HEADING = "## Robustness on generated shapes (`make bench-robust`, issue 31)"
 #: training time of a fit. The wall time beyond training, measured on thin_rods_13 (2 cores shared with
 #: other jobs, load ~5): 65 s (start-up and loading ~15 s, the final evaluation of the 10 test views 27 s,
 #: the silhouette level 9 s, marching cubes 2 s, metrics and writing ~12 s), and ~10 s to render and write
-#: the scene: 8 test shapes × (540 + 65 + 10) s ≈ 82 min ≤ 90 min, one fit at a time
-DEFAULT_MAX_SECONDS = 540.0
+#: the scene: 8 test shapes × (420 + 65 + 10) s ≈ 66 min ≤ 90 min, one fit at a time
+DEFAULT_MAX_SECONDS = 420.0
 #: the same for every run, none of them changing the fit: no turntables, no evaluation during
 #: training (the final one is the result), no checkpoint kept
 SETTINGS = ["task.gif.frames=0", "task.eval.every_steps=0", "task.train.keep_checkpoint=none"]
