@@ -9,7 +9,7 @@ import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 import torch
@@ -81,16 +81,31 @@ def make_optimizer(params, cfg: OptimizerSettings | Mapping[str, Any]) -> torch.
     return torch.optim.Adam(params, lr=s.lr, weight_decay=s.weight_decay, fused=fused or None)
 
 
+def schedule_step(step: int, steps: int, train_seconds: float, max_seconds: float | None, clock: str) -> float:
+    """Where a fit stands in its schedules (learning rate, loss-weight ramps), in steps of a
+    ``steps``-long schedule: ``step`` itself with ``clock="steps"``; with ``clock="budget"`` and a
+    time budget ``max_seconds``, the larger of ``step`` and ``steps · train_seconds / max_seconds``
+    (capped at ``steps``), so that a run the budget ends reaches its schedule's tail (the low
+    learning rate, the decayed ramps) by then instead of stopping part-way at a high rate."""
+    if clock != "budget" or not max_seconds:
+        return float(step)
+    return max(float(step), float(steps) * min(float(train_seconds) / float(max_seconds), 1.0))
+
+
 def make_scheduler(opt: torch.optim.Optimizer, cfg: OptimizerSettings | Mapping[str, Any],
-                   total_steps: int) -> torch.optim.lr_scheduler.LRScheduler:
+                   total_steps: int, clock: Callable[[int], float] | None = None
+                   ) -> torch.optim.lr_scheduler.LRScheduler:
     """Return the schedule ``cfg.schedule`` (see :class:`OptimizerSettings`; ``cfg``: the settings,
-    or a mapping of some of their keys) over ``total_steps``. Stepped once per training step."""
+    or a mapping of some of their keys) over ``total_steps``. Stepped once per training step;
+    ``clock(step)`` (default: the step itself) gives the schedule's position for the scheduler's
+    step count (:func:`schedule_step`: a time budget's). The warm-up counts steps."""
     s = as_settings(OptimizerSettings, cfg)
     kind, warm, floor, gamma, size = s.schedule, s.warmup_steps, s.min_lr_factor, s.gamma, s.step_size
     total = max(int(total_steps), 1)
 
-    def factor(step: int) -> float:
-        w = min(1.0, (step + 1) / warm) if warm > 0 else 1.0
+    def factor(count: int) -> float:
+        w = min(1.0, (count + 1) / warm) if warm > 0 else 1.0
+        step = count if clock is None else clock(count)
         if kind == "constant":
             return w
         if kind == "cosine":
@@ -98,7 +113,7 @@ def make_scheduler(opt: torch.optim.Optimizer, cfg: OptimizerSettings | Mapping[
             return w * (floor + (1 - floor) * 0.5 * (1 + math.cos(math.pi * t)))
         if kind == "exponential":
             return w * gamma ** (step / total)
-        return w * gamma ** (step // size)  # "step": the settings admit no other kind
+        return w * gamma ** (int(step) // size)  # "step": the settings admit no other kind
 
     return torch.optim.lr_scheduler.LambdaLR(opt, factor)
 

@@ -8,7 +8,7 @@ import torch
 
 from sdfrecon.errors import ConfigError
 from sdfrecon.train import (NanGuard, TrainingError, load_checkpoint, make_optimizer, make_scheduler,
-                            save_checkpoint)
+                            save_checkpoint, schedule_step)
 
 
 def _opt():
@@ -30,6 +30,29 @@ def test_schedules_really_step(cfg, at, want):
         opt.step()
         sched.step()
     assert opt.param_groups[0]["lr"] == pytest.approx(want, rel=1e-6)
+
+
+def test_schedule_step_follows_the_budget_or_the_steps():
+    # steps: the step itself, budget or not; budget: the time's share of the schedule when it is ahead
+    assert schedule_step(100, 1000, 50.0, 100.0, "steps") == 100.0
+    assert schedule_step(100, 1000, 50.0, 100.0, "budget") == 500.0
+    assert schedule_step(700, 1000, 50.0, 100.0, "budget") == 700.0   # steps ahead of time (a fast machine)
+    assert schedule_step(100, 1000, 500.0, 100.0, "budget") == 1000.0  # past the budget: the tail, no further
+    assert schedule_step(100, 1000, 50.0, None, "budget") == 100.0     # no budget: steps
+
+
+def test_a_clock_moves_the_schedule_and_the_warmup_counts_steps():
+    # a time budget half spent at step 10 of 100: a cosine to 0 stands at its middle, 0.5
+    seconds = {"t": 0.0}
+    opt = _opt()
+    sched = make_scheduler(opt, {"schedule": "cosine", "min_lr_factor": 0.0, "warmup_steps": 20}, total_steps=100,
+                           clock=lambda count: schedule_step(count, 100, seconds["t"], 10.0, "budget"))
+    for k in range(10):
+        seconds["t"] = 0.5 * (k + 1)
+        opt.step()
+        sched.step()
+    # warm-up at 11/20 of its way (it counts steps), the cosine at its middle (the clock's step 50)
+    assert opt.param_groups[0]["lr"] == pytest.approx(11 / 20 * 0.5, rel=1e-6)
 
 
 def test_bad_schedule_and_lr():

@@ -10,6 +10,7 @@ root: ???                  # relative to the working directory or the project ro
 split: train               # the split trained on
 size: 128                  # images resized to size×size (area averaging); null keeps the original
 background: [1.0, 1.0, 1.0]  # alpha composited onto this
+use_masks: true            # false: the alpha masks are dropped (the composited images alone, a learned background)
 eval_split: auto           # auto (transforms_test.json if present, else holdout), test, val, or holdout
 holdout_every: 10          # eval_split=holdout or no test split: frames 0, k, 2k, ... of train are held out
 bound_center: [0.0, 0.0, 0.0]

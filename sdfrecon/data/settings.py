@@ -400,7 +400,8 @@ class NerfSyntheticSettings(CaptureSettings):
     """``kind: nerf_synthetic`` (``conf/dataset/nerf_synthetic.yaml``; ``lego.yaml`` on top):
     ``transforms_<split>.json`` trained on; ``eval_split`` (auto, test, val, holdout) evaluated on,
     or every ``holdout_every``-th train frame; the bounding sphere ``bound_center``,
-    ``bound_radius`` (world units)."""
+    ``bound_radius`` (world units); ``use_masks`` false drops the alpha masks (the images stay
+    composited onto ``background``: a capture without masks, whose background a fit must learn)."""
 
     kind: str = "nerf_synthetic"
     split: str = "train"
@@ -409,9 +410,11 @@ class NerfSyntheticSettings(CaptureSettings):
     bound_center: Vec3 = (0.0, 0.0, 0.0)
     bound_radius: float = 1.5
     eval_views: int | str | tuple[int, ...] = "holdout"
+    use_masks: bool = True
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        require_flag("dataset.use_masks", self.use_masks)
         if self.split not in SPLITS:
             raise ConfigError("dataset.split", f"expected one of {SPLITS}, got {self.split!r}")
         if self.eval_split not in EVAL_SPLITS:

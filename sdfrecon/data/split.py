@@ -74,6 +74,8 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
     if isinstance(s, NerfSyntheticSettings):
         ds = load_nerf_synthetic(s.root, s.split, s.size, s.background, s.cache_dir, s.cache,  # type: ignore[arg-type]
                                  s.bound_center, s.bound_radius, s.holdout_every, s.eval_split)
+        if not s.use_masks:
+            ds.masks = None
     elif isinstance(s, SyntheticSettings):
         from sdfrecon.cameras import cameras_from_config
         from sdfrecon.data.points import load_point_cloud

@@ -160,7 +160,7 @@ class ImageFitter(CheckpointMixin):
         # the grids' learning rate is this times lr (an MLP has no grids: 1)
         lr_factor = sdf_settings(self.model_cfg["sdf"]).lr_factor
         self.opt = make_optimizer(self.field.param_groups(t.lr, lr_factor), t)
-        self.sched = make_scheduler(self.opt, t, t.steps)
+        self.sched = make_scheduler(self.opt, t, t.steps, clock=lambda count: t.schedule_step(count, self.train_seconds))
         self.guard = NanGuard(t.max_nan_steps)
         self.last_losses: dict[str, float] = {}
 
@@ -177,14 +177,16 @@ class ImageFitter(CheckpointMixin):
 
     def curvature_factor(self) -> float:
         """The curvature weight's schedule: 1 until ``curvature_decay[0]``, then linear to 0 at
-        ``curvature_decay[1]`` (constant 1 without one): smooth early, let detail in late."""
+        ``curvature_decay[1]`` (constant 1 without one): smooth early, let detail in late. Steps of
+        the schedule (:meth:`ImageTrainSettings.schedule_step`: a time budget's share of them)."""
         decay = self.train.curvature_decay
         if decay is None:
             return 1.0
         a, b = decay
-        if self.step_count <= a:
+        step = self.train.schedule_step(self.step_count, self.train_seconds)
+        if step <= a:
             return 1.0
-        return 0.0 if self.step_count >= b else 1.0 - (self.step_count - a) / max(b - a, 1)
+        return 0.0 if step >= b else 1.0 - (step - a) / max(b - a, 1)
 
     # -- rendering ----------------------------------------------------------------------------
     def render(self, o: Tensor, d: Tensor, near: Tensor, far: Tensor, training: bool,

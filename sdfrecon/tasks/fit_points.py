@@ -93,7 +93,7 @@ class PointFitter(CheckpointMixin):
         # the grids' learning rate is this times lr (an MLP has no grids: 1)
         lr_factor = sdf_settings(self.model_cfg).lr_factor
         self.opt = make_optimizer(param_groups(self.model, t.lr, lr_factor), t)
-        self.sched = make_scheduler(self.opt, t, t.steps)
+        self.sched = make_scheduler(self.opt, t, t.steps, clock=lambda count: t.schedule_step(count, self.train_seconds))
         self.guard = NanGuard(t.max_nan_steps)
         self.last_losses: dict[str, float] = {}
 

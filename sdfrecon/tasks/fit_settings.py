@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 
 from sdfrecon.errors import ConfigError, require_flag, require_int, set_frozen
 from sdfrecon.settings_base import Node, as_settings, field_names, require_number
-from sdfrecon.train import OptimizerSettings, check_keep_checkpoint
+from sdfrecon.train import OptimizerSettings, check_keep_checkpoint, schedule_step
 
 
 def nested(obj: object, name: str, cls: type) -> None:
@@ -64,13 +64,20 @@ class Weights(Node):
         return {name: getattr(self, name) for name in field_names(self)}
 
 
+#: what a fit's schedules run on (:func:`sdfrecon.train.schedule_step`)
+SCHEDULE_CLOCKS = ("budget", "steps")
+
+
 @dataclass(frozen=True, kw_only=True)
 class TrainSettings(OptimizerSettings):
     """The ``task.train`` keys both tasks share: ``steps`` (each task's default; the learning-rate
     schedule's length, and where training stops unless ``max_steps`` says otherwise), ``max_steps``
     (stop after this many steps; null: ``steps``; past ``steps`` the schedule goes on by its rule, a
     cosine at its floor, so that ``max_seconds`` alone can end a run, as a time budget), ``max_seconds`` of training time
-    (seconds, evaluation excluded; null: no limit), the optimiser and schedule
+    (seconds, evaluation excluded; null: no limit), ``schedule_clock`` (``budget``: with
+    ``max_seconds``, the schedules run on the larger of the step's and the time's share of the
+    budget, :func:`~sdfrecon.train.schedule_step`, so a time budget ends on the schedule's tail;
+    ``steps``: on steps alone, a budget cuts the schedule short), the optimiser and schedule
     (:class:`~sdfrecon.train.OptimizerSettings`), ``off_surface_scale`` (the assignment's
     exp(−scale·|f|) term), the sphere pre-training (``pretrain_sphere_steps`` steps towards the
     SDF of a sphere of ``pretrain_radius`` network units), the NaN guard (abort after
@@ -80,6 +87,7 @@ class TrainSettings(OptimizerSettings):
     steps: int
     max_steps: int | None = None
     max_seconds: float | None = None
+    schedule_clock: str = "budget"
     off_surface_scale: float = 100.0
     pretrain_sphere_steps: int = 0
     pretrain_radius: float = 0.5
@@ -95,12 +103,18 @@ class TrainSettings(OptimizerSettings):
             require_int(p + "max_steps", self.max_steps, 1)
         set_frozen(self, "max_seconds", require_number(p + "max_seconds", self.max_seconds, nullable=True,
                                                        hint="null: no limit"))
+        if self.schedule_clock not in SCHEDULE_CLOCKS:
+            raise ConfigError(p + "schedule_clock", f"expected {' or '.join(SCHEDULE_CLOCKS)}, got {self.schedule_clock!r}")
         for name in ("off_surface_scale", "pretrain_radius"):
             set_frozen(self, name, require_number(p + name, getattr(self, name), open_low=True))
         require_int(p + "pretrain_sphere_steps", self.pretrain_sphere_steps, 0)
         require_int(p + "max_nan_steps", self.max_nan_steps, 0)
         set_frozen(self, "checkpoint_every", never_or_count(p + "checkpoint_every", self.checkpoint_every))
         check_keep_checkpoint(self.keep_checkpoint)
+
+    def schedule_step(self, step: int, train_seconds: float) -> float:
+        """The schedules' position, in steps, at ``step`` after ``train_seconds`` of training."""
+        return schedule_step(step, self.steps, train_seconds, self.max_seconds, self.schedule_clock)
 
     @property
     def stop_steps(self) -> int:

@@ -210,6 +210,12 @@ def test_blender_scene_as_downloaded_trains_and_evaluates_on_its_test_split(tmp_
     assert split.train_idx == list(range(6)) and split.eval.names == ["test_r_0", "test_r_1", "test_r_2"]
     assert split.eval.images.shape == (3, 8, 8, 3)  # resized like the train views
     assert split.eval.cameras[0].width == 8
+    assert split.train.masks is not None and split.train.masks.shape == (6, 8, 8)
+    cfg.use_masks = False  # the composited images alone: no masks in either split, the same pixels
+    unmasked = load_multiview(cfg)
+    assert unmasked.train.masks is None and unmasked.eval.masks is None
+    assert torch.equal(unmasked.train.images, split.train.images)
+    cfg.use_masks = True
     cfg.eval_split = "val"
     assert load_multiview(cfg).eval.names == ["val_r_0", "val_r_1"]
     # without resizing, views of another size are refused, naming the frame

@@ -160,6 +160,7 @@ BAD = [
     ("nerf_synthetic", "holdout_every", 1, "dataset.holdout_every"),
     ("nerf_synthetic", "bound_center", None, "dataset.bound_center"),
     ("nerf_synthetic", "bound_radius", 0.0, "dataset.bound_radius"),
+    ("nerf_synthetic", "use_masks", "no", "dataset.use_masks"),
     ("dtu", "use_masks", 1, "dataset.use_masks"),
     ("dtu", "cameras_file", "", "dataset.cameras_file"),
     ("dtu", "bound_radius", None, "dataset.bound_radius"),

@@ -84,7 +84,7 @@ def test_nulls_and_normalised_values():
 BAD = [  # (key under task., a bad value) per family of settings
     ("name", "fit_points"), ("subject", 3),
     ("train", 5), ("train.steps", 0), ("train.steps", 2.5), ("train.max_steps", 0), ("train.max_steps", 1.5),
-    ("train.max_seconds", -1), ("train.batch_rays", 0),
+    ("train.max_seconds", -1), ("train.schedule_clock", "wall"), ("train.batch_rays", 0),
     ("train.batch_rays", 1.5), ("train.hit_fraction", 1.5), ("train.hit_fraction", "most"),
     ("train.photometric", "l3"), ("train.lr", 0), ("train.lr", "abc"), ("train.lr", float("nan")),
     ("train.weight_decay", -1), ("train.schedule", "linear"), ("train.min_lr_factor", None),

@@ -105,7 +105,7 @@ def _set(node: dict, dotted: str, value) -> dict:
 BAD = [  # (key under task., a bad value) per family of settings
     ("name", "fit_images"), ("box_fill", 0), ("box_fill", "big"),
     ("train.steps", 0), ("train.batch_points", -1), ("train.n_near", 1.5), ("train.n_uniform", True),
-    ("train.max_seconds", -1), ("train.max_steps", 0), ("train.lr", -1), ("train.lr", "abc"), ("train.lr", float("nan")),
+    ("train.max_seconds", -1), ("train.schedule_clock", 1), ("train.max_steps", 0), ("train.lr", -1), ("train.lr", "abc"), ("train.lr", float("nan")),
     ("train.near_sigma", 0), ("train.weight_decay", -0.1), ("train.min_lr_factor", None),
     ("train.eikonal_on_surface", "yes"), ("train.schedule", "linear"), ("train.step_size", 0),
     ("train.warmup_steps", -1), ("train.weights", "heavy"), ("train.weights.normal", -1),
