@@ -17,8 +17,8 @@ task:
     steps: 1200               # ~30 s on a 2-core CPU (make bench-points)
     max_steps: null           # stop after this many steps (null: steps, the schedule's length; a cosine holds its floor past it)
     max_seconds: null         # stop after this much training time (evaluation excluded)
-    schedule_clock: steps     # steps | budget: with max_seconds, the schedules run on the larger of the step's and
-                              # the time's share (task=fit_images' default; unmeasured on point fits)
+    schedule_clock: steps     # steps | budget: with max_seconds, budget runs the schedules on the larger of the
+                              # step's and the time's share of the budget (unmeasured on point fits)
     batch_points: 2500        # surface points per step (capped at the training set's size)
     n_uniform: 512            # eikonal / off-surface samples, uniform in the box
     n_near: 512               # eikonal samples near the surface points (512 + 512 against 1024 + 1024:

@@ -74,10 +74,10 @@ class TrainSettings(OptimizerSettings):
     schedule's length, and where training stops unless ``max_steps`` says otherwise), ``max_steps``
     (stop after this many steps; null: ``steps``; past ``steps`` the schedule goes on by its rule, a
     cosine at its floor, so that ``max_seconds`` alone can end a run, as a time budget), ``max_seconds`` of training time
-    (seconds, evaluation excluded; null: no limit), ``schedule_clock`` (``budget``: with
-    ``max_seconds``, the schedules run on the larger of the step's and the time's share of the
-    budget, :func:`~sdfrecon.train.schedule_step`, so a time budget ends on the schedule's tail;
-    ``steps``: on steps alone, a budget cuts the schedule short), the optimiser and schedule
+    (seconds, evaluation excluded; null: no limit), ``schedule_clock`` (``steps``: the schedules
+    run on steps alone, a budget cuts them short; ``budget``: with ``max_seconds``, on the larger
+    of the step's and the time's share of the budget, :func:`~sdfrecon.train.schedule_step`, so a
+    time budget ends on the schedule's tail), the optimiser and schedule
     (:class:`~sdfrecon.train.OptimizerSettings`), ``off_surface_scale`` (the assignment's
     exp(−scale·|f|) term), the sphere pre-training (``pretrain_sphere_steps`` steps towards the
     SDF of a sphere of ``pretrain_radius`` network units), the NaN guard (abort after
@@ -87,7 +87,7 @@ class TrainSettings(OptimizerSettings):
     steps: int
     max_steps: int | None = None
     max_seconds: float | None = None
-    schedule_clock: str = "budget"
+    schedule_clock: str = "steps"
     off_surface_scale: float = 100.0
     pretrain_sphere_steps: int = 0
     pretrain_radius: float = 0.5

@@ -73,8 +73,6 @@ class PointTrainSettings(TrainSettings):
     keys shared with fit_images: :class:`~sdfrecon.tasks.fit_settings.TrainSettings`)."""
 
     steps: int = 1200
-    #: a point fit's schedules run on steps (the budget clock is unmeasured there: make bench-points)
-    schedule_clock: str = "steps"
     batch_points: int = 2500
     n_uniform: int = 512
     n_near: int = 512

@@ -197,10 +197,16 @@ def test_load_multiview_mesh_views_and_cache(tmp_path, monkeypatch):
     assert ((ds.masks > 0) & (ds.masks < 1)).any()  # soft edges from supersampling
     assert ds.names[0] == "view_000" and ds.source == "mesh:procedural:hex_nut" and ds.gt_sdf is None
     nut = procedural_mesh("hex_nut")
-    assert np.allclose(ds.bound_center.numpy(), 0.0, atol=1e-12)
-    assert ds.bound_radius == pytest.approx(nut.bbox_diagonal() / 2 * 1.15)
-    for cam in ds.cameras:  # radius_factor × half-diagonal from the centre
+    # the bound comes from the training views (dataset.bound=views): a sphere around their masks'
+    # visual hull that holds the whole nut, inside the cameras' ring
+    c, r = ds.bound_center.numpy(), float(ds.bound_radius)
+    assert np.linalg.norm(nut.vertices - c, axis=1).max() <= r
+    assert r < 3.0 * nut.bbox_diagonal() / 2
+    for cam in ds.cameras:  # radius_factor × half-diagonal from the mesh's centre
         assert float(cam.center.norm()) == pytest.approx(3.0 * nut.bbox_diagonal() / 2)
+    truth = load_multiview(_cfg(tmp_path, bound="truth"), seed=0).full  # the true mesh's sphere × 1.15
+    assert np.allclose(truth.bound_center.numpy(), 0.0, atol=1e-12)
+    assert truth.bound_radius == pytest.approx(nut.bbox_diagonal() / 2 * 1.15)
     assert split.gt_mesh is not None and split.gt_mesh.n_faces == nut.n_faces
     assert split.gt_points.shape == (2000, 3) and split.gt_normals.shape == (2000, 3)
     assert split.describe()["gt_mesh"] == "procedural:hex_nut" and split.describe()["has_geometry"]
