@@ -92,6 +92,14 @@ def schedule_step(step: int, steps: int, train_seconds: float, max_seconds: floa
     return max(float(step), float(steps) * min(float(train_seconds) / float(max_seconds), 1.0))
 
 
+def ramp(step: float, start: float, end: float, final: float = 0.0) -> float:
+    """A loss weight's factor at schedule step ``step``: 1 until ``start``, then linear to
+    ``final`` at ``end``, and ``final`` after it."""
+    if step <= start:
+        return 1.0
+    return final if step >= end else 1.0 + (final - 1.0) * (step - start) / max(end - start, 1)
+
+
 def make_scheduler(opt: torch.optim.Optimizer, cfg: OptimizerSettings | Mapping[str, Any],
                    total_steps: int, clock: Callable[[int], float] | None = None
                    ) -> torch.optim.lr_scheduler.LRScheduler:

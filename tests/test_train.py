@@ -8,7 +8,7 @@ import torch
 
 from sdfrecon.errors import ConfigError
 from sdfrecon.train import (NanGuard, TrainingError, load_checkpoint, make_optimizer, make_scheduler,
-                            save_checkpoint, schedule_step)
+                            ramp, save_checkpoint, schedule_step)
 
 
 def _opt():
@@ -53,6 +53,11 @@ def test_a_clock_moves_the_schedule_and_the_warmup_counts_steps():
         sched.step()
     # warm-up at 11/20 of its way (it counts steps), the cosine at its middle (the clock's step 50)
     assert opt.param_groups[0]["lr"] == pytest.approx(11 / 20 * 0.5, rel=1e-6)
+
+
+def test_ramp_holds_then_falls_linearly_then_holds():
+    assert ramp(50, 100, 200) == 1.0 and ramp(150, 100, 200) == 0.5 and ramp(300, 100, 200) == 0.0
+    assert ramp(150, 100, 200, 0.1) == pytest.approx(0.55) and ramp(250, 100, 200, 0.1) == 0.1
 
 
 def test_bad_schedule_and_lr():

@@ -57,7 +57,7 @@ from sdfrecon.settings_base import as_settings
 from sdfrecon.tasks.fit_settings import MetricsSettings
 from sdfrecon.tasks.images_settings import ImageMeshSettings, ImageTaskSettings, ImageTrainSettings
 from sdfrecon.tasks.fit_run import FitRun
-from sdfrecon.train import CheckpointMixin, NanGuard, make_optimizer, make_scheduler
+from sdfrecon.train import CheckpointMixin, NanGuard, make_optimizer, make_scheduler, ramp
 
 
 def mask_keep(masks: Tensor, edge_px: int) -> Tensor:
@@ -182,11 +182,7 @@ class ImageFitter(CheckpointMixin):
         decay = self.train.curvature_decay
         if decay is None:
             return 1.0
-        a, b = decay
-        step = self.train.schedule_step(self.step_count, self.train_seconds)
-        if step <= a:
-            return 1.0
-        return 0.0 if step >= b else 1.0 - (step - a) / max(b - a, 1)
+        return ramp(self.train.schedule_step(self.step_count, self.train_seconds), *decay)
 
     # -- rendering ----------------------------------------------------------------------------
     def render(self, o: Tensor, d: Tensor, near: Tensor, far: Tensor, training: bool,

@@ -46,7 +46,7 @@ from sdfrecon.settings_base import as_settings
 from sdfrecon.tasks.fit_settings import MetricsSettings
 from sdfrecon.tasks.points_settings import MeshSettings, PointTaskSettings, PointTrainSettings
 from sdfrecon.tasks.fit_run import FitRun
-from sdfrecon.train import CheckpointMixin, NanGuard, make_optimizer, make_scheduler
+from sdfrecon.train import CheckpointMixin, NanGuard, make_optimizer, make_scheduler, ramp
 
 
 @dataclass
@@ -183,16 +183,13 @@ class PointFitter(CheckpointMixin):
     def eikonal_factor(self) -> float:
         """The eikonal weight's factor at this step. Data with oriented normals and the normal term
         on: 1 (the normal term holds the gradient). A raw scan: ``eikonal_raw`` = [a, b, f], 1 until step a, then linear
-        to f at step b: a strong eikonal first shapes a clean global SDF, a weak one later lets
+        to f at step b (steps of the schedule, :meth:`TrainSettings.schedule_step`): a strong eikonal first shapes a clean global SDF, a weak one later lets
         the surface sharpen into thin parts that (‖∇f‖ − 1)² would smooth into a balloon."""
         sched = self.train.eikonal_raw
         held = self.oriented and self.train.weights.normal > 0
         if held or sched is None:
             return 1.0
-        a, b, f = sched
-        if self.step_count <= a:
-            return 1.0
-        return f if self.step_count >= b else 1.0 + (f - 1.0) * (self.step_count - a) / max(b - a, 1)
+        return ramp(self.train.schedule_step(self.step_count, self.train_seconds), *sched)
 
     # -- outputs ----------------------------------------------------------------------------
     def mesh(self, resolution: int, mesh_cfg: MeshSettings | Mapping[str, Any]) -> tuple[Mesh, Any]:
