@@ -43,11 +43,11 @@ test: setup
 # the Ray tests (not in `make test`; .ci/run runs both): a sweep on a local Ray instance, loopback
 # clusters, a node killed mid-sweep, data and environment checked on each node (~3 min)
 test-cluster: setup
-	$(PY) -m pytest -q -p no:cacheprovider -m ray tests/test_cluster.py tests/test_sweep.py
+	$(PY) -m pytest -q -p no:cacheprovider -m ray tests/launch/test_cluster.py tests/launch/test_sweep.py
 
 # where the runs of a sweep (or of runs/) stand, from their records: make status DIR=runs/sweeps/<name>/<time>
 status: setup
-	$(PY) -m sdfrecon.status $(or $(DIR),runs)
+	$(PY) -m sdfrecon.records.status $(or $(DIR),runs)
 
 stress: setup
 	$(PY) benchmarks/stress.py --out benchmarks/results/stress.json

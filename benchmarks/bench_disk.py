@@ -73,8 +73,8 @@ def _fitter_of(run_dir: Path):
     import torch
     from omegaconf import OmegaConf
 
-    from sdfrecon.tasks.fit_images import build_fitter
-    from sdfrecon.train import load_checkpoint
+    from sdfrecon.tasks.image_fitter import build_fitter
+    from sdfrecon.training.checkpoint import load_checkpoint
 
     cfg = OmegaConf.create(json.loads((run_dir / "run.json").read_text())["config"])
     fitter = build_fitter(cfg, torch.device("cpu"))
@@ -84,14 +84,14 @@ def _fitter_of(run_dir: Path):
 
 def half_precision_error(fitter, cfg, mesh_path: Path, n_uniform: int = 100_000) -> dict:
     """What storing the weights as ``keep_checkpoint=weights`` does (its large grids in float16,
-    sdfrecon/train.py) to a run's SDF, from the exact weights ``fitter`` holds: the largest and
+    sdfrecon/training/checkpoint.py) to a run's SDF, from the exact weights ``fitter`` holds: the largest and
     mean |ΔSDF| (world units) at the mesh's vertices (the surface) and at points uniform in the
     bounding cube, and the largest as a fraction of a marching-cubes cell. ``fitter`` keeps its
     exact weights."""
     import numpy as np
     import torch
 
-    from sdfrecon.mesh import load_mesh
+    from sdfrecon.geometry.mesh import load_mesh
 
     model = fitter.module()
     exact = {k: v.clone() for k, v in model.state_dict().items()}
@@ -120,12 +120,12 @@ def half_precision_error(fitter, cfg, mesh_path: Path, n_uniform: int = 100_000)
 def from_full_run(run_dir: Path) -> list[dict]:
     """A completed ``keep_checkpoint=full`` run as it lies, with the float16 error of its weights,
     then what ``weights`` and ``none`` would have kept of it: copies of its directory whose
-    checkpoint is shrunk as a completed run's is (sdfrecon/train.py keep_checkpoint, the run's
+    checkpoint is shrunk as a completed run's is (sdfrecon/training/checkpoint.py keep_checkpoint, the run's
     last step: every other file is the same in every mode)."""
     import shutil
 
-    from sdfrecon.runs import RunRecord, read_record
-    from sdfrecon.train import keep_checkpoint
+    from sdfrecon.records.runs import RunRecord, read_record
+    from sdfrecon.training.checkpoint import keep_checkpoint
 
     fitter, cfg = _fitter_of(run_dir)
     full = measure(run_dir)

@@ -18,7 +18,7 @@ and one ablation per switch (``no_numerical``, ``no_curvature``, ``no_hit_rays``
 ``no_starve_guard``): the default with that switch alone turned off. Every case is also meshed at
 the zero level at each mark, from the same fit: the rows ``zero_level`` (of ``default``) and
 ``<setting>_zero_level``, the ablation of ``task.mesh.level=auto`` (the level whose silhouettes
-match the training masks, :mod:`sdfrecon.silhouette_level`).
+match the training masks, :mod:`sdfrecon.geometry.silhouette_level`).
 
     python benchmarks/bench_geometry.py --out benchmarks/results/geometry.json    (make bench-geometry)
     python benchmarks/bench_geometry.py --datasets hex_nut --settings default,no_curvature --marks 60,120
@@ -52,7 +52,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_points import run_case as run_points_case  # noqa: E402
 from bench_volsdf import run_case  # noqa: E402
 from common import machine_meta  # noqa: E402
-from sdfrecon.runs import atomic_write_json  # noqa: E402
+from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data"
 DATASETS = {

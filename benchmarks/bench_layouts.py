@@ -47,7 +47,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from common import compose_cfg, cpu_model, machine_meta, run_task  # noqa: E402
-from sdfrecon.runs import atomic_write_json  # noqa: E402
+from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "data"
 LAYOUTS = ("blender", "dtu", "nerfstudio", "colmap")
@@ -105,7 +105,7 @@ def write_layouts(root: Path, layouts: list[str], views_extra: list[str] = ()) -
     ground truth, the evaluation views) and the number of training views."""
     from sdfrecon.data.colmap import write_colmap
     from sdfrecon.data.dtu import write_dtu
-    from sdfrecon.data.multiview import write_nerf_synthetic
+    from sdfrecon.data.nerf_synthetic import write_nerf_synthetic
     from sdfrecon.data.nerfstudio import write_nerfstudio
     from sdfrecon.data.split import load_multiview
 
@@ -146,8 +146,8 @@ def write_layouts(root: Path, layouts: list[str], views_extra: list[str] = ()) -
 def world_chamfer(run_dir: Path, gt_path: Path, n: int = 50000) -> float | None:
     """Chamfer-L1 of ``run_dir/mesh.ply`` against the mesh at ``gt_path``, both as written (the
     layout's world), as a fraction of the ground truth's bounding-box diagonal."""
-    from sdfrecon.mesh import load_mesh
-    from sdfrecon.metrics import surface_metrics
+    from sdfrecon.evaluation.metrics import surface_metrics
+    from sdfrecon.geometry.mesh import load_mesh
 
     mp = run_dir / "mesh.ply"
     if not mp.is_file():

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common import machine_meta, run_marks  # noqa: E402
-from sdfrecon.runs import atomic_write_json  # noqa: E402
+from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 
 RECIPES = {"assignment": ["+experiment=points_assignment"], "default": ["task=fit_points"]}
 DATASETS = {"bunny": ["dataset=bunny"], "cow": ["dataset=mesh"]}

@@ -58,7 +58,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import robust_shapes as rs  # noqa: E402
 from bench_geometry import KEYS, _num, _pct  # noqa: E402
 from common import cpu_model, machine_meta, run_task  # noqa: E402
-from sdfrecon.runs import atomic_write_json  # noqa: E402
+from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 
 DEFAULT_OUT = ROOT / "benchmarks/results/robust.json"
 DEFAULT_WORK = ROOT / "runs/bench-robust"
@@ -256,7 +256,7 @@ def contact_sheet(rows: list[dict], path: Path, work: Path | None = None, settin
     """Draw ``path``: for every shape (:data:`robust_shapes.SHAPES` order) the truth (grey) beside
     the mesh fitted with ``setting`` and training seed 0 (orange; a blank tile where there is none),
     titled by split, status and Chamfer-L1, both seen from one camera framing the truth. Returns the path, or None with no rows of ``setting``."""
-    from sdfrecon.mesh import load_mesh
+    from sdfrecon.geometry.mesh import load_mesh
 
     mine = {r["shape"]: r for r in rows if r["setting"] == setting and r["seed"] == 0}
     if not mine:
@@ -296,7 +296,7 @@ def contact_sheet(rows: list[dict], path: Path, work: Path | None = None, settin
                       + ("" if cd is None else f", CD {100 * cd:.2f}%"), fontsize=7,
                       color="black" if r["status"] == "completed" else "red", loc="left")
     fig.tight_layout(pad=0.3, h_pad=0.4, w_pad=0.1)
-    from sdfrecon.runs import atomic_file
+    from sdfrecon.records.atomic import atomic_file
 
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_file(path) as f:
@@ -382,7 +382,7 @@ def section(data: dict | None, png: str = "results/robust.png") -> list[str]:
 def write_section(md: Path, data: dict | None) -> None:
     """Put :func:`section` into ``md``: in place of an earlier one, else after the capture-layouts
     section, else at the end (``benchmarks/report.py`` rewrites the file without it)."""
-    from sdfrecon.runs import atomic_write_text
+    from sdfrecon.records.atomic import atomic_write_text
 
     lines = md.read_text().splitlines() if md.is_file() else ["# Benchmarks", ""]
     new = section(data)

@@ -41,7 +41,7 @@ from typing import Any
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from sdfrecon import runs  # noqa: E402  (torch-free)
+from sdfrecon.records import atomic, runs  # noqa: E402  (torch-free)
 
 # share of the requests per endpoint (they add up to 1)
 MIX = {"list": 0.35, "list-all": 0.05, "run": 0.35, "metrics": 0.125, "file": 0.125}
@@ -89,7 +89,7 @@ def make_synthetic_runs(root: Path, n: int = 500, metrics_rows: int = 50, seed: 
                         "mean_iterations": rng.uniform(5, 50), "seconds_per_frame": rng.uniform(0.01, 1)},
             "artifacts": [{"path": "views/rgb_000.png", "kind": "image"}], "error": None,
         }
-        runs.atomic_write_json(d / runs.RECORD_NAME, rec)
+        atomic.atomic_write_json(d / runs.RECORD_NAME, rec)
         (d / "views").mkdir(exist_ok=True)
         (d / "views" / "rgb_000.png").write_bytes(png)
         with open(d / runs.METRICS_NAME, "w", encoding="utf-8") as f:
@@ -502,7 +502,7 @@ def write_one(root: Path, rel: str) -> None:
     rec = _templates()["fit_images"]
     rec.update(id=runs.run_id_for(d, root), status="completed", sweep=None,
                started_at=datetime.now(timezone.utc).isoformat())
-    runs.atomic_write_json(d / runs.RECORD_NAME, rec)
+    atomic.atomic_write_json(d / runs.RECORD_NAME, rec)
 
 
 def print_scale(rows: list[dict[str, Any]]) -> None:

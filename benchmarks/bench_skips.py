@@ -31,12 +31,12 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common import compose_cfg, machine_meta  # noqa: E402
-from sdfrecon.metrics import psnr  # noqa: E402
+from sdfrecon.evaluation.metrics import psnr  # noqa: E402
+from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 from sdfrecon.render.settings import RendererSettings  # noqa: E402
 from sdfrecon.render.volume import ray_sphere_near_far  # noqa: E402
-from sdfrecon.runs import atomic_write_json  # noqa: E402
-from sdfrecon.tasks.fit_images import build_fitter  # noqa: E402
-from sdfrecon.train import seed_everything, start_training, train_until  # noqa: E402
+from sdfrecon.tasks.image_fitter import build_fitter  # noqa: E402
+from sdfrecon.training.loop import seed_everything, start_training, train_until  # noqa: E402
 
 DATASETS = {"lego": ["dataset=lego"], "torus": ["dataset=synthetic", "scene=torus"]}
 OFF = {"occupancy": None, "stop_transmittance": 0.0, "skip_opacity": 0.0, "weight_threshold": 0.0}

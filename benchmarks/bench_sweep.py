@@ -3,7 +3,7 @@ VolSDF and NeuS, the torus and lego) under a profile and a number of seeds, run 
 one command line, the default launcher (two jobs at once on this 2-core machine, one thread each) —
 timed from start to report, and the report's verdicts read back: per configuration, held-out PSNR
 at 20 views and at all (mean ± std over the seeds), the change and whether Welch's t-test puts it
-beyond the seed-to-seed spread (sdfrecon/replicates.py).
+beyond the seed-to-seed spread (sdfrecon/records/replicates.py).
 
 ``--reference DIR`` compares the ranking with another sweep of the same configurations (e.g. the
 same sweep with 3× the steps, ``--profile-extra task.train.steps=1800 --seeds 1``): does each
@@ -97,8 +97,8 @@ def table(result: dict) -> str:
 
 def reread(out: Path, label: str) -> int:
     """``--reread``: the verdicts of an earlier result read again from its sweep's rewritten report."""
-    from sdfrecon.report import write_report
-    from sdfrecon.runs import atomic_write_json
+    from sdfrecon.records.atomic import atomic_write_json
+    from sdfrecon.records.report.write import write_report
 
     data = json.loads(out.read_text())
     for i, r in enumerate(data["results"]):
@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     meta["cpu"] = cpu_model()
     out = {"meta": meta, "results": results}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    from sdfrecon.runs import atomic_write_json
+    from sdfrecon.records.atomic import atomic_write_json
 
     atomic_write_json(args.out, out)
     print(table(result))

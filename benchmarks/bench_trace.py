@@ -26,9 +26,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from sdfrecon.cameras import Camera, orbit_poses  # noqa: E402
+from sdfrecon.geometry.camera import Camera  # noqa: E402
+from sdfrecon.geometry.poses import orbit_poses  # noqa: E402
+from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 from sdfrecon.render.surface import SurfaceRenderOptions, render_surface  # noqa: E402
-from sdfrecon.runs import atomic_write_json  # noqa: E402
 from sdfrecon.scenes.build import build_scene  # noqa: E402
 from sdfrecon.scenes.exact import exact_first_hit, primitive_hit  # noqa: E402
 

@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from common import machine_meta, run_marks  # noqa: E402
-from sdfrecon.runs import atomic_write_json  # noqa: E402
+from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 
 SETTINGS = {"assignment": ["task=fit_images", "+experiment=images_assignment"], "default": ["task=fit_images"],
             # the optional hash-grid encoding in place of the dense grids, all else the default's
@@ -186,7 +186,7 @@ def plot(results: list[dict], path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.legend()
     fig.tight_layout()
-    from sdfrecon.runs import atomic_file
+    from sdfrecon.records.atomic import atomic_file
 
     with atomic_file(path) as f:
         fig.savefig(f, format="png", dpi=110)

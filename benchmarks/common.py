@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
-from sdfrecon.schemas import register_resolvers
+from sdfrecon.config.schemas import register_resolvers
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -43,13 +43,13 @@ def run_task(overrides: list[str], run_dir: Path, log: Path | None = None) -> di
     """Run ``python -m sdfrecon <overrides>`` (the project's own entry point: composition, the
     task, the run record) into ``run_dir`` and return what it recorded: ``{"returncode",
     "wall_s", "run_dir", "status", "summary", "error", "metrics"}``, the last the rows of
-    ``metrics.jsonl`` (``sdfrecon.runs.read_metrics``). The command's output goes to ``log``
+    ``metrics.jsonl`` (``sdfrecon.records.runs.read_metrics``). The command's output goes to ``log``
     (default ``run_dir``/../<name>.log)."""
     import json
     import subprocess
     import sys
 
-    from sdfrecon.runs import read_metrics
+    from sdfrecon.records.runs import read_metrics
 
     run_dir = Path(run_dir)
     run_dir.parent.mkdir(parents=True, exist_ok=True)

@@ -15,7 +15,7 @@ IMG = {"dir": HERE / "results", "prefix": "results"}
 
 
 def _save(fig, path: Path) -> None:
-    from sdfrecon.runs import atomic_file
+    from sdfrecon.records.atomic import atomic_file
 
     with atomic_file(path) as f:
         fig.savefig(f, format="png", dpi=110)
@@ -401,7 +401,7 @@ def sweep(data: dict) -> list[str]:
            "(two jobs at once, one thread each), timed from start to the written report. Held-out PSNR per "
            "configuration as mean ± std over its seeds (initialisation and ray batches; the same views); a change is *beyond "
            "seed noise* when Welch's t-test puts it outside the seed-to-seed spread (two-sided p < 0.05, "
-           "`sdfrecon/replicates.py`). The torus: `dataset=torus_views` since *torus_views* (anti-aliased "
+           "`sdfrecon/records/replicates.py`). The torus: `dataset=torus_views` since *torus_views* (anti-aliased "
            "renders, 3×3 rays a pixel; 50 training views of 64², 10 held out); in the earlier *ranking, seeds=3* "
            "`dataset=synthetic` (one ray a pixel, 45 training views, 5 held out), where 90–97% of an all-view "
            "fit's squared error lay on the stair-stepped silhouette pixels.", ""]
@@ -541,7 +541,7 @@ def main(argv: list[str] | None = None) -> None:
             if name in plots:  # error against time, next to the JSON it comes from
                 png = path.with_suffix(".png") if name != "volsdf.json" else path.with_name("volsdf_geometry.png")
                 plots[name](data, png)
-    from sdfrecon.runs import atomic_write_text
+    from sdfrecon.records.atomic import atomic_write_text
 
     atomic_write_text(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out}")

@@ -33,7 +33,7 @@ variant in both halves).
 Scenes (:func:`write_scene`): :data:`N_VIEWS` (70) cameras on a Fibonacci sphere of radius
 :data:`CAMERA_DISTANCE` (4) around the origin, field of view 40°, 128², the same for every shape;
 rendered off-screen by VTK (:func:`sdfrecon.data.mesh_views.render_mesh_views`, the shading of
-``dataset=mesh_views``), written by :func:`sdfrecon.data.multiview.write_nerf_synthetic` with
+``dataset=mesh_views``), written by :func:`sdfrecon.data.nerf_synthetic.write_nerf_synthetic` with
 :data:`N_TEST` (10) views, spread evenly, in ``transforms_test.json`` and the other 60 in
 ``transforms_train.json``, and the truth beside the folder as ``<name>.ply``.
 """
@@ -103,7 +103,7 @@ class Shape:
     JSON-friendly; e.g. the rods' axes and radii, the number of parts, the genus, the centre)."""
 
     spec: ShapeSpec
-    mesh: Any  # sdfrecon.mesh.Mesh
+    mesh: Any  # sdfrecon.geometry.mesh.Mesh
     meta: dict = field(default_factory=dict)
 
     @property
@@ -231,8 +231,8 @@ def _signed_volume(v: np.ndarray, f: np.ndarray) -> float:
 
 
 def to_mesh(m):
-    """A Manifold → :class:`sdfrecon.mesh.Mesh` (float64 vertices, int64 faces, outward)."""
-    from sdfrecon.mesh import Mesh
+    """A Manifold → :class:`sdfrecon.geometry.mesh.Mesh` (float64 vertices, int64 faces, outward)."""
+    from sdfrecon.geometry.mesh import Mesh
 
     g = m.to_mesh64()
     return Mesh(np.ascontiguousarray(np.asarray(g.vert_properties)[:, :3], dtype=np.float64),
@@ -584,15 +584,16 @@ def blender_cameras(n_views: int = N_VIEWS, size: int = IMAGE_SIZE, distance: fl
                     fov_deg: float = FOV_DEG) -> list:
     """The benchmark's cameras, the same for every shape: ``n_views`` on a Fibonacci sphere of
     radius ``distance`` around the origin, looking at it, z up, ``size``² pixels."""
-    from sdfrecon.cameras import Camera, fibonacci_poses
+    from sdfrecon.geometry.camera import Camera
+    from sdfrecon.geometry.poses import fibonacci_poses
 
     return [Camera.from_fov(size, size, fov_deg, p) for p in fibonacci_poses(n_views, distance, up="z")]
 
 
 def test_views(n_views: int = N_VIEWS, n_test: int = N_TEST) -> list[int]:
     """The held-out views: ``n_test`` spread evenly over the ``n_views`` (as ``dataset=mesh_views``
-    picks them, :func:`sdfrecon.data.multiview.select_views`)."""
-    from sdfrecon.data.multiview import select_views
+    picks them, :func:`sdfrecon.data.view_selection.select_views`)."""
+    from sdfrecon.data.view_selection import select_views
 
     _, held = select_views(n_views, "all", n_test, 0)
     return list(held)
@@ -605,7 +606,7 @@ def write_scene(shape: Shape, root: Path, *, n_views: int = N_VIEWS, n_test: int
     the :func:`test_views`), the truth as ``root/<name>.ply``; return (scene folder, truth path).
     Renders are cached in ``cache_dir`` when given."""
     from sdfrecon.data.mesh_views import render_mesh_views
-    from sdfrecon.data.multiview import write_nerf_synthetic
+    from sdfrecon.data.nerf_synthetic import write_nerf_synthetic
     from sdfrecon.data.settings import MeshRenderOptions
 
     root = Path(root)

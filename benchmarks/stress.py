@@ -261,8 +261,8 @@ def case_kill_resume(c: Case, work: Path, quick: bool) -> None:
 
 WRITER = """
 import sys, torch
-from sdfrecon.runs import atomic_write_json
-from sdfrecon.train import save_checkpoint
+from sdfrecon.records.atomic import atomic_write_json
+from sdfrecon.training.checkpoint import save_checkpoint
 kind, path = sys.argv[1], sys.argv[2]
 i = 0
 print("ready", flush=True)
@@ -354,7 +354,7 @@ def main() -> int:
         for n in c.notes:
             print(f"  {c.name}: {n}")
     from benchmarks.common import machine_meta
-    from sdfrecon.runs import atomic_write_json
+    from sdfrecon.records.atomic import atomic_write_json
 
     atomic_write_json(args.out, {"meta": machine_meta("stress", {"runs lost": "0"}), "quick": args.quick,
                                  "cases": [asdict(c) for c in results], "total": asdict(tot)})

@@ -1,6 +1,6 @@
 # sdfrecon's root config. Pick a task and a scene:  python -m sdfrecon task=render scene=complex
 defaults:
-  - base_config   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_config   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - dataset: null        # chosen by tasks that need one (task=fit_points → bunny)
   - model/sdf: null      # likewise (task=fit_points → geometric)
   - model/color: null    # task=fit_images → fast
@@ -33,5 +33,5 @@ hydra:
     chdir: false
   callbacks:
     sweep_report:     # after a multirun: note failed jobs, write <sweep dir>/report.md (+ plots)
-      _target_: sdfrecon.sweep.SweepReportCallback
+      _target_: sdfrecon.launch.sweep.SweepReportCallback
       enabled: true

@@ -1,6 +1,6 @@
 """Command line: ``python -m sdfrecon task=render scene=torus`` (Hydra, ``version_base="1.3"``).
 
-Every run gets a directory and a record (:mod:`sdfrecon.runs`). A run that raises is recorded as
+Every run gets a directory and a record (:mod:`sdfrecon.records.runs`). A run that raises is recorded as
 ``failed`` with its traceback and the process exits non-zero; bad input (a config error) prints one
 clear line naming the field. A config that cannot even be composed (an unknown ``scene=``, a typo
 in a key) is recorded under ``<runs_dir>/failed/``.
@@ -29,10 +29,10 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from sdfrecon.schemas import register_resolvers
-from sdfrecon.errors import SdfreconError
-from sdfrecon.runs import RunRecord
-from sdfrecon.sweep import FAILED_JOBS, concurrent_jobs, job_threads, previous_attempts
+from sdfrecon.config.errors import SdfreconError
+from sdfrecon.config.schemas import register_resolvers
+from sdfrecon.launch.sweep import FAILED_JOBS, concurrent_jobs, job_threads, previous_attempts
+from sdfrecon.records.runs import RunRecord
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 register_resolvers()
@@ -167,12 +167,12 @@ def app(cfg: DictConfig) -> None:
 
 def _compose(argv: list[str]) -> tuple[DictConfig | None, Exception | None]:
     """Compose the config of a plain (single) run up front and check the kinds of its
-    command-line values against their defaults (:func:`sdfrecon.config.check_value_kinds`);
+    command-line values against their defaults (:func:`sdfrecon.config.root.check_value_kinds`);
     return it, or the error."""
     from hydra import compose, initialize_config_dir
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from sdfrecon.config import check_value_kinds
+    from sdfrecon.config.root import check_value_kinds
 
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
@@ -232,7 +232,7 @@ def _is_multirun(argv: list[str]) -> bool:
 def resume_dir(cfg: DictConfig) -> Path:
     """Return the run directory that ``resume=`` names: a path, or ``true`` for the newest run of
     the same task and subject that holds a checkpoint. Raise ConfigError when there is none."""
-    from sdfrecon.errors import ConfigError
+    from sdfrecon.config.errors import ConfigError
 
     value = cfg.resume
     if value is True or str(value).lower() == "true":
@@ -259,8 +259,8 @@ def _preflight(argv: list[str], cfg: DictConfig | None) -> None:
     ``runs_dir`` (read-only, not a directory, disk full, a file-size limit) or its file system has
     less than ``min_free_mb`` free. Where a record can still be written (too little space), the
     attempt is recorded as failed under ``<runs_dir>/failed/``."""
-    from sdfrecon.errors import ConfigError
-    from sdfrecon.runs import check_writable
+    from sdfrecon.config.errors import ConfigError
+    from sdfrecon.records.atomic import check_writable
 
     if any(a in ("--help", "-h", "--info", "--cfg", "-c", "--hydra-help", "--shell-completion", "-sc")
            or a.startswith("--cfg") or a.startswith("--info") for a in argv):

@@ -1,7 +1,7 @@
 """The results service: a FastAPI app over a runs directory (JSON API, pages, files, offline docs).
 
 ``create_app(Settings(runs_dir=...))`` builds the app; ``python -m service`` runs it with uvicorn.
-It reads run records through :mod:`sdfrecon.runs` and never imports torch.
+It reads run records through :mod:`sdfrecon.records.runs` and never imports torch.
 """
 from __future__ import annotations
 

@@ -44,7 +44,7 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import orjson
 
-from sdfrecon import runs
+from sdfrecon.records import runs, scan
 from service.index_rows import (ABSENT, INSERT_RUN, Row, diff_leaves, flat_leaves, parent_of, read_rows,
                                 rows_of, dumps, row_of, stored_value, value_columns)
 
@@ -150,8 +150,8 @@ def stat_signature(path: Path) -> str | None:
     return f"{st.st_ino}:{st.st_size}:{st.st_mtime_ns}:{st.st_ctime_ns}"
 
 
-is_run_dir_names = runs.is_run_dir_names
-_list_dir = runs.list_dir
+is_run_dir_names = scan.is_run_dir_names
+_list_dir = scan.list_dir
 
 
 def _join(parent: str, name: str) -> str:

@@ -25,7 +25,7 @@ MEDIA_TYPES: dict[str, str] = {
     ".glb": "model/gltf-binary",
     ".stl": "model/stl",
     ".obj": "model/obj",
-    ".npy": "application/octet-stream",  # a mesh's per-vertex error (sdfrecon/mesh_error.py)
+    ".npy": "application/octet-stream",  # a mesh's per-vertex error (sdfrecon/evaluation/mesh_error.py)
     ".json": "application/json",
     ".jsonl": "application/x-ndjson",
     ".csv": "text/csv; charset=utf-8",

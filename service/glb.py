@@ -15,7 +15,7 @@ import os
 import threading
 from pathlib import Path
 
-from sdfrecon.runs import atomic_file
+from sdfrecon.records.atomic import atomic_file
 
 CACHE_VERSION = "3"  # bump to invalidate every cached GLB when the conversion changes
 

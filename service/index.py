@@ -1,6 +1,6 @@
 """The run records under a runs directory as the service sees them: entries and the index.
 
-Records are read only through :mod:`sdfrecon.runs`, into :class:`RunEntry` (normalised, never
+Records are read only through :mod:`sdfrecon.records.runs`, into :class:`RunEntry` (normalised, never
 raising). :class:`RunIndex` keeps the persistent SQLite index of all runs
 (:mod:`service.catalog`) current and reads the records of the runs a request shows, revalidated
 against the stat of their ``run.json`` (inode, size, mtime, ctime) on every request.
@@ -19,8 +19,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, Iterable, Mapping, NamedTuple
 
-from sdfrecon import runs
-from sdfrecon.headline import HEADLINES
+from sdfrecon.records import runs, scan
+from sdfrecon.records.headline import HEADLINES
 from service.catalog import Catalog, SyncStats, stat_signature
 from service.index_rows import flat_leaves
 
@@ -216,7 +216,7 @@ class RunEntry:
     @property
     def meshes(self) -> tuple[Artifact, ...]:
         """Return the mesh artifacts: kind ``mesh`` (reconstructions) and ``gt_mesh`` (their
-        ground truth, :mod:`sdfrecon.mesh_error`)."""
+        ground truth, :mod:`sdfrecon.evaluation.mesh_error`)."""
         return tuple(a for a in self.artifacts if a.kind in MESH_KINDS)
 
     def param(self, key: str) -> tuple[bool, Any]:
@@ -482,7 +482,7 @@ class RunIndex:
             return False
         d = self.root.joinpath(*parts)
         try:
-            return d.is_dir() and any((d / m).exists() for m in runs.RUN_MARKERS)
+            return d.is_dir() and any((d / m).exists() for m in scan.RUN_MARKERS)
         except OSError:  # e.g. ENAMETOOLONG: pathlib only swallows "not found"-like errors
             return False
 

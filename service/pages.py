@@ -18,9 +18,8 @@ from service import queries as q
 from service.deps import IndexDep, StateDep
 from service.files import IMAGE_SUFFIXES
 from service.index import as_number, flatten, lookup
-from sdfrecon.headline import (HEADLINES, best_index, better_of, group_metrics, headline, metrics_for,
-                               pair_table)
-from sdfrecon.replicates import outcome
+from sdfrecon.records.headline import HEADLINES, best_index, better_of, group_metrics, headline, metrics_for, pair_table
+from sdfrecon.records.replicates import outcome
 
 TEMPLATES = Jinja2Templates(directory=str(Path(__file__).resolve().parent / "templates"))
 router = APIRouter(include_in_schema=False)
@@ -112,7 +111,7 @@ def runs_page(request: Request, index: IndexDep,
     # and the sort menu
     counts = q.summary_key_counts(index, f)
     tasks = sorted({s.task for s in page if s.task} | {t for t in counts.tasks if t})
-    # the headline metrics of the listed tasks that some run of theirs has (sdfrecon/headline.py),
+    # the headline metrics of the listed tasks that some run of theirs has (sdfrecon/records/headline.py),
     # or the columns asked for (col=…); a summary key sorted by is always shown
     picked = clean(col)
     if picked:

@@ -7,8 +7,8 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 from urllib.parse import quote
 
-from sdfrecon.headline import better_of, metrics_for
-from sdfrecon.replicates import best_group, group_replicates, outcome, rank_groups
+from sdfrecon.records.headline import better_of, metrics_for
+from sdfrecon.records.replicates import best_group, group_replicates, outcome, rank_groups
 from service import models as m
 from service import sql
 from service.files import MESH_SUFFIXES, media_type_for, safe_path
@@ -142,7 +142,7 @@ def _file_info(e: RunEntry, rel: str) -> tuple[bool, int | None]:
 def _error_links(e: RunEntry, stem: str, by_path: dict[str, Any]) -> dict[str, Any]:
     """The per-vertex error and ground truth of mesh ``<stem>.<ext>`` of ``e`` where its record lists
     them (``<stem>_error.npy``, kind vertex_error; ``gt_<stem>.ply``, kind gt_mesh: the naming of
-    :mod:`sdfrecon.mesh_error`) and the files exist; MeshOut's error/ground-truth fields."""
+    :mod:`sdfrecon.evaluation.mesh_error`) and the files exist; MeshOut's error/ground-truth fields."""
     head, _, base = stem.rpartition("/")
     pre = head + "/" if head else ""
     out: dict[str, Any] = {}
@@ -420,7 +420,7 @@ def contenders(s: m.SweepDetail, metric: str) -> list[int]:
     """The indices of ``s.jobs`` that may be its best job by ``metric``: survivors (completed, not
     collapsed) with a finite value and, where the sweep repeats configurations over seeds, only
     those of the configurations with the highest success rate for it
-    (:func:`sdfrecon.replicates.most_reliable`): one that fails more often never wins by its survivors."""
+    (:func:`sdfrecon.records.replicates.most_reliable`): one that fails more often never wins by its survivors."""
     ok = [i for i, j in enumerate(s.jobs) if j.survived and as_number(j.metrics.get(metric)) is not None]
     if not s.seed_groups:
         return ok

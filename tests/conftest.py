@@ -20,10 +20,11 @@ CONF_DIR = REPO_ROOT / "conf"
 if str(REPO_ROOT) not in sys.path:  # import sdfrecon from the checkout, wherever pytest runs
     sys.path.insert(0, str(REPO_ROOT))
 
-from sdfrecon.cameras import Camera, look_at, orbit_poses  # noqa: E402
+from sdfrecon.config.schemas import register_resolvers  # noqa: E402
+from sdfrecon.geometry.camera import Camera  # noqa: E402
+from sdfrecon.geometry.poses import look_at, orbit_poses  # noqa: E402
 from sdfrecon.scenes.build import build_scene  # noqa: E402
 from sdfrecon.scenes.scene import Scene  # noqa: E402
-from sdfrecon.schemas import register_resolvers  # noqa: E402
 
 # the configs' schemas and resolvers, as the CLI registers them: a test module that composes
 # configs must not depend on another having registered them first

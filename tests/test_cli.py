@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from PIL import Image
 
-from sdfrecon.runs import read_metrics, read_record
+from sdfrecon.records.runs import read_metrics, read_record
 
 TINY = ["camera.n_views=2", "scene.view.width=32", "scene.view.height=32", "progress=false",
         "device=cpu"]

@@ -1,6 +1,6 @@
 # One camera at `eye` looking at `target`.
 defaults:
-  - base_look_at   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_look_at   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 kind: look_at

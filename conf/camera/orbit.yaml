@@ -1,6 +1,6 @@
 # Cameras on a ring around the scene; defaults come from the scene's `view` block.
 defaults:
-  - base_orbit   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_orbit   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 kind: orbit

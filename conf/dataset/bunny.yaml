@@ -1,6 +1,6 @@
 # The assignment's bunny point cloud (10000 points, y-up, no normals): train on [::2], hold out [1::2].
 defaults:
-  - base_bunny   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_bunny   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: bunny

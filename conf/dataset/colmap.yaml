@@ -3,7 +3,7 @@
 # SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV (rays through the distortion model);
 # training inside the unit bounding sphere; mesh.ply is written back in COLMAP's world.
 defaults:
-  - base_colmap   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_colmap   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: ${stem:${.root}}

@@ -3,7 +3,7 @@
 #   python -m sdfrecon task=fit_images dataset=dtu dataset.root=/data/dtu/scan24
 # Training happens inside the unit sphere of scale_mat; mesh.ply is written in the input's world.
 defaults:
-  - base_dtu   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_dtu   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: ${stem:${.root}}

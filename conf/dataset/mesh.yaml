@@ -2,7 +2,7 @@
 # Any .ply, .obj, .stl, .vtk mesh:  dataset=mesh dataset.path=/path/to/model.obj
 # or a procedural one (sdfrecon/data/procedural.py): dataset.path=procedural:hex_nut|plane|rods
 defaults:
-  - base_mesh   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_mesh   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: ${stem:${.path}}

@@ -5,7 +5,7 @@
 #   python -m sdfrecon task=fit_images dataset=mesh_views dataset.path=../shared/data/cow.obj dataset.up=[0,1,0]
 #   python -m sdfrecon task=fit_images dataset=mesh_views dataset.path=procedural:hex_nut   # or plane, rods
 defaults:
-  - base_mesh_views   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_mesh_views   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: ${stem:${.path}}       # the file's stem, or the procedural mesh's name

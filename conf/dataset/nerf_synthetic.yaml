@@ -1,7 +1,7 @@
 # A NeRF-synthetic (Blender) scene: root/transforms_{train,val,test}.json + RGBA PNGs.
 #   python -m sdfrecon task=fit_images dataset=nerf_synthetic dataset.root=/path/to/scene
 defaults:
-  - base_nerf_synthetic   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_nerf_synthetic   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: ${stem:${.root}}

@@ -3,7 +3,7 @@
 # Poses in OpenGL axes; PINHOLE, SIMPLE_PINHOLE or OPENCV (k1, k2, p1, p2: rays through the
 # distortion model); masks from mask_path or RGBA alpha; mesh.ply undoes applied_transform.
 defaults:
-  - base_nerfstudio   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_nerfstudio   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: ${stem:${.root}}

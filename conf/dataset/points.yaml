@@ -1,7 +1,7 @@
 # Raw points from a file: .npy / .npz (key `points` or `verts`, optional `normals`),
 # .ply, or .xyz text (x y z [nx ny nz]).  dataset=points dataset.path=/path/to/cloud.xyz
 defaults:
-  - base_points   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_points   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: ${stem:${.path}}

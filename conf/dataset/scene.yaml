@@ -1,6 +1,6 @@
 # Points on an analytic scene's surface (scene=torus|complex), its exact SDF as ground truth.
 defaults:
-  - base_scene   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_scene   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: ${scene.name}

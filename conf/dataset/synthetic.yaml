@@ -2,7 +2,7 @@
 # (Lambert shading under a fixed light, primitive colours, white background); the scene's exact
 # SDF is the ground truth for Chamfer and F-score.
 defaults:
-  - base_synthetic   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_synthetic   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: ${scene.name}

@@ -1,6 +1,6 @@
 # Sphere tracing of the scene's SDF (sdfrecon/render/sphere_tracing.py).
 defaults:
-  - base_sphere_tracer   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_sphere_tracer   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: sphere_tracer

@@ -1,7 +1,7 @@
 # Volume rendering of an SDF field (sdfrecon/render/volume_renderer.py), for task=fit_images. Read into
 # sdfrecon/render/settings.py (RendererSettings), whose defaults equal these values (tests/render/test_settings.py).
 defaults:
-  - base_volume   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_volume   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: volume

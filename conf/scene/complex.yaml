@@ -2,7 +2,7 @@
 # two interlocking chain links at the centre, and a ring of 12 upright tori facing outwards,
 # each circled by 12 spheres. Every primitive faces the camera at some point of a turntable.
 defaults:
-  - base_scene   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_scene   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: complex

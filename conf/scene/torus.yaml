@@ -1,6 +1,6 @@
 # The reference writeup's torus: ring in the xy-plane, R = 1.0, r = 0.25, at the origin.
 defaults:
-  - base_scene   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_scene   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: torus

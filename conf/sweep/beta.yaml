@@ -5,7 +5,7 @@
 #   python -m sdfrecon +sweep=beta +profile=quick     # about a minute a job
 #   python -m sdfrecon +sweep=beta dataset=lego       # one dataset only
 #   python -m sdfrecon +sweep=beta hydra.mode=RUN sweep_point=fixed_0.01   # one point, one run
-# The report (python -m sdfrecon.report <sweep dir>, written at the end) plots PSNR, Chamfer and
+# The report (python -m sdfrecon.records.report <sweep dir>, written at the end) plots PSNR, Chamfer and
 # the surface's signed bias against beta.
 defaults:
   - override /task: fit_images

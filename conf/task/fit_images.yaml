@@ -4,7 +4,7 @@
 #   python -m sdfrecon task=fit_images dataset=lego            # lego at 128x128
 #   python -m sdfrecon +experiment=images_assignment dataset=lego   # the assignment's setting
 defaults:
-  - base_fit_images@task   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_fit_images@task   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - override /dataset: synthetic
   - override /model/sdf: grid
   - override /model/color: fast

@@ -4,7 +4,7 @@
 #   python -m sdfrecon task=fit_points dataset=mesh dataset.path=../shared/data/cow.obj
 #   python -m sdfrecon +experiment=points_assignment        # the assignment's recipe
 defaults:
-  - base_fit_points@task   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_fit_points@task   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - override /dataset: bunny
   - override /model/sdf: geometric
 

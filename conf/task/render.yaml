@@ -1,6 +1,6 @@
 # Sphere-trace the scene from every camera: a PNG per view and a turntable GIF.
 defaults:
-  - base_render   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_render   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: render

@@ -1,6 +1,6 @@
 """The launcher of ``hydra/launcher=ray_local`` and ``ray_cluster``: hydra-ray-launcher's, waiting
 for every job and recording the ones Ray lost with their node, and checking each job's node against
-the driver — its environment, its data paths (:mod:`sdfrecon.ray_launcher`, :mod:`sdfrecon.cluster`).
+the driver — its environment, its data paths (:mod:`sdfrecon.launch.ray_launcher`, :mod:`sdfrecon.launch.cluster`).
 
 Defined here because Hydra accepts launcher classes from the ``hydra_plugins`` namespace only;
 Ray is imported when a sweep launches, not when Hydra scans its plugins at every start. The config
@@ -34,13 +34,13 @@ ConfigStore.instance().store(group="hydra/launcher", name="sdfrecon_ray", node=S
 
 class RayLauncher(PluginRayLauncher):
     """hydra-ray-launcher's ``RayLauncher`` (same ``ray.init`` / ``ray.remote`` config) whose jobs
-    outlive a lost node and are checked on theirs: see :func:`sdfrecon.ray_launcher.launch`."""
+    outlive a lost node and are checked on theirs: see :func:`sdfrecon.launch.ray_launcher.launch`."""
 
     def __init__(self, ray: DictConfig, env_check: str = "error") -> None:
         super().__init__(ray=ray)
         self.env_check = env_check
 
     def launch(self, job_overrides: Sequence[Sequence[str]], initial_job_idx: int) -> Sequence[JobReturn]:
-        from sdfrecon.ray_launcher import launch
+        from sdfrecon.launch.ray_launcher import launch
 
         return launch(self, job_overrides, initial_job_idx)

@@ -1,6 +1,7 @@
 """What the loaders of captured scenes (DTU, nerfstudio, COLMAP) share beside
-:func:`sdfrecon.data.multiview.check_common`: images and masks read and resized to a width with the aspect kept, and the cache of the
-decoded views (as nerf_synthetic's: ``.npz`` under ``cache_dir``, keyed by what was read)."""
+:func:`sdfrecon.data.layout_checks.check_common`: images and masks read and resized to a width with
+the aspect kept, and the cache of the decoded views (:mod:`sdfrecon.data.image_cache`, as
+nerf_synthetic's: ``.npz`` under ``cache_dir``, keyed by what was read)."""
 from __future__ import annotations
 
 import hashlib
@@ -12,8 +13,8 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from PIL import Image
 
-from sdfrecon.data.multiview import DEFAULT_CACHE_DIR, _read_cache, _write_cache
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.image_cache import DEFAULT_CACHE_DIR, _read_cache, _write_cache
 
 CACHE_VERSION = 1
 

@@ -6,7 +6,7 @@ wheels carry a whole reconstruction library for what is three small tables here:
 
 * cameras: ``CAMERA_ID MODEL WIDTH HEIGHT PARAMS…``; models SIMPLE_PINHOLE (f, cx, cy), PINHOLE
   (fx, fy, cx, cy), SIMPLE_RADIAL (f, cx, cy, k), RADIAL (f, cx, cy, k1, k2) and OPENCV (fx, fy,
-  cx, cy, k1, k2, p1, p2); the distortion goes into the rays (:class:`~sdfrecon.cameras.Camera`).
+  cx, cy, k1, k2, p1, p2); the distortion goes into the rays (:class:`~sdfrecon.geometry.camera.Camera`).
   COLMAP puts the first pixel's centre at (0.5, 0.5), as this project does.
 * images: ``IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME`` then a line of 2-D points; the pose is
   world-to-camera (``x_cam = R(q)·x + t``, OpenCV axes).
@@ -30,10 +30,11 @@ from typing import Any, BinaryIO, Sequence
 import numpy as np
 import torch
 
-from sdfrecon.cameras import Camera
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.kinds import as_settings
 from sdfrecon.data.multiview import MultiViewDataset
-from sdfrecon.data.settings import ColmapSettings, as_settings
-from sdfrecon.errors import ConfigError
+from sdfrecon.data.settings import ColmapSettings
+from sdfrecon.geometry.camera import Camera
 
 # model id → (name, number of parameters); the ones this reader turns into cameras are SUPPORTED
 MODELS = {0: ("SIMPLE_PINHOLE", 3), 1: ("PINHOLE", 4), 2: ("SIMPLE_RADIAL", 4), 3: ("RADIAL", 5),
@@ -336,7 +337,7 @@ def load_colmap(root: str | os.PathLike, size: int | None = 128, background: Seq
     the frame of its unit bounding sphere (``world_from_scene`` back to COLMAP's world), images in
     name order. Errors name the file and field."""
     from sdfrecon.data.capture import cached_views, composite, read_image, read_mask
-    from sdfrecon.data.multiview import check_common
+    from sdfrecon.data.layout_checks import check_common
     from sdfrecon.data.scene_bounds import normalize_cameras, resolve_bounds
 
     root_p, bg = check_common(root, size, background, holdout_every)

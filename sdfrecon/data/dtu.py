@@ -13,7 +13,7 @@ pixels; it is split into intrinsics K and a rotation by an RQ decomposition of i
 (``−M⁻¹ p₄``), so the poses are exact whatever the scale of ``scale_mat``. K's skew (zero for
 DTU's calibration up to rounding) is dropped, and a camera with a real one refused. NeuS's pixel
 convention (the first pixel's centre at 0) is kept by adding 0.5 to the principal point
-(:meth:`~sdfrecon.cameras.Camera.rays` puts pixel centres at +0.5).
+(:meth:`~sdfrecon.geometry.camera.Camera.rays` puts pixel centres at +0.5).
 
 Training happens in the normalised frame (bounding sphere: the unit sphere); the dataset's
 ``world_from_scene`` is ``scale_mat_0`` so that meshes are written in the input's world
@@ -34,11 +34,12 @@ import numpy as np
 import torch
 from PIL import Image
 
-from sdfrecon.cameras import Camera
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.kinds import as_settings
 from sdfrecon.data.multiview import MultiViewDataset
-from sdfrecon.data.settings import DtuSettings, as_settings
-from sdfrecon.mesh import similarity_scale
+from sdfrecon.data.settings import DtuSettings
+from sdfrecon.geometry.camera import Camera
+from sdfrecon.geometry.mesh import similarity_scale
 
 IMAGE_EXTS = (".png", ".jpg", ".jpeg")
 
@@ -108,7 +109,7 @@ def load_dtu(root: str | os.PathLike, size: int | None = 200, background: Sequen
     ``world_from_scene`` = ``scale_mat_0``. Every bad input raises :class:`ConfigError` naming the
     file and field."""
     from sdfrecon.data.capture import cached_views, composite, read_image, read_mask
-    from sdfrecon.data.multiview import check_common
+    from sdfrecon.data.layout_checks import check_common
 
     root_p, bg = check_common(root, size, background)
     images = _list_images(root_p / "image", "dataset.root")

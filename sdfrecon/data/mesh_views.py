@@ -1,7 +1,7 @@
 """Multi-view images of a triangle mesh, rendered off-screen by VTK (pyvista), with exact cameras.
 
-:func:`render_mesh_views` renders a :class:`~sdfrecon.mesh.Mesh` from
-:class:`~sdfrecon.cameras.Camera` poses into a :class:`~sdfrecon.data.multiview.MultiViewDataset`
+:func:`render_mesh_views` renders a :class:`~sdfrecon.geometry.mesh.Mesh` from
+:class:`~sdfrecon.geometry.camera.Camera` poses into a :class:`~sdfrecon.data.multiview.MultiViewDataset`
 whose pixels line up exactly with :meth:`Camera.rays` (tested against analytic ray–sphere coverage).
 
 Shading. Phong (``ambient``, ``diffuse``, ``specular``, ``specular_power``) under two directional
@@ -46,12 +46,15 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
-from sdfrecon.cameras import Camera, _up_frame, fibonacci_poses, orbit_poses
-from sdfrecon.data.multiview import DEFAULT_CACHE_DIR, MultiViewDataset
-from sdfrecon.data.settings import MeshCameraSettings, MeshRenderOptions, MeshViewsSettings, _vec3, as_settings
-from sdfrecon.errors import ConfigError
-from sdfrecon.mesh import Mesh
-from sdfrecon.runs import atomic_file
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.image_cache import DEFAULT_CACHE_DIR
+from sdfrecon.data.kinds import _vec3, as_settings
+from sdfrecon.data.multiview import MultiViewDataset
+from sdfrecon.data.settings import MeshCameraSettings, MeshRenderOptions, MeshViewsSettings
+from sdfrecon.geometry.camera import Camera
+from sdfrecon.geometry.mesh import Mesh
+from sdfrecon.geometry.poses import _up_frame, fibonacci_poses, orbit_poses
+from sdfrecon.records.atomic import atomic_file
 
 CACHE_VERSION = 1
 
@@ -72,7 +75,7 @@ def mesh_view_cameras(cam_cfg: Any, center: Sequence[float], half_diagonal: floa
     around a mesh's bounding sphere (centre ``center``, radius ``half_diagonal``, world units),
     all looking at the centre from distance ``radius_factor × half_diagonal`` with horizontal
     field of view ``fov_deg`` over ``width × height`` pixels: ``kind: fibonacci`` on a Fibonacci
-    spiral (:func:`~sdfrecon.cameras.fibonacci_poses`) within the elevation band (degrees from the
+    spiral (:func:`~sdfrecon.geometry.poses.fibonacci_poses`) within the elevation band (degrees from the
     plane perpendicular to ``up``), ``kind: ring`` evenly in azimuth at ``elevation_deg``. Errors
     name the field under ``field_prefix``."""
     s = cam_cfg if isinstance(cam_cfg, MeshCameraSettings) else MeshCameraSettings.from_config(cam_cfg, field_prefix)
@@ -152,7 +155,7 @@ def _block_mean(a: np.ndarray, s: int) -> np.ndarray:
 def _render_arrays(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOptions, center: np.ndarray,
                    radius: float) -> tuple[np.ndarray, np.ndarray]:
     """Render every camera; return images (N, H, W, 3) and coverage masks (N, H, W), float32."""
-    from sdfrecon.viz import _pyvista
+    from sdfrecon.render.viz import _pyvista
 
     pv = _pyvista()
     cam0 = cameras[0]

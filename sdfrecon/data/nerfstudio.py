@@ -17,7 +17,7 @@ Fields (top level, or per frame where a frame overrides them)::
 Images are resized to ``size`` pixels wide (aspect kept); an RGBA image's alpha or the frame's
 mask (grey, white = object) gives the coverage mask and composites the image onto ``background``.
 Distortion is not resampled away: the rays go through the OpenCV model
-(:class:`~sdfrecon.cameras.Camera`'s ``distortion``). The bounding sphere comes from the sparse
+(:class:`~sdfrecon.geometry.camera.Camera`'s ``distortion``). The bounding sphere comes from the sparse
 points or the cameras (:mod:`sdfrecon.data.scene_bounds`) unless ``bound_center``/``bound_radius``
 are given, in the poses' world; training happens in the frame where it is the unit sphere. Evaluation views: every ``holdout_every``-th frame unless
 ``eval_views`` says otherwise.
@@ -33,11 +33,13 @@ import numpy as np
 import torch
 from PIL import Image
 
-from sdfrecon.cameras import Camera, blender_to_opencv
-from sdfrecon.data.multiview import MultiViewDataset, _read_json
-from sdfrecon.data.settings import NerfstudioSettings, as_settings
-from sdfrecon.errors import ConfigError
-from sdfrecon.mesh import similarity_scale
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.kinds import as_settings
+from sdfrecon.data.layout_checks import _read_json
+from sdfrecon.data.multiview import MultiViewDataset
+from sdfrecon.data.settings import NerfstudioSettings
+from sdfrecon.geometry.camera import Camera, blender_to_opencv
+from sdfrecon.geometry.mesh import similarity_scale
 
 CAMERA_MODELS = ("PINHOLE", "SIMPLE_PINHOLE", "OPENCV")
 INTRINSICS = ("fl_x", "fl_y", "cx", "cy", "w", "h", "k1", "k2", "k3", "k4", "p1", "p2", "camera_model")
@@ -109,7 +111,7 @@ def load_nerfstudio(root: str | os.PathLike, size: int | None = 128, background:
     the capture's world (that normalisation and ``applied_transform`` undone) and ``holdout``
     every ``holdout_every``-th frame. Errors name the file and field."""
     from sdfrecon.data.capture import cached_views, composite, read_image, read_mask
-    from sdfrecon.data.multiview import check_common
+    from sdfrecon.data.layout_checks import check_common
     from sdfrecon.data.scene_bounds import normalize_cameras, resolve_bounds
 
     root_p, bg = check_common(root, size, background, holdout_every)
@@ -194,7 +196,7 @@ def write_nerfstudio(root: str | os.PathLike, ds: MultiViewDataset, applied_tran
     ns-process-data records the one it applied to COLMAP's world. ``points`` (N, 3), in the poses'
     frame, are written as ``sparse_pc.ply`` and named by ``ply_file_path`` (the sparse points
     ns-process-data exports, which bound the scene)."""
-    from sdfrecon.cameras import opencv_to_blender
+    from sdfrecon.geometry.camera import opencv_to_blender
 
     root = Path(root)
     (root / "images").mkdir(parents=True, exist_ok=True)

@@ -16,11 +16,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from sdfrecon.config import resolve_path
-from sdfrecon.data.settings import (MIN_POINTS, MeshPointsSettings, PointDatasetSettings, PointFileSettings,
-                                    ScenePointsSettings, as_settings)
-from sdfrecon.errors import ConfigError
-from sdfrecon.mesh import Mesh, load_mesh
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.config.root import resolve_path
+from sdfrecon.data.kinds import MIN_POINTS, as_settings
+from sdfrecon.data.points_settings import (MeshPointsSettings, PointDatasetSettings, PointFileSettings,
+                                           ScenePointsSettings)
+from sdfrecon.geometry.mesh import Mesh, load_mesh
 
 POINT_SUFFIXES = (".npy", ".npz", ".ply", ".xyz", ".txt")
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".vtk", ".vtp", ".off")
@@ -168,7 +169,7 @@ def _split(points: np.ndarray, normals: np.ndarray | None, mode: str
 
 def load_point_cloud(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> PointCloud:
     """Return the point cloud described by a ``dataset`` config (a dict, DictConfig or
-    :class:`~sdfrecon.data.settings.PointDatasetSettings`; ``kind``: bunny | points | mesh |
+    :class:`~sdfrecon.data.points_settings.PointDatasetSettings`; ``kind``: bunny | points | mesh |
     scene), its samples drawn with ``seed``. ``scene_cfg`` is the scene config used by
     ``kind: scene``."""
     s = as_settings(PointDatasetSettings, cfg)

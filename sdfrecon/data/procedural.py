@@ -1,6 +1,6 @@
 """Procedural test meshes made by this project: exact polygonal solids, not marching-cubes output.
 
-Each is a closed, 2-manifold triangle mesh (:class:`~sdfrecon.mesh.Mesh`: float64 vertices, int64
+Each is a closed, 2-manifold triangle mesh (:class:`~sdfrecon.geometry.mesh.Mesh`: float64 vertices, int64
 faces, counter-clockwise seen from outside, so face normals point outwards), one connected
 component, in its own coordinates (z up, roughly centred on the origin, units arbitrary):
 
@@ -17,7 +17,7 @@ component, in its own coordinates (z up, roughly centred on the origin, units ar
 
 Unions are exact mesh booleans by manifold3d (``trimesh.boolean.union(..., engine="manifold")``).
 :func:`resolve_mesh_source` turns a dataset's ``path`` — a mesh file or ``procedural:<name>`` —
-into a mesh, with :class:`~sdfrecon.errors.ConfigError` naming the field for bad input.
+into a mesh, with :class:`~sdfrecon.config.errors.ConfigError` naming the field for bad input.
 """
 from __future__ import annotations
 
@@ -28,8 +28,8 @@ from typing import Callable
 
 import numpy as np
 
-from sdfrecon.errors import ConfigError
-from sdfrecon.mesh import Mesh, load_mesh
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.geometry.mesh import Mesh, load_mesh
 
 PREFIX = "procedural:"
 PROCEDURAL = ("hex_nut", "plane", "rods")
@@ -208,10 +208,10 @@ def procedural_mesh(name: str) -> Mesh:
 def load_mesh_source(spec: str, field: str = "dataset.path") -> tuple[Mesh, str]:
     """Return ``(mesh, source)`` for a mesh file path or ``procedural:<name>``: the mesh and a
     description of where it came from (the resolved file path, or the spec itself). File paths are
-    resolved like every dataset path (:func:`sdfrecon.config.resolve_path`: as given, else relative
+    resolved like every dataset path (:func:`sdfrecon.config.root.resolve_path`: as given, else relative
     to the project root). Raises :class:`ConfigError` naming ``field`` for an unknown procedural
     name, a missing or unreadable file, or an unsupported file type."""
-    from sdfrecon.config import resolve_path
+    from sdfrecon.config.root import resolve_path
 
     if spec is None or str(spec).strip() == "":
         raise ConfigError(field, "no mesh given (expected a mesh file or procedural:<name>)")

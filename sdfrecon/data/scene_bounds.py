@@ -19,7 +19,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 
 
 def bounds_from_points(points: np.ndarray, margin: float = 1.1, keep: float = 0.98) -> tuple[np.ndarray, float]:
@@ -100,7 +100,7 @@ def normalize_cameras(cameras: Sequence[Any], centre: np.ndarray, radius: float)
     origin, and the 4×4 similarity from that frame back to theirs (``x = radius·x' + centre``)."""
     import torch
 
-    from sdfrecon.cameras import Camera
+    from sdfrecon.geometry.camera import Camera
 
     out = []
     for c in cameras:

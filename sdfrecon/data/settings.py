@@ -1,5 +1,5 @@
-"""Settings of a ``dataset`` node (``conf/dataset/*.yaml``), one default each: those of the kind's
-YAML file, so a caller that leans on a default loads what the app loads.
+"""Settings of a multi-view ``dataset`` node (``conf/dataset/*.yaml``), one default each: those of the
+kind's YAML file, so a caller that leans on a default loads what the app loads.
 
 Multi-view (image) datasets, read by :func:`sdfrecon.data.split.load_multiview`: every kind shares
 :class:`MultiViewSettings` (``name``, ``background``, the view split ``n_views`` / ``eval_views`` /
@@ -8,111 +8,30 @@ Multi-view (image) datasets, read by :func:`sdfrecon.data.split.load_multiview`:
 :class:`MeshViewsSettings` (a mesh rendered by VTK: :class:`MeshCameraSettings`,
 :class:`MeshRenderOptions`), and the captures read from disk, :class:`CaptureSettings` (``root``,
 ``size``, ``cache``, ``cache_dir``): :class:`NerfSyntheticSettings`, :class:`DtuSettings`,
-:class:`NerfstudioSettings` and :class:`ColmapSettings`. Point datasets, read by
-:func:`sdfrecon.data.points.load_point_cloud`: :class:`PointDatasetSettings` (``name``, ``up``)
-with :class:`PointFileSettings` (``points``), :class:`BunnySettings`, :class:`MeshPointsSettings`
-(``mesh``) and :class:`ScenePointsSettings` (``scene``).
-
-Every class is frozen, checks its values on construction and refuses unknown keys, raising
-:class:`~sdfrecon.errors.ConfigError` with the config key (``dataset.eval_views``,
-``dataset.camera.fov_deg``, …). ``from_config`` takes a dict or DictConfig; on the base classes it
-picks the class of the node's ``kind``. A missing key takes the default, a null is a value (where
-the YAML documents one: ``size``, ``cache_dir``, ``gt_mesh``, ``bound_center`` …). Where files
-are checked (``root``, ``path``) is the loaders' business, not these classes'.
+:class:`NerfstudioSettings` and :class:`ColmapSettings`. The point datasets' settings are in
+:mod:`sdfrecon.data.points_settings`; what both families share (one class per ``kind``, the value
+checks, :func:`~sdfrecon.data.kinds.as_settings`, and how every class checks its values, refuses
+unknown keys and reads a node) in :mod:`sdfrecon.data.kinds`.
 """
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Mapping
 from dataclasses import InitVar, dataclass, field, fields
-from typing import Any, ClassVar, TypeVar
+from typing import Any
 
 import numpy as np
 
-from sdfrecon.cameras import CameraSettings, SphereCameraSettings, _count, _real, axis_vector
-from sdfrecon.config import to_plain
-from sdfrecon.data.multiview import (ENVIRONMENTS, EVAL_SPLITS, SPLITS, _background, check_holdout_every,
-                                     check_size)
+from sdfrecon.config.errors import ConfigError, require_flag, require_int, require_known, set_frozen
+from sdfrecon.config.root import to_plain
+from sdfrecon.data.environment import ENVIRONMENTS
+from sdfrecon.data.kinds import MIN_POINTS, Vec3, _Kinds, _names, _text, _vec3
+from sdfrecon.data.layout_checks import _background, check_holdout_every, check_size
+from sdfrecon.data.nerf_synthetic import EVAL_SPLITS, SPLITS
 from sdfrecon.data.scene_bounds import check_center, check_radius
-from sdfrecon.errors import ConfigError, require_flag, require_int, require_known, set_frozen
+from sdfrecon.geometry.camera_settings import CameraSettings, SphereCameraSettings, _count, _real
 
-MIN_POINTS = 16  # the fewest points a point dataset trains on
 MESH_CAMERA_KINDS = ("fibonacci", "ring")
-
-Vec3 = tuple[float, float, float]
-S = TypeVar("S")
-
-
-# -- value checks -------------------------------------------------------------------------------
-
-def _vec3(v: Any, where: str) -> Vec3:
-    """A non-zero finite 3-vector, or an axis name (``x``, ``-y``, …) turned into one."""
-    if isinstance(v, str):
-        try:
-            return tuple(axis_vector(v).tolist())  # type: ignore[return-value]
-        except ConfigError as e:
-            raise ConfigError(where, str(e)[len(e.field) + 2:]) from e
-    try:
-        a = np.asarray(list(v), dtype=np.float64)
-        ok = a.shape == (3,) and bool(np.isfinite(a).all()) and float(np.linalg.norm(a)) > 0
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        raise ConfigError(where, f"expected a non-zero 3-vector or an axis name, got {v!r}")
-    return tuple(float(x) for x in a)  # type: ignore[return-value]
-
-
-def _text(key: str, value: Any, nullable: bool = False) -> str | None:
-    """A non-empty string (a file or directory name), or None when ``nullable``."""
-    if value is None and nullable:
-        return None
-    if isinstance(value, os.PathLike):
-        value = os.fspath(value)
-    if not isinstance(value, str) or not value:
-        raise ConfigError(key, f"expected a name{' (or null)' if nullable else ''}, got {value!r}")
-    return value
-
-
-def _names(cls: type) -> list[str]:
-    return [f.name for f in fields(cls)]
-
-
-def _node(cfg: Any) -> dict[str, Any]:
-    """``cfg`` (a dict or DictConfig) as a plain dict."""
-    cfg = to_plain(cfg)
-    if not isinstance(cfg, Mapping):
-        raise ConfigError("dataset", f"expected a mapping, got {cfg!r}")
-    return dict(cfg)
-
-
-class _Kinds:
-    """A family of settings classes, one per ``dataset.kind`` (``KINDS``; each sets the default of
-    its ``kind`` field): ``from_config`` on the family's base picks the kind's class, on a kind's
-    class builds that class."""
-
-    KINDS: ClassVar[dict[str, type]]
-    EXPECTED: ClassVar[str]  # the kinds, for the message
-
-    def _check_kind(self) -> None:
-        want = getattr(type(self), "kind", None)  # (the class attribute: the kind's default)
-        if want is None:
-            raise TypeError(f"{type(self).__name__} is a family's base: build a kind's class, or use from_config")
-        if self.kind != want:  # type: ignore[attr-defined]
-            raise ConfigError("dataset.kind", f"expected {want!r}, got {self.kind!r}")  # type: ignore[attr-defined]
-
-    @classmethod
-    def from_config(cls: type[S], cfg: Any) -> S:
-        """Build from a ``dataset`` node (a dict or DictConfig); unknown keys raise a ConfigError."""
-        node = _node(cfg)
-        target: type = cls
-        if "kind" not in _names(cls):  # a family's base: the class of the node's kind
-            kind = node.get("kind")
-            if not isinstance(kind, str) or kind not in cls.KINDS:  # type: ignore[attr-defined]
-                raise ConfigError("dataset.kind", "unknown " + cls.EXPECTED.format(kind=kind))  # type: ignore[attr-defined]
-            target = cls.KINDS[kind]  # type: ignore[attr-defined]
-        require_known("dataset", node, _names(target))
-        return target(**node)
 
 
 # -- multi-view datasets ------------------------------------------------------------------------
@@ -121,7 +40,7 @@ class _Kinds:
 class MultiViewSettings(_Kinds):
     """What every multi-view dataset has. ``name``: the run's subject (None: the loader's);
     ``background``: RGB in [0, 1] behind the object; the split (see
-    :func:`~sdfrecon.data.multiview.select_views`): ``n_views`` training views (``all`` or a
+    :func:`~sdfrecon.data.view_selection.select_views`): ``n_views`` training views (``all`` or a
     count), ``eval_views`` (a count spread evenly, a list of indices, or ``holdout``: the
     dataset's own held-out frames) and ``view_seed``; ``gt_mesh`` (a mesh file or
     ``procedural:<name>`` in the input's world) sampled at ``n_gt_points`` points for Chamfer /
@@ -157,7 +76,7 @@ class MultiViewSettings(_Kinds):
         set_frozen(self, "up", _vec3(self.up, "dataset.up"))
 
     def eval_views_for(self, holdout: list[int], source: str) -> int | list[int]:
-        """``eval_views`` for :func:`~sdfrecon.data.multiview.select_views`: ``holdout`` becomes
+        """``eval_views`` for :func:`~sdfrecon.data.view_selection.select_views`: ``holdout`` becomes
         the dataset's held-out frames (``holdout``; none: a ConfigError naming ``source``)."""
         ev = self.eval_views
         if ev == "holdout":
@@ -184,7 +103,7 @@ def _bound_choice(value: object) -> None:
 class SyntheticSettings(MultiViewSettings):
     """``kind: synthetic`` (``conf/dataset/synthetic.yaml``): the scene (``scene=…``) rendered by
     the sphere tracer from ``camera`` (required: the YAML takes its ring from the scene's
-    ``view``; a :class:`~sdfrecon.cameras.CameraSettings`, ``kind: sphere`` unless given), Lambert
+    ``view``; a :class:`~sdfrecon.geometry.camera_settings.CameraSettings`, ``kind: sphere`` unless given), Lambert
     shading with ``ambient`` (in [0, 1]) under a light towards ``light_dir``; ``environment``
     (null or ``sky``) replaces the background; ``use_masks`` false drops the hit masks;
     ``bound`` (:data:`BOUNDS`) and ``bound_margin`` the bounding sphere; ``supersample`` k traces k×k rays a
@@ -502,95 +421,3 @@ MultiViewSettings.KINDS = {c.kind: c for c in (  # type: ignore[misc]
     NerfSyntheticSettings, SyntheticSettings, MeshViewsSettings, DtuSettings, NerfstudioSettings, ColmapSettings)}
 MultiViewSettings.EXPECTED = ("multi-view dataset kind {kind!r}; expected nerf_synthetic, synthetic, mesh_views, "
                               "dtu, nerfstudio or colmap")
-
-
-# -- point datasets -----------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class PointDatasetSettings(_Kinds):
-    """What every point dataset has: ``name`` (the run's subject; None: the kind) and ``up``, the
-    up axis of pictures (a 3-vector or an axis name; the bunny and the cow are y-up)."""
-
-    name: str | None = None
-    up: Vec3 = (0.0, 1.0, 0.0)
-
-    def __post_init__(self) -> None:
-        self._check_kind()
-        if self.name is not None:
-            set_frozen(self, "name", str(self.name))
-        set_frozen(self, "up", _vec3(self.up, "dataset.up"))
-
-
-SPLIT_MODES = ("alternate", "none")
-
-
-@dataclass(frozen=True)
-class PointFileSettings(PointDatasetSettings):
-    """``kind: points`` (``conf/dataset/points.yaml``): points read from ``path`` (.npy, .npz
-    with array ``key`` — null: ``points`` or ``verts`` —, .ply, .xyz); ``split`` alternate trains
-    on [::2] and holds out [1::2], none evaluates on the training points."""
-
-    kind: str = "points"
-    path: str | None = None
-    key: str | None = None
-    split: str = "alternate"
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        set_frozen(self, "key", _text("dataset.key", self.key, nullable=True))
-        if self.split not in SPLIT_MODES:
-            raise ConfigError("dataset.split", f"unknown split {self.split!r}; expected alternate or none")
-
-
-@dataclass(frozen=True)
-class BunnySettings(PointFileSettings):
-    """``kind: bunny`` (``conf/dataset/bunny.yaml``): the assignment's point cloud."""
-
-    kind: str = "bunny"
-    name: str | None = "bunny"
-    path: str | None = "../shared/data/bunny_pointcloud.npz"
-    key: str | None = "verts"
-
-
-@dataclass(frozen=True)
-class _SampledPointsSettings(PointDatasetSettings):
-    """Points sampled on a surface: ``n_points`` training points (at least :data:`MIN_POINTS`) and
-    ``n_held_out`` drawn independently for evaluation, with their normals when ``use_normals``."""
-
-    n_points: int = 5000
-    n_held_out: int = 5000
-    use_normals: bool = True
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        require_int("dataset.n_points", self.n_points, MIN_POINTS)
-        require_int("dataset.n_held_out", self.n_held_out, 1)
-        require_flag("dataset.use_normals", self.use_normals)
-
-
-@dataclass(frozen=True)
-class MeshPointsSettings(_SampledPointsSettings):
-    """``kind: mesh`` (``conf/dataset/mesh.yaml``): points on the mesh at ``path`` (a mesh file or
-    ``procedural:<name>``), which is the ground truth."""
-
-    kind: str = "mesh"
-    path: str | None = "../shared/data/cow.obj"
-
-
-@dataclass(frozen=True)
-class ScenePointsSettings(_SampledPointsSettings):
-    """``kind: scene`` (``conf/dataset/scene.yaml``): points on the analytic scene's surface
-    (``scene=…``), whose exact SDF is the ground truth."""
-
-    kind: str = "scene"
-    up: Vec3 = (0.0, 0.0, 1.0)
-
-
-PointDatasetSettings.KINDS = {c.kind: c for c in (  # type: ignore[misc]
-    BunnySettings, PointFileSettings, MeshPointsSettings, ScenePointsSettings)}
-PointDatasetSettings.EXPECTED = "dataset kind {kind!r}; expected bunny, points, mesh or scene"
-
-
-def as_settings(cls: type[S], cfg: Any) -> S:
-    """``cfg`` itself if it is a ``cls``, else ``cls.from_config(cfg)`` (a dict or DictConfig)."""
-    return cfg if isinstance(cfg, cls) else cls.from_config(cfg)  # type: ignore[attr-defined]

@@ -17,12 +17,17 @@ from typing import Any
 import numpy as np
 import torch
 
-from sdfrecon.data.multiview import (ENVIRONMENTS, MultiViewDataset, load_nerf_synthetic, render_synthetic_views,
-                                     select_views, with_environment)
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.environment import ENVIRONMENTS, with_environment
+from sdfrecon.data.kinds import as_settings
+from sdfrecon.data.multiview import MultiViewDataset
+from sdfrecon.data.nerf_synthetic import load_nerf_synthetic
+from sdfrecon.data.points_settings import ScenePointsSettings
 from sdfrecon.data.settings import (DtuSettings, MeshViewsSettings, MultiViewSettings, NerfstudioSettings,
-                                    NerfSyntheticSettings, ScenePointsSettings, SyntheticSettings, as_settings)
-from sdfrecon.errors import ConfigError
-from sdfrecon.mesh import Mesh
+                                    NerfSyntheticSettings, SyntheticSettings)
+from sdfrecon.data.synthetic import render_synthetic_views
+from sdfrecon.data.view_selection import select_views
+from sdfrecon.geometry.mesh import Mesh
 
 
 @dataclass
@@ -77,8 +82,8 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
         if not s.use_masks:
             ds.masks = None
     elif isinstance(s, SyntheticSettings):
-        from sdfrecon.cameras import cameras_from_config
         from sdfrecon.data.points import load_point_cloud
+        from sdfrecon.geometry.camera_settings import cameras_from_config
         from sdfrecon.render.surface import SurfaceRenderOptions
         from sdfrecon.scenes.build import build_scene
 

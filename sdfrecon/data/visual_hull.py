@@ -34,8 +34,8 @@ import torch
 from scipy import ndimage
 from torch import Tensor
 
-from sdfrecon.cameras import Camera
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.geometry.camera import Camera
 
 
 @dataclass
@@ -137,7 +137,7 @@ def visual_hull(cameras: Sequence[Camera], masks: Tensor, center: Sequence[float
             zs = torch.where(front, z, torch.ones_like(z))
             x, y = p[:, 0] / zs, p[:, 1] / zs
             if cam.distortion is not None:
-                from sdfrecon.cameras import distort
+                from sdfrecon.geometry.camera import distort
                 x, y = distort(x, y, cam.distortion)
             u = torch.floor(cam.fx * x + cam.cx)
             v = torch.floor(cam.fy * y + cam.cy)

@@ -16,9 +16,9 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from sdfrecon.config.settings_base import as_settings
 from sdfrecon.models.embedding import HarmonicEmbedding
 from sdfrecon.models.settings import ColorSettings
-from sdfrecon.settings_base import as_settings
 
 
 class ColorNet(nn.Module):

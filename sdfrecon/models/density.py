@@ -24,8 +24,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from sdfrecon.config.settings_base import as_settings
 from sdfrecon.models.settings import NeuSNaiveSettings, NeuSSettings, VolSDFSettings, density_settings
-from sdfrecon.settings_base import as_settings
 
 
 #: the distance a renderer gives samples it skips (empty space): far outside any surface, so every

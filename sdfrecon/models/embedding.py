@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 
 
 class HarmonicEmbedding(nn.Module):

@@ -21,7 +21,7 @@ from sdfrecon.models.color_net import ColorNet
 if TYPE_CHECKING:
     import numpy as np
 
-    from sdfrecon.mesh import Mesh
+    from sdfrecon.geometry.mesh import Mesh
 
 
 class SurfaceField(nn.Module):
@@ -48,7 +48,7 @@ class SurfaceField(nn.Module):
         net gets a feature head of ``model.color.n_features`` outputs. ``model.background``
         (optional) chooses the background: a learned directional one starts at
         ``background_color``; ``auto`` learns one when the dataset ``has_masks`` not."""
-        from sdfrecon.errors import ConfigError
+        from sdfrecon.config.errors import ConfigError
         from sdfrecon.models.background import DirectionalBackground
         from sdfrecon.models.density import density_from_config
         from sdfrecon.models.sdf import sdf_from_config

@@ -35,8 +35,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from sdfrecon.config.settings_base import as_settings
 from sdfrecon.models.settings import GridSdfSettings
-from sdfrecon.settings_base import as_settings
 
 
 def _seq(values: Any) -> Any:

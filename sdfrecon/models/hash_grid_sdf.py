@@ -27,9 +27,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from sdfrecon.models.settings import HashGridSdfSettings
-from sdfrecon.settings_base import as_settings
+from sdfrecon.config.settings_base import as_settings
 from sdfrecon.models.grid_sdf import EncodedSDF
+from sdfrecon.models.settings import HashGridSdfSettings
 
 # Instant-NGP's hash primes (the first is 1: the x coordinate keeps its cache coherence)
 _PRIMES = (1, 2654435761, 805459861)

@@ -5,10 +5,10 @@
 ``model.background`` (:class:`BackgroundSettings`).
 
 Each class holds the one default of each of its keys and checks every value on construction,
-raising :class:`~sdfrecon.errors.ConfigError` with the key (``model.color.hidden``, …). The networks'
+raising :class:`~sdfrecon.config.errors.ConfigError` with the key (``model.color.hidden``, …). The networks'
 constructors take their keyword defaults from these classes and build one, so a network built
 in code and one built from the YAML are checked alike and agree on what an omitted key means.
-Torch-free: :mod:`sdfrecon.schemas` derives the config schemas from these classes.
+Torch-free: :mod:`sdfrecon.config.schemas` derives the config schemas from these classes.
 """
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from sdfrecon.config import to_plain
-from sdfrecon.errors import ConfigError, require_flag, require_int, set_frozen
-from sdfrecon.settings_base import Node, node_dict, require_number
+from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.root import to_plain
+from sdfrecon.config.settings_base import Node, node_dict, require_number
 
 #: the MLP's activations
 ACTIVATIONS = ("relu", "softplus")

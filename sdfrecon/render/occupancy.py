@@ -29,7 +29,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 
 
 def density_band(density: object, band_scale: float = 10.0) -> float:

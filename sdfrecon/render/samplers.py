@@ -15,7 +15,7 @@ from typing import Callable
 import torch
 from torch import Tensor
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 
 
 def _count(n: int, field: str, minimum: int = 1) -> int:

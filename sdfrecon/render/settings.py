@@ -8,7 +8,7 @@ Split as nerfacc splits its estimators: :class:`SamplingSettings` (where samples
 whole ``renderer`` config node of ``task=fit_images``: the volume settings plus the occupancy grid
 (:class:`OccupancySettings`), the early coarse phase and the evaluation sample counts; it derives
 the :class:`VolumeSettings` of a training step or of evaluation. Every class is frozen and checks
-its values on construction, raising :class:`~sdfrecon.errors.ConfigError` with the config key
+its values on construction, raising :class:`~sdfrecon.config.errors.ConfigError` with the config key
 (``renderer.n_coarse``, ``renderer.occupancy.resolution``, …). :class:`Rays` groups the per-ray
 inputs of a render.
 """
@@ -21,8 +21,8 @@ from typing import Any
 
 from torch import Tensor
 
-from sdfrecon.errors import ConfigError, require_flag, require_int, require_known, set_frozen
-from sdfrecon.settings_base import field_names, node_dict, require_number
+from sdfrecon.config.errors import ConfigError, require_flag, require_int, require_known, set_frozen
+from sdfrecon.config.settings_base import field_names, node_dict, require_number
 
 SAMPLERS = ("hierarchical", "surface")
 

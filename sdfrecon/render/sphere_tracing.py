@@ -22,7 +22,7 @@ from typing import Callable
 import torch
 from torch import Tensor
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 
 SDF = Callable[[Tensor], Tensor]
 

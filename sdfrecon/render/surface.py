@@ -9,9 +9,9 @@ from typing import Any
 import torch
 from torch import Tensor
 
-from sdfrecon.cameras import Camera, ray_sphere_interval
-from sdfrecon.device import synchronize
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.device import synchronize
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.geometry.camera import Camera, ray_sphere_interval
 from sdfrecon.render.shading import SHADINGS, shade
 from sdfrecon.render.sphere_tracing import TraceResult, sphere_trace
 from sdfrecon.scenes.scene import Scene

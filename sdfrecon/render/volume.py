@@ -21,7 +21,7 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from sdfrecon.cameras import ray_sphere_interval
+from sdfrecon.geometry.camera import ray_sphere_interval
 
 # Optical depths beyond this are all "opaque" (exp(−TAU_MAX) underflows in float32 and float64);
 # clamping keeps an infinite last interval (δ = inf) or an enormous density from making inf·0.

@@ -26,7 +26,7 @@ from typing import Callable, Sequence
 import torch
 from torch import Tensor
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.models.density import EMPTY_DISTANCE
 from sdfrecon.render.samplers import importance_samples, merge_samples, stratified_samples
 from sdfrecon.render.settings import CompositingSettings, Rays, SamplingSettings, VolumeSettings

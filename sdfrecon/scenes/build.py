@@ -26,7 +26,7 @@ from typing import Any, Mapping, Sequence
 import torch
 from torch import Tensor
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.scenes import primitives as P
 from sdfrecon.scenes.scene import Item, Node, Scene
 from sdfrecon.scenes.settings import AXES, CsgSettings, GroupSettings, PrimitiveSettings, RingSettings, SceneSettings

@@ -20,7 +20,7 @@ from typing import Union
 import torch
 from torch import Tensor
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.scenes.primitives import PRIMITIVE_TYPES, Primitive
 
 CSG_OPS = ("union", "intersection", "difference", "smooth_union")

@@ -2,13 +2,13 @@
 
 :class:`SceneSettings` is the whole node: ``name``, ``bounds`` (:class:`BoundsSettings`),
 ``objects`` (the scene description, expanded by :func:`sdfrecon.scenes.build.build_scene`) and
-``view`` (:class:`~sdfrecon.cameras.ViewSettings`, the default views the camera configs
+``view`` (:class:`~sdfrecon.geometry.camera_settings.ViewSettings`, the default views the camera configs
 interpolate). The nodes of ``objects`` have their own classes, built one node at a time by the
 builder so that an error names its path: :class:`PrimitiveSettings` (``{type: ..., center,
 rotation, color, name}`` plus the type's fields), :class:`CsgSettings` (``{op, children, k}``),
 :class:`GroupSettings` (``{group, center, rotation}``) and :class:`RingSettings` (the ``ring``
 block of ``{ring, item}``). Every class is frozen, refuses unknown keys and raises
-:class:`~sdfrecon.errors.ConfigError` naming the key by its path (``scene.objects[1].ring.count``,
+:class:`~sdfrecon.config.errors.ConfigError` naming the key by its path (``scene.objects[1].ring.count``,
 ``scene.bounds.radius``, ``scene.view.fov_deg``). Coordinates are world units; rotations XYZ Euler
 angles in degrees (x applied first); colours RGB in [0, 1].
 """
@@ -20,9 +20,9 @@ from dataclasses import InitVar, dataclass, field, fields
 from types import MappingProxyType
 from typing import Any, ClassVar, TypeVar
 
-from sdfrecon.cameras import ViewSettings
-from sdfrecon.config import to_plain
-from sdfrecon.errors import ConfigError, set_frozen
+from sdfrecon.config.errors import ConfigError, set_frozen
+from sdfrecon.config.root import to_plain
+from sdfrecon.geometry.camera_settings import ViewSettings
 from sdfrecon.scenes.primitives import PRIMITIVE_TYPES
 from sdfrecon.scenes.scene import CSG_OPS
 

@@ -2,7 +2,7 @@
 import importlib
 from types import ModuleType
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 
 TASKS = ("render", "fit_points", "fit_images")
 

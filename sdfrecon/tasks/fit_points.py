@@ -4,7 +4,7 @@ Losses (weights in ``task.train.weights``): surface |f(p)| on the points; eikona
 uniform samples of the box, on samples near the points and (optionally) on the points; the
 assignment's off-surface exp(−100·|f|) on the uniform samples; free space, relu(δ − margin − |f|)
 on the off-surface samples, δ their distance to the nearest data point (no surface where there is
-no data: :func:`~sdfrecon.losses.free_space_loss`); a normal term where the data has normals
+no data: :func:`~sdfrecon.training.losses.free_space_loss`); a normal term where the data has normals
 (or, with ``estimate_normals_k``, normals up to sign estimated from the points); optionally SAL's
 sign-agnostic | |f| − δ | on the near samples. Without normals the eikonal weight decays
 (``eikonal_raw``, :meth:`PointFitter.eikonal_factor`) so thin parts can sharpen. Any SDF network (``model/sdf``: the MLPs, or the grids of :mod:`sdfrecon.models.grid_sdf` with
@@ -29,24 +29,26 @@ from omegaconf import DictConfig
 from scipy.spatial import cKDTree
 from torch import nn
 
-from sdfrecon.carving import OutsideCarving
-from sdfrecon.config import to_plain
+from sdfrecon.config.root import to_plain
+from sdfrecon.config.settings_base import as_settings
 from sdfrecon.data.points import Normalization, PointCloud, estimate_normals, load_point_cloud
-from sdfrecon.data.settings import PointDatasetSettings
-from sdfrecon.losses import (curvature_loss, eikonal_loss, finite_differences, free_space_loss, normal_loss,
-                             off_surface_loss, surface_loss, unsigned_distance_loss)
-from sdfrecon.mesh import Mesh
-from sdfrecon.mesh_error import GroundTruth
-from sdfrecon.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
-from sdfrecon.metrics import surface_metrics
+from sdfrecon.data.points_settings import PointDatasetSettings
+from sdfrecon.evaluation.mesh_error import GroundTruth
+from sdfrecon.evaluation.metrics import surface_metrics
+from sdfrecon.geometry.carving import OutsideCarving
+from sdfrecon.geometry.mesh import Mesh
+from sdfrecon.geometry.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
 from sdfrecon.models.settings import sdf_settings
-from sdfrecon.runs import RunRecord
-from sdfrecon.settings_base import as_settings
+from sdfrecon.records.runs import RunRecord
+from sdfrecon.tasks.fit_run import FitRun
 from sdfrecon.tasks.fit_settings import MetricsSettings
 from sdfrecon.tasks.points_settings import MeshSettings, PointTaskSettings, PointTrainSettings
-from sdfrecon.tasks.fit_run import FitRun
-from sdfrecon.train import CheckpointMixin, NanGuard, make_optimizer, make_scheduler, ramp
+from sdfrecon.training.checkpoint import CheckpointMixin
+from sdfrecon.training.loop import NanGuard
+from sdfrecon.training.losses import (curvature_loss, eikonal_loss, finite_differences, free_space_loss, normal_loss,
+                                      off_surface_loss, surface_loss, unsigned_distance_loss)
+from sdfrecon.training.optim import make_optimizer, make_scheduler, ramp
 
 
 @dataclass
@@ -210,7 +212,7 @@ class PointFitter(CheckpointMixin):
         """The final mesh's resolution and the thinnest part it was chosen for (network units;
         inf when every part is thicker than the probe): ``mesh.resolution``, raised until the
         thinnest part (5th percentile of the thickness behind the data points,
-        :func:`~sdfrecon.meshing.part_thickness`) gets ``mesh.cells_across`` cells, at most
+        :func:`~sdfrecon.geometry.meshing.part_thickness`) gets ``mesh.cells_across`` cells, at most
         ``mesh.max_resolution``. A part thinner than a cell can fall between the grid points."""
         ms = as_settings(MeshSettings, mesh_cfg)
         base, across, top, box = ms.resolution, ms.cells_across, ms.max_resolution, ms.box
@@ -251,7 +253,7 @@ class PointFitter(CheckpointMixin):
 
     # -- checkpoints --------------------------------------------------------------------------
     def module(self) -> nn.Module:
-        """The trained network (for :class:`~sdfrecon.train.CheckpointMixin`)."""
+        """The trained network (for :class:`~sdfrecon.training.checkpoint.CheckpointMixin`)."""
         return self.model
 
     def extra_state(self) -> dict[str, Any]:

@@ -19,11 +19,12 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from sdfrecon.device import resolve_device
-from sdfrecon.mesh import Mesh
-from sdfrecon.mesh_error import GroundTruth, write_mesh_error
-from sdfrecon.runs import RunRecord
-from sdfrecon.train import CHECKPOINT_NAME, keep_checkpoint, seed_everything, start_training, train_loop
+from sdfrecon.config.device import resolve_device
+from sdfrecon.evaluation.mesh_error import GroundTruth, write_mesh_error
+from sdfrecon.geometry.mesh import Mesh
+from sdfrecon.records.runs import RunRecord
+from sdfrecon.training.checkpoint import CHECKPOINT_NAME, keep_checkpoint
+from sdfrecon.training.loop import seed_everything, start_training, train_loop
 
 
 class FitRun(ABC):
@@ -112,14 +113,14 @@ class FitRun(ABC):
 
     def save_turntable(self, name: str, frames: list[np.ndarray]) -> None:
         """Write ``name`` (a GIF of ``frames`` at ``task.gif.fps``)."""
-        from sdfrecon.viz import save_gif
+        from sdfrecon.render.viz import save_gif
 
         self.record.add_artifact(save_gif(self.out_dir / name, frames, fps=self.settings.gif.fps), "gif")
 
     def mesh_turntable(self, name: str, mesh: Mesh | None = None, points: torch.Tensor | np.ndarray | None = None,
                        up: Any = (0.0, 0.0, 1.0)) -> None:
         """A turntable of ``mesh`` (or of ``points``) about ``up``, at ``task.gif`` frames and size."""
-        from sdfrecon.viz import turntable_frames
+        from sdfrecon.render.viz import turntable_frames
 
         gif = self.settings.gif
         self.save_turntable(name, turntable_frames(mesh=mesh, points=points, n_frames=gif.frames, size=gif.size,

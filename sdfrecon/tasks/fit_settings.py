@@ -6,7 +6,7 @@ A key whose default differs between ``conf/task/fit_points.yaml`` and ``conf/tas
 (``train.steps``, ``mesh.resolution``, …) has no default here: each task's subclass gives its own,
 so every setting still has exactly one default (those classes are keyword-only, which lets a field
 without a default follow defaulted ones). The classes are frozen, check their values on
-construction and refuse unknown keys, raising :class:`~sdfrecon.errors.ConfigError` with the
+construction and refuse unknown keys, raising :class:`~sdfrecon.config.errors.ConfigError` with the
 config key (``task.train.steps``, ``task.mesh.box``, …).
 """
 from __future__ import annotations
@@ -15,9 +15,10 @@ import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from sdfrecon.errors import ConfigError, require_flag, require_int, set_frozen
-from sdfrecon.settings_base import Node, as_settings, field_names, require_number
-from sdfrecon.train import OptimizerSettings, check_keep_checkpoint, schedule_step
+from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.settings_base import Node, as_settings, field_names, require_number
+from sdfrecon.training.checkpoint import check_keep_checkpoint
+from sdfrecon.training.optim import OptimizerSettings, schedule_step
 
 
 def nested(obj: object, name: str, cls: type) -> None:
@@ -64,7 +65,7 @@ class Weights(Node):
         return {name: getattr(self, name) for name in field_names(self)}
 
 
-#: what a fit's schedules run on (:func:`sdfrecon.train.schedule_step`)
+#: what a fit's schedules run on (:func:`sdfrecon.training.optim.schedule_step`)
 SCHEDULE_CLOCKS = ("budget", "steps")
 
 
@@ -76,9 +77,9 @@ class TrainSettings(OptimizerSettings):
     cosine at its floor, so that ``max_seconds`` alone can end a run, as a time budget), ``max_seconds`` of training time
     (seconds, evaluation excluded; null: no limit), ``schedule_clock`` (``steps``: the schedules
     run on steps alone, a budget cuts them short; ``budget``: with ``max_seconds``, on the larger
-    of the step's and the time's share of the budget, :func:`~sdfrecon.train.schedule_step`, so a
+    of the step's and the time's share of the budget, :func:`~sdfrecon.training.optim.schedule_step`, so a
     time budget ends on the schedule's tail), the optimiser and schedule
-    (:class:`~sdfrecon.train.OptimizerSettings`), ``off_surface_scale`` (the assignment's
+    (:class:`~sdfrecon.training.optim.OptimizerSettings`), ``off_surface_scale`` (the assignment's
     exp(−scale·|f|) term), the sphere pre-training (``pretrain_sphere_steps`` steps towards the
     SDF of a sphere of ``pretrain_radius`` network units), the NaN guard (abort after
     ``max_nan_steps`` skipped steps), a checkpoint every ``checkpoint_every`` steps (each task's
@@ -154,7 +155,7 @@ class MarchingCubesSettings(Node):
     """The ``task.mesh`` keys both tasks share: marching cubes at ``resolution`` points per axis
     (each task's default) over a cube of half-size ``box`` (network units for fit_points,
     bounding-sphere radii for fit_images); ``block``, ``skip_factor`` (the sparse evaluation) and
-    ``largest_component`` are :func:`~sdfrecon.meshing.extract_mesh`'s."""
+    ``largest_component`` are :func:`~sdfrecon.geometry.meshing.extract_mesh`'s."""
 
     NODE: ClassVar[str] = "task.mesh"
 

@@ -8,7 +8,7 @@ rule's thresholds), :class:`ImageMeshSettings` (``task.mesh``),
 keys agree) and :class:`ImageGifSettings` (``task.gif``); the keys shared with ``task=fit_points``
 are checked in their base classes (:mod:`sdfrecon.tasks.fit_settings`). The renderer's node is
 read apart (:class:`~sdfrecon.render.settings.RendererSettings`). Every class is frozen, checks
-its values on construction and refuses unknown keys, raising :class:`~sdfrecon.errors.ConfigError`
+its values on construction and refuses unknown keys, raising :class:`~sdfrecon.config.errors.ConfigError`
 with the config key (``task.train.hit_fraction``, ``task.eval.collapse_margin_db``, …). Build them
 with ``from_config`` from a dict or DictConfig; a missing key takes the default, a null is a value
 (``max_seconds``, ``hit_fraction``, ``fd_step``, ``curvature_decay`` and ``eval.n_views``: see
@@ -20,9 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from sdfrecon.collapse import CollapseRule
-from sdfrecon.errors import ConfigError, require_flag, require_int, set_frozen
-from sdfrecon.settings_base import Node, field_names, require_number
+from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.settings_base import Node, field_names, require_number
+from sdfrecon.evaluation.collapse import CollapseRule
 from sdfrecon.tasks.fit_settings import (EvalSettings, MarchingCubesSettings, MetricsSettings, TaskSettings,
                                          TrainSettings, TurntableSettings, Weights, nested, step_ramp)
 
@@ -152,11 +152,11 @@ class ImageEvalSettings(EvalSettings):
     Chamfer / F-score of a ``resolution``³ mesh on ``n_samples`` samples, every ``every_steps``
     steps and at ``at_seconds``; ``zero_level``: the same fit meshed at the zero level too (its
     figures as ``<metric>_zero_level``: the ablation of ``task.mesh.level``); ``save_meshes``: each
-    evaluation's mesh as ``eval/mesh_<at>.ply`` (the input's world). The collapse rule (:mod:`sdfrecon.collapse`, applied after every
-    output is written): ``collapse_margin_db`` (dB over the empty scene's PSNR),
-    ``collapse_min_extent`` (of the bounding sphere's diameter), ``collapse_min_recall`` within
-    ``collapse_recall_tau_frac`` of the mesh's diagonal; with ``fail_on_collapse`` a collapsed fit
-    fails the run."""
+    evaluation's mesh as ``eval/mesh_<at>.ply`` (the input's world). The collapse rule
+    (:mod:`sdfrecon.evaluation.collapse`, applied after every output is written):
+    ``collapse_margin_db`` (dB over the empty scene's PSNR), ``collapse_min_extent`` (of the
+    bounding sphere's diameter), ``collapse_min_recall`` within ``collapse_recall_tau_frac`` of the
+    mesh's diagonal; with ``fail_on_collapse`` a collapsed fit fails the run."""
 
     every_steps: int = 500
     n_views: int | None = 25
@@ -192,9 +192,9 @@ class ImageMeshSettings(MarchingCubesSettings):
     """``task.mesh``: marching cubes at ``resolution`` points per axis over the bounding sphere's
     cube scaled by ``box`` (bounding-sphere radii); ``vertex_colors``: colour mesh.ply's vertices
     by the colour net, seen head-on from outside; ``fill_cavities``: mesh closed bubbles of positive
-    distance inside the solid as solid (:func:`sdfrecon.meshing.extract_mesh`); ``level``: the
+    distance inside the solid as solid (:func:`sdfrecon.geometry.meshing.extract_mesh`); ``level``: the
     isosurface meshed, ``auto`` (the level whose silhouettes match the training masks:
-    :mod:`sdfrecon.silhouette_level`) or a number (world units; 0: the zero level)."""
+    :mod:`sdfrecon.geometry.silhouette_level`) or a number (world units; 0: the zero level)."""
 
     resolution: int = 192
     vertex_colors: bool = True

@@ -7,7 +7,7 @@
 :class:`~sdfrecon.tasks.fit_settings.MetricsSettings` (``task.metrics``) and :class:`GifSettings`
 (``task.gif``); the keys it shares with ``task=fit_images`` are checked in their base classes
 (:mod:`sdfrecon.tasks.fit_settings`). Every class is frozen, checks its values on construction and
-refuses unknown keys, raising :class:`~sdfrecon.errors.ConfigError` with the config key
+refuses unknown keys, raising :class:`~sdfrecon.config.errors.ConfigError` with the config key
 (``task.train.lr``, ``task.train.carve.clearance``, ``task.mesh.cells_across``, …). Build them
 with ``from_config`` from a dict or DictConfig; a missing key takes the default, a null is a value
 (``max_seconds`` and ``eikonal_raw`` null: off; ``carve`` null: no carving; ``checkpoint_every``,
@@ -19,9 +19,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from sdfrecon.config import to_plain
-from sdfrecon.errors import ConfigError, require_flag, require_int, set_frozen
-from sdfrecon.settings_base import field_names, require_number
+from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.root import to_plain
+from sdfrecon.config.settings_base import field_names, require_number
 from sdfrecon.tasks.fit_settings import (EvalSettings, MarchingCubesSettings, MetricsSettings, TaskSettings,
                                          TrainSettings, TurntableSettings, Weights, nested, step_ramp)
 
@@ -122,7 +122,7 @@ class MeshSettings(MarchingCubesSettings):
     """``task.mesh``: marching cubes over [-``box``, ``box``]³ at ``resolution`` points per axis,
     raised until the thinnest part spans ``cells_across`` cells (0: fixed), at most
     ``max_resolution``; ``block``, ``skip_factor`` (the sparse evaluation) and
-    ``largest_component`` are :func:`~sdfrecon.meshing.extract_mesh`'s."""
+    ``largest_component`` are :func:`~sdfrecon.geometry.meshing.extract_mesh`'s."""
 
     resolution: int = 256
     cells_across: float = 3.0

@@ -12,13 +12,13 @@ from pathlib import Path
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from sdfrecon.cameras import cameras_from_config
-from sdfrecon.device import resolve_device
+from sdfrecon.config.device import resolve_device
+from sdfrecon.geometry.camera_settings import cameras_from_config
+from sdfrecon.records.runs import RunRecord
 from sdfrecon.render.surface import SurfaceRenderOptions, render_surface
-from sdfrecon.runs import RunRecord
+from sdfrecon.render.viz import colorize, save_gif, save_png
 from sdfrecon.scenes.build import build_scene
 from sdfrecon.tasks.render_settings import RenderTaskSettings
-from sdfrecon.viz import colorize, save_gif, save_png
 
 
 def run(cfg: DictConfig, record: RunRecord) -> None:

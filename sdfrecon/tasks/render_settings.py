@@ -4,8 +4,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from sdfrecon.errors import ConfigError, require_flag, set_frozen
-from sdfrecon.settings_base import Node, require_number
+from sdfrecon.config.errors import ConfigError, require_flag, set_frozen
+from sdfrecon.config.settings_base import Node, require_number
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@
     return r.json();
   }))).then(all => {
     box.innerHTML = "";
-    // in groups (quality, losses, speed, other: sdfrecon/headline.py); a metric that never changes
+    // in groups (quality, losses, speed, other: sdfrecon/records/headline.py); a metric that never changes
     // (a diagonal, a threshold) is listed, not plotted
     const groups = JSON.parse(box.dataset.groups || "{}");
     const byKey = Object.fromEntries(all.map(s => [s.key, s]));

@@ -44,7 +44,7 @@ def test_every_shape_is_closed_outward_and_inside_the_bound(built):
 
 def test_is_watertight_catches_an_open_mesh(built):
     m = built["genus_60"].mesh
-    from sdfrecon.mesh import Mesh
+    from sdfrecon.geometry.mesh import Mesh
 
     assert not rs.is_watertight(Mesh(m.vertices, m.faces[1:]))  # one triangle missing
     assert not rs.is_watertight(Mesh(m.vertices, np.concatenate([m.faces[:1, ::-1], m.faces[1:]])))  # one flipped

@@ -143,14 +143,14 @@ def test_report_renders_tables(tmp_path, monkeypatch):
 
 def test_bench_sweep_reads_the_verdicts_back_and_compares_rankings(tmp_path):
     """bench_sweep's reading side on a report written from hand-made records (the sweep itself
-    is tests/test_sweep.py's): per configuration the means, spread and verdict; against a
+    is tests/launch/test_sweep.py's): per configuration the means, spread and verdict; against a
     reference, whether each ranks 20 views against all the same way."""
     sys.path.insert(0, str(REPO / "benchmarks"))
     import bench_sweep  # noqa: E402
     import report as bench_report  # noqa: E402
 
-    from sdfrecon.report import write_report
-    from tests.test_report import SEEDED_PSNR, write_seeded_views_sweep
+    from sdfrecon.records.report.write import write_report
+    from tests.records.test_report import SEEDED_PSNR, write_seeded_views_sweep
 
     def sweep(root, psnr):
         write_report(write_seeded_views_sweep(root, psnr))
@@ -177,7 +177,7 @@ def test_bench_sweep_reads_the_verdicts_back_and_compares_rankings(tmp_path):
 
 def test_bench_disk_measures_a_completed_run_by_artifact(tmp_path):
     """``--run`` measures a run directory as it lies: each top-level file, each folder summed."""
-    from sdfrecon.runs import RunRecord
+    from sdfrecon.records.runs import RunRecord
 
     run = tmp_path / "run"
     rec = RunRecord.create(run, task="fit_images", runs_root=tmp_path,

@@ -9,9 +9,9 @@ import pytest
 import torch
 from PIL import Image
 
-from sdfrecon.cameras import Camera
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.colmap import _quaternion, load_colmap, read_model, write_model_binary, write_model_text
-from sdfrecon.errors import ConfigError
+from sdfrecon.geometry.camera import Camera
 from tests.data.test_dtu import rotation, scene_views, similarity
 
 

@@ -8,10 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from sdfrecon.cameras import Camera, fibonacci_poses
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.dtu import decompose_projection, load_dtu, rq, write_dtu
 from sdfrecon.data.multiview import MultiViewDataset
-from sdfrecon.errors import ConfigError
+from sdfrecon.geometry.camera import Camera
+from sdfrecon.geometry.poses import fibonacci_poses
 
 
 def rotation(axis, angle_deg):

@@ -16,9 +16,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sdfrecon.data.multiview import load_nerf_synthetic
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.nerf_synthetic import load_nerf_synthetic
 from sdfrecon.data.points import read_points
-from sdfrecon.errors import ConfigError
 from sdfrecon.scenes.build import build_scene
 from tests.conftest import load_scene_yaml
 from tests.data.test_multiview import make_blender

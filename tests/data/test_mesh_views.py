@@ -9,16 +9,17 @@ import pytest
 import torch
 import trimesh
 
-from sdfrecon.cameras import Camera, fibonacci_poses, look_at, ray_sphere_interval
-from sdfrecon.config import stem
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.config.root import stem
 from sdfrecon.data import mesh_views as mv
 from sdfrecon.data.mesh_views import MeshRenderOptions, render_mesh_views
-from sdfrecon.data.split import load_multiview
 from sdfrecon.data.points import load_point_cloud
 from sdfrecon.data.procedural import (PROCEDURAL, ROD_RADIUS_FRAC, PLANE_THICKNESS_FRAC, procedural_mesh,
                                       resolve_mesh_source)
-from sdfrecon.errors import ConfigError
-from sdfrecon.mesh import Mesh
+from sdfrecon.data.split import load_multiview
+from sdfrecon.geometry.camera import Camera, ray_sphere_interval
+from sdfrecon.geometry.mesh import Mesh
+from sdfrecon.geometry.poses import fibonacci_poses, look_at
 
 from tests.data.test_multiview import make_blender
 
@@ -258,8 +259,8 @@ def test_gt_mesh_on_a_nerf_synthetic_scene(tmp_path):
 def test_config_file_composes_with_a_procedural_name():
     from hydra import compose, initialize_config_dir
 
-    from sdfrecon.config import PROJECT_ROOT, to_plain
-    from sdfrecon.schemas import register_resolvers
+    from sdfrecon.config.root import PROJECT_ROOT, to_plain
+    from sdfrecon.config.schemas import register_resolvers
 
     register_resolvers()
     with initialize_config_dir(config_dir=str(PROJECT_ROOT / "conf"), version_base="1.3"):
@@ -268,7 +269,7 @@ def test_config_file_composes_with_a_procedural_name():
     d = to_plain(cfg.dataset)
     assert d["name"] == "hex_nut" and d["kind"] == "mesh_views" and d["camera"]["n_views"] == 70
     assert (d["camera"]["width"], d["eval_views"], d["n_views"], d["supersample"]) == (128, 10, "all", 3)
-    from sdfrecon.data.multiview import select_views
+    from sdfrecon.data.view_selection import select_views
 
     train, ev = select_views(d["camera"]["n_views"], d["n_views"], d["eval_views"])
     assert (len(train), len(ev)) == (60, 10)

@@ -12,10 +12,13 @@ import pytest
 import torch
 from PIL import Image
 
-from sdfrecon.cameras import Camera, look_at, orbit_poses
-from sdfrecon.data.multiview import (MultiViewDataset, load_nerf_synthetic, render_synthetic_views,
-                                     select_views)
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.multiview import MultiViewDataset
+from sdfrecon.data.nerf_synthetic import load_nerf_synthetic
+from sdfrecon.data.synthetic import render_synthetic_views
+from sdfrecon.data.view_selection import select_views
+from sdfrecon.geometry.camera import Camera
+from sdfrecon.geometry.poses import look_at, orbit_poses
 from sdfrecon.render.surface import SurfaceRenderOptions, render_surface
 
 LEGO = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "lego"
@@ -402,7 +405,7 @@ def test_shared_lego(tmp_path):
 
 def _soft_views(n: int = 5, w: int = 20, h: int = 20, bg=(1.0, 1.0, 1.0)) -> MultiViewDataset:
     """Views with soft coverage (0, 1 and values between), composited onto ``bg`` as loaders do."""
-    from sdfrecon.cameras import fibonacci_poses
+    from sdfrecon.geometry.poses import fibonacci_poses
 
     g = torch.Generator().manual_seed(3)
     cams = [Camera.from_fov(w, h, 45.0, p) for p in fibonacci_poses(n, 3.0)]
@@ -440,7 +443,7 @@ def test_transformed_moves_cameras_and_bounds_with_the_world():
 def test_written_blender_scene_loads_back_with_its_test_split(tmp_path):
     """write_nerf_synthetic is load_nerf_synthetic's inverse: the train and test frames, the
     cameras, and soft coverage re-composited to the same images (8-bit PNGs)."""
-    from sdfrecon.data.multiview import write_nerf_synthetic
+    from sdfrecon.data.nerf_synthetic import write_nerf_synthetic
 
     ds = _soft_views(n=6)
     write_nerf_synthetic(tmp_path / "scene", ds, test=[4, 5])

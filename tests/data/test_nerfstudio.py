@@ -1,4 +1,4 @@
-"""nerfstudio captures (sdfrecon/data/nerfstudio.py), lens distortion (sdfrecon/cameras.py) and
+"""nerfstudio captures (sdfrecon/data/nerfstudio.py), lens distortion (sdfrecon/geometry/camera.py) and
 scene bounds (sdfrecon/data/scene_bounds.py): round trips through a moved and scaled world, and one
 clear error per bad field."""
 from __future__ import annotations
@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from sdfrecon.cameras import Camera, distort, fibonacci_poses, undistort
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.nerfstudio import load_nerfstudio, write_nerfstudio
 from sdfrecon.data.scene_bounds import bounds_from_cameras, bounds_from_points, resolve_bounds
-from sdfrecon.errors import ConfigError
+from sdfrecon.geometry.camera import Camera, distort, undistort
+from sdfrecon.geometry.poses import fibonacci_poses
 from tests.data.test_dtu import scene_views, similarity
 
 

@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.points import Normalization, estimate_normals, load_point_cloud, read_points
-from sdfrecon.errors import ConfigError
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 BUNNY = SHARED / "bunny_pointcloud.npz"
@@ -33,7 +33,7 @@ def test_mesh_dataset_samples_surface_with_normals():
     pc = load_point_cloud({"kind": "mesh", "name": "cow", "path": str(COW), "n_points": 1000, "n_held_out": 500})
     assert pc.points.shape == (1000, 3) and pc.normals.shape == (1000, 3) and pc.held_out.shape == (500, 3)
     assert pc.gt_mesh is not None and pc.gt_mesh.n_faces == 5856
-    from sdfrecon.mesh import point_to_mesh_distance
+    from sdfrecon.geometry.mesh import point_to_mesh_distance
     assert point_to_mesh_distance(pc.points[:200], pc.gt_mesh).max() < 1e-6
 
 

@@ -11,11 +11,12 @@ import pytest
 import torch
 import yaml
 
-from sdfrecon.cameras import CameraSettings, SphereCameraSettings
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data import points_settings as PS
 from sdfrecon.data import settings as S
 from sdfrecon.data.points import load_point_cloud
 from sdfrecon.data.split import load_multiview
-from sdfrecon.errors import ConfigError
+from sdfrecon.geometry.camera_settings import CameraSettings, SphereCameraSettings
 from tests.data.test_multiview import make_blender
 
 REPO = Path(__file__).resolve().parents[2]
@@ -23,8 +24,8 @@ REPO = Path(__file__).resolve().parents[2]
 #: each dataset YAML, the class its kind reads it into
 YAMLS = {"synthetic": S.SyntheticSettings, "nerf_synthetic": S.NerfSyntheticSettings, "lego": S.NerfSyntheticSettings,
          "mesh_views": S.MeshViewsSettings, "dtu": S.DtuSettings, "nerfstudio": S.NerfstudioSettings,
-         "colmap": S.ColmapSettings, "bunny": S.BunnySettings, "points": S.PointFileSettings,
-         "mesh": S.MeshPointsSettings, "scene": S.ScenePointsSettings}
+         "colmap": S.ColmapSettings, "bunny": PS.BunnySettings, "points": PS.PointFileSettings,
+         "mesh": PS.MeshPointsSettings, "scene": PS.ScenePointsSettings}
 #: keys a YAML sets to a value its kind has no default for (the subject's name, the input file)
 OWN = {"lego": {"name", "root"}}
 
@@ -34,7 +35,7 @@ def yaml_node(name: str) -> dict:
     if "defaults" in node:  # lego.yaml: nerf_synthetic.yaml, then its own keys
         base = {}
         for d in node.pop("defaults"):
-            if not d.startswith("base_"):  # base_*: the schema (sdfrecon/schemas.py), no file
+            if not d.startswith("base_"):  # base_*: the schema (sdfrecon/config/schemas.py), no file
                 base |= yaml_node(d) if d != "_self_" else node
         return base
     return node
@@ -73,8 +74,8 @@ def test_defaults_are_the_yaml_values_key_by_key(name):
 def _composed(*overrides: str):
     from hydra import compose, initialize_config_dir
 
-    from sdfrecon.config import to_plain
-    from sdfrecon.schemas import register_resolvers
+    from sdfrecon.config.root import to_plain
+    from sdfrecon.config.schemas import register_resolvers
 
     register_resolvers()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
@@ -84,7 +85,7 @@ def _composed(*overrides: str):
 def test_camera_defaults_are_the_composed_yaml_of_the_default_scene():
     """The camera classes' defaults are conf/camera/*.yaml and synthetic.yaml's camera block as
     the default scene (torus) resolves them; the scene's view block is ViewSettings'."""
-    from sdfrecon.cameras import LookAtCameraSettings, ViewSettings
+    from sdfrecon.geometry.camera_settings import LookAtCameraSettings, ViewSettings
 
     def check(obj, node):
         for key, value in node.items():
@@ -101,7 +102,7 @@ def test_camera_defaults_are_the_composed_yaml_of_the_default_scene():
                      ("fit_images", "lego"), ("fit_images", "mesh_views")):
         node = _composed(f"task={task}", f"dataset={ds}", "dataset.path=procedural:plane")["dataset"] \
             if ds == "mesh_views" else _composed(f"task={task}", f"dataset={ds}")["dataset"]
-        family = S.PointDatasetSettings if task == "fit_points" else S.MultiViewSettings
+        family = PS.PointDatasetSettings if task == "fit_points" else S.MultiViewSettings
         assert isinstance(family.from_config(node), YAMLS[ds])
 
 
@@ -237,5 +238,5 @@ def test_readers_take_settings_objects(tmp_path):
     assert torch.equal(a.full.images, b.full.images) and (a.train_idx, a.eval_idx) == (b.train_idx, b.eval_idx)
     pts = np.random.default_rng(0).normal(size=(64, 3))
     np.save(tmp_path / "p.npy", pts)
-    cloud = load_point_cloud(S.PointFileSettings(path=str(tmp_path / "p.npy"), split="none"))
+    cloud = load_point_cloud(PS.PointFileSettings(path=str(tmp_path / "p.npy"), split="none"))
     assert cloud.name == "points" and np.array_equal(cloud.points, pts)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import torch
 
-from sdfrecon.cameras import Camera, fibonacci_poses
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.visual_hull import visual_hull
-from sdfrecon.errors import ConfigError
+from sdfrecon.geometry.camera import Camera
+from sdfrecon.geometry.poses import fibonacci_poses
 
 #: two balls apart (world units): a scene of two separate parts with empty space between them
 BALLS = [((0.45, 0.0, 0.0), 0.2), ((-0.45, 0.1, 0.0), 0.15)]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.models.background import DirectionalBackground, background_kind
 
 
@@ -18,7 +18,7 @@ def test_starts_at_its_colour_and_depends_on_direction_only():
 
 
 def test_fits_an_environment():
-    from sdfrecon.data.multiview import sky
+    from sdfrecon.data.environment import sky
 
     torch.manual_seed(0)
     bg = DirectionalBackground()

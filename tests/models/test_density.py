@@ -6,7 +6,7 @@ import math
 import pytest
 import torch
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.models.density import VolSDFDensity, laplace_cdf, volsdf_density
 
 

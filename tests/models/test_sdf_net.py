@@ -5,7 +5,7 @@ import pytest
 import torch
 from torch import nn
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.models.sdf_net import SDFNet
 
 

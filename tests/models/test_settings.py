@@ -7,7 +7,7 @@ import inspect
 
 import pytest
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.models.background import DirectionalBackground, background_kind
 from sdfrecon.models.color_net import ColorNet
 from sdfrecon.models.density import NeuSDensity, NeuSNaiveDensity, VolSDFDensity, density_from_config

@@ -7,14 +7,15 @@ import math
 import pytest
 import torch
 
-from sdfrecon.cameras import Camera, look_at
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.evaluation.metrics import psnr
+from sdfrecon.geometry.camera import Camera
+from sdfrecon.geometry.poses import look_at
 from sdfrecon.models.density import NeuSDensity, NeuSNaiveDensity, VolSDFDensity
 from sdfrecon.render.occupancy import OccupancyGrid, density_band
-from sdfrecon.render.volume import ray_sphere_near_far
 from sdfrecon.render.settings import Rays, VolumeSettings
+from sdfrecon.render.volume import ray_sphere_near_far
 from sdfrecon.render.volume_renderer import render_rays
-from sdfrecon.metrics import psnr
 
 RADIUS = 0.5
 

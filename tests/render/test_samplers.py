@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.render.samplers import (dilate_weights, hierarchical_samples, importance_samples,
                                       merge_samples, sample_bins, sample_pdf, stratified_samples)
 

@@ -12,7 +12,7 @@ import torch
 import yaml
 from omegaconf import OmegaConf
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.models.density import NeuSDensity, VolSDFDensity
 from sdfrecon.render.settings import (CoarsePhaseSettings, CompositingSettings, EvaluationSettings,
                                       OccupancySettings, Rays, RendererSettings, SamplingSettings, VolumeSettings)

@@ -11,8 +11,9 @@ import numpy as np
 import pytest
 import torch
 
-from sdfrecon.cameras import Camera, look_at, ray_sphere_interval
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.geometry.camera import Camera, ray_sphere_interval
+from sdfrecon.geometry.poses import look_at
 from sdfrecon.render.sphere_tracing import sphere_trace
 from sdfrecon.render.surface import SurfaceRenderOptions, trace_camera
 from sdfrecon.scenes.build import build_scene

@@ -15,7 +15,7 @@ import torch
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from sdfrecon.cameras import ray_sphere_interval
+from sdfrecon.geometry.camera import ray_sphere_interval
 from sdfrecon.render.sphere_tracing import sphere_trace
 from sdfrecon.scenes.build import build_scene
 from sdfrecon.scenes.scene import Scene

@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.render.shading import shade
 from sdfrecon.render.surface import SurfaceRenderOptions, render_surface
 from sdfrecon.scenes.build import build_scene

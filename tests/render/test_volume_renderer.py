@@ -4,15 +4,16 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sdfrecon.cameras import Camera, look_at
-from sdfrecon.data.multiview import render_synthetic_views
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.synthetic import render_synthetic_views
+from sdfrecon.geometry.camera import Camera
+from sdfrecon.geometry.poses import look_at
 from sdfrecon.models.color_net import ColorNet
 from sdfrecon.models.density import VolSDFDensity
 from sdfrecon.models.sdf_net import SDFNet
+from sdfrecon.render.settings import Rays, VolumeSettings
 from sdfrecon.render.surface import SurfaceRenderOptions, render_surface
 from sdfrecon.render.volume import ray_sphere_near_far
-from sdfrecon.render.settings import Rays, VolumeSettings
 from sdfrecon.render.volume_renderer import render_rays
 
 RADIUS = 0.5

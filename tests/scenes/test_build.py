@@ -10,7 +10,7 @@ import math
 import pytest
 import torch
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.scenes.build import build_scene, rotation_matrix
 
 TORUS = {"type": "torus", "R": 1.0, "r": 0.25}

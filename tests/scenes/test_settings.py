@@ -1,4 +1,4 @@
-"""Scene and camera settings (sdfrecon/scenes/settings.py, sdfrecon/cameras.py): the defaults are
+"""Scene and camera settings (sdfrecon/scenes/settings.py, sdfrecon/geometry/camera.py): the defaults are
 the YAML's (conf/scene/torus.yaml's view, conf/camera/*.yaml), bad values and unknown keys fail
 with a ConfigError naming the key by its path, and settings objects build what their nodes do."""
 from __future__ import annotations
@@ -6,9 +6,9 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sdfrecon.cameras import (CAMERA_SETTINGS, CameraSettings, FibonacciCameraSettings, ViewSettings,
-                              cameras_from_config)
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.geometry.camera_settings import (CAMERA_SETTINGS, CameraSettings, FibonacciCameraSettings, ViewSettings,
+                                               cameras_from_config)
 from sdfrecon.scenes.build import build_scene
 from sdfrecon.scenes.settings import BoundsSettings, RingSettings, SceneSettings
 

@@ -13,7 +13,7 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any
 
-from sdfrecon import runs
+from sdfrecon.records import atomic, runs
 
 REPO = Path(__file__).resolve().parents[2]
 SECRET = b"TOP-SECRET-OUTSIDE-THE-RUNS-DIR"
@@ -47,7 +47,7 @@ def write_run(root: Path, rel: str, *, task: str = "render", scene: str | None =
         "wall_time_s": None if status == "running" else 30.0, "summary": summary or {},
         "artifacts": artifacts or [], "error": error,
     }
-    runs.atomic_write_json(d / runs.RECORD_NAME, rec)
+    atomic.atomic_write_json(d / runs.RECORD_NAME, rec)
     if metrics:
         with open(d / runs.METRICS_NAME, "w", encoding="utf-8") as f:
             for row in metrics:

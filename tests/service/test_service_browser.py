@@ -14,7 +14,7 @@ from urllib.parse import urlsplit
 
 import pytest
 
-from sdfrecon import runs
+from sdfrecon.records import runs, scan
 from service.app import vendor_available
 from service.deps import Settings
 from tests.service.svc_browser import Browser, find_chromium, region_stats
@@ -38,7 +38,7 @@ def real_run(tmp_path_factory) -> tuple[Path, str]:
                         "camera.width=48", "camera.height=48", "progress=false", f"runs_dir={root}"],
                        cwd=REPO, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
-    (run_dir,) = list(runs.scan_run_dirs(root))
+    (run_dir,) = list(scan.scan_run_dirs(root))
     import pyvista as pv
     pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.25).triangulate().save(str(run_dir / "mesh.ply"))
     rec = runs.RunRecord(run_dir, runs.read_record(run_dir))
@@ -109,10 +109,10 @@ def test_viewer_shows_vertex_colours(server, real_run, browser, tmp_path):
     import pyvista as pv
     from PIL import Image
 
-    from sdfrecon.mesh import Mesh
+    from sdfrecon.geometry.mesh import Mesh
 
     root, run_id = real_run
-    (run_dir,) = list(runs.scan_run_dirs(root))
+    (run_dir,) = list(scan.scan_run_dirs(root))
     poly = pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.25).triangulate()
     v = np.asarray(poly.points, float)
     Mesh(v, poly.faces.reshape(-1, 4)[:, 1:].astype(np.int64),

@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from sdfrecon import runs
+from sdfrecon.records import atomic, runs, scan
 from service import catalog
 from service import queries as q
 from service.index import RunIndex, as_number, flatten, lookup, make_entry, values_equal
@@ -61,7 +61,7 @@ def random_tree(root: Path, n: int, seed: int = 0) -> Path:
         if task is None:  # a record without a task string: normalised to None
             rec = runs.read_record(d)
             rec["task"] = 7
-            runs.atomic_write_json(d / runs.RECORD_NAME, rec)
+            atomic.atomic_write_json(d / runs.RECORD_NAME, rec)
     return root
 
 
@@ -91,7 +91,7 @@ def ref_sort_value(e, key: str, status: str) -> Any:
 
 def ref_select(idx: RunIndex, f: q.RunFilter, sort: str, descending: bool) -> list[str]:
     now = time.time()
-    entries = [make_entry(d, idx.root) for d in runs.scan_run_dirs(idx.root)]
+    entries = [make_entry(d, idx.root) for d in scan.scan_run_dirs(idx.root)]
     pairs = [(e, e.effective_status(now, idx.stale_after_s)) for e in entries]
     pairs = [p for p in pairs if ref_matches(p[0], f, p[1])]
     have, missing = [], []

@@ -144,7 +144,7 @@ def _coloured_sphere_ply(path):
     import numpy as np
     import pyvista as pv
 
-    from sdfrecon.mesh import Mesh
+    from sdfrecon.geometry.mesh import Mesh
 
     poly = pv.Sphere(theta_resolution=24, phi_resolution=24).triangulate()
     v = np.asarray(poly.points, float)

@@ -1,4 +1,4 @@
-"""Results, not records: the runs list shows the listed tasks' headline metrics (sdfrecon/headline.py)
+"""Results, not records: the runs list shows the listed tasks' headline metrics (sdfrecon/records/headline.py)
 by default and the columns asked for on request; a run page leads with its headline numbers and
 its evaluation strip and keeps the raw summary folded."""
 from __future__ import annotations

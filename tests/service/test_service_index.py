@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from sdfrecon import runs
+from sdfrecon.records import atomic, runs, scan
 from service import queries as q
 from service.index import RunIndex, lttb_indices, parse_overrides, parse_scalar, uniform_indices, values_equal
 from tests.service.svc_helpers import (
@@ -24,16 +24,16 @@ from tests.service.svc_helpers import (
 
 
 def test_scan_finds_records_and_run_dirs_without_one(runs_tree):
-    found = {runs.run_id_for(d, runs_tree) for d in runs.scan_run_dirs(runs_tree)}
+    found = {runs.run_id_for(d, runs_tree) for d in scan.scan_run_dirs(runs_tree)}
     assert {TORUS, RUNNING, STALE, CORRUPT, ORPHAN, NOT_A_RECORD, WEIRD} <= found
     assert {f"{SWEEP}--{j}" for j in range(3)} <= found
     # not the symlinked directory inside a run, nor folders inside a run (views/, meshes/)
     assert not any("escape" in i or i.endswith("--views") or i.endswith("--meshes") for i in found)
-    assert sorted(runs.scan_run_dirs(runs_tree)) == list(runs.scan_run_dirs(runs_tree))
+    assert sorted(scan.scan_run_dirs(runs_tree)) == list(scan.scan_run_dirs(runs_tree))
 
 
 def test_scan_of_a_missing_root_is_empty(tmp_path):
-    assert list(runs.scan_run_dirs(tmp_path / "nope")) == []
+    assert list(scan.scan_run_dirs(tmp_path / "nope")) == []
 
 
 def test_broken_records_are_listed_with_an_error_status(runs_tree):
@@ -88,7 +88,7 @@ def test_new_and_changed_runs_show_up_without_restart(fresh_tree):
     d = fresh_tree / "render/torus/20990101-000000-000000"
     rec = runs.read_record(d)
     rec["status"], rec["summary"] = "failed", {"hit_rate": 0.2}
-    runs.atomic_write_json(d / runs.RECORD_NAME, rec)
+    atomic.atomic_write_json(d / runs.RECORD_NAME, rec)
     _, listed = q.select_runs(idx, q.RunFilter(q=rid))
     assert [(s.status, s.summary) for s in listed] == [("failed", {"hit_rate": 0.2})]
     e = idx.get(rid)
@@ -117,7 +117,7 @@ def test_refresh_interval_throttles_scans_but_get_finds_new_runs(fresh_tree):
         d = fresh_tree / "render/torus/20990101-000000-000001"
         rec = runs.read_record(d)
         rec["status"] = "failed"
-        runs.atomic_write_json(d / runs.RECORD_NAME, rec)
+        atomic.atomic_write_json(d / runs.RECORD_NAME, rec)
         assert idx.get("render--torus--20990101-000000-000001").status == "failed"
         _, listed = q.select_runs(idx, q.RunFilter(q="20990101-000000-000001"))
         assert [s.status for s in listed] == ["failed"]  # and the index learnt it from that lookup
@@ -130,7 +130,7 @@ def test_record_id_alias(fresh_tree):
     d = write_run(fresh_tree, "render/torus/copied")
     rec = runs.read_record(d)
     rec["id"] = "original-id-from-elsewhere"
-    runs.atomic_write_json(d / runs.RECORD_NAME, rec)
+    atomic.atomic_write_json(d / runs.RECORD_NAME, rec)
     assert idx.get("original-id-from-elsewhere").id == "render--torus--copied"
 
 

@@ -8,7 +8,7 @@ import socket
 
 import pytest
 
-from sdfrecon import runs
+from sdfrecon.records import runs, scan
 from tests.service.svc_helpers import REPO, SECRET, TORUS, LiveServer, write_run
 
 FILES = f"/api/runs/{TORUS}/files"
@@ -163,7 +163,7 @@ def test_scale_part_measures_what_the_issue_asks(tmp_path):
 def test_scale_records_are_the_templates_shape(tmp_path):
     bench = load_bench()
     bench.make_scale_runs(tmp_path / "runs", 60)
-    dirs = list(runs.scan_run_dirs(tmp_path / "runs"))
+    dirs = list(scan.scan_run_dirs(tmp_path / "runs"))
     assert len(dirs) == 60 and sum("sweeps" in d.parts for d in dirs) == 25  # 70%, in whole sweeps of 25
     tpl = bench._templates()
     for d in dirs:

@@ -8,9 +8,9 @@ import io
 import numpy as np
 import pytest
 
-from sdfrecon import runs
-from sdfrecon.mesh import Mesh
-from sdfrecon.mesh_error import GroundTruth, write_mesh_error
+from sdfrecon.records import runs
+from sdfrecon.evaluation.mesh_error import GroundTruth, write_mesh_error
+from sdfrecon.geometry.mesh import Mesh
 from tests.service.svc_helpers import make_client, png_bytes, write_run
 
 

@@ -1,5 +1,5 @@
 """The mesh viewer in headless Chromium: display modes, the mesh coloured by its distance to the
-ground truth (per-vertex error written by sdfrecon.mesh_error, as the fit tasks do), the colour
+ground truth (per-vertex error written by sdfrecon.evaluation.mesh_error, as the fit tasks do), the colour
 bar, the ground-truth overlay, keyboard use, and synchronised viewers on the compare page.
 
 The meshes are real: a torus (ring radius 1, tube 0.25) scored against the exact SDF of a torus
@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sdfrecon import runs
-from sdfrecon.mesh import Mesh
-from sdfrecon.mesh_error import GroundTruth, write_mesh_error
+from sdfrecon.records import runs
+from sdfrecon.evaluation.mesh_error import GroundTruth, write_mesh_error
+from sdfrecon.geometry.mesh import Mesh
 from service.app import vendor_available
 from service.deps import Settings
 from tests.service.svc_browser import Browser, find_chromium

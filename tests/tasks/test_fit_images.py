@@ -13,14 +13,14 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from sdfrecon.schemas import register_resolvers
-from sdfrecon.errors import ConfigError
-from sdfrecon.mesh import load_mesh
-from sdfrecon.tasks.fit_images import build_fitter, mask_keep
-from sdfrecon.collapse import CollapseRule
-from sdfrecon.tasks.images_settings import ImageEvalSettings
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.config.schemas import register_resolvers
+from sdfrecon.evaluation.collapse import CollapseRule
+from sdfrecon.geometry.mesh import load_mesh
 from sdfrecon.models.field import vertex_colors
-from sdfrecon.train import TrainingError
+from sdfrecon.tasks.image_fitter import build_fitter, mask_keep
+from sdfrecon.tasks.images_settings import ImageEvalSettings
+from sdfrecon.training.loop import TrainingError
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -168,7 +168,7 @@ def test_cli_end_to_end_writes_every_output(tmp_path):
     assert len(list((run_dir / "eval").glob("*.png"))) == 2
     # each vertex's distance to the exact sphere (the viewer's error colours), consistent with the
     # sampled accuracy of the metrics; the exact surface meshed beside it as the ground-truth overlay
-    from sdfrecon.mesh_error import read_mesh_error
+    from sdfrecon.evaluation.mesh_error import read_mesh_error
 
     err = read_mesh_error(run_dir / "mesh_error.npy", load_mesh(run_dir / "mesh.ply").n_vertices)
     assert s["vertex_error"]["to"] == "sdf" and s["vertex_error"]["gt_mesh"] == "gt_mesh.ply"
@@ -261,7 +261,7 @@ def test_fail_on_collapse_false_completes_with_a_warning(tmp_path):
 
 
 def test_collapse_rule():
-    from sdfrecon.mesh import Mesh
+    from sdfrecon.geometry.mesh import Mesh
     import numpy as np
     import pyvista as pv
 
@@ -292,7 +292,7 @@ def test_the_mesh_level_comes_from_the_masks_and_is_recorded():
     without masks the level is zero, and the record says why."""
     import numpy as np
 
-    from sdfrecon.silhouette_level import SilhouetteLevel
+    from sdfrecon.geometry.silhouette_level import SilhouetteLevel
 
     f = build_fitter(cfg_for("task.train.steps=20"), torch.device("cpu"))
     for _ in range(20):
@@ -348,7 +348,7 @@ def test_vertex_colors_are_the_colour_net_seen_head_on(use_normals):
 
 
 def test_coarse_phase_uses_fewer_samples_first(monkeypatch):
-    import sdfrecon.tasks.fit_images as fi
+    import sdfrecon.tasks.image_fitter as fi
 
     seen = []
     real = fi.render_rays
@@ -376,7 +376,7 @@ def test_coarse_phase_uses_fewer_samples_first(monkeypatch):
 def test_the_renderer_runs_with_the_configs_values(monkeypatch):
     """Every renderer key reaches render_rays as configured (no fallback of the task's own):
     training jitters, evaluation does not; the occupancy grid is built from renderer.occupancy."""
-    import sdfrecon.tasks.fit_images as fi
+    import sdfrecon.tasks.image_fitter as fi
 
     seen = []
     real = fi.render_rays
@@ -409,7 +409,7 @@ def test_the_renderer_runs_with_the_configs_values(monkeypatch):
 
 
 def test_evaluation_chunk_follows_the_sample_count_and_leaves_the_image_unchanged(monkeypatch):
-    import sdfrecon.tasks.fit_images as fi
+    import sdfrecon.tasks.image_fitter as fi
 
     chunks = []
     real = fi.render_rays
@@ -508,7 +508,7 @@ def sphere_reference():
     """The sphere fitted 60 steps from its own views: (fitter, held-out PSNR, mesh, geometry)."""
     import numpy as np
 
-    from sdfrecon.train import seed_everything
+    from sdfrecon.training.loop import seed_everything
 
     # the bounding sphere made the unit sphere (0.6 × 5/3), the frame the capture layouts train in
     cfg = cfg_for("task.train.steps=60", "task.eval.every_steps=0", "task.gif.frames=0", "dataset.bound=truth",
@@ -532,8 +532,8 @@ def test_capture_layouts_reconstruct_like_the_scene_and_write_the_mesh_in_their_
 
     from sdfrecon.data.dtu import write_dtu
     from sdfrecon.data.nerfstudio import write_nerfstudio
-    from sdfrecon.meshing import extract_mesh
-    from sdfrecon.runs import RunRecord
+    from sdfrecon.geometry.meshing import extract_mesh
+    from sdfrecon.records.runs import RunRecord
     from sdfrecon.tasks.fit_images import run
     from tests.data.test_dtu import similarity
 
@@ -587,7 +587,7 @@ def test_unmasked_views_over_an_environment_learn_the_background():
     """The sphere over a textured environment, without masks: ``model.background.kind=auto`` learns
     the environment from the ray directions and beats a constant background (which can only paint
     it with geometry) in held-out PSNR; the mask term is off (nothing to compare with)."""
-    from sdfrecon.train import seed_everything
+    from sdfrecon.training.loop import seed_everything
 
     base = ["dataset.environment=sky", "dataset.use_masks=false", "task.train.steps=80"]
     out = {}
@@ -608,7 +608,7 @@ def test_background_match_costs_the_optical_depth_of_pixels_the_background_expla
     """``task.train.weights.background_match`` (no masks only): a ray whose pixel the learned
     background already explains costs its optical depth, weighted by how well it matches; the
     term is absent with masks (the mask term says the same with the truth) and at weight 0."""
-    from sdfrecon.train import seed_everything
+    from sdfrecon.training.loop import seed_everything
 
     unmasked = ["dataset.environment=sky", "dataset.use_masks=false"]
     for extra, weight, present in ((unmasked, 0.01, True), (unmasked, 0.0, False), ([], 0.01, False)):
@@ -625,7 +625,7 @@ def test_max_steps_trains_past_the_schedule_and_evaluations_can_score_the_zero_l
     floor there); ``task.eval.zero_level`` adds the same fit's zero-level figures to each
     evaluation row and ``task.eval.save_meshes`` keeps each evaluation's mesh (what the
     benchmarks read instead of driving the fitter)."""
-    from sdfrecon.runs import RunRecord, read_metrics
+    from sdfrecon.records.runs import RunRecord, read_metrics
     from sdfrecon.tasks.fit_images import run
 
     cfg = cfg_for("task.train.steps=6", "task.train.max_steps=10", "task.eval.every_steps=5",

@@ -12,10 +12,10 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from sdfrecon.schemas import register_resolvers
-from sdfrecon.runs import current_umask
+from sdfrecon.config.schemas import register_resolvers
+from sdfrecon.records.atomic import current_umask
 from sdfrecon.tasks.fit_points import build_fitter
-from sdfrecon.train import TrainingError
+from sdfrecon.training.loop import TrainingError
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -93,7 +93,7 @@ def test_free_space_and_estimated_normals_are_used(tmp_path):
     losses = f.step()
     assert {"normal", "free_space", "curvature", "unsigned"} <= set(losses)
     assert all(np.isfinite(v) for v in losses.values())
-    from sdfrecon.errors import ConfigError
+    from sdfrecon.config.errors import ConfigError
 
     for key, bad in (("estimate_normals_k", "2"), ("free_space_margin", "-1")):
         with pytest.raises(ConfigError, match=f"task.train.{key}"):
@@ -107,7 +107,7 @@ def test_carving_signs_the_free_space_term_outside(tmp_path):
     cfg = cfg_for(sphere_file(tmp_path), "task.train.carve.clearance=5", "task.train.carve.resolution=32")
     f = build_fitter(cfg, torch.device("cpu"))
     assert f.carving is not None and f.carving.enclosed_fraction > 0.02
-    from sdfrecon.losses import free_space_loss
+    from sdfrecon.training.losses import free_space_loss
 
     x = torch.tensor([[0.0, 0.0, 0.0], [0.95, 0.95, 0.95]])  # the sphere's centre; a corner of the box
     assert f.carving.outside(x).tolist() == [False, True]
@@ -116,7 +116,7 @@ def test_carving_signs_the_free_space_term_outside(tmp_path):
     assert float(free_space_loss(d, delta, 0.0)) == 0.0
     assert float(free_space_loss(d, delta, 0.0, f.carving.outside(x))) == pytest.approx(0.5)
     assert "free_space" in f.step()
-    from sdfrecon.errors import ConfigError
+    from sdfrecon.config.errors import ConfigError
 
     for key, bad in (("carve.clearance", "-1"), ("carve.resolution", "4")):
         with pytest.raises(ConfigError, match=f"task.train.{key}"):
@@ -143,7 +143,7 @@ def test_the_final_resolution_rises_for_a_thin_part(tmp_path):
     # 0.06 thick in input units, ×0.8/1 to network units: ≈0.048, 3 cells → ≈126 points
     assert 0.03 < thin < 0.07 and res > 64
     assert f.mesh_resolution({**mesh_cfg, "cells_across": 0}) == (64, float("inf"))
-    from sdfrecon.errors import ConfigError
+    from sdfrecon.config.errors import ConfigError
 
     with pytest.raises(ConfigError, match="task.mesh.cells_across"):
         f.mesh_resolution({**mesh_cfg, "cells_across": -1})
@@ -163,7 +163,7 @@ def test_eikonal_weight_decays_only_without_normals(tmp_path):
     assert factors == pytest.approx([1.0, 1.0, 0.55, 0.1, 0.1])
     f.oriented = True  # as if the data had normals (the normal term is on by default)
     assert f.eikonal_factor() == 1.0
-    from sdfrecon.errors import ConfigError
+    from sdfrecon.config.errors import ConfigError
 
     with pytest.raises(ConfigError, match="task.train.eikonal_raw"):
         build_fitter(cfg_for(sphere_file(tmp_path), "task.train.eikonal_raw=[300,100,0.1]"), torch.device("cpu"))
@@ -251,8 +251,8 @@ def test_cli_fit_then_resume_matches_uninterrupted(tmp_path):
         assert key in rec["summary"]
     # per-vertex distance to the held-out points (the viewer's error colours) and those points as
     # the ground-truth overlay
-    from sdfrecon.mesh import load_mesh
-    from sdfrecon.mesh_error import read_mesh_error
+    from sdfrecon.evaluation.mesh_error import read_mesh_error
+    from sdfrecon.geometry.mesh import load_mesh
 
     err = read_mesh_error(runs[0] / "mesh_error.npy", load_mesh(runs[0] / "mesh.ply").n_vertices)
     assert rec["summary"]["vertex_error"]["to"] == "points" and 0 < float(np.median(err)) < 0.05
@@ -325,7 +325,7 @@ def test_sigterm_records_interrupted_and_resume_finishes(tmp_path):
 def test_evaluations_at_the_final_resolution(tmp_path):
     """``task.eval.resolution=null`` meshes each evaluation as the final mesh is meshed (raised
     for thin parts), and the row says at what resolution."""
-    from sdfrecon.runs import RunRecord, read_metrics
+    from sdfrecon.records.runs import RunRecord, read_metrics
     from sdfrecon.tasks.fit_points import run
 
     cfg = cfg_for(sphere_file(tmp_path), "task.train.steps=20", "task.eval.every_steps=10", "task.eval.resolution=null",

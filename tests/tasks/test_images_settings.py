@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sdfrecon.collapse import CollapseRule
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.evaluation.collapse import CollapseRule
 from sdfrecon.tasks.fit_settings import MetricsSettings
 from sdfrecon.tasks.images_settings import (ImageEvalSettings, ImageGifSettings, ImageLossWeights, ImageMeshSettings,
                                             ImageTaskSettings, ImageTrainSettings)
@@ -30,7 +30,7 @@ def composed_task(*overrides: str):
     """The app's resolved ``task`` node (a DictConfig) of ``task=fit_images`` with ``overrides``."""
     from hydra import compose, initialize_config_dir
 
-    from sdfrecon.schemas import register_resolvers
+    from sdfrecon.config.schemas import register_resolvers
 
     register_resolvers()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sdfrecon.errors import ConfigError
+from sdfrecon.config.errors import ConfigError
 from sdfrecon.tasks.points_settings import (CarveSettings, LossWeights, MeshSettings, PointTaskSettings,
                                             PointTrainSettings)
 
@@ -69,7 +69,7 @@ def test_the_composed_app_config_reads():
     """The app's resolved ``task`` node (a DictConfig) reads, with the overrides in it."""
     from hydra import compose, initialize_config_dir
 
-    from sdfrecon.schemas import register_resolvers
+    from sdfrecon.config.schemas import register_resolvers
 
     register_resolvers()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from sdfrecon.errors import ConfigError
-from sdfrecon.runs import RunRecord, read_metrics, read_record
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.records.runs import RunRecord, read_metrics, read_record
 from sdfrecon.tasks import get_task
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"

@@ -5,11 +5,11 @@
 # each job reads its data and writes its run record where it runs. Both are checked: relative paths
 # are made absolute in the driver (its working directory, else its checkout), and each job, before
 # it trains, fails (recorded, one error: line naming key, path and node) when its data is not on its
-# node, and compares its node's environment with the driver's (env_check below; sdfrecon/cluster.py).
+# node, and compares its node's environment with the driver's (env_check below; sdfrecon/launch/cluster.py).
 #   RAY_ADDRESS=ray://head:10001 python -m sdfrecon +sweep=beta hydra/launcher=ray_cluster
 # A job whose node (or worker process) dies is retried from its start on another node up to
 # ray.remote.max_retries times; then the driver records it failed ("Ray lost the job: NodeDiedError
-# ..."), the other jobs run on, and the sweep exits non-zero naming it (sdfrecon/ray_launcher.py).
+# ..."), the other jobs run on, and the sweep exits non-zero naming it (sdfrecon/launch/ray_launcher.py).
 defaults:
   - sdfrecon_ray     # hydra-ray-launcher's schema plus env_check (hydra_plugins/sdfrecon_launcher/)
 

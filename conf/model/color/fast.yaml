@@ -1,7 +1,7 @@
 # The project's colour network (make bench-volsdf): a small MLP on the SDF network's features,
 # the point and the embedded view direction (IDR/VolSDF's rendering network, smaller).
 defaults:
-  - base_color   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_color   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: fast

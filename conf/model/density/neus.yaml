@@ -1,7 +1,7 @@
 # Unbiased NeuS: the opacity of each interval from the logistic CDF Phi_s(d) = sigmoid(s*d) at
 # its ends (sdfrecon/models/density.py, NeuSDensity), composited in log space.
 defaults:
-  - base_neus   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_neus   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: neus

@@ -1,6 +1,6 @@
 # VolSDF: sigma(x) = alpha * Psi_beta(-d(x)), Psi_beta the Laplace CDF (sdfrecon/models/density.py).
 defaults:
-  - base_volsdf   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_volsdf   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: volsdf

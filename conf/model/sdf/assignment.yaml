@@ -1,7 +1,7 @@
 # The reference writeup's SDF network: embedding 3→39 (6 frequencies), Linear 39→128 + ReLU,
 # four Linear 128→128 + ReLU, Linear 128→1.
 defaults:
-  - base_mlp   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_mlp   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: assignment

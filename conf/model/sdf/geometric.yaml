@@ -1,6 +1,6 @@
 # softplus(β=100) MLP with geometric initialisation (starts as the SDF of a sphere).
 defaults:
-  - base_mlp   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_mlp   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: geometric

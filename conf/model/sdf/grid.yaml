@@ -1,7 +1,7 @@
 # Dense multi-resolution feature grids + a small ReLU MLP (sdfrecon/models/grid_sdf.py); starts as
 # the SDF of a sphere. Fast on a CPU (make bench-volsdf): the project's default for task=fit_images.
 defaults:
-  - base_grid   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_grid   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: grid

@@ -2,7 +2,7 @@
 # small ReLU MLP; starts as the SDF of a sphere. Optional: on this 2-core CPU the dense grids
 # (model/sdf=grid) win at equal time (make bench-volsdf, the hashgrid setting; BENCHMARKS.md).
 defaults:
-  - base_hashgrid   # the schema (sdfrecon/schemas.py): types and keys checked
+  - base_hashgrid   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
 
 name: hashgrid

@@ -1,0 +1,99 @@
+"""Occupancy carving from a point cloud: the free space that is certainly outside the shape.
+
+A raw scan (no normals) does not say which side of its surface is inside. Early in a fit the
+SDF is a blob around everything, and where parts are thin (the legs of a stool, the struts of a
+frame) the surface can settle as a film *between* them: the region enclosed by the film stays
+"inside", and no local, sign-agnostic term removes it, because removing it means flipping the
+sign of a whole region. Carving gives that region its sign.
+
+Voxels of a ``resolution``³ grid over the network's box [-1, 1]³ whose centre is farther than
+``clearance`` from every data point are *free*; the free voxels connected (6-neighbourhood) to the
+box's boundary are **outside**: a path leads from them to infinity that never passes within
+``clearance`` of the data, so no surface of the scanned object encloses them — unless the scan
+has a gap wider than about 2 × ``clearance``, through which the flood would leak (random samples
+leave gaps of a few spacings: the cow and the hex nut leak at 3 spacings, not at 5). A closed
+object's interior is free too but never reached, so it keeps no label. As a guard against leaks
+the clearance is raised (up to 3.4×) while a larger one finds an interior this one does not.
+
+:meth:`OutsideCarving.outside` looks up samples (N, 3) in network coordinates; the free-space term
+then asks f ≥ δ − margin there (signed) instead of |f| ≥ δ − margin.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from scipy import ndimage
+from scipy.spatial import cKDTree
+from torch import Tensor
+
+from sdfrecon.config.errors import ConfigError
+
+
+@dataclass
+class OutsideCarving:
+    """The outside voxels of a point cloud in the box [-1, 1]³ (network units).
+
+    ``tree``: a k-d tree over the points (network units); ``clearance``: the free voxels' minimum
+    distance to the data (network units, > 0); ``resolution``: voxels per axis (≥ 8)."""
+
+    tree: cKDTree
+    clearance: float
+    resolution: int = 64
+    clearance_used: float = field(init=False)              # the ladder's choice (see __post_init__)
+    grid: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True outside
+    free: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True beyond the clearance
+    _grid_t: Tensor | None = field(init=False, default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.resolution, bool) or not isinstance(self.resolution, int) or self.resolution < 8:
+            raise ConfigError("task.train.carve.resolution", f"must be an integer ≥ 8, got {self.resolution!r}")
+        if not (isinstance(self.clearance, (int, float)) and self.clearance > 0 and np.isfinite(self.clearance)):
+            raise ConfigError("task.train.carve.clearance", f"must be a positive distance (network units), got {self.clearance!r}")
+        r = self.resolution
+        c = (np.arange(r) + 0.5) * (2.0 / r) - 1.0
+        centres = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1).reshape(-1, 3)
+        # A leak shows as an interior that appears at a larger clearance but not at this one (the
+        # interior can only shrink as the clearance grows): take the smallest clearance of the
+        # ladder c·1.5^k whose enclosed volume no larger one exceeds.
+        ladder = [self._carve(centres, self.clearance * 1.5 ** k) for k in range(self.LADDER)]
+        enclosed = [float((free & ~out).mean()) for free, out in ladder]
+        k = next(i for i in range(len(ladder)) if enclosed[i] >= 0.9 * max(enclosed[i:]))
+        self.free, self.grid = ladder[k]
+        self.clearance_used = self.clearance * 1.5 ** k
+
+    #: clearances tried: the given one and up to 1.5³ = 3.4 times it
+    LADDER = 4
+
+    def _carve(self, centres: np.ndarray, clearance: float) -> tuple[np.ndarray, np.ndarray]:
+        """(free, outside) voxels (R, R, R) bool at this clearance."""
+        r = self.resolution
+        # only "within the clearance or not" matters: a bounded query stops early far from the data
+        delta = self.tree.query(centres, distance_upper_bound=clearance, workers=-1)[0].reshape(r, r, r)
+        free = ~np.isfinite(delta)
+        labels, _ = ndimage.label(free)
+        faces = np.concatenate([labels[[0, -1]].ravel(), labels[:, [0, -1]].ravel(), labels[:, :, [0, -1]].ravel()])
+        return free, np.isin(labels, np.unique(faces[faces > 0]))
+
+    @property
+    def enclosed_fraction(self) -> float:
+        """The fraction of the box that is free but not reached from the boundary (a closed
+        object's interior)."""
+        return float((self.free & ~self.grid).mean())
+
+    @property
+    def outside_fraction(self) -> float:
+        """The fraction of the box carved as outside."""
+        return float(self.grid.mean())
+
+    def outside(self, x: Tensor) -> Tensor:
+        """Whether each sample x (N, 3), network units, lies in an outside voxel: (N,) bool (points
+        beyond the box count as outside)."""
+        if self._grid_t is None or self._grid_t.device != x.device:
+            self._grid_t = torch.as_tensor(self.grid, device=x.device)
+        r = self.resolution
+        idx = torch.floor((x.detach() + 1.0) * (r / 2.0)).long()
+        inside_box = ((idx >= 0) & (idx < r)).all(-1)
+        idx = idx.clamp(0, r - 1)
+        return torch.where(inside_box, self._grid_t[idx[:, 0], idx[:, 1], idx[:, 2]], torch.ones_like(inside_box))

@@ -1,0 +1,84 @@
+"""Losses for fitting SDFs. Each returns a scalar tensor (mean over its points)."""
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def surface_loss(d: Tensor) -> Tensor:
+    """Mean |f(p)| on points that lie on the surface."""
+    return d.abs().mean()
+
+
+def eikonal_loss(grad: Tensor) -> Tensor:
+    """Mean (‖∇f‖ − 1)²: an SDF has unit gradient norm everywhere."""
+    return ((grad.norm(dim=-1) - 1.0) ** 2).mean()
+
+
+def off_surface_loss(d: Tensor, scale: float = 100.0) -> Tensor:
+    """Mean exp(−scale·|f|) on points off the surface (the assignment's term, scale 100): pushes
+    spurious zero crossings away from free space."""
+    return torch.exp(-scale * d.abs()).mean()
+
+
+def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Tensor | None = None) -> Tensor:
+    """Mean relu(δ(x) − margin − |f(x)|) at points x with distance δ(x) to the nearest data point.
+
+    The surface passes within about the sampling spacing of the data, so a point farther than
+    ``margin`` from every data point is at least δ − margin from the surface: |f| below that is
+    surface (or a near-surface) where there is no data, the bulge that wraps thin parts in a blob.
+    Sign-agnostic, so it holds for raw scans without normals; zero on a correct SDF. Where
+    ``outside`` (N,) bool says a point is known to lie outside the shape (occupancy carving,
+    :mod:`sdfrecon.geometry.carving`) the bound is signed, relu(δ − margin − f): a region wrongly left
+    inside (a film between thin parts) is pushed to flip sign, which |f| cannot ask."""
+    f = d.abs() if outside is None else torch.where(outside, d, d.abs())
+    return torch.relu(data_distance - margin - f).mean()
+
+
+def unsigned_distance_loss(d: Tensor, data_distance: Tensor) -> Tensor:
+    """Mean | |f(x)| − δ(x) | at points near the data, δ their distance to the nearest data point:
+    sign-agnostic distance regression (SAL, Atzmon & Lipman 2020), which tightens the surface
+    around thin parts of a raw scan where the surface term alone lets it balloon."""
+    return (d.abs() - data_distance).abs().mean()
+
+
+def normal_loss(grad: Tensor, normals: Tensor, oriented: bool = True) -> Tensor:
+    """Mean 1 − cos(∇f, n) at surface points with known unit normals; with ``oriented=False``
+    1 − |cos| (normals known up to sign, e.g. estimated from the points)."""
+    g = grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+    c = (g * normals).sum(-1)
+    return (1.0 - (c if oriented else c.abs())).mean()
+
+
+# the six axis offsets of central differences, in the order +x, −x, +y, −y, +z, −z
+_AXES = torch.tensor([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], dtype=torch.float32)
+
+
+def finite_differences(sdf, x: Tensor, h: float, laplacian: bool = False
+                       ) -> tuple[Tensor, Tensor | None]:
+    """Central-difference gradient (N, 3) of ``sdf`` (points (M, 3) → distances (M,)) at points
+    ``x`` (N, 3), step ``h`` (the points' units), and with ``laplacian`` also Δf (N,) from the same
+    six samples plus the centre (else None); differentiable in the network's parameters.
+
+    Neuralangelo's numerical gradients: a step of one grid cell spreads each sample's gradient
+    over the cells around it (autograd's reaches only the 8 vertices of its own cell), so the
+    eikonal term constrains the grid between the points it sees and a grid-cell-sized bump
+    costs; Δf penalises curvature at the same scale."""
+    offs = _AXES.to(x) * float(h)
+    pts = (x[:, None, :] + offs[None]).reshape(-1, 3)
+    if laplacian:
+        pts = torch.cat([pts, x])
+    d = sdf(pts).reshape(-1)
+    d6 = d[: 6 * x.shape[0]].reshape(-1, 3, 2)
+    grad = (d6[..., 0] - d6[..., 1]) / (2.0 * float(h))
+    lap = None
+    if laplacian:
+        d0 = d[6 * x.shape[0]:]
+        lap = (d6.sum(-1) - 2.0 * d0[:, None]).sum(-1) / float(h) ** 2
+    return grad, lap
+
+
+def curvature_loss(lap: Tensor) -> Tensor:
+    """Mean |Δf| (Neuralangelo's mean-curvature term): for an SDF, Δf is twice the mean
+    curvature of its level set, so flat faces cost nothing and bumps do."""
+    return lap.abs().mean()
