@@ -53,6 +53,8 @@ task:
       off_surface: 0.0        # the assignment's exp(-100|d|) on uniform samples
       mask: 0.01              # opacity vs coverage (alpha / hit masks): no background-coloured solids
       curvature: 5.0e-4       # mean |Δf| near the surface (needs gradient=numerical): flat faces stay flat
+      volume: 0.0             # mean occupancy sigmoid(-d/τ) of the renderer's samples: a small inward pressure, so
+                              # what no image constrains (a textureless face's depth, the hull's fill) is empty
       background_match: 0.01  # no masks: optical depth of rays whose pixel the learned background explains
     mask_loss: bce            # bce (in optical depth: carves thick solids) | l1
     mask_edge_px: 1           # the mask term skips pixels this close to a coverage edge (0: none):
@@ -60,6 +62,7 @@ task:
     gradient: numerical       # eikonal (and curvature) by central differences one finest-grid cell
                               # wide (Neuralangelo: a cell-sized bump costs), or autograd
     fd_step: null             # the difference step in network units (null: the finest grid cell in use)
+    volume_width: null        # the volume term's τ, network units (null: the finite-difference step)
     curvature_decay: [200, 2500]  # [start, end] steps: the curvature weight falls linearly to 0 (null:
                               # constant): smooth while the shape forms, then let detail in (lego
                               # 128² at 600 s: 28.6 dB without the term, 24 dB with it constant,

@@ -40,14 +40,17 @@ def _choice(field: str, value: object, choices: tuple[str, ...]) -> None:
 class ImageLossWeights(Weights):
     """``task.train.weights``: the weight of each loss term (non-negative; 0: the term is off):
     photometric ``rgb``, ``eikonal``, the assignment's ``off_surface`` exp(−scale·|d|), ``mask``
-    (opacity against coverage), ``curvature`` (mean |Δd| near the surface) and, without masks,
-    ``background_match`` (optical depth of rays whose pixel the learned background explains)."""
+    (opacity against coverage), ``curvature`` (mean |Δd| near the surface), ``volume`` (the mean
+    occupancy sigmoid(−d/τ) of the renderer's samples: a small inward pressure, so that what no image
+    constrains is empty) and, without masks, ``background_match`` (optical depth of rays whose pixel
+    the learned background explains)."""
 
     rgb: float = 1.0
     eikonal: float = 0.1
     off_surface: float = 0.0
     mask: float = 0.01
     curvature: float = 5.0e-4
+    volume: float = 0.0
     background_match: float = 0.01
 
 
@@ -92,7 +95,8 @@ class ImageTrainSettings(TrainSettings):
     ``photometric`` loss (l1 or mse); ``weights``; the mask term's ``mask_loss`` (bce or l1) and the
     ``mask_edge_px`` pixels around a coverage edge it skips; eikonal and curvature by ``gradient``
     (autograd, or numerical: central differences of ``fd_step`` network units, null: the finest
-    grid cell in use); the curvature weight falling linearly to 0 over the steps
+    grid cell in use); the ``volume`` term's width τ ``volume_width`` (network units; null: the
+    finite-difference step); the curvature weight falling linearly to 0 over the steps
     ``curvature_decay`` ([start, end]; null: constant); ``n_eik_uniform`` eikonal points uniform in
     the network's box and ``n_eik_near`` from the renderer's samples; the ``start`` shape (``hull``:
     the training masks' visual hull, with ``hull`` its settings; ``sphere``: ``model.sdf.init_radius``;
@@ -107,6 +111,7 @@ class ImageTrainSettings(TrainSettings):
     mask_edge_px: int = 1
     gradient: str = "numerical"
     fd_step: float | None = None
+    volume_width: float | None = None
     #: (start_step, end_step), or None: a constant curvature weight
     curvature_decay: tuple[int, int] | None = (200, 2500)
     n_eik_uniform: int = 512
@@ -129,6 +134,9 @@ class ImageTrainSettings(TrainSettings):
         set_frozen(self, "fd_step", require_number(p + "fd_step", self.fd_step, 0.0, 1.0, open_low=True,
                                                    open_high=True, nullable=True,
                                                    hint="network units; null: the finest grid cell"))
+        set_frozen(self, "volume_width", require_number(p + "volume_width", self.volume_width, 0.0, 1.0, open_low=True,
+                                                        open_high=True, nullable=True,
+                                                        hint="network units; null: the finite-difference step"))
         set_frozen(self, "curvature_decay", step_ramp(p + "curvature_decay", self.curvature_decay))
         for name in ("n_eik_uniform", "n_eik_near"):
             require_int(p + name, getattr(self, name), 0)

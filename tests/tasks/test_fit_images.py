@@ -650,3 +650,25 @@ def test_max_steps_must_be_a_positive_count():
     with pytest.raises(ConfigError, match="task.train.max_steps"):
         ImageTrainSettings(max_steps=0)
     assert ImageTrainSettings(steps=7).stop_steps == 7 and ImageTrainSettings(steps=7, max_steps=9).stop_steps == 9
+
+
+def test_the_volume_term_presses_the_surface_inward():
+    """``task.train.weights.volume``: the mean occupancy sigmoid(−d/τ) of the renderer's samples;
+    absent at weight 0, and on its own (no photometric or mask term to hold the surface) it
+    shrinks the solid: fewer points of the box inside after a few steps."""
+    from sdfrecon.train import seed_everything
+
+    seed_everything(0)
+    assert "volume" not in build_fitter(cfg_for(), torch.device("cpu")).step()
+    seed_everything(0)
+    f = build_fitter(cfg_for("task.train.weights.volume=1.0", "task.train.weights.rgb=0", "task.train.weights.mask=0",
+                             "task.train.lr=1e-2", "task.train.volume_width=0.05"), torch.device("cpu"))
+    probe = torch.rand(20000, 3, generator=torch.Generator().manual_seed(1)) * 2 - 1
+    with torch.no_grad():
+        before = (f.field.sdf_net(probe) < 0).float().mean().item()
+    losses = [f.step()["volume"] for _ in range(30)]
+    with torch.no_grad():
+        after = (f.field.sdf_net(probe) < 0).float().mean().item()
+    assert all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in losses)
+    assert before > 0.05 and after < 0.8 * before, (before, after)
+    assert losses[-1] < losses[0], losses
