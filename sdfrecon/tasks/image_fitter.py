@@ -140,7 +140,13 @@ class ImageFitter(ImageEvaluation, CheckpointMixin):
         """The curvature weight's schedule: 1 until ``curvature_decay[0]``, then linear to 0 at
         ``curvature_decay[1]`` (constant 1 without one): smooth early, let detail in late. Steps of
         the schedule (:meth:`ImageTrainSettings.schedule_step`: a time budget's share of them)."""
-        decay = self.train.curvature_decay
+        return self._decay(self.train.curvature_decay)
+
+    def volume_factor(self) -> float:
+        """The volume weight's schedule, as :meth:`curvature_factor`'s over ``volume_decay``."""
+        return self._decay(self.train.volume_decay)
+
+    def _decay(self, decay: tuple[int, int] | None) -> float:
         if decay is None:
             return 1.0
         return ramp(self.train.schedule_step(self.step_count, self.train_seconds), *decay)
@@ -229,6 +235,7 @@ class ImageFitter(ImageEvaluation, CheckpointMixin):
         set_step(self.field, self.step_count)  # coarse-to-fine networks use more levels as steps pass
         w = t.weights.as_dict()
         w["curvature"] *= self.curvature_factor()
+        w["volume"] *= self.volume_factor()
         n = self.rays["o"].shape[0]
         n_batch = min(t.batch_rays, n)
         k_hit = int(round(self.hit_draw * n_batch)) if self.hit_rays.numel() else 0

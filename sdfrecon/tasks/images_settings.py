@@ -96,7 +96,8 @@ class ImageTrainSettings(TrainSettings):
     ``mask_edge_px`` pixels around a coverage edge it skips; eikonal and curvature by ``gradient``
     (autograd, or numerical: central differences of ``fd_step`` network units, null: the finest
     grid cell in use); the ``volume`` term's width τ ``volume_width`` (network units; null: the
-    finite-difference step); the curvature weight falling linearly to 0 over the steps
+    finite-difference step), its weight falling linearly to 0 over ``volume_decay`` as the curvature's
+    over ``curvature_decay``; the curvature weight falling linearly to 0 over the steps
     ``curvature_decay`` ([start, end]; null: constant); ``n_eik_uniform`` eikonal points uniform in
     the network's box and ``n_eik_near`` from the renderer's samples; the ``start`` shape (``hull``:
     the training masks' visual hull, with ``hull`` its settings; ``sphere``: ``model.sdf.init_radius``;
@@ -112,6 +113,8 @@ class ImageTrainSettings(TrainSettings):
     gradient: str = "numerical"
     fd_step: float | None = None
     volume_width: float | None = None
+    #: (start_step, end_step), or None: a constant volume weight
+    volume_decay: tuple[int, int] | None = None
     #: (start_step, end_step), or None: a constant curvature weight
     curvature_decay: tuple[int, int] | None = (200, 2500)
     n_eik_uniform: int = 512
@@ -138,6 +141,7 @@ class ImageTrainSettings(TrainSettings):
                                                         open_high=True, nullable=True,
                                                         hint="network units; null: the finite-difference step"))
         set_frozen(self, "curvature_decay", step_ramp(p + "curvature_decay", self.curvature_decay))
+        set_frozen(self, "volume_decay", step_ramp(p + "volume_decay", self.volume_decay))
         for name in ("n_eik_uniform", "n_eik_near"):
             require_int(p + name, getattr(self, name), 0)
         _choice(p + "start", self.start, STARTS)

@@ -672,3 +672,12 @@ def test_the_volume_term_presses_the_surface_inward():
     assert all(math.isfinite(v) and 0.0 <= v <= 1.0 for v in losses)
     assert before > 0.05 and after < 0.8 * before, (before, after)
     assert losses[-1] < losses[0], losses
+    # with volume_decay the weight falls linearly to 0, as the curvature's over curvature_decay
+    seed_everything(0)
+    g = build_fitter(cfg_for("task.train.weights.volume=0.1", "task.train.volume_decay=[2,4]"), torch.device("cpu"))
+    factors, present = [], []
+    for _ in range(6):
+        factors.append(g.volume_factor())
+        present.append("volume" in g.step())
+    assert factors == [1.0, 1.0, 1.0, 0.5, 0.0, 0.0]  # at steps 0…5: linear from step 2 to 4
+    assert present == [True, True, True, True, False, False]
