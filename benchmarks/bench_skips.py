@@ -67,6 +67,8 @@ def main() -> None:
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/skips.json"))
     ap.add_argument("--dataset", default="lego", choices=sorted(DATASETS))
     ap.add_argument("--train-seconds", type=float, default=60.0)
+    ap.add_argument("--train-steps", type=int, default=None,
+                    help="train this many steps instead (or the first of the two): a model that does not depend on the CPU's speed")
     ap.add_argument("--views", type=int, default=3, help="evaluation views rendered per variant")
     ap.add_argument("--steps", type=int, default=15, help="training steps timed per variant")
     ap.add_argument("--extra", default="", help="extra Hydra overrides, ';'-separated")
@@ -77,7 +79,7 @@ def main() -> None:
     fitter = build_fitter(cfg, torch.device("cpu"))
     start_training(fitter)
     print(f"  training {args.dataset} for {args.train_seconds:.0f} s ...", file=sys.stderr, flush=True)
-    train_until(fitter, args.train_seconds)
+    train_until(fitter, float("inf") if args.train_steps else args.train_seconds, args.train_steps)
     fitter.refresh_occupancy(force=True)
     base, grid = fitter.renderer, fitter.occupancy
     ev = fitter.split.eval

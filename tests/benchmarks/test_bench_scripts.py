@@ -84,7 +84,8 @@ def test_bench_volsdf_time_to_reach():
 
 def test_bench_skips_quick(tmp_path):
     path = tmp_path / "skips.json"
-    _run("bench_skips.py", "--dataset", "torus", "--train-seconds", "1", "--views", "1", "--steps", "1",
+    # a fixed number of steps, not seconds: the variants' agreement must not depend on the machine's load
+    _run("bench_skips.py", "--dataset", "torus", "--train-steps", "20", "--views", "1", "--steps", "1",
          "--extra", ";".join(TINY_IMAGES + ["renderer.occupancy.enabled=true"]), "--out", str(path))
     data = json.loads(path.read_text())
     names = [r["variant"] for r in data["results"]]
