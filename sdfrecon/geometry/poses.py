@@ -66,10 +66,11 @@ def _up_frame(up: str | Sequence[float]) -> tuple[Tensor, Tensor, Tensor]:
     return a, torch.linalg.cross(up_v, a), up_v
 
 
-def orbit_poses(n_views: int, radius: float, elevation_deg: float = 30.0, up: str = "z",
+def orbit_poses(n_views: int, radius: float, elevation_deg: float = 30.0, up: str | Sequence[float] = "z",
                 target: Sequence[float] = (0.0, 0.0, 0.0), start_azimuth_deg: float = 0.0) -> Tensor:
     """Return ``n_views`` OpenCV camera-to-world matrices (n×4×4, float64) evenly spaced in azimuth
-    on a ring of ``radius`` around ``target``, raised by ``elevation_deg`` towards ``up``."""
+    on a ring of ``radius`` around ``target``, raised by ``elevation_deg`` towards ``up`` (an axis
+    name or a 3-vector)."""
     if int(n_views) < 1:
         raise ConfigError("camera.n_views", f"must be at least 1, got {n_views}")
     if not radius > 0:

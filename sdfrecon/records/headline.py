@@ -50,8 +50,11 @@ HEADLINES: dict[str, tuple[Metric, ...]] = {
         Metric("train_seconds", "train time", "s", ".0f", better="lower"),
     ),
     "fit_points": (
-        Metric("held_out_distance", "held-out distance", "", ".4g", better="lower"),
+        # the symmetric Chamfer first: the held-out distance (points to the mesh) is completeness
+        # alone, blind to floaters; accuracy (the mesh to the points) beside it says which side errs
         Metric("chamfer_l1_frac", "Chamfer-L1", "%", ".3f", 100.0, "lower"),
+        Metric("accuracy_frac", "accuracy", "%", ".3f", 100.0, "lower"),
+        Metric("completeness_frac", "completeness", "%", ".3f", 100.0, "lower"),
         Metric("fscore", "F@1%", "", ".3f"),
         Metric("components", "components", "", "d", better="none"),
         Metric("train_seconds", "train time", "s", ".0f", better="lower"),

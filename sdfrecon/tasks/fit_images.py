@@ -29,7 +29,6 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 from torch import Tensor
-from tqdm import tqdm
 
 from sdfrecon.data.settings import MultiViewSettings
 from sdfrecon.data.split import ViewSplit
@@ -39,6 +38,7 @@ from sdfrecon.geometry.camera import Camera
 from sdfrecon.geometry.meshing import MeshingError
 from sdfrecon.geometry.poses import orbit_poses
 from sdfrecon.geometry.silhouette_level import SilhouetteLevel
+from sdfrecon.records.progress import progress
 from sdfrecon.records.runs import RunRecord
 from sdfrecon.tasks.fit_run import FitRun
 from sdfrecon.tasks.image_eval import ViewRender
@@ -55,9 +55,10 @@ def turntable_cameras(split: ViewSplit, n_frames: int, size: int, up: Any,
     dist = float(np.mean([float((cam.c2w[:3, 3].double() - c).norm()) for cam in ds.cameras]))
     cam0 = ds.cameras[0]
     fov = 2 * math.degrees(math.atan(cam0.width / (2 * cam0.fx)))
-    up_axis = {(0.0, 0.0, 1.0): "z", (0.0, 1.0, 0.0): "y", (1.0, 0.0, 0.0): "x"}.get(
-        tuple(float(u) for u in up), "z")
-    poses = orbit_poses(n_frames, dist, elevation_deg, up_axis, c.tolist())
+    # the dataset's up as it is (an axis name or any 3-vector: DTU and COLMAP captures have
+    # [0, −1, 0]); a lookup of the three positive axes fell back to z and orbited the wrong axis
+    up_v = up if isinstance(up, str) else [float(u) for u in up]
+    poses = orbit_poses(n_frames, dist, elevation_deg, up_v, c.tolist())
     return [Camera.from_fov(size, size, fov, p) for p in poses]
 
 
@@ -166,7 +167,7 @@ class ImageFitRun(FitRun):
             up = MultiViewSettings.from_config(self.cfg.dataset).up  # (a 3-vector; an axis name in the YAML)
             cams = turntable_cameras(split, gif.frames, gif.size, up, gif.elevation_deg)
             frames = [to_uint8(fitter.render_camera(c).rgb.numpy())
-                      for c in tqdm(cams, desc="turntable", disable=not self.cfg.progress, unit="frame")]
+                      for c in progress(cams, desc="turntable", disable=not self.cfg.progress, unit="frame")]
             self.save_turntable("turntable_color.gif", frames)
             if mesh is not None:
                 self.mesh_turntable("turntable_geometry.gif", mesh=mesh, up=up)

@@ -169,7 +169,8 @@ class MarchingCubesSettings(Node):
         require_int("task.mesh.resolution", self.resolution, 8)
         set_frozen(self, "box", require_number("task.mesh.box", self.box, open_low=True))
         require_int("task.mesh.block", self.block, 1)
-        set_frozen(self, "skip_factor", require_number("task.mesh.skip_factor", self.skip_factor, open_low=True))
+        set_frozen(self, "skip_factor", require_number("task.mesh.skip_factor", self.skip_factor, 1.0,
+                                                        hint="≥ 1: 1 is exact for a true SDF"))
         require_flag("task.mesh.largest_component", self.largest_component)
 
 

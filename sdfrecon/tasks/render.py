@@ -10,10 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from omegaconf import DictConfig
-from tqdm import tqdm
 
 from sdfrecon.config.device import resolve_device
 from sdfrecon.geometry.camera_settings import cameras_from_config
+from sdfrecon.records.progress import progress
 from sdfrecon.records.runs import RunRecord
 from sdfrecon.render.surface import SurfaceRenderOptions, render_surface
 from sdfrecon.render.viz import colorize, save_gif, save_png
@@ -32,7 +32,7 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     record.update_summary(device=str(device), n_primitives=len(scene), primitives=scene.counts(),
                           n_views=len(cameras), width=cameras[0].width, height=cameras[0].height)
     frames, secs, iters, hits, traced = [], [], [], [], []
-    for i, cam in enumerate(tqdm(cameras, desc=f"render {scene.name}", disable=not cfg.progress,
+    for i, cam in enumerate(progress(cameras, desc=f"render {scene.name}", disable=not cfg.progress,
                                  unit="view")):
         out = render_surface(scene, cam, opts)
         active = out.trace.iterations > 0

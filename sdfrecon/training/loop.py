@@ -117,10 +117,10 @@ def train_loop(fitter: Any, record: Any, *, steps: int, max_seconds: float | Non
     ``log_eval(tag)`` every ``eval_every`` steps and when training time passes each of
     ``eval_marks``; checkpoint every ``checkpoint_every`` steps (heartbeat too). ``postfix(losses)``
     gives the progress bar's postfix (default: every loss term)."""
-    from tqdm import tqdm
+    from sdfrecon.records.progress import progress as progress_bar
 
     marks = sorted(m for m in eval_marks if m > fitter.train_seconds)
-    bar = tqdm(total=steps, initial=fitter.step_count, desc=desc, disable=not progress, unit="step")
+    bar = progress_bar(total=steps, initial=fitter.step_count, desc=desc, disable=not progress, unit="step")
     while fitter.step_count < steps:
         if max_seconds is not None and fitter.train_seconds >= float(max_seconds):
             break

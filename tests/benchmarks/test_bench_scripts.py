@@ -113,33 +113,26 @@ def test_report_renders_tables(tmp_path, monkeypatch):
     for name in ("trace.json", "points.json", "volsdf.json", "hashgrid.json", "service.json", "skips.json",
                  "stress.json", "geometry.json", "threads.json", "disk.json", "sweep.json"):
         src = REPO / "benchmarks" / "results" / name
-        if src.is_file():
-            (results / name).write_text(src.read_text())
+        assert src.is_file(), f"{src} is committed: the report is tested on the project's own results"
+        (results / name).write_text(src.read_text())
     report.main(["--results", str(results), "--out", str(tmp_path / "BENCHMARKS.md")])
     text = (tmp_path / "BENCHMARKS.md").read_text()
     assert text.startswith("# Benchmarks")
-    if (results / "trace.json").is_file():
-        assert "| complex | 256² |" in text
-    if (results / "volsdf.json").is_file():
-        assert "| lego | default | 600 |" in text
+    assert "| complex | 256² |" in text
+    assert "| lego | default | 600 |" in text
     # error-against-time plots next to the JSON they come from, linked relative to the report
     for name in ("trace", "points", "skips"):
-        if (results / f"{name}.json").is_file():
-            assert (results / f"{name}.png").stat().st_size > 1000
-            assert f"](results/{name}.png)" in text
-    if (results / "hashgrid.json").is_file():  # its own section, from make bench-hashgrid
-        assert "## Hash-grid encoding against the dense grids" in text
-        assert "hash grid against the dense grids" in text
-    if (results / "volsdf.json").is_file():
-        assert (results / "volsdf_geometry.png").stat().st_size > 1000  # torus Chamfer against time
-    if (results / "geometry.json").is_file():  # rows of several runs say when each was measured
-        assert "## Geometry from images" in text and "| cow | default | 2026-" in text
-    if (results / "threads.json").is_file():
-        assert "## Fits sharing the cores" in text and "| PASSIVE | beside an image fit |" in text
-    if (results / "disk.json").is_file():
-        assert "## Disk per job" in text and "| checkpoint.pt |" in text and "| **total** |" in text
-    if (results / "sweep.json").is_file():
-        assert "## Sweeps that answer" in text and "| torus | volsdf |" in text and "seed noise |" in text
+        assert (results / f"{name}.png").stat().st_size > 1000
+        assert f"](results/{name}.png)" in text
+    # its own section, from make bench-hashgrid
+    assert "## Hash-grid encoding against the dense grids" in text
+    assert "hash grid against the dense grids" in text
+    assert (results / "volsdf_geometry.png").stat().st_size > 1000  # torus Chamfer against time
+    # rows of several runs say when each was measured
+    assert "## Geometry from images" in text and "| cow | default | 2026-" in text
+    assert "## Fits sharing the cores" in text and "| PASSIVE | beside an image fit |" in text
+    assert "## Disk per job" in text and "| checkpoint.pt |" in text and "| **total** |" in text
+    assert "## Sweeps that answer" in text and "| torus | volsdf |" in text and "seed noise |" in text
 
 
 def test_bench_sweep_reads_the_verdicts_back_and_compares_rankings(tmp_path):

@@ -46,8 +46,12 @@ def test_unknown_device_names(name):
     assert exc.value.field == "device"
 
 
-def test_synchronize_on_cpu_is_a_noop():
-    """synchronize() returns quietly on the CPU (and on CUDA when present)."""
-    assert synchronize(torch.device("cpu")) is None
-    if has_cuda:
-        assert synchronize(torch.device("cuda")) is None
+def test_synchronize_waits_only_for_cuda(monkeypatch):
+    """synchronize() waits for the device's queued work: torch.cuda.synchronize on a CUDA device,
+    nothing on the CPU (where work is done when the call returns)."""
+    calls = []
+    monkeypatch.setattr(torch.cuda, "synchronize", lambda device=None: calls.append(device))
+    synchronize(torch.device("cpu"))
+    assert calls == []
+    synchronize(torch.device("cuda"))
+    assert len(calls) == 1

@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from sdfrecon.geometry.camera import Camera
+from sdfrecon.geometry.meshing import extract_mesh
 from sdfrecon.geometry.poses import orbit_poses
 from sdfrecon.geometry.silhouette_level import best_threshold, edge_band, ray_min_sdf, silhouette_level
 from sdfrecon.models.density import volsdf_density
@@ -83,7 +84,22 @@ def test_the_level_undoes_a_shrunken_or_swollen_sdf(shrink):
     lv = silhouette_level(_sphere(R - shrink), cams, _hard_masks(cams), _near_far, limit=0.1)
     # the masks are point-sampled: the level is known to the gap between neighbouring rays' d_min
     assert lv.level == pytest.approx(shrink, abs=2e-3)
-    assert lv.rays > 500 and lv.error <= lv.error_zero and not lv.clamped
+    assert lv.rays > 500 and not lv.clamped
+    if shrink:
+        # the point of the level: silhouettes that match the masks, and the mesh meshed there lies
+        # on the true surface where the zero level's is |shrink| off
+        assert lv.error < lv.error_zero, (lv.error, lv.error_zero)
+        sdf = _sphere(R - shrink)
+        gt = _sphere(R)
+        err = {}
+        for name, level in (("zero", 0.0), ("silhouette", lv.level)):
+            mesh, _ = extract_mesh(sdf, resolution=64, level=level)
+            v = torch.as_tensor(mesh.vertices, dtype=torch.float32)
+            err[name] = float(gt(v).abs().mean())  # the mesh's mean distance to the true sphere
+        assert err["zero"] == pytest.approx(abs(shrink), rel=0.1, abs=2e-3)
+        assert err["silhouette"] < 0.25 * err["zero"] + 1e-3, err
+    else:
+        assert lv.error <= lv.error_zero
 
 
 def test_a_level_beyond_the_limit_is_refused_and_none_is_measured_without_masks():

@@ -223,8 +223,11 @@ def test_views_sweep_over_two_seeds_reports_mean_and_spread(tmp_path):
     assert three[0]["summary"]["psnr"] != three[1]["summary"]["psnr"]  # another initialisation and batches
     report = json.loads((sweep / "report.json").read_text())
     (pair,) = report["pairs"]
-    assert pair["a"]["n"] == 2 and pair["b"]["n"] == 2 and pair["beyond_noise"] in (True, False)
+    assert pair["a"]["n"] == 2 and pair["b"]["n"] == 2
     assert pair["dataset"] == "torus" and pair["density"] == "volsdf" and 0.0 <= pair["p"] <= 1.0
+    # the verdict is Welch's test at the documented level, read from the same p
+    from sdfrecon.records.replicates import ALPHA
+    assert pair["beyond_noise"] is (pair["p"] < ALPHA), pair
     md = (sweep / "report.md").read_text()
     assert "## Over seeds" in md and " ± " in md and "seed noise" in md
 

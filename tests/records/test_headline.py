@@ -14,10 +14,11 @@ def test_headline_per_task_and_formats():
     assert shown == {"PSNR": "27.31 dB", "Chamfer-L1": "0.481%", "F@1%": "0.970", "components": "1",
                      "β": "0.0071", "training views": "90", "train time": "600 s"}
     assert [m.key for m, _ in h][:2] == ["psnr", "chamfer_l1_frac"]  # constants (diagonal, tau) are not headline
-    assert headline("nope", flat) == [] and HEADLINES["fit_points"][0].key == "held_out_distance"
+    assert headline("nope", flat) == [] and [m.key for m in HEADLINES["fit_points"][:3]] == \
+        ["chamfer_l1_frac", "accuracy_frac", "completeness_frac"]
     assert HEADLINES["fit_images"][0].format(float("nan")) == "—" and HEADLINES["fit_images"][0].format(None) == "—"
     keys = [m.key for m in metrics_for(["fit_points", "fit_images"])]
-    assert keys[0] == "held_out_distance" and keys.count("chamfer_l1_frac") == 1 and "psnr" in keys
+    assert keys[0] == "chamfer_l1_frac" and keys.count("chamfer_l1_frac") == 1 and "psnr" in keys
 
 
 def test_metric_groups_of_a_run_page():

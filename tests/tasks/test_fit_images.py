@@ -153,7 +153,7 @@ def test_cli_end_to_end_writes_every_output(tmp_path):
     s = rec["summary"]
     for k in ("psnr", "ssim", "chamfer_l1", "chamfer_l1_frac", "fscore", "beta", "steps", "train_seconds"):
         assert k in s, k
-    assert s["steps"] == 30 and 0 < s["ssim"] <= 1 and s["psnr"] > 5
+    assert s["steps"] == 30 and 0 < s["ssim"] <= 1 and s["psnr"] > s["psnr_empty_scene"] + 1.0  # learnt something
     assert s["collapsed"] is False and "collapse_reason" not in s and s["collapse_recall"] > 0.5
     assert "mesh_level" in s and s["mesh_level_rays"] > 0  # task.mesh.level=auto: measured from the masks
     # the mesh carries the colour net's colours: the sphere is red (0.9, 0.2, 0.2)
@@ -681,3 +681,24 @@ def test_the_volume_term_presses_the_surface_inward():
         present.append("volume" in g.step())
     assert factors == [1.0, 1.0, 1.0, 0.5, 0.0, 0.0]  # at steps 0…5: linear from step 2 to 4
     assert present == [True, True, True, True, False, False]
+
+
+def test_the_colour_turntable_orbits_the_datasets_up_axis():
+    """The turntable's ring lies at a constant height along the dataset's up, whatever it is: DTU
+    and COLMAP captures have up = [0, −1, 0] (a lookup of the three positive axes orbited z)."""
+    from types import SimpleNamespace
+
+    from sdfrecon.geometry.camera import Camera
+    from sdfrecon.geometry.poses import look_at
+    from sdfrecon.tasks.fit_images import turntable_cameras
+
+    cam = Camera.from_fov(32, 32, 40.0, look_at([3.0, 0.0, 0.0], [0.0, 0.0, 0.0], "z"))
+    split = SimpleNamespace(train=SimpleNamespace(bound_center=torch.zeros(3), cameras=[cam]))
+    for up in ([0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 1.0, 0.0], "-y"):
+        cams = turntable_cameras(split, 8, 16, up, 30.0)
+        u = torch.tensor([0.0, -1.0, 0.0] if up == "-y" else up, dtype=torch.float64)
+        u = u / u.norm()
+        height = torch.stack([c.c2w[:3, 3].double() @ u for c in cams])
+        assert torch.allclose(height, torch.full_like(height, 3.0 * math.sin(math.radians(30.0))), atol=1e-5), (up, height)
+        # and each frame's image up points along it (OpenCV: the camera's −y axis)
+        assert all(float(-c.c2w[:3, 1].double() @ u) > 0.5 for c in cams), up

@@ -110,6 +110,7 @@ BAD = [  # (key under task., a bad value) per family of settings
     ("eval.collapse_min_extent", "big"), ("eval.collapse_min_recall", True),
     ("eval.collapse_recall_tau_frac", float("inf")),
     ("mesh", None), ("mesh.resolution", 4), ("mesh.box", 0), ("mesh.block", 0), ("mesh.skip_factor", 0),
+    ("mesh.skip_factor", 0.5),
     ("mesh.largest_component", 1), ("mesh.vertex_colors", 3), ("mesh.fill_cavities", "yes"),
     ("mesh.level", "high"), ("mesh.level", float("nan")), ("mesh.level", True),
     ("metrics.tau_frac", 0), ("metrics.n_samples", 0),

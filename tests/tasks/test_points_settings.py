@@ -118,7 +118,7 @@ BAD = [  # (key under task., a bad value) per family of settings
     ("eval.every_steps", 1.5), ("eval.at_seconds", [-1]), ("eval.at_seconds", 10), ("eval.resolution", 4),
     ("eval.n_samples", 0),
     ("mesh.resolution", 4), ("mesh.max_resolution", 4), ("mesh.cells_across", -1), ("mesh.box", 0),
-    ("mesh.block", 0), ("mesh.skip_factor", 0), ("mesh.largest_component", 1),
+    ("mesh.block", 0), ("mesh.skip_factor", 0), ("mesh.skip_factor", 0.5), ("mesh.largest_component", 1),
     ("metrics.tau_frac", 0), ("metrics.n_samples", 0),
     ("gif.frames", -1), ("gif.size", 0), ("gif.fps", 0),
 ]
