@@ -278,20 +278,21 @@ class ImageFitter(ImageEvaluation, CheckpointMixin):
             losses["background_match"] = (p_bg * out.optical_depth.clamp(max=50.0)).mean()
         net = self.field.sdf_net
         n_uni, n_near = t.n_eik_uniform, t.n_eik_near
-        pts = []
+        pts, near = [], None
         if n_uni:
             pts.append(torch.rand(n_uni, 3, device=self.device) * 2 - 1)  # the network's box
         if n_near and out.points is not None and out.points.shape[0]:
             k = torch.randint(0, out.points.shape[0], (n_near,), device=self.device)
-            pts.append(self.field.to_net(out.points[k].detach()))
-        if w["volume"] > 0 and n_near and len(pts) and out.points is not None and out.points.shape[0]:
+            near = self.field.to_net(out.points[k].detach())
+            pts.append(near)
+        if w["volume"] > 0 and near is not None:
             # a small inward pressure on the surface (the occupancy of the renderer's samples,
             # whose gradient lives within a few τ of the zero level): where the images say
             # nothing — the depth of a textureless face, a slot the silhouettes cannot carve, the
             # visual hull's fill between fins — the surface sinks until a term that sees it
             # (photometric, mask) holds it, instead of keeping the start's surplus volume
             tau = t.volume_width if t.volume_width is not None else self.fd_step()
-            losses["volume"] = torch.sigmoid(-net(pts[-1]) / tau).mean()
+            losses["volume"] = torch.sigmoid(-net(near) / tau).mean()
         if pts and (w["eikonal"] > 0 or w["off_surface"] > 0 or w["curvature"] > 0):
             x = torch.cat(pts)
             if t.numerical:
