@@ -19,6 +19,7 @@ runs_dir: runs        # where run records go (relative to the working directory)
 sweep_name: adhoc     # sweeps write to ${runs_dir}/sweeps/<sweep_name>/<timestamp>/<job>
 progress: true        # progress bars on long work
 resume: null          # fit tasks: a run directory, or true for the newest run of the task + subject
+run: null             # task=export: the finished run to export, a run directory or a run id
 min_free_mb: 512      # refuse to start with less free space under runs_dir (checkpoints, meshes)
 threads: auto         # torch threads: auto (one per job when sweep jobs run in parallel, else
                       # torch's default) or a number

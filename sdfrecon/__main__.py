@@ -315,6 +315,14 @@ def main() -> None:
                 sys.argv.append(f"hydra.run.dir='{target}'")
             except SdfreconError as e:
                 err = e
+        if err is None and cfg is not None and OmegaConf.select(cfg, "task.name", default=None) == "export":
+            try:  # an export lives under its run: <run>/export/<time>/
+                from sdfrecon.tasks.export import export_dir, source_run
+
+                target = str(export_dir(source_run(cfg)[0])).replace("\\", "\\\\").replace("'", "\\'")
+                sys.argv.append(f"hydra.run.dir='{target}'")
+            except SdfreconError as e:
+                err = e
         if err is not None:
             runs_dir = Path(_arg(argv, "runs_dir", "runs"))
             run_dir = runs_dir / "failed" / datetime.now().strftime("%Y%m%d-%H%M%S-%f")

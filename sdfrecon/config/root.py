@@ -29,7 +29,8 @@ class RootSettings:
     """The keys of the root config (``conf/config.yaml``) besides the config groups, which its
     schema holds as ``Any`` (each group has its own): ``device`` (auto | cpu | cuda | cuda:N),
     ``seed``, ``seeds`` (runs of each configuration in a sweep), ``runs_dir`` (run records),
-    ``sweep_name``, ``progress`` (bars), ``resume`` (null, true or a run directory),
+    ``sweep_name``, ``progress`` (bars), ``resume`` (null, true or a run directory), ``run`` (``task=export``: the run
+    directory or id to export),
     ``min_free_mb`` (MB free under ``runs_dir`` to start), ``threads`` (auto or a count), and the
     keys a profile or a sweep sets (``profile``, ``sweep_point``, ``sweep_points``)."""
 
@@ -46,6 +47,7 @@ class RootSettings:
     sweep_name: str = "adhoc"
     progress: bool = True
     resume: Any = None
+    run: str | None = None
     min_free_mb: float = 512.0
     threads: Any = "auto"
     profile: str | None = None

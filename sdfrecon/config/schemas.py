@@ -152,6 +152,7 @@ def schemas() -> dict[tuple[str, str], type]:
                                           NeuSNaiveSettings, NeuSSettings, VolSDFSettings)
     from sdfrecon.render.surface import SurfaceRenderOptions
     from sdfrecon.scenes.settings import SceneSettings
+    from sdfrecon.tasks.export_settings import ExportTaskSettings
     from sdfrecon.tasks.images_settings import ImageTaskSettings
     from sdfrecon.tasks.points_settings import PointTaskSettings
     from sdfrecon.tasks.render_settings import RenderTaskSettings
@@ -162,6 +163,7 @@ def schemas() -> dict[tuple[str, str], type]:
         ("task", "base_fit_images"): schema_of(ImageTaskSettings),
         ("task", "base_fit_points"): schema_of(PointTaskSettings),
         ("task", "base_render"): schema_of(RenderTaskSettings),
+        ("task", "base_export"): schema_of(ExportTaskSettings),
         ("dataset", "base_synthetic"): schema_of(SyntheticSettings),
         ("dataset", "base_mesh_views"): schema_of(MeshViewsSettings),
         ("dataset", "base_nerf_synthetic"): schema_of(NerfSyntheticSettings),

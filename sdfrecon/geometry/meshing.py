@@ -131,6 +131,67 @@ def extract_mesh(sdf: Callable[[Tensor], Tensor], resolution: int = 256,
     return mesh, MeshingStats(n, n_eval, n ** 3, time.perf_counter() - t0, cavities)
 
 
+def extract_tiled(sdf: Callable[[Tensor], Tensor], resolution: int, lo: Sequence[float], hi: Sequence[float],
+                  tile: int = 256, block: int = 8, skip_factor: float = 1.5, device: torch.device | str = "cpu",
+                  level: float = 0.0, fill_cavities: bool = False, progress: Callable | None = None
+                  ) -> tuple[Mesh, MeshingStats]:
+    """:func:`extract_mesh` over the box [lo, hi] (a cube) at ``resolution`` points per axis, in
+    tiles of ``tile`` cells a side, so memory is bounded by one tile's grid (``(tile + 1)³``
+    float32 and booleans, about 90 MB at 256) and the mesh, not by ``resolution³`` (1024³: 4 GiB
+    of float32 alone). One tile when ``resolution − 1 ≤ tile``: exactly :func:`extract_mesh`.
+
+    Tiles share the grid planes between them and the grid's global block alignment (``tile`` a
+    multiple of ``block``), so a vertex on a shared plane is interpolated from the same two exact
+    values on both sides; such vertices are welded (positions equal to 10⁻⁶ of a cell). The last
+    tile along an axis reaches beyond ``hi``; faces with a vertex beyond it are dropped, so the
+    mesh covers the same box. ``fill_cavities`` fills the bubbles that lie within one tile (a
+    positive region touching no tile face is enclosed by the solid: a cavity of the whole grid
+    too); bubbles across tiles stay. ``progress(iterable, total=…)`` wraps the tile loop (a bar).
+    Raises :class:`MeshingError` when no tile holds a surface."""
+    n = int(resolution)
+    if isinstance(resolution, bool) or not isinstance(resolution, int) or n < 8:
+        raise ConfigError("mesh.resolution", f"must be an integer ≥ 8, got {resolution!r}")
+    if int(tile) < 1 or int(tile) % int(block):
+        raise ConfigError("mesh.tile", f"must be a positive multiple of the block ({block}), got {tile!r}")
+    if n - 1 <= int(tile):
+        return extract_mesh(sdf, n, lo, hi, block=block, skip_factor=skip_factor, device=device, level=level,
+                            fill_cavities=fill_cavities)
+    t0 = time.perf_counter()
+    lo_a, hi_a = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+    step = (hi_a - lo_a) / (n - 1)
+    t = int(tile)
+    k = math.ceil((n - 1) / t)
+    corners = [(i, j, m) for i in range(k) for j in range(k) for m in range(k)]
+    verts, faces, normals = [], [], []
+    offset, evaluated, filled = 0, 0, 0
+    for c in (progress(corners, total=len(corners)) if progress else corners):
+        t_lo = lo_a + np.asarray(c) * t * step
+        try:
+            m, st = extract_mesh(sdf, t + 1, t_lo, t_lo + t * step, block=block, skip_factor=skip_factor,
+                                 device=device, level=level, fill_cavities=fill_cavities)
+        except MeshingError:
+            continue  # no surface in this tile
+        evaluated += st.evaluated_points
+        filled += st.cavities_filled
+        verts.append(m.vertices)
+        faces.append(m.faces + offset)
+        normals.append(m.normals)
+        offset += m.n_vertices
+    if not verts:
+        raise MeshingError(f"no surface in the box {lo_a.tolist()}–{hi_a.tolist()} at level {level:g}")
+    v, f, nv = np.concatenate(verts), np.concatenate(faces), np.concatenate(normals)
+    # weld the copies of vertices on shared tile planes
+    key = np.round((v - lo_a) / (step * 1e-6)).astype(np.int64)
+    _, first, inv = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    v, nv, f = v[first], nv[first], inv.reshape(-1)[f]
+    f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+    inside = (v <= hi_a + 1e-9 * step).all(1)
+    mesh = Mesh(v, f, nv).subset_faces(inside[f].all(1))
+    if mesh.n_faces == 0:
+        raise MeshingError(f"no surface in the box {lo_a.tolist()}–{hi_a.tolist()} at level {level:g}")
+    return mesh, MeshingStats(n, evaluated, n ** 3, time.perf_counter() - t0, filled)
+
+
 def _fill_cavities(vol: np.ndarray) -> int:
     """Make the cavities of ``vol`` (R, R, R) solid in place and return how many there were.
 

@@ -4,7 +4,7 @@ from types import ModuleType
 
 from sdfrecon.config.errors import ConfigError
 
-TASKS = ("render", "fit_points", "fit_images")
+TASKS = ("render", "fit_points", "fit_images", "export")
 
 
 def get_task(name: str) -> ModuleType:

@@ -1,0 +1,25 @@
+# Export a finished fit_images or fit_points run without training again:
+#   python -m sdfrecon task=export run=<run directory or id>
+# writes <run>/export/<YYYYmmdd-HHMMSS>/: mesh.ply (+ textured.obj/.mtl/.png and textured.glb for image runs)
+defaults:
+  - base_export   # the schema (sdfrecon/config/schemas.py): types and keys checked
+  - _self_
+
+name: export
+subject: null         # names the run directory only when the export is not placed under its run (a sweep)
+resolution: 256       # marching-cubes points per axis over the run's box (any size: meshed in tiles)
+level: auto           # auto: the training masks' silhouette level (image runs with masks; else 0), or a number (world units)
+box: 1.0              # the box: the bounding sphere's cube (fit_images) or the run's task.mesh.box (fit_points), times this
+tile: 256             # grid cells a tile side (a multiple of block): memory is one tile's grid, ~90 MB at 256
+block: 8              # marching cubes' coarse blocks (skipped where no surface can cross them)
+skip_factor: 1.5
+fill_cavities: true   # mesh closed bubbles inside the solid as solid (those within one tile)
+vertex_colors: true   # colour mesh.ply's vertices by the colour net (image runs)
+clean:
+  visible_only: false       # drop the faces no training camera sees within the bounding sphere (image runs)
+  min_component_frac: 0.0   # drop components of less area than this fraction of the largest's (0: keep all)
+  decimate_faces: null      # null, or decimate to about this many faces (VTK quadric decimation)
+texture:
+  enabled: true       # image runs: UV atlas (xatlas) + texture baked from the colour net, OBJ/MTL/PNG and GLB
+  size: 1024          # texels a side
+  padding: 2          # texels between charts

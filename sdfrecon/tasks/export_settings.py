@@ -1,0 +1,104 @@
+"""The ``task`` node of ``task=export`` (``conf/task/export.yaml``) as one frozen object:
+:class:`ExportTaskSettings` with its :class:`ExportCleanSettings` (``task.clean``) and
+:class:`ExportTextureSettings` (``task.texture``). Every class checks its values on construction
+and refuses unknown keys, raising :class:`~sdfrecon.config.errors.ConfigError` with the full key."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.settings_base import Node, require_number
+from sdfrecon.tasks.fit_settings import nested
+
+
+@dataclass(frozen=True)
+class ExportCleanSettings(Node):
+    """``task.clean``, applied in this order: ``visible_only`` drops the faces none of whose
+    vertices a training camera sees (inside its image and in front of it) within the bounding
+    sphere (image runs only); ``min_component_frac`` drops the connected components whose area is
+    below this fraction of the largest's (0: keep all; 1: the largest alone); ``decimate_faces``
+    decimates to about that many faces (VTK's quadric decimation; null: no decimation)."""
+
+    NODE: ClassVar[str] = "task.clean"
+
+    min_component_frac: float = 0.0
+    visible_only: bool = False
+    decimate_faces: int | None = None
+
+    def __post_init__(self) -> None:
+        set_frozen(self, "min_component_frac", require_number(
+            "task.clean.min_component_frac", self.min_component_frac, 0.0, 1.0,
+            hint="a fraction of the largest component's area; 0 keeps every component"))
+        require_flag("task.clean.visible_only", self.visible_only)
+        if self.decimate_faces is not None:
+            require_int("task.clean.decimate_faces", self.decimate_faces, 4)
+
+
+@dataclass(frozen=True)
+class ExportTextureSettings(Node):
+    """``task.texture`` (image runs): with ``enabled``, a UV atlas (xatlas) and a ``size`` ×
+    ``size`` texture baked from the colour net, charts ``padding`` texels apart, written as
+    ``textured.obj`` + ``.mtl`` + ``.png`` and ``textured.glb`` (the texture embedded)."""
+
+    NODE: ClassVar[str] = "task.texture"
+
+    enabled: bool = True
+    size: int = 1024
+    padding: int = 2
+
+    def __post_init__(self) -> None:
+        require_flag("task.texture.enabled", self.enabled)
+        require_int("task.texture.size", self.size, 16)
+        if self.size > 16384:
+            raise ConfigError("task.texture.size", f"must be ≤ 16384 texels, got {self.size}")
+        require_int("task.texture.padding", self.padding, 0)
+
+
+@dataclass(frozen=True)
+class ExportTaskSettings(Node):
+    """``task=export``: mesh a finished run's SDF again at ``resolution`` points per axis over its
+    box (fit_images: the bounding sphere's cube scaled by ``box``; fit_points: the run's own
+    ``task.mesh.box`` in network units, scaled by ``box``) in tiles of at most ``tile`` grid cells
+    a side (a multiple of ``block``; bounded memory: :func:`~sdfrecon.geometry.meshing.extract_tiled`); ``block`` and
+    ``skip_factor`` as in training; ``fill_cavities`` meshes closed bubbles inside the solid as
+    solid (within a tile). ``level``: ``auto`` (image runs with masks: the level whose silhouettes
+    match the training masks, as in training; otherwise 0) or a number (the input's world units;
+    0: the zero level). ``vertex_colors``: colour ``mesh.ply`` by the colour net (image runs).
+    ``subject`` names the run directory only when the export is not placed under its run (a
+    sweep)."""
+
+    NODE: ClassVar[str] = "task"
+
+    name: str = "export"
+    subject: str | None = None
+    resolution: int = 256
+    level: str | float = "auto"
+    box: float = 1.0
+    tile: int = 256
+    block: int = 8
+    skip_factor: float = 1.5
+    fill_cavities: bool = True
+    vertex_colors: bool = True
+    clean: ExportCleanSettings = field(default_factory=ExportCleanSettings)
+    texture: ExportTextureSettings = field(default_factory=ExportTextureSettings)
+
+    def __post_init__(self) -> None:
+        if self.name != "export":
+            raise ConfigError("task.name", f"expected export, got {self.name!r}")
+        require_int("task.resolution", self.resolution, 8)
+        if self.level != "auto":
+            set_frozen(self, "level", require_number("task.level", self.level, -1e3, 1e3,
+                                                     hint="or auto: the level the training masks' silhouettes give"))
+        set_frozen(self, "box", require_number("task.box", self.box, open_low=True))
+        require_int("task.tile", self.tile, 16)
+        require_int("task.block", self.block, 1)
+        if self.tile % self.block:
+            raise ConfigError("task.tile", f"must be a multiple of task.block ({self.block}) so that tiles "
+                              f"and blocks share their faces, got {self.tile}")
+        set_frozen(self, "skip_factor", require_number("task.skip_factor", self.skip_factor, 1.0,
+                                                       hint="≥ 1: 1 is exact for a true SDF"))
+        for key in ("fill_cavities", "vertex_colors"):
+            require_flag(f"task.{key}", getattr(self, key))
+        nested(self, "clean", ExportCleanSettings)
+        nested(self, "texture", ExportTextureSettings)
