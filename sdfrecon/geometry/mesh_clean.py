@@ -47,10 +47,9 @@ def drop_small_components(mesh: Mesh, min_frac: float) -> tuple[Mesh, int]:
     component's, and how many were dropped (0 < ``min_frac`` ≤ 1; 0: the mesh as it is)."""
     if min_frac <= 0 or mesh.n_faces == 0:
         return mesh, 0
-    n, labels = mesh.component_labels()
+    n, face_label = mesh.component_labels()  # a label per face
     if n <= 1:
         return mesh, 0
-    face_label = labels[mesh.faces[:, 0]]
     area = np.bincount(face_label, weights=mesh.face_areas(), minlength=n)
     keep = area >= float(min_frac) * area.max()
     return mesh.subset_faces(keep[face_label]), int(n - keep.sum())

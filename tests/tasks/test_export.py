@@ -1,0 +1,207 @@
+"""``task=export`` (sdfrecon/tasks/export.py): a tiny real torus fit is exported by the command line
+into ``<run>/export/<time>/``; the mesh lies near the torus, the GLB and OBJ load back with their
+texture, the texture holds the colour net's colours, cleaning drops planted floaters, tiled meshing
+matches one grid, and runs that cannot be exported are a ConfigError naming ``run``."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import trimesh
+from omegaconf import OmegaConf
+
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.geometry.mesh import Mesh, load_mesh
+from sdfrecon.geometry.mesh_clean import drop_small_components, drop_unseen
+from sdfrecon.geometry.meshing import extract_mesh, extract_tiled
+from sdfrecon.models.field import vertex_colors
+from sdfrecon.tasks.export import load_fitter, source_run
+from sdfrecon.tasks.export_settings import ExportTaskSettings
+
+REPO = Path(__file__).resolve().parents[2]
+
+# the synthetic torus (R = 1, r = 0.25) from 10 views of 24×24, 30 steps: about 25 s on 2 cores
+TINY_FIT = ["task=fit_images", "dataset=synthetic", "scene=torus", "dataset.camera.n_views=10",
+            "dataset.camera.width=24", "dataset.camera.height=24", "dataset.eval_views=2", "dataset.n_gt_points=2000",
+            "task.train.batch_rays=256", "renderer.n_coarse=16", "renderer.n_fine=8", "task.train.n_eik_uniform=128",
+            "task.train.n_eik_near=128", "task.eval.resolution=32", "task.eval.every_steps=0",
+            "task.eval.n_samples=2000", "task.mesh.resolution=32", "task.metrics.n_samples=2000", "task.gif.frames=0",
+            "task.train.steps=30", "task.train.keep_checkpoint=weights"]
+# tiles of 32 cells over a 64³ grid (8 tiles), every cleaning switch on
+EXPORT = ["task=export", "task.resolution=64", "task.tile=32", "task.texture.size=256",
+          "task.clean.visible_only=true", "task.clean.min_component_frac=0.1", "task.clean.decimate_faces=3000"]
+
+
+def _cli(runs: Path, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    return subprocess.run([sys.executable, "-m", "sdfrecon", *args, f"runs_dir={runs}", "progress=false", "device=cpu"],
+                          cwd=REPO, capture_output=True, text=True, timeout=600, env=env)
+
+
+def torus_sdf(p: np.ndarray) -> np.ndarray:
+    q = np.stack([np.linalg.norm(p[:, :2], axis=1) - 1.0, p[:, 2]], 1)
+    return np.linalg.norm(q, axis=1) - 0.25
+
+
+@pytest.fixture(scope="module")
+def fitted(tmp_path_factory) -> tuple[Path, Path]:
+    runs = tmp_path_factory.mktemp("runs")
+    p = _cli(runs, *TINY_FIT)
+    assert p.returncode == 0, p.stderr[-3000:]
+    (run_dir,) = (runs / "fit_images" / "torus").iterdir()
+    return runs, run_dir
+
+
+@pytest.fixture(scope="module")
+def exported(fitted) -> Path:
+    runs, run_dir = fitted
+    rid = json.loads((run_dir / "run.json").read_text())["id"]
+    p = _cli(runs, *EXPORT, f"run={rid}")  # by id: runs_dir/<id with -- as />
+    assert p.returncode == 0, p.stderr[-3000:]
+    (out,) = (run_dir / "export").iterdir()
+    return out
+
+
+@pytest.fixture(scope="module")
+def fitter(fitted):
+    _, run_dir = fitted
+    rec = json.loads((run_dir / "run.json").read_text())
+    return load_fitter(OmegaConf.create(rec["config"]), "fit_images", run_dir / "checkpoint.pt", torch.device("cpu"))
+
+
+def test_export_writes_its_record_linked_to_the_run(fitted, exported):
+    _, run_dir = fitted
+    rec = json.loads((exported / "run.json").read_text())
+    src = json.loads((run_dir / "run.json").read_text())
+    assert rec["status"] == "completed" and rec["task"] == "export"
+    assert rec["source"]["id"] == src["id"] and Path(rec["source"]["dir"]) == run_dir.resolve()
+    assert rec["id"].startswith(src["id"] + "--export--")
+    s = rec["summary"]
+    assert s["source_run"] == src["id"] and s["resolution"] == 64 and s["faces"] <= 3000 < s["faces_extracted"]
+    assert s["mesh_level_reason"] if s["mesh_level"] == 0 else s["silhouette_error"] is not None
+    kinds = {a["path"]: a["kind"] for a in rec["artifacts"]}
+    assert kinds == {"mesh.ply": "mesh", "textured.glb": "textured_mesh", "textured.obj": "textured_mesh",
+                     "textured.mtl": "material", "textured.png": "texture"}
+
+
+def test_mesh_lies_near_the_torus_with_its_colours(fitted, exported):
+    def distance(mesh: Mesh) -> float:  # mean |exact SDF| over area-uniform samples
+        return float(np.abs(torus_sdf(mesh.sample(20000, np.random.default_rng(0))[0])).mean())
+
+    m = load_mesh(exported / "mesh.ply")
+    # 30 steps from the visual hull: ~4% of R off the true surface (the bounding sphere: ~40%), and
+    # decimated at twice the run's resolution no farther than the run's own mesh
+    d, own = distance(m), distance(load_mesh(fitted[1] / "mesh.ply"))
+    assert d < 0.06 and d < own + 0.005, (d, own)
+    assert m.n_components() == 1 and m.colors is not None
+    # the torus is orange (0.85, 0.45, 0.2), lit
+    mean = m.colors.astype(float).mean(0)
+    assert mean[0] > mean[1] > mean[2], mean
+
+
+def test_glb_and_obj_load_back_with_their_texture(exported):
+    g = trimesh.load(exported / "textured.glb", force="mesh")
+    assert isinstance(g.visual, trimesh.visual.TextureVisuals)
+    assert g.visual.material.baseColorTexture.size == (256, 256)
+    assert list(g.visual.material.baseColorFactor) == [255, 255, 255, 255]  # the texture is not dimmed
+    uv = np.asarray(g.visual.uv)
+    assert uv.shape == (len(g.vertices), 2) and uv.min() >= 0.0 and uv.max() <= 1.0
+    assert abs(g.area - load_mesh(exported / "mesh.ply").area()) < 1e-3 * g.area  # the same surface
+    o = trimesh.load(exported / "textured.obj", force="mesh")
+    assert isinstance(o.visual, trimesh.visual.TextureVisuals) and o.visual.material.image.size == (256, 256)
+    assert "map_Kd textured.png" in (exported / "textured.mtl").read_text()
+
+
+def test_texture_holds_the_colour_nets_colours(exported, fitter):
+    g = trimesh.load(exported / "textured.glb", force="mesh")
+    img = np.asarray(g.visual.material.baseColorTexture.convert("RGB")).astype(float)
+    rng = np.random.default_rng(0)
+    fi = rng.integers(0, len(g.faces), 400)
+    b = rng.dirichlet([2.0, 2.0, 2.0], 400)
+    tri = g.faces[fi]
+    p = (g.vertices[tri] * b[..., None]).sum(1)
+    n = (np.asarray(g.vertex_normals)[tri] * b[..., None]).sum(1)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    q = (np.asarray(g.visual.uv)[tri] * b[..., None]).sum(1)
+    s = img.shape[0]
+    texel = img[np.clip(((1 - q[:, 1]) * s).astype(int), 0, s - 1), np.clip((q[:, 0] * s).astype(int), 0, s - 1)]
+    net = vertex_colors(fitter.field, Mesh(p, np.zeros((0, 3), dtype=np.int64), n), torch.device("cpu")).astype(float)
+    err = np.abs(texel - net).mean()
+    # a texture of another mesh or flipped rows would miss by tens of levels
+    shuffled = np.abs(texel - net[rng.permutation(len(net))]).mean()
+    assert err < 4.0 and err < 0.5 * shuffled, (err, shuffled)
+
+
+def test_cleaning_drops_planted_floaters(exported, fitter):
+    m = load_mesh(exported / "mesh.ply")
+    blob, _ = extract_mesh(lambda x: x.norm(dim=-1) - 0.05, 16, (-0.1,) * 3, (0.1,) * 3)
+    ds = fitter.split.full
+    r = ds.bound_radius
+    near = blob.transformed(1.0, np.array([0.0, 0.0, 0.0]))         # in the hole of the torus: seen
+    far = blob.transformed(1.0, np.array([0.0, 0.0, 1.2 * r]))      # beyond the bounding sphere
+    planted = Mesh(np.concatenate([m.vertices, near.vertices, far.vertices]),
+                   np.concatenate([m.faces, near.faces + m.n_vertices, far.faces + m.n_vertices + near.n_vertices]))
+    assert planted.n_components() == 3
+    small, dropped = drop_small_components(planted, 0.1)
+    assert dropped == 2 and small.n_faces == m.n_faces
+    seen = drop_unseen(planted, fitter.split.train.cameras, ds.bound_center.double().numpy(), r)
+    assert seen.n_components() == 2 and seen.n_faces == m.n_faces + near.n_faces
+
+
+def test_tiles_mesh_as_one_grid():
+    def torus(x):
+        return torch.stack([x[:, :2].norm(dim=1) - 1.0, x[:, 2]], 1).norm(dim=1) - 0.25
+
+    one, _ = extract_mesh(torus, 65, (-1.5,) * 3, (1.5,) * 3)
+    tiled, stats = extract_tiled(torus, 65, (-1.5,) * 3, (1.5,) * 3, tile=16)
+    assert abs(tiled.area() - one.area()) < 1e-6 * one.area()
+    assert trimesh.Trimesh(tiled.vertices, tiled.faces, process=False).is_watertight  # seams welded
+    assert tiled.n_components() == 1 and stats.total_points == 65 ** 3
+
+
+def _record(tmp: Path, name: str, src: Path, **change) -> Path:
+    d = tmp / name
+    d.mkdir()
+    rec = json.loads((src / "run.json").read_text()) | change
+    (d / "run.json").write_text(json.dumps(rec))
+    return d
+
+
+def test_runs_that_cannot_be_exported_name_run(fitted, tmp_path):
+    runs, run_dir = fitted
+
+    def check(value, *words):
+        with pytest.raises(ConfigError) as e:
+            source_run(OmegaConf.create({"run": None if value is None else str(value), "runs_dir": str(runs)}))
+        assert e.value.field == "run" and all(w in str(e.value) for w in words), str(e.value)
+
+    check(None, "run=<run directory or run id>")
+    check(tmp_path / "nope", "neither a run directory nor the id")
+    check(tmp_path, "no run.json")
+    check(_record(tmp_path, "running", run_dir, status="running"), "running, not completed", "resume=")
+    check(_record(tmp_path, "render", run_dir, task="render"), "a render run")
+    check(_record(tmp_path, "none", run_dir), "no checkpoint.pt", "keep_checkpoint=weights")
+    ok = _record(tmp_path, "ok", run_dir)
+    shutil.copy(run_dir / "checkpoint.pt", ok / "checkpoint.pt")
+    assert source_run(OmegaConf.create({"run": str(ok), "runs_dir": str(runs)}))[0] == ok
+
+
+def test_the_command_line_refuses_a_run_without_checkpoint(fitted, tmp_path):
+    runs, run_dir = fitted
+    p = _cli(tmp_path, "task=export", f"run={_record(tmp_path, 'bare', run_dir)}")
+    assert p.returncode == 2 and "error: invalid configuration: run:" in p.stderr and "no checkpoint.pt" in p.stderr
+
+
+@pytest.mark.parametrize("key,value", [("resolution", 4), ("level", "high"), ("tile", 30), ("texture", {"size": 8}),
+                                       ("clean", {"min_component_frac": 2.0}), ("clean", {"visible_only": "yes"})])
+def test_settings_name_the_bad_key(key, value):
+    with pytest.raises(ConfigError) as e:
+        ExportTaskSettings.from_config({key: value})
+    assert e.value.field.startswith(f"task.{key}") or e.value.field == "task.tile", e.value.field
