@@ -12,7 +12,6 @@ the same run.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys

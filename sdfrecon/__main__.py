@@ -74,6 +74,7 @@ def _terminate_as_interrupt() -> Iterator[None]:
 
 def run_task(cfg: DictConfig) -> None:
     """Run ``cfg.task`` inside a run record; the Hydra job's output directory is the run's."""
+    from sdfrecon.config.root import check_flag_overrides
     from sdfrecon.tasks import get_task  # imports torch; keep `--help` fast
 
     hc = HydraConfig.get()
@@ -98,6 +99,7 @@ def run_task(cfg: DictConfig) -> None:
     try:
         if resolve_error is not None:
             raise resolve_error
+        check_flag_overrides(list(hc.overrides.task), cfg)  # (a sweep job's own values too)
         launcher = OmegaConf.to_container(hc.launcher, resolve=True) if multirun else None
         threads = job_threads(cfg.threads, launcher, multirun)  # the root schema holds every root key
         if threads is not None:

@@ -220,6 +220,8 @@ FUZZED_CLI = [
     pytest.param("config", ["task.train.steps=many"], "task.train.steps", id="wrong-value-type"),
     pytest.param("config", ["dataset=mesh", "dataset.n_points=3"], "dataset.n_points", id="too-few-points"),
     pytest.param("config", ["+dataset.bogus=1"], "dataset: unknown option(s) ['bogus']", id="unknown-dataset-key"),
+    pytest.param("config", ["task.mesh.largest_component=yes"], "task.mesh.largest_component: must be true or false",
+                 id="flag-written-yes"),
 ]
 
 

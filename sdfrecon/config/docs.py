@@ -72,8 +72,6 @@ def _rows(node: DictConfig, prefix: str = "") -> list[tuple[str, str, str]]:
             continue
         value = raw[key]  # type: ignore[index]
         kind = type_name(ref)
-        if kind == "any" and isinstance(value, bool):
-            kind = "bool"  # a flag (its schema field is Any: the settings class checks it)
         if child._metadata.optional and kind != "any" and not kind.endswith("null"):  # type: ignore[union-attr]
             kind += " or null"
         rows.append((full, kind, shown_value(value)))

@@ -1,6 +1,7 @@
 """Errors that name the offending input, so a user can fix the file, field or value."""
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Iterable
 
 
@@ -29,6 +30,26 @@ def require_flag(field: str, value: object) -> bool:
     if not isinstance(value, bool):
         raise ConfigError(field, f"must be true or false, got {value!r}")
     return value
+
+
+#: how a flag's annotation reads (``from __future__ import annotations``: as written), with spaces dropped
+_FLAG_TYPES = {"bool": False, "bool|None": True, "Optional[bool]": True}
+
+
+def require_flags(obj: object, prefix: str) -> None:
+    """Every field of dataclass ``obj`` annotated ``bool`` holds a bool (``bool | None``: or None),
+    else a ConfigError naming ``prefix + name``. The flags' one check in a settings object: a
+    composed config's flags are booleans already (the schemas type them; on the command line
+    :func:`sdfrecon.config.root.check_flag_overrides` refuses ``yes`` or ``3``), so this guards
+    what the Python API is given (a dict, keyword arguments)."""
+    for f in dataclasses.fields(obj):  # type: ignore[arg-type]
+        written = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", repr(f.type))
+        nullable = _FLAG_TYPES.get(written.replace(" ", ""))
+        if nullable is None:
+            continue
+        value = getattr(obj, f.name)
+        if not (value is None and nullable):
+            require_flag(prefix + f.name, value)
 
 
 def require_known(field: str, cfg: Any, keys: Iterable[str]) -> None:

@@ -94,8 +94,8 @@ def _kind(v: Any) -> str:
 
 def declared_optional(cfg: Any, key: str) -> bool:
     """Whether the schema of the composed ``cfg`` (:mod:`sdfrecon.config.schemas`) declares ``key`` a
-    typed field that admits null (``X | None`` in its settings class). Untyped (``Any``) fields,
-    the flags among them, do not count: their consumers check them."""
+    typed field that admits null (``X | None`` in its settings class). Untyped (``Any``) fields
+    do not count: their consumers check them."""
     parent_key, _, leaf = key.rpartition(".")
     try:
         parent = OmegaConf.select(cfg, parent_key) if parent_key else cfg
@@ -105,6 +105,32 @@ def declared_optional(cfg: Any, key: str) -> bool:
     if node is None:
         return False
     return bool(node._is_optional()) and node._metadata.ref_type not in (Any, None)
+
+
+def check_flag_overrides(overrides: list[str], cfg: Any) -> None:
+    """The one strict parse of a flag written on the command line (``overrides``: Hydra's
+    ``key=value`` strings, a sweep job's own values included): where the schema of the composed
+    ``cfg`` types ``key`` a boolean, the value must be written ``true`` or ``false`` (or ``null``
+    where the key is optional). OmegaConf's boolean node would read ``yes``, ``on``, ``1`` or
+    ``3`` as true and ``no`` or ``0`` as false. Raises :class:`~sdfrecon.config.errors.ConfigError`
+    naming the key."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    for o in OverridesParser.create().parse_overrides(list(overrides)):
+        key = o.key_or_group
+        if o.is_delete() or o.is_sweep_override() or key.startswith("hydra"):
+            continue
+        parent_key, _, leaf = key.rpartition(".")
+        try:
+            parent = OmegaConf.select(cfg, parent_key) if parent_key else cfg
+            node = parent._get_node(leaf) if isinstance(parent, DictConfig) else None
+        except Exception:  # an interpolation that needs more context: its consumer checks it
+            continue
+        if node is None or node._metadata.ref_type is not bool:
+            continue
+        value = o.value()
+        if not (isinstance(value, bool) or value is None and node._is_optional()):
+            raise ConfigError(key, f"must be true or false, got {value!r}")
 
 
 def check_value_kinds(overrides: list[tuple[str, Any]], defaults: Any, cfg: Any) -> None:

@@ -5,8 +5,8 @@ the type of every value and refuses unknown keys, naming the key, before anythin
 The schemas are not written by hand: each is derived from the settings class that reads its node
 (:func:`schema_of`), so a key's default and type live in one place, the settings class, whose
 ``__post_init__`` checks ranges when the library reads the node. Type mapping (OmegaConf 2.3):
-``int``/``float``/``str`` as they are, ``bool`` as ``Any`` (OmegaConf would read ``yes`` or ``3`` as
-true; the settings class's flag check refuses them), ``X | None`` → ``Optional[X]``, unions of primitives
+``int``/``float``/``str``/``bool`` as they are (OmegaConf's boolean node would read ``yes`` or ``3``
+as true: :func:`sdfrecon.config.root.check_flag_overrides` refuses them on the command line, once), ``X | None`` → ``Optional[X]``, unions of primitives
 as unions, tuples and lists of one primitive → ``List[...]``, a nested settings class (not a family
 of kinds) → its schema; anything else (a polymorphic node such as ``dataset.eval_views`` or a
 camera whose keys depend on its ``kind``) → ``Any``, left to the settings class.
@@ -49,8 +49,6 @@ def _is_family(cls: type) -> bool:
 
 def omegaconf_type(tp: Any) -> Any:
     """The OmegaConf field type for a settings field of type ``tp`` (see the module docstring)."""
-    if tp is bool:
-        return Any  # OmegaConf would turn "yes", "on" or 3 into true: the settings class refuses them
     if tp in PRIMITIVES or tp is Any:
         return tp
     origin, args = typing.get_origin(tp), typing.get_args(tp)

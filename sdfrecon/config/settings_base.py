@@ -4,7 +4,7 @@ config node into a frozen dataclass whose fields are its keys.
 
 A settings class is a frozen dataclass with one default per setting (the YAML's) that checks its
 values in ``__post_init__`` with the checks here and in :mod:`sdfrecon.config.errors` (``require_int``,
-``require_flag``, ``set_frozen``), each raising :class:`~sdfrecon.config.errors.ConfigError` with the
+``require_flags``, ``set_frozen``), each raising :class:`~sdfrecon.config.errors.ConfigError` with the
 setting's full config key (``task.train.lr``, ``renderer.occupancy.lipschitz``, …).
 """
 from __future__ import annotations

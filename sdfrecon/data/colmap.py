@@ -337,10 +337,10 @@ def load_colmap(root: str | os.PathLike, size: int | None = 128, background: Seq
     the frame of its unit bounding sphere (``world_from_scene`` back to COLMAP's world), images in
     name order. Errors name the file and field."""
     from sdfrecon.data.capture import cached_views, composite, read_image, read_mask
-    from sdfrecon.data.layout_checks import check_common
+    from sdfrecon.data.layout_checks import dataset_root, as_rgb
     from sdfrecon.data.scene_bounds import normalize_cameras, resolve_bounds
 
-    root_p, bg = check_common(root, size, background, holdout_every)
+    root_p, bg = dataset_root(root), as_rgb(background)
     sparse = root_p / sparse_dir
     if not sparse.is_dir() and sparse_dir == "sparse/0" and (root_p / "sparse").is_dir():
         sparse = root_p / "sparse"  # a single model written straight into sparse/

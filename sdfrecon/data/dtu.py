@@ -109,9 +109,9 @@ def load_dtu(root: str | os.PathLike, size: int | None = 200, background: Sequen
     ``world_from_scene`` = ``scale_mat_0``. Every bad input raises :class:`ConfigError` naming the
     file and field."""
     from sdfrecon.data.capture import cached_views, composite, read_image, read_mask
-    from sdfrecon.data.layout_checks import check_common
+    from sdfrecon.data.layout_checks import dataset_root, as_rgb
 
-    root_p, bg = check_common(root, size, background)
+    root_p, bg = dataset_root(root), as_rgb(background)
     images = _list_images(root_p / "image", "dataset.root")
     mask_dir = root_p / "mask"
     masks = _list_images(mask_dir, "dataset.root") if use_masks and mask_dir.is_dir() else None

@@ -1,6 +1,7 @@
-"""Checks of the inputs every layout reader shares, each raising a
+"""Checks of the inputs every layout shares, each raising a
 :class:`~sdfrecon.config.errors.ConfigError` that names the key or the file: the view size, the held-out
-stride, the background colour, the dataset's root directory, and a JSON file that must hold an object.
+stride and the background colour (the settings classes' checks, :mod:`sdfrecon.data.settings`), the
+dataset's root directory and a JSON file that must hold an object (the readers').
 """
 from __future__ import annotations
 
@@ -51,16 +52,19 @@ def check_holdout_every(holdout_every: Any) -> int:
     return holdout_every
 
 
-def check_common(root: str | os.PathLike, size: Any, background: Sequence[float],
-                 holdout_every: Any = 8) -> tuple[Path, tuple[float, float, float]]:
-    """Validate ``size`` (positive int or None), ``holdout_every`` (int ≥ 2) and ``background``
-    and resolve ``root`` to an existing directory; return (root, background)."""
+def as_rgb(background: Sequence[float]) -> tuple[float, float, float]:
+    """``background`` as the readers take it: a triple of floats (its range is the settings
+    class's check, :func:`_background`)."""
+    return tuple(float(c) for c in background)  # type: ignore[return-value]
+
+
+def dataset_root(root: str | os.PathLike) -> Path:
+    """``root`` resolved (:func:`~sdfrecon.config.root.resolve_path`) to an existing directory, else
+    a ConfigError naming ``dataset.root`` and the path. (The readers take their other arguments
+    as the settings class checked them: ``size``, ``holdout_every``, ``background``.)"""
     from sdfrecon.config.root import resolve_path
 
-    check_size(size)
-    check_holdout_every(holdout_every)
-    bg = _background(background)
     root_p = resolve_path(root)
     if not root_p.is_dir():
         raise ConfigError("dataset.root", f"{root_p}: directory not found")
-    return root_p, bg
+    return root_p

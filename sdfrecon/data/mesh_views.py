@@ -50,6 +50,7 @@ from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.image_cache import DEFAULT_CACHE_DIR
 from sdfrecon.data.kinds import _vec3, as_settings
 from sdfrecon.data.multiview import MultiViewDataset
+from sdfrecon.data.scene_bounds import BOUND_MARGIN
 from sdfrecon.data.settings import MeshCameraSettings, MeshRenderOptions, MeshViewsSettings
 from sdfrecon.geometry.camera import Camera
 from sdfrecon.geometry.mesh import Mesh
@@ -223,7 +224,7 @@ def _cache_key(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOptions, c
 
 
 def render_mesh_views(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOptions | None = None, *,
-                      name: str = "mesh", source: str = "", bound_margin: float = 1.15, cache: bool = False,
+                      name: str = "mesh", source: str = "", bound_margin: float = BOUND_MARGIN, cache: bool = False,
                       cache_dir: str | os.PathLike | None = None, field_prefix: str = "dataset"
                       ) -> MultiViewDataset:
     """Render ``mesh`` (world coordinates = its own) from ``cameras`` with VTK and return the views:
@@ -243,8 +244,6 @@ def render_mesh_views(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOpt
         _check_camera(c, i, f"{field_prefix}.camera")
     if mesh.n_faces == 0:
         raise ConfigError(f"{field_prefix}.path", "the mesh has no triangles")
-    if isinstance(bound_margin, bool) or not isinstance(bound_margin, (int, float)) or not bound_margin >= 1.0:
-        raise ConfigError(f"{field_prefix}.bound_margin", f"must be a number ≥ 1, got {bound_margin!r}")
     center, half = bounding_sphere(mesh)
     if not half > 0:
         raise ConfigError(f"{field_prefix}.path", "the mesh has an empty bounding box")

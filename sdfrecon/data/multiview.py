@@ -11,7 +11,6 @@ node → its split views: :mod:`sdfrecon.data.split`.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -20,6 +19,7 @@ import torch
 from torch import Tensor
 
 from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.scene_bounds import check_center, check_radius
 from sdfrecon.geometry.camera import Camera
 
 
@@ -54,12 +54,9 @@ class MultiViewDataset:
             raise ValueError(f"images must be (N, H, W, 3), got {tuple(self.images.shape)}")
         if not (len(self.cameras) == len(self.names) == self.images.shape[0]):
             raise ValueError(f"{self.images.shape[0]} images, {len(self.cameras)} cameras, {len(self.names)} names")
-        c = torch.as_tensor(self.bound_center, dtype=torch.float64)
-        if c.numel() != 3 or not torch.isfinite(c).all():
-            raise ConfigError("dataset.bound_center", f"expected three finite numbers, got {c.tolist()}")
-        self.bound_center = c.reshape(3)
-        if not (self.bound_radius > 0 and math.isfinite(self.bound_radius)):
-            raise ConfigError("dataset.bound_radius", f"must be positive and finite, got {self.bound_radius}")
+        c = torch.as_tensor(self.bound_center, dtype=torch.float64).reshape(-1)
+        self.bound_center = torch.tensor(check_center(c.tolist(), nullable=False), dtype=torch.float64)
+        self.bound_radius = check_radius(self.bound_radius, nullable=False)  # (a loader's computed bound too)
         if self.world_from_scene is not None:
             t = np.asarray(self.world_from_scene, dtype=np.float64)
             if t.shape != (4, 4) or not np.isfinite(t).all():

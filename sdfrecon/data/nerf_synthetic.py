@@ -43,7 +43,7 @@ from PIL import Image
 
 from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.image_cache import CACHE_VERSION, DEFAULT_CACHE_DIR, _read_cache, _write_cache
-from sdfrecon.data.layout_checks import _read_json, check_common
+from sdfrecon.data.layout_checks import _read_json, as_rgb, dataset_root
 from sdfrecon.data.multiview import MultiViewDataset
 from sdfrecon.geometry.camera import Camera
 
@@ -188,11 +188,7 @@ def load_nerf_synthetic(root: str | os.PathLike, split: str = "train", size: int
     lists them in ``holdout``, otherwise holds out every ``holdout_every``-th train frame;
     ``"test"`` or ``"val"`` require that split's file; ``"holdout"`` always holds out train frames.
     Raises :class:`ConfigError` naming the file and field of any bad input."""
-    if split not in SPLITS:
-        raise ConfigError("dataset.split", f"expected one of {SPLITS}, got {split!r}")
-    if eval_split not in EVAL_SPLITS:
-        raise ConfigError("dataset.eval_split", f"expected one of {EVAL_SPLITS}, got {eval_split!r}")
-    root_p, bg = check_common(root, size, background, holdout_every)
+    root_p, bg = dataset_root(root), as_rgb(background)
     transforms = root_p / f"transforms_{split}.json"
     fallback = False
     if not transforms.is_file():

@@ -111,10 +111,10 @@ def load_nerfstudio(root: str | os.PathLike, size: int | None = 128, background:
     the capture's world (that normalisation and ``applied_transform`` undone) and ``holdout``
     every ``holdout_every``-th frame. Errors name the file and field."""
     from sdfrecon.data.capture import cached_views, composite, read_image, read_mask
-    from sdfrecon.data.layout_checks import check_common
+    from sdfrecon.data.layout_checks import dataset_root, as_rgb
     from sdfrecon.data.scene_bounds import normalize_cameras, resolve_bounds
 
-    root_p, bg = check_common(root, size, background, holdout_every)
+    root_p, bg = dataset_root(root), as_rgb(background)
     tf = root_p / transforms
     if not tf.is_file():
         raise ConfigError("dataset.root", f"{tf}: not found")

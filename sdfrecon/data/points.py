@@ -8,7 +8,6 @@ in original coordinates.
 """
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path

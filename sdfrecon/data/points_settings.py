@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.errors import ConfigError, require_flags, require_int, set_frozen
 from sdfrecon.data.kinds import MIN_POINTS, Vec3, _Kinds, _text, _vec3
 
 
@@ -71,7 +71,7 @@ class _SampledPointsSettings(PointDatasetSettings):
         super().__post_init__()
         require_int("dataset.n_points", self.n_points, MIN_POINTS)
         require_int("dataset.n_held_out", self.n_held_out, 1)
-        require_flag("dataset.use_normals", self.use_normals)
+        require_flags(self, "dataset.")
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,19 @@ def check_center(center: Any, nullable: bool = True) -> tuple[float, float, floa
     return c  # type: ignore[return-value]
 
 
+#: how much a rendered dataset widens its bounding sphere (the sphere about the masks' hull, the
+#: cameras' or the truth's extent): ``dataset.bound_margin``'s default for every kind that has one
+BOUND_MARGIN = 1.15
+
+
+def check_margin(margin: Any) -> float:
+    """``margin`` (``dataset.bound_margin``: the factor a bounding sphere is widened by) as a
+    finite float ≥ 1 (below 1 the sphere would cut into what it bounds)."""
+    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not 1.0 <= float(margin) < float("inf"):
+        raise ConfigError("dataset.bound_margin", f"must be a number ≥ 1, got {margin!r}")
+    return float(margin)
+
+
 def check_radius(radius: Any, nullable: bool = True) -> float:
     """``radius`` (``dataset.bound_radius``, world units) as a positive finite float."""
     if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not 0 < float(radius) < float("inf"):

@@ -15,20 +15,19 @@ unknown keys and reads a node) in :mod:`sdfrecon.data.kinds`.
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import InitVar, dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
-from sdfrecon.config.errors import ConfigError, require_flag, require_int, require_known, set_frozen
+from sdfrecon.config.errors import ConfigError, require_flags, require_int, require_known, set_frozen
 from sdfrecon.config.root import to_plain
 from sdfrecon.data.environment import ENVIRONMENTS
 from sdfrecon.data.kinds import MIN_POINTS, Vec3, _Kinds, _names, _text, _vec3
 from sdfrecon.data.layout_checks import _background, check_holdout_every, check_size
 from sdfrecon.data.nerf_synthetic import EVAL_SPLITS, SPLITS
-from sdfrecon.data.scene_bounds import check_center, check_radius
+from sdfrecon.data.scene_bounds import BOUND_MARGIN, check_center, check_margin, check_radius
 from sdfrecon.geometry.camera_settings import CameraSettings, SphereCameraSettings, _count, _real
 
 MESH_CAMERA_KINDS = ("fibonacci", "ring")
@@ -73,6 +72,7 @@ class MultiViewSettings(_Kinds):
             raise ConfigError("dataset.view_seed", f"must be an integer, got {self.view_seed!r}")
         set_frozen(self, "gt_mesh", _text("dataset.gt_mesh", self.gt_mesh, nullable=True))
         _count("dataset.n_gt_points", self.n_gt_points)
+        require_flags(self, "dataset.")  # every kind's flags (use_masks, cache, …)
         set_frozen(self, "up", _vec3(self.up, "dataset.up"))
 
     def eval_views_for(self, holdout: list[int], source: str) -> int | list[int]:
@@ -117,7 +117,7 @@ class SyntheticSettings(MultiViewSettings):
     environment: str | None = None
     use_masks: bool = True
     bound: str = "views"
-    bound_margin: float = 1.15
+    bound_margin: float = BOUND_MARGIN
     supersample: int = 1
     eval_views: int | str | tuple[int, ...] = 5
     n_gt_points: int = 20000
@@ -136,9 +136,8 @@ class SyntheticSettings(MultiViewSettings):
         env = self.environment
         if env is not None and (not isinstance(env, str) or env not in ENVIRONMENTS):
             raise ConfigError("dataset.environment", f"expected null or one of {sorted(ENVIRONMENTS)}, got {env!r}")
-        require_flag("dataset.use_masks", self.use_masks)
         _bound_choice(self.bound)
-        set_frozen(self, "bound_margin", _real("dataset.bound_margin", self.bound_margin, positive=True))
+        set_frozen(self, "bound_margin", check_margin(self.bound_margin))
         require_int("dataset.supersample", self.supersample, 1)
         require_int("dataset.n_gt_points", self.n_gt_points, MIN_POINTS)
 
@@ -186,7 +185,7 @@ class MeshRenderOptions:
         self.supersample = int(ss)
         self.light_dir = _vec3(self.light_dir, "dataset.light_dir")
         self.up = _vec3(self.up, "dataset.up")
-        self.smooth_shading, self.vertex_colors = bool(self.smooth_shading), bool(self.vertex_colors)
+        require_flags(self, "dataset.")
 
 
 @dataclass(frozen=True)
@@ -266,7 +265,7 @@ class MeshViewsSettings(MultiViewSettings):
     smooth_shading: bool = MeshRenderOptions.smooth_shading
     supersample: int = MeshRenderOptions.supersample
     bound: str = "views"
-    bound_margin: float = 1.15
+    bound_margin: float = BOUND_MARGIN
     cache: bool = True
     cache_dir: str | None = None
 
@@ -279,15 +278,9 @@ class MeshViewsSettings(MultiViewSettings):
             raise ConfigError("dataset.camera", "missing: the cameras to render the mesh from")
         if not isinstance(self.camera, MeshCameraSettings):
             set_frozen(self, "camera", MeshCameraSettings.from_config(self.camera))
-        require_flag("dataset.smooth_shading", self.smooth_shading)
-        require_flag("dataset.vertex_colors", self.vertex_colors)
         self.render_options()  # checks the shading
-        m = self.bound_margin  # (as render_mesh_views, which takes it from other callers too)
-        if isinstance(m, bool) or not isinstance(m, (int, float)) or not 1.0 <= m < math.inf:
-            raise ConfigError("dataset.bound_margin", f"must be a number ≥ 1, got {m!r}")
-        set_frozen(self, "bound_margin", float(m))
+        set_frozen(self, "bound_margin", check_margin(self.bound_margin))
         _bound_choice(self.bound)
-        require_flag("dataset.cache", self.cache)
         set_frozen(self, "cache_dir", _text("dataset.cache_dir", self.cache_dir, nullable=True))
 
     def render_options(self) -> MeshRenderOptions:
@@ -310,7 +303,6 @@ class CaptureSettings(MultiViewSettings):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_size(self.size)
-        require_flag("dataset.cache", self.cache)
         set_frozen(self, "cache_dir", _text("dataset.cache_dir", self.cache_dir, nullable=True))
 
 
@@ -333,7 +325,6 @@ class NerfSyntheticSettings(CaptureSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        require_flag("dataset.use_masks", self.use_masks)
         if self.split not in SPLITS:
             raise ConfigError("dataset.split", f"expected one of {SPLITS}, got {self.split!r}")
         if self.eval_split not in EVAL_SPLITS:
@@ -359,7 +350,6 @@ class DtuSettings(CaptureSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        require_flag("dataset.use_masks", self.use_masks)
         _text("dataset.cameras_file", self.cameras_file)
         set_frozen(self, "bound_radius", check_radius(self.bound_radius, nullable=False))
 

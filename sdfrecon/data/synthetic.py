@@ -11,11 +11,12 @@ from torch import Tensor
 
 from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.multiview import MultiViewDataset
+from sdfrecon.data.scene_bounds import BOUND_MARGIN
 from sdfrecon.geometry.camera import Camera
 
 
 def render_synthetic_views(scene: Any, cameras: Sequence[Camera], opts: Any = None, name: str | None = None,
-                           bound_margin: float = 1.1, supersample: int = 1) -> MultiViewDataset:
+                           bound_margin: float = BOUND_MARGIN, supersample: int = 1) -> MultiViewDataset:
     """Render ``scene`` (a :class:`~sdfrecon.scenes.scene.Scene`) from ``cameras`` with the sphere
     tracer (``sdfrecon.render.surface.render_surface``) and return the views as a
     :class:`MultiViewDataset`: Lambert-shaded primitive colours on a white background under a fixed
@@ -37,7 +38,7 @@ def render_synthetic_views(scene: Any, cameras: Sequence[Camera], opts: Any = No
         opts = SurfaceRenderOptions(light_dir=(0.4, 0.3, 1.0), ambient=0.3)
     k = int(supersample)
     if isinstance(supersample, bool) or k != supersample or k < 1:
-        raise ConfigError("dataset.supersample", f"must be an integer ≥ 1, got {supersample!r}")
+        raise ValueError(f"supersample must be an integer ≥ 1, got {supersample!r}")
     rgbs, masks = [], []
     for cam in cameras:  # (k = 1: the camera itself, and the pooling keeps every value)
         big = Camera(cam.width * k, cam.height * k, cam.fx * k, cam.fy * k, cam.cx * k, cam.cy * k, cam.c2w,

@@ -25,8 +25,9 @@ from typing import Callable, Sequence
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import Tensor
+
+from sdfrecon.geometry.mask_edges import near_mask_edge
 
 #: rays of the edge band used at most (seeded choice): enough for a 1-D threshold to ±1e-4
 MAX_RAYS = 24000
@@ -66,16 +67,11 @@ class SilhouetteLevel:
 
 
 def edge_band(masks: Tensor, band_px: int) -> Tensor:
-    """Pixels within ``band_px`` of a mask edge: (N, H, W) bool for coverage ``masks`` (N, H, W)
-    in [0, 1]. An edge pixel is one whose 3×3 neighbourhood holds both sides of coverage ½, or
-    whose own coverage is fractional (an anti-aliased edge)."""
-    m = (masks.float() > 0.5).float().unsqueeze(1)
-    hi = F.max_pool2d(m, 3, 1, 1)
-    lo = -F.max_pool2d(-m, 3, 1, 1)
-    edge = (hi != lo) | ((masks.float() > 0.02) & (masks.float() < 0.98)).unsqueeze(1)
-    if band_px > 0:
-        edge = F.max_pool2d(edge.float(), 2 * band_px + 1, 1, band_px) > 0
-    return edge.squeeze(1)
+    """The edge pixels and those within ``band_px`` more: (N, H, W) bool for coverage ``masks``
+    (N, H, W) in [0, 1]. The edge pixels are those next to a coverage step of at least ½ (both
+    sides of a hard edge, an anti-aliased edge's fractional pixels): the rule the mask term
+    leaves out, :func:`~sdfrecon.geometry.mask_edges.near_mask_edge` within ``band_px + 1``."""
+    return near_mask_edge(masks, band_px + 1)
 
 
 @torch.no_grad()

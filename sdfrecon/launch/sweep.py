@@ -13,7 +13,6 @@ This module never imports torch: the Hydra callback is built in the launching pr
 """
 from __future__ import annotations
 
-import json
 import os
 import sys
 from datetime import datetime

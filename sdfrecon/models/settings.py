@@ -16,7 +16,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.errors import ConfigError, require_flags, require_int, set_frozen
 from sdfrecon.config.root import to_plain
 from sdfrecon.config.settings_base import Node, node_dict, require_number
 
@@ -213,8 +213,7 @@ class ColorSettings(Node):
         for key, lo in (("n_frequencies", 0), ("hidden", 1), ("n_layers", 1), ("n_features", 0),
                         ("view_frequencies", 0)):
             require_int(p + key, getattr(self, key), lo)
-        require_flag(p + "use_normals", self.use_normals)
-        require_flag(p + "use_view_dirs", self.use_view_dirs)
+        require_flags(self, p)
 
 
 # -- model.density --------------------------------------------------------------------------------
@@ -254,8 +253,7 @@ class VolSDFSettings(Node):
         if isinstance(bm, bool) or not isinstance(bm, (int, float)) or not 0 <= bm < math.inf:
             raise ConfigError(p + "beta_min", f"must be a non-negative number, got {bm!r}")
         set_frozen(self, "beta_min", float(bm))
-        require_flag(p + "learn_beta", self.learn_beta)
-        require_flag(p + "learn_alpha", self.learn_alpha)
+        require_flags(self, p)
         if self.alpha is None and self.learn_alpha:
             raise ConfigError(p + "learn_alpha", "alpha is tied to 1/beta (alpha: null); "
                               "give a number for alpha to learn it")
@@ -280,7 +278,7 @@ class NeuSNaiveSettings(Node):
 
     def __post_init__(self) -> None:
         set_frozen(self, "s", _sharpness("model.density.s", self.s))
-        require_flag("model.density.learn_s", self.learn_s)
+        require_flags(self, "model.density.")
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Iterable, Sequence
 
 #: config keys that number a repeat rather than name a configuration
 REPLICATE_KEYS: tuple[str, ...] = ("seed",)

@@ -52,13 +52,13 @@ class OccupancyGrid:
                  lipschitz: float = 1.5, dilate: int = 1, device: torch.device | str = "cpu",
                  never_starve: bool = True, update_every: int = 16):
         if isinstance(resolution, bool) or not isinstance(resolution, int) or not 4 <= resolution <= 512:
-            raise ConfigError("renderer.occupancy.resolution", f"must be an integer in [4, 512], got {resolution!r}")
+            raise ValueError(f"resolution must be an integer in [4, 512], got {resolution!r}")
         if not (isinstance(lipschitz, (int, float)) and lipschitz >= 1.0 and math.isfinite(lipschitz)):
-            raise ConfigError("renderer.occupancy.lipschitz", f"must be a number ≥ 1, got {lipschitz!r}")
+            raise ValueError(f"lipschitz must be a number ≥ 1, got {lipschitz!r}")
         if isinstance(dilate, bool) or not isinstance(dilate, int) or dilate < 0:
-            raise ConfigError("renderer.occupancy.dilate", f"must be an integer ≥ 0, got {dilate!r}")
+            raise ValueError(f"dilate must be an integer ≥ 0, got {dilate!r}")
         if isinstance(update_every, bool) or not isinstance(update_every, int) or update_every < 1:
-            raise ConfigError("renderer.occupancy.update_every", f"must be an integer ≥ 1, got {update_every!r}")
+            raise ValueError(f"update_every must be an integer ≥ 1, got {update_every!r}")
         self.update_every = update_every
         self.last_step = -1  # the training step of the last rebuild (-1: none yet)
         # training rays whose target shows a surface but whose kept cells hold almost no opacity

@@ -21,7 +21,7 @@ from typing import Any
 
 from torch import Tensor
 
-from sdfrecon.config.errors import ConfigError, require_flag, require_int, require_known, set_frozen
+from sdfrecon.config.errors import ConfigError, require_flags, require_int, require_known, set_frozen
 from sdfrecon.config.settings_base import field_names, node_dict, require_number
 
 SAMPLERS = ("hierarchical", "surface")
@@ -77,8 +77,7 @@ class SamplingSettings:
         require_int("renderer.n_coarse", self.n_coarse, 1)
         require_int("renderer.n_fine", self.n_fine, 0)
         require_int("renderer.trace_iters", self.trace_iters, 1)
-        require_flag("renderer.perturb", self.perturb)
-        require_flag("renderer.conservative", self.conservative)
+        require_flags(self, "renderer.")
         set_frozen(self, "surface_width", require_number("renderer.surface_width", self.surface_width, open_low=True,
                                                          nullable=True, hint="null: from the density"))
 
@@ -107,7 +106,7 @@ class CompositingSettings:
     def __post_init__(self) -> None:
         for name in ("weight_threshold", "skip_opacity", "stop_transmittance"):
             set_frozen(self, name, require_number(f"renderer.{name}", getattr(self, name), 0.0, 1.0, open_high=True))
-        require_flag("renderer.normals", self.normals)
+        require_flags(self, "renderer.")
 
 
 @dataclass(frozen=True)
@@ -164,8 +163,7 @@ class OccupancySettings:
     never_starve: bool = True
 
     def __post_init__(self) -> None:
-        require_flag("renderer.occupancy.enabled", self.enabled)
-        require_flag("renderer.occupancy.never_starve", self.never_starve)
+        require_flags(self, "renderer.occupancy.")
         if require_int("renderer.occupancy.resolution", self.resolution, 4) > 512:
             raise ConfigError("renderer.occupancy.resolution",
                               f"must be an integer in [4, 512], got {self.resolution!r}")

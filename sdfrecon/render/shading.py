@@ -4,7 +4,6 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from sdfrecon.config.errors import ConfigError
 
 SHADINGS = ("lambert", "rainbow", "normals")
 
@@ -23,7 +22,7 @@ def shade(mode: str, normals: Tensor, directions: Tensor, albedo: Tensor | None 
     if mode == "normals":
         return (normals * 0.5 + 0.5).clamp(0.0, 1.0)
     if mode not in SHADINGS:
-        raise ConfigError("renderer.shading", f"unknown shading {mode!r}; expected one of {SHADINGS}")
+        raise ValueError(f"unknown shading {mode!r}; expected one of {SHADINGS}")
     if light_dir is None:
         light = -directions
     else:

@@ -22,7 +22,6 @@ from typing import Callable
 import torch
 from torch import Tensor
 
-from sdfrecon.config.errors import ConfigError
 
 SDF = Callable[[Tensor], Tensor]
 
@@ -56,9 +55,9 @@ def sphere_trace(sdf: SDF, origins: Tensor, directions: Tensor, near: Tensor, fa
     :class:`TraceResult`.
     """
     if isinstance(max_iters, bool) or int(max_iters) != max_iters or int(max_iters) <= 0:
-        raise ConfigError("renderer.max_iters", f"must be a positive integer, got {max_iters!r}")
+        raise ValueError(f"max_iters must be a positive integer, got {max_iters!r}")  # (renderer.max_iters: its settings)
     if not eps > 0:
-        raise ConfigError("renderer.eps", f"must be positive, got {eps!r}")
+        raise ValueError(f"eps must be positive, got {eps!r}")
     n = origins.shape[0]
     dev = origins.device
     t = near.clone().to(origins.dtype)

@@ -10,7 +10,7 @@ import torch
 from torch import Tensor
 
 from sdfrecon.config.device import synchronize
-from sdfrecon.config.errors import ConfigError
+from sdfrecon.config.errors import ConfigError, require_flags
 from sdfrecon.geometry.camera import Camera, ray_sphere_interval
 from sdfrecon.render.shading import SHADINGS, shade
 from sdfrecon.render.sphere_tracing import TraceResult, sphere_trace
@@ -53,9 +53,7 @@ class SurfaceRenderOptions:
         eps = self.eps
         if isinstance(eps, bool) or not isinstance(eps, (int, float)) or not (0 < eps < math.inf):
             raise ConfigError("renderer.eps", f"must be a positive finite number, got {eps!r}")
-        for name in ("compaction", "culling", "color"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"renderer.{name}", f"must be true or false, got {getattr(self, name)!r}")
+        require_flags(self, "renderer.")
         if self.normals not in ("autograd", "central"):
             raise ConfigError("renderer.normals", f"expected autograd or central, got {self.normals!r}")
         if self.shading not in SHADINGS:

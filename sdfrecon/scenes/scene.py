@@ -14,7 +14,7 @@ the work in many-primitive scenes.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Union
 
 import torch
@@ -274,14 +274,14 @@ class Scene:
             d = self.sdf(pts, cull=cull).reshape(6, -1)
             g = torch.stack([d[0] - d[3], d[1] - d[4], d[2] - d[5]], -1) / (2 * h)
         else:
-            raise ConfigError("renderer.normals", f"unknown method {method!r}; expected autograd or central")
+            raise ValueError(f"unknown normals method {method!r}; expected autograd or central")
         return g / g.norm(dim=-1, keepdim=True).clamp_min(1e-12)
 
     # -- culling --------------------------------------------------------------------------------
     def build_grid(self, resolution: int = 32) -> CullingGrid:
         """Build (and keep) the culling grid over the bounding sphere's cube; return it."""
         if int(resolution) < 1:
-            raise ConfigError("renderer.cull_grid", f"must be a positive integer, got {resolution}")
+            raise ValueError(f"resolution must be a positive integer, got {resolution}")
         res = int(resolution)
         r = self.bound_radius * 1.001 + 1e-6
         lo = (self.bound_center - r).to(self.device, torch.float32)

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.errors import ConfigError, require_flags, require_int, set_frozen
 from sdfrecon.config.settings_base import Node, as_settings, field_names, require_number
 from sdfrecon.training.checkpoint import check_keep_checkpoint
 from sdfrecon.training.optim import OptimizerSettings, schedule_step
@@ -171,7 +171,7 @@ class MarchingCubesSettings(Node):
         require_int("task.mesh.block", self.block, 1)
         set_frozen(self, "skip_factor", require_number("task.mesh.skip_factor", self.skip_factor, 1.0,
                                                         hint="≥ 1: 1 is exact for a true SDF"))
-        require_flag("task.mesh.largest_component", self.largest_component)
+        require_flags(self, "task.mesh.")  # (a subclass's flags too)
 
 
 @dataclass(frozen=True)

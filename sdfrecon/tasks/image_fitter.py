@@ -17,6 +17,7 @@ from sdfrecon.config.errors import ConfigError
 from sdfrecon.config.root import to_plain
 from sdfrecon.config.settings_base import as_settings
 from sdfrecon.data.split import ViewSplit, load_multiview
+from sdfrecon.geometry.mask_edges import near_mask_edge
 from sdfrecon.models.field import SurfaceField
 from sdfrecon.models.sdf import set_step
 from sdfrecon.models.settings import sdf_settings
@@ -34,19 +35,14 @@ from sdfrecon.training.optim import make_optimizer, make_scheduler, ramp
 
 def mask_keep(masks: Tensor, edge_px: int) -> Tensor:
     """Per pixel of coverage ``masks`` (N, H, W): 1.0 where the mask term applies, 0.0 within
-    ``edge_px`` pixels (Chebyshev) of a coverage edge (a step of at least 0.5); all ones for 0.
+    ``edge_px`` pixels (Chebyshev) of a coverage edge (:func:`~sdfrecon.geometry.mask_edges.near_mask_edge`:
+    a step of at least ½); all ones for 0.
 
     A binary mask decides an edge pixel by its centre alone, while a volume-rendered ray that
     grazes a surface gathers opacity from a band a few β wide: matching such rays to 0 or 1 pulls
     the surface inward by a few β (−0.5% of the diagonal on the torus at 5 min). The silhouette is
     left to the photometric term there; the mask term still carves blobs away from the edges."""
-    if edge_px <= 0:
-        return torch.ones_like(masks)
-    k = 2 * int(edge_px) + 1
-    m = masks.float().unsqueeze(1)
-    hi = torch.nn.functional.max_pool2d(m, k, stride=1, padding=edge_px)
-    lo = -torch.nn.functional.max_pool2d(-m, k, stride=1, padding=edge_px)
-    return ((hi - lo) < 0.5).float().squeeze(1)
+    return (~near_mask_edge(masks, edge_px)).float()
 
 
 @dataclass

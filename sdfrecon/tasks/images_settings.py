@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.errors import ConfigError, require_flags, require_int, set_frozen
 from sdfrecon.config.settings_base import Node, field_names, require_number
 from sdfrecon.evaluation.collapse import CollapseRule
 from sdfrecon.tasks.fit_settings import (EvalSettings, MarchingCubesSettings, MetricsSettings, TaskSettings,
@@ -186,10 +186,7 @@ class ImageEvalSettings(EvalSettings):
         super().__post_init__()
         if self.n_views is not None:
             require_int("task.eval.n_views", self.n_views, 1)
-        require_flag("task.eval.geometry", self.geometry)
-        require_flag("task.eval.zero_level", self.zero_level)
-        require_flag("task.eval.save_meshes", self.save_meshes)
-        require_flag("task.eval.fail_on_collapse", self.fail_on_collapse)
+        require_flags(self, "task.eval.")
         for name in ("collapse_margin_db", "collapse_min_extent", "collapse_min_recall", "collapse_recall_tau_frac"):
             set_frozen(self, name, require_number(f"task.eval.{name}", getattr(self, name)))
 
@@ -215,8 +212,6 @@ class ImageMeshSettings(MarchingCubesSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        require_flag("task.mesh.vertex_colors", self.vertex_colors)
-        require_flag("task.mesh.fill_cavities", self.fill_cavities)
         if self.level != "auto":
             set_frozen(self, "level", require_number("task.mesh.level", self.level, -1e3, 1e3,
                                                      hint="or auto: the level the training masks' silhouettes give"))

@@ -19,7 +19,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.errors import ConfigError, require_flags, require_int, set_frozen
 from sdfrecon.config.root import to_plain
 from sdfrecon.config.settings_base import field_names, require_number
 from sdfrecon.tasks.fit_settings import (EvalSettings, MarchingCubesSettings, MetricsSettings, TaskSettings,
@@ -95,7 +95,7 @@ class PointTrainSettings(TrainSettings):
             require_int(p + name, getattr(self, name), 0)
         for name in ("near_sigma", "curvature_step"):
             set_frozen(self, name, require_number(p + name, getattr(self, name), open_low=True))
-        require_flag(p + "eikonal_on_surface", self.eikonal_on_surface)
+        require_flags(self, p)
         nested(self, "weights", LossWeights)
         k = self.estimate_normals_k
         if isinstance(k, bool) or not isinstance(k, int) or k < 0 or 0 < k < 3:

@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from sdfrecon.config.errors import ConfigError, require_flag, set_frozen
+from sdfrecon.config.errors import ConfigError, require_flags, set_frozen
 from sdfrecon.config.settings_base import Node, require_number
 
 
@@ -26,6 +26,5 @@ class RenderTaskSettings(Node):
     def __post_init__(self) -> None:
         if self.name != "render":
             raise ConfigError("task.name", f"expected render, got {self.name!r}")
-        for key in ("save_views", "save_depth", "gif"):
-            require_flag(f"task.{key}", getattr(self, key))
+        require_flags(self, "task.")
         set_frozen(self, "fps", require_number("task.fps", self.fps, open_low=True))

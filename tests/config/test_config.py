@@ -161,3 +161,22 @@ def test_every_config_file_was_composed():
         else:
             test_group_option_composes_and_resolves(group, name)
     assert COMPOSED == files
+
+
+@pytest.mark.parametrize("value,ok", [("true", True), ("false", True), ("True", True), ("yes", False),
+                                      ("on", False), ("1", False), ("3", False), ("null", False)])
+def test_a_flag_on_the_command_line_is_written_true_or_false(value, ok):
+    """The schemas type flags as booleans, whose node would read yes, on, 1 or 3 as true: the one
+    strict parse (check_flag_overrides) refuses them, naming the key; a number key is not a flag."""
+    from sdfrecon.config.errors import ConfigError
+    from sdfrecon.config.root import check_flag_overrides
+
+    overrides = ["task=fit_images", f"task.eval.zero_level={value}", "task.train.steps=3"]
+    cfg = _compose(overrides, hydra_cfg=False) if value != "null" else _compose(overrides[:1], hydra_cfg=False)
+    if ok:
+        check_flag_overrides(overrides, cfg)
+        assert isinstance(cfg.task.eval.zero_level, bool)
+        return
+    with pytest.raises(ConfigError, match=r"task\.eval\.zero_level: must be true or false"):
+        check_flag_overrides(overrides, cfg)
+

@@ -138,7 +138,7 @@ def test_an_options_yaml_restates_its_settings_class_defaults(rel: str, node: st
 
 
 @pytest.mark.parametrize("tp,expected", [
-    (int, int), (bool, Any), (bool | None, Any), (float | None, "Optional[float]"), (int | str, "Union[int, str]"),
+    (int, int), (bool, bool), (bool | None, "Optional[bool]"), (float | None, "Optional[float]"), (int | str, "Union[int, str]"),
     (tuple[float, float, float], "List[float]"), (tuple[int, ...] | None, "Optional[List[int]]"),
     (int | str | tuple[int, ...], Any), (dict, Any),
 ])

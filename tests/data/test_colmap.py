@@ -11,7 +11,6 @@ from PIL import Image
 
 from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.colmap import _quaternion, load_colmap, read_model, write_model_binary, write_model_text
-from sdfrecon.geometry.camera import Camera
 from tests.data.test_dtu import rotation, scene_views, similarity
 
 

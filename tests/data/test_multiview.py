@@ -15,6 +15,7 @@ from PIL import Image
 from sdfrecon.config.errors import ConfigError
 from sdfrecon.data.multiview import MultiViewDataset
 from sdfrecon.data.nerf_synthetic import load_nerf_synthetic
+from sdfrecon.data.scene_bounds import BOUND_MARGIN
 from sdfrecon.data.synthetic import render_synthetic_views
 from sdfrecon.data.view_selection import select_views
 from sdfrecon.geometry.camera import Camera
@@ -285,12 +286,12 @@ def test_bad_datasets_name_file_and_field(tmp_path, breaker, field):
 
 
 @pytest.mark.parametrize("kw,field", [
-    ({"split": "holdout"}, "dataset.split"), ({"size": 0}, "dataset.size"), ({"size": 2.5}, "dataset.size"),
-    ({"background": (2, 0, 0)}, "dataset.background"), ({"background": "white"}, "dataset.background"),
-    ({"holdout_every": 1}, "dataset.holdout_every"), ({"bound_radius": 0.0}, "dataset.bound_radius"),
-    ({"bound_center": (0.0, 1.0)}, "dataset.bound_center"),
+    ({"bound_radius": 0.0}, "dataset.bound_radius"), ({"bound_radius": math.inf}, "dataset.bound_radius"),
+    ({"bound_center": (0.0, 1.0)}, "dataset.bound_center"), ({"bound_center": (0.0, math.nan, 0.0)}, "dataset.bound_center"),
 ])
-def test_bad_options(tmp_path, kw, field):
+def test_bad_bounds(tmp_path, kw, field):
+    """The container's own rule (a bound a loader was given or computed): the reader's other
+    arguments are the settings class's to check (tests/data/test_settings.py's BAD table)."""
     make_blender(tmp_path / "ds", n=2, size=4)
     with pytest.raises(ConfigError, match=field):
         load_nerf_synthetic(tmp_path / "ds", cache_dir=tmp_path / "cache", **kw)
@@ -343,7 +344,7 @@ def test_render_synthetic_views(torus_scene):
     assert torch.all(ds.images[ds.masks == 0] == 1.0)  # white background
     ref = render_surface(torus_scene, cams[1], SurfaceRenderOptions(light_dir=(0.4, 0.3, 1.0), ambient=0.3))
     assert torch.equal(ds.images[1], ref.rgb)
-    assert ds.bound_radius == pytest.approx(1.25 * 1.1)
+    assert ds.bound_radius == pytest.approx(1.25 * BOUND_MARGIN)
     # the exact SDF, for numpy and torch points: the torus centre is R − r = 0.75 from the tube
     assert ds.gt_sdf(np.zeros((1, 3))).dtype == np.float64
     assert float(ds.gt_sdf(np.zeros((1, 3)))[0]) == pytest.approx(0.75)
@@ -367,7 +368,7 @@ def test_supersampled_views_average_the_rays_of_each_pixel(torus_scene):
     assert torch.all(aa.images[aa.masks == 0] == 1.0)
     inner = (aa.masks == 1) & (one.masks == 1)
     assert float((aa.images[inner] - one.images[inner]).abs().mean()) < 0.02
-    with pytest.raises(ConfigError, match="dataset.supersample"):
+    with pytest.raises(ValueError, match="supersample must be an integer"):
         render_synthetic_views(torus_scene, cams, supersample=0)
 
 

@@ -137,6 +137,7 @@ BAD = [
     ("synthetic", "environment", "fog", "dataset.environment"),
     ("synthetic", "use_masks", "yes", "dataset.use_masks"),
     ("synthetic", "bound_margin", -1.0, "dataset.bound_margin"),
+    ("synthetic", "bound_margin", 0.9, "dataset.bound_margin"),  # (≥ 1 for every kind, as mesh_views)
     ("synthetic", "n_gt_points", 5, "dataset.n_gt_points"),
     # mesh_views
     ("mesh_views", "path", None, "dataset.path"),

@@ -71,11 +71,27 @@ def test_edge_band_marks_both_sides_of_an_edge_and_fractional_coverage():
     m = torch.zeros(1, 9, 9)
     m[0, :, :4] = 1.0
     band = edge_band(m, 0)
-    assert band[0, :, 3].all() and band[0, :, 4].all() and not band[0, :, 6].any()
-    assert edge_band(m, 1)[0, :, 2].all() and edge_band(m, 1)[0, :, 5].all()
-    m2 = torch.zeros(1, 5, 5)
-    m2[0, 2, 2] = 0.4
-    assert edge_band(m2, 0)[0, 2, 2]
+    assert band[0, :, 3].all() and band[0, :, 4].all() and not band[0, :, 2].any() and not band[0, :, 5].any()
+    assert edge_band(m, 1)[0, :, 2].all() and edge_band(m, 1)[0, :, 5].all() and not edge_band(m, 1)[0, :, 6].any()
+    aa = torch.zeros(1, 5, 7)
+    aa[0, :, :3], aa[0, :, 3] = 1.0, 0.4  # an anti-aliased edge: its fractional pixel is an edge pixel
+    assert edge_band(aa, 0)[0, :, 3].all() and not edge_band(aa, 0)[0, :, 0].any()
+    faint = torch.zeros(1, 5, 5)
+    faint[0, 2, 2] = 0.4  # a step under ½ is no edge (as for the mask term)
+    assert not edge_band(faint, 0).any()
+
+
+def test_the_mask_term_and_the_level_share_one_edge_rule():
+    """Issue 35: the band the silhouette level measures is the band the mask term leaves out
+    (mask_keep with one pixel more), on hard, anti-aliased and faint masks alike."""
+    from sdfrecon.tasks.image_fitter import mask_keep
+
+    g = torch.Generator().manual_seed(0)
+    hard = (torch.rand(3, 16, 16, generator=g) > 0.6).float()
+    soft = torch.nn.functional.avg_pool2d(hard.unsqueeze(1), 3, 1, 1).squeeze(1)
+    for m in (hard, soft, soft * 0.45):
+        for b in (0, 1, 2):
+            assert torch.equal(edge_band(m, b), mask_keep(m, b + 1) == 0)
 
 
 @pytest.mark.parametrize("shrink", [0.0, 0.012, 0.03, -0.02])

@@ -7,7 +7,6 @@ import math
 import pytest
 import torch
 
-from sdfrecon.config.errors import ConfigError
 from sdfrecon.evaluation.metrics import psnr
 from sdfrecon.geometry.camera import Camera
 from sdfrecon.geometry.poses import look_at
@@ -60,7 +59,8 @@ def test_band_follows_the_density():
 @pytest.mark.parametrize("kw,field", [({"resolution": 2}, "resolution"), ({"lipschitz": 0.5}, "lipschitz"),
                                       ({"dilate": -1}, "dilate")])
 def test_bad_options(kw, field):
-    with pytest.raises(ConfigError, match=field):
+    """The grid names its argument; renderer.occupancy.* is OccupancySettings' to check."""
+    with pytest.raises(ValueError, match=f"{field} must"):
         OccupancyGrid((0.0, 0.0, 0.0), 1.0, **kw)
 
 
@@ -134,5 +134,5 @@ def test_the_grid_owns_its_update_schedule_and_keeps_it_in_its_state():
     h = OccupancyGrid((0.0, 0.0, 0.0), 1.0, resolution=8, update_every=4)
     h.load_state_dict(g.state_dict())
     assert h.last_step == 9 and not h.update_every_n_steps(12, sdf, 0.05) and h.update_every_n_steps(13, sdf, 0.05)
-    with pytest.raises(ConfigError, match="update_every"):
+    with pytest.raises(ValueError, match="update_every must"):
         OccupancyGrid((0.0, 0.0, 0.0), 1.0, update_every=0)

@@ -210,22 +210,22 @@ def test_max_iters_one_on_a_camera_hits_nothing(torus_scene, orbit_cameras):
 
 
 @pytest.mark.parametrize("value", [0, -3, 2.5, True])
-def test_bad_max_iters_is_a_config_error(value):
-    """max_iters must be a positive integer (naming renderer.max_iters)."""
+def test_bad_max_iters_is_refused(value):
+    """max_iters must be a positive integer: the function names its argument (the config key,
+    renderer.max_iters, is its settings class's to name)."""
     o, d = torch.zeros(1, 3), torch.tensor([[1.0, 0.0, 0.0]])
-    with pytest.raises(ConfigError) as exc:
+    with pytest.raises(ValueError, match="max_iters must be a positive integer") as exc:
         sphere_trace(lambda p: p.norm(dim=-1) - 1, o, d, torch.zeros(1), torch.ones(1),
                      max_iters=value)
-    assert exc.value.field == "renderer.max_iters"
+    assert not isinstance(exc.value, ConfigError)
 
 
 @pytest.mark.parametrize("value", [0.0, -1e-5, float("nan")])
-def test_bad_eps_is_a_config_error(value):
-    """eps must be positive (naming renderer.eps)."""
+def test_bad_eps_is_refused(value):
+    """eps must be positive (the function names its argument)."""
     o, d = torch.zeros(1, 3), torch.tensor([[1.0, 0.0, 0.0]])
-    with pytest.raises(ConfigError) as exc:
+    with pytest.raises(ValueError, match="eps must be positive"):
         sphere_trace(lambda p: p.norm(dim=-1) - 1, o, d, torch.zeros(1), torch.ones(1), eps=value)
-    assert exc.value.field == "renderer.eps"
 
 
 def test_inactive_and_empty_intervals_are_misses():

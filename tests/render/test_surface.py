@@ -81,9 +81,10 @@ def test_light_direction_and_normal_methods(torus_scene, small_camera):
 
 
 def test_shade_rejects_unknown_mode_and_rainbow_needs_points():
-    """Unknown shading names renderer.shading; rainbow without points/bounds is a usage error."""
+    """An unknown shading is refused (renderer.shading is SurfaceRenderOptions' to check); rainbow
+    without points/bounds is a usage error."""
     n = torch.tensor([[0.0, 0.0, 1.0]])
-    with pytest.raises(ConfigError, match="renderer.shading"):
+    with pytest.raises(ValueError, match="unknown shading 'toon'"):
         shade("toon", n, -n)
     with pytest.raises(ValueError):
         shade("rainbow", n, -n)

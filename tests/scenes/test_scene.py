@@ -191,9 +191,10 @@ def test_query_chunks_give_the_same_answer(complex_scene):
 
 
 def test_build_grid_validation_and_resolution():
-    """A custom grid resolution is kept; non-positive ones are refused naming renderer.cull_grid."""
+    """A custom grid resolution is kept; non-positive ones are refused (renderer.cull_grid is
+    SurfaceRenderOptions' to check)."""
     scene = csg_plane_scene()
-    with pytest.raises(ConfigError, match="renderer.cull_grid"):
+    with pytest.raises(ValueError, match="resolution must be a positive integer"):
         scene.build_grid(0)
     grid = scene.build_grid(8)
     assert grid.resolution == 8 and scene.grid is grid
@@ -245,8 +246,8 @@ def test_torus_normals_point_outwards(torus_scene):
 
 
 def test_normals_unknown_method(torus_scene):
-    """An unknown normals method names renderer.normals."""
-    with pytest.raises(ConfigError, match="renderer.normals"):
+    """An unknown normals method is refused (renderer.normals is SurfaceRenderOptions' to check)."""
+    with pytest.raises(ValueError, match="unknown normals method 'sobel'"):
         torus_scene.normals(torch.zeros(1, 3), method="sobel")
 
 

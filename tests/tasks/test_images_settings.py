@@ -2,7 +2,6 @@
 equal to ``conf/task/fit_images.yaml``'s; bad values and unknown keys refused naming their key."""
 from __future__ import annotations
 
-import copy
 import dataclasses
 import math
 import re
