@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import ClassVar
 
-from sdfrecon.config.errors import ConfigError, require_flag, require_int, set_frozen
+from sdfrecon.config.errors import ConfigError, require_flags, require_int, set_frozen
 from sdfrecon.config.settings_base import Node, require_number
 from sdfrecon.tasks.fit_settings import nested
 
@@ -30,7 +30,7 @@ class ExportCleanSettings(Node):
         set_frozen(self, "min_component_frac", require_number(
             "task.clean.min_component_frac", self.min_component_frac, 0.0, 1.0,
             hint="a fraction of the largest component's area; 0 keeps every component"))
-        require_flag("task.clean.visible_only", self.visible_only)
+        require_flags(self, "task.clean.")
         if self.decimate_faces is not None:
             require_int("task.clean.decimate_faces", self.decimate_faces, 4)
 
@@ -48,7 +48,7 @@ class ExportTextureSettings(Node):
     padding: int = 2
 
     def __post_init__(self) -> None:
-        require_flag("task.texture.enabled", self.enabled)
+        require_flags(self, "task.texture.")
         require_int("task.texture.size", self.size, 16)
         if self.size > 16384:
             raise ConfigError("task.texture.size", f"must be ≤ 16384 texels, got {self.size}")
@@ -98,7 +98,6 @@ class ExportTaskSettings(Node):
                               f"and blocks share their faces, got {self.tile}")
         set_frozen(self, "skip_factor", require_number("task.skip_factor", self.skip_factor, 1.0,
                                                        hint="≥ 1: 1 is exact for a true SDF"))
-        for key in ("fill_cavities", "vertex_colors"):
-            require_flag(f"task.{key}", getattr(self, key))
+        require_flags(self, "task.")
         nested(self, "clean", ExportCleanSettings)
         nested(self, "texture", ExportTextureSettings)
