@@ -7,6 +7,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import Response
 from pydantic import StringConstraints
 
+from service import exports as ex
 from service import models as m
 from service import queries as q
 from service.deps import GlbDep, IndexDep, RunDep, StateDep
@@ -72,8 +73,17 @@ def list_runs(
 @router.get("/runs/{run_id}", tags=["runs"], response_model=m.RunDetail, responses=NOT_FOUND,
             summary="One run's record")
 def get_run(index: IndexDep, run: RunDep) -> m.RunDetail:
-    """Return the record of a run: config, overrides, status, times, summary, artifacts, meshes."""
-    return q.run_detail(index, run)
+    """Return the record of a run: config, overrides, status, times, summary, artifacts, meshes,
+    exports."""
+    return ex.run_detail(index, run)
+
+
+@router.get("/runs/{run_id}/exports", tags=["runs"], response_model=m.ExportList, responses=NOT_FOUND,
+            summary="A run's exports (task=export)")
+def get_exports(index: IndexDep, run: RunDep) -> m.ExportList:
+    """Return the exports of a run (``<run>/export/<time>/``), newest first: status, resolution,
+    level, faces, components, texture size, files and the meshes the viewer shows."""
+    return ex.list_exports(index, run)
 
 
 @router.get("/runs/{run_id}/metrics", tags=["metrics"], response_model=m.MetricsHistory,
@@ -116,10 +126,10 @@ def get_file(request: Request, index: IndexDep, run: RunDep, path: str) -> Respo
 @router.get("/runs/{run_id}/meshes/{name}", tags=["files"], response_class=Response,
             responses=_binary(["application/ply", "model/gltf-binary", "model/obj", "model/stl"],
                               "the mesh: as stored (.ply) or converted to binary glTF (.glb)"),
-            summary="A mesh of a run as PLY or GLB")
+            summary="A mesh of a run (or of one of its exports) as PLY or GLB")
 def get_mesh(request: Request, index: IndexDep, glb: GlbDep, run: RunDep, name: str) -> Response:
     """Return a mesh artifact as stored, or as GLB with normals (converted once, then cached)."""
-    found = q.find_mesh(run, name)
+    found = q.find_mesh(run, name) or ex.find_mesh(index, run, name)
     missing = HTTPException(status_code=404, detail=f"run {run.id!r} has no mesh {name!r}")
     if found is None:
         raise missing

@@ -25,6 +25,7 @@ MEDIA_TYPES: dict[str, str] = {
     ".glb": "model/gltf-binary",
     ".stl": "model/stl",
     ".obj": "model/obj",
+    ".mtl": "model/mtl",  # a textured OBJ's material (task=export): text naming its texture
     ".npy": "application/octet-stream",  # a mesh's per-vertex error (sdfrecon/evaluation/mesh_error.py)
     ".json": "application/json",
     ".jsonl": "application/x-ndjson",

@@ -482,7 +482,12 @@ class RunIndex:
             return False
         d = self.root.joinpath(*parts)
         try:
-            return d.is_dir() and any((d / m).exists() for m in scan.RUN_MARKERS)
+            if not (d.is_dir() and any((d / m).exists() for m in scan.RUN_MARKERS)):
+                return False
+            # a run directory inside another one (an export: <run>/export/<time>/) belongs to that
+            # run's page, as the index, which never descends into a run directory, has it
+            return not any(any((self.root.joinpath(*parts[:k]) / m).exists() for m in scan.RUN_MARKERS)
+                           for k in range(1, len(parts)))
         except OSError:  # e.g. ENAMETOOLONG: pathlib only swallows "not found"-like errors
             return False
 

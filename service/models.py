@@ -95,6 +95,54 @@ class RunList(BaseModel):
     items: list[RunSummary]
 
 
+class ExportFileOut(BaseModel):
+    """One file of an export (an artifact of its record), with the URL that serves it."""
+
+    path: str = Field(description="path relative to the run directory: export/<time>/<file>")
+    kind: str = Field(description="artifact kind: mesh, textured_mesh, material or texture")
+    url: str
+    exists: bool
+    size: int | None = None
+    media_type: str | None = Field(None, description="media type served, None if not servable")
+
+
+class ExportOut(BaseModel):
+    """One export of a run (``task=export``: ``<run>/export/<time>/`` with a record of its own):
+    what it made and the files it wrote. An export belongs to its run and is not a run of the list."""
+
+    name: str = Field(description="its directory under export/: the time it started, YYYYmmdd-HHMMSS")
+    dir: str = Field(description="its directory relative to the run directory")
+    record_id: str | None = Field(None, description="the id written in its run.json")
+    status: RunStatus
+    record_status: str | None = Field(None, description="status written in its run.json")
+    problem: str | None = Field(None, description="why its record could not be read")
+    started_at: str | None = None
+    ended_at: str | None = None
+    wall_time_s: float | None = None
+    resolution: int | None = Field(None, description="marching-cubes points per axis (task.resolution)")
+    level: float | None = Field(None, description="the level meshed, in the input's world units")
+    level_reason: str | None = Field(None, description="how the level was chosen (task.level auto or given)")
+    vertices: int | None = None
+    faces: int | None = Field(None, description="faces of mesh.ply after cleaning")
+    components: int | None = Field(None, description="connected components of mesh.ply")
+    texture_size: int | None = Field(None, description="side of the square texture in pixels (None: untextured)")
+    overrides: list[str] = Field(default_factory=list, description="its command line")
+    summary: dict[str, Any] = Field(default_factory=dict)
+    error: ErrorInfo | None = None
+    files: list[ExportFileOut] = Field(default_factory=list)
+    meshes: list[MeshOut] = Field(default_factory=list, description=(
+        "what the viewer shows: mesh.ply (glb_url: converted) and textured.glb (served as stored)"))
+    url: str = Field(description="where the run's page shows it")
+
+
+class ExportList(BaseModel):
+    """A run's exports, newest first."""
+
+    run_id: str
+    total: int
+    items: list[ExportOut]
+
+
 class RunDetail(RunSummary):
     """The full record of a run."""
 
@@ -109,6 +157,8 @@ class RunDetail(RunSummary):
     meshes: list[MeshOut] = Field(default_factory=list)
     error: ErrorInfo | None = None
     metric_keys: list[str] = Field(default_factory=list, description="numeric keys of metrics.jsonl")
+    exports: list[ExportOut] = Field(default_factory=list, description=(
+        "its exports (task=export), newest first; also at /api/runs/{run_id}/exports"))
 
 
 class MetricsHistory(BaseModel):

@@ -14,6 +14,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
 from markupsafe import Markup, escape
 
+from service import exports as ex
 from service import queries as q
 from service.deps import IndexDep, StateDep
 from service.files import IMAGE_SUFFIXES
@@ -76,6 +77,7 @@ class Column:
         """A headline metric's column where ``key`` is one, else the key as it is."""
         m = next((m for ms in HEADLINES.values() for m in ms if m.key == key), None)
         return cls(key, m.label, m.format) if m else cls(key, key)
+TEMPLATES.env.filters["basename"] = lambda p: str(p).rsplit("/", 1)[-1]
 TEMPLATES.env.filters["short_time"] = lambda s: (s or "—")[:19].replace("T", " ")
 
 
@@ -150,11 +152,11 @@ def _viewable(meshes: list[Any]) -> list[Any]:
 
 @router.get("/runs/{run_id}", response_class=HTMLResponse)
 def run_page(request: Request, state: StateDep, run_id: str) -> HTMLResponse:
-    """Return a run's page: record, metric curves, renders and GIFs, 3-D mesh viewer."""
+    """Return a run's page: record, metric curves, renders and GIFs, 3-D mesh viewer, exports."""
     e = state.index.get(run_id)
     if e is None:
         return error_page(request, 404, f"no run {run_id!r}")
-    d = q.run_detail(state.index, e)
+    d = ex.run_detail(state.index, e)
     images = [a for a in d.artifacts if Path(a.path).suffix.lower() in IMAGE_SUFFIXES and a.exists]
     gifs = [a for a in images if a.path.lower().endswith(".gif")]
     stills = [a for a in images if a not in gifs]
@@ -165,7 +167,9 @@ def run_page(request: Request, state: StateDep, run_id: str) -> HTMLResponse:
         "run": d, "summary": flat, "headline": headline(d.task, flat), "eval_strip": eval_strip[:4],
         "stills": [a for a in stills if a not in eval_strip[:4]], "lead_gifs": lead_gifs,
         "gifs": [a for a in gifs if a not in lead_gifs],
-        "meshes": _viewable(d.meshes),
+        # the viewer offers the run's meshes, then its exports' (newest first)
+        "run_meshes": _viewable(d.meshes),
+        "meshes": _viewable(d.meshes) + [mm for x in d.exports for mm in x.meshes],
         "config_json": json.dumps(d.config, indent=2, sort_keys=False),
         "three_ok": (state.settings.web_modules / "three" / "package.json").is_file(),
         "metrics_base": f"/api/runs/{quote(e.id, safe='')}/metrics/",

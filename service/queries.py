@@ -39,7 +39,9 @@ def file_url(run_id: str, rel: str) -> str:
     return f"/api/runs/{quote(run_id, safe='')}/files/{quote(rel)}"
 
 
-def _split_suffix(name: str) -> tuple[str, str]:
+def split_suffix(name: str) -> tuple[str, str]:
+    """Return ``(name without its mesh suffix, the suffix lower-cased without the dot)``, or
+    ``(name, "")`` when it has no mesh suffix (``meshes/final.PLY`` → ``("meshes/final", "ply")``)."""
     stem, dot, suffix = name.rpartition(".")
     if dot and "." + suffix.lower() in MESH_SUFFIXES:
         return stem, suffix.lower()
@@ -49,7 +51,7 @@ def _split_suffix(name: str) -> tuple[str, str]:
 def mesh_name(path: str) -> str:
     """Return the name under which a mesh artifact is served: its path without the suffix,
     '/' replaced by '--' (``meshes/final.ply`` → ``meshes--final``)."""
-    return _split_suffix(path)[0].replace("/", "--")
+    return split_suffix(path)[0].replace("/", "--")
 
 
 def mesh_url(run_id: str, name: str, fmt: str) -> str:
@@ -152,11 +154,21 @@ def _error_links(e: RunEntry, stem: str, by_path: dict[str, Any]) -> dict[str, A
         ve = e.summary.get("vertex_error") if isinstance(e.summary, dict) else None
         if isinstance(ve, dict) and ve.get("file") == err.path and ve.get("to") in ("mesh", "sdf", "points"):
             out["error_to"] = ve["to"]
-    gt = next((a for p, a in by_path.items() if a.kind == "gt_mesh" and _split_suffix(p)[0] == f"{pre}gt_{base}"), None)
+    gt = next((a for p, a in by_path.items() if a.kind == "gt_mesh" and split_suffix(p)[0] == f"{pre}gt_{base}"), None)
     if gt is not None and _file_info(e, gt.path)[0]:
         gt_name = mesh_name(gt.path)
         out.update(gt_name=gt_name, gt_glb_url=mesh_url(e.id, gt_name, "glb"))
     return out
+
+
+def error_of(rec: dict[str, Any]) -> m.ErrorInfo | None:
+    """Return the error of record ``rec`` (a mapping of type, message and traceback, or a plain
+    message), or None if it has none."""
+    err = rec.get("error")
+    if isinstance(err, dict):
+        return m.ErrorInfo(**{k: (str(err[k]) if err.get(k) is not None else None)
+                              for k in ("type", "message", "traceback")})
+    return None if err is None else m.ErrorInfo(message=str(err))
 
 
 def run_detail(index: RunIndex, e: RunEntry) -> m.RunDetail:
@@ -172,7 +184,7 @@ def run_detail(index: RunIndex, e: RunEntry) -> m.RunDetail:
                                        media_type=media_type_for(a.path)))
         if a.kind in MESH_KINDS:
             name = mesh_name(a.path)
-            stem, stored = _split_suffix(a.path)
+            stem, stored = split_suffix(a.path)
             extra: dict[str, Any] = {}
             if a.kind == "mesh" and stored:
                 extra = _error_links(e, stem, by_path)
@@ -181,13 +193,7 @@ def run_detail(index: RunIndex, e: RunEntry) -> m.RunDetail:
                                     url=mesh_url(e.id, name, stored) if stored else file_url(e.id, a.path),
                                     glb_url=mesh_url(e.id, name, "glb") if stored else None,
                                     role="ground_truth" if a.kind == "gt_mesh" else "prediction", **extra))
-    err = rec.get("error")
-    error = None
-    if isinstance(err, dict):
-        error = m.ErrorInfo(**{k: (str(err[k]) if err.get(k) is not None else None)
-                               for k in ("type", "message", "traceback")})
-    elif err is not None:
-        error = m.ErrorInfo(message=str(err))
+    error = error_of(rec)
     git = rec.get("git") if isinstance(rec.get("git"), dict) else None
     pid = rec.get("pid") if isinstance(rec.get("pid"), int) and not isinstance(rec.get("pid"), bool) else None
     host = rec.get("host") if isinstance(rec.get("host"), str) else None
@@ -205,10 +211,10 @@ def find_mesh(e: RunEntry, name: str) -> tuple[str, str, str] | None:
     wanted format (``.ply``, ``.glb``; none means the stored format). Returns None if no mesh
     artifact of ``e`` has that name.
     """
-    stem, want = _split_suffix(name)
+    stem, want = split_suffix(name)
     for a in e.meshes:
         served = mesh_name(a.path)
-        base_stem, stored = _split_suffix(a.path.rsplit("/", 1)[-1])
+        base_stem, stored = split_suffix(a.path.rsplit("/", 1)[-1])
         if stem in (served, base_stem):
             return a.path, want or stored, stored
     return None

@@ -32,6 +32,10 @@ RECORD_NAME = "run.json"
 METRICS_NAME = "metrics.jsonl"
 STATUSES = ("running", "completed", "failed", "interrupted")
 SCHEMA_VERSION = 1
+EXPORTS_NAME = "export"
+"""The folder of a run directory that holds its exports (``task=export``), one record each:
+``<run>/export/<YYYYmmdd-HHMMSS>/run.json``. They belong to their run: a scan of the runs never
+descends into a run directory, so they are listed on their run's page, not as runs."""
 
 
 def utc_now() -> str:

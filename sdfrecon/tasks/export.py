@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from sdfrecon.config.device import resolve_device
 from sdfrecon.config.errors import ConfigError
 from sdfrecon.geometry.mesh import Mesh
-from sdfrecon.records.runs import RunRecord, read_record
+from sdfrecon.records.runs import EXPORTS_NAME, RunRecord, read_record
 from sdfrecon.training.checkpoint import CHECKPOINT_NAME
 
 #: the tasks whose runs hold a model to export
@@ -73,7 +73,7 @@ def source_run(cfg: DictConfig) -> tuple[Path, dict[str, Any]]:
 def export_dir(source: Path, now: datetime | None = None) -> Path:
     """A new directory for an export of run ``source``: ``<source>/export/<YYYYmmdd-HHMMSS>`` (with
     ``-2``, ``-3``, … when one of that second exists)."""
-    base = source / "export" / (now or datetime.now()).strftime("%Y%m%d-%H%M%S")
+    base = source / EXPORTS_NAME / (now or datetime.now()).strftime("%Y%m%d-%H%M%S")
     out, k = base, 1
     while out.exists():
         k += 1

@@ -8,8 +8,12 @@
    wireframe, error), the ground-truth overlay and the error colour scale; with several viewers
    (compare page) their cameras move together.
 
+   A textured mesh (an export's textured.glb) is shown shaded with its texture. Buttons with
+   data-view-mesh (a GLB url of #mesh-select's options: the run page's exports) load that mesh.
+
    State for tests and scripts: each viewer element's data-state (loading | ready | error),
-   data-mode, data-triangles, data-colored, data-error-state (none | ready | error: …), data-gt-state. */
+   data-mode, data-triangles, data-colored, data-textured, data-error-state (none | ready | error: …),
+   data-gt-state. */
 import * as THREE from "three";
 import { OrbitControls } from "three/addons/controls/OrbitControls.js";
 import { GLTFLoader } from "three/addons/loaders/GLTFLoader.js";
@@ -145,13 +149,15 @@ export class MeshViewer {
       if (this.gt) { this.scene.remove(this.gt); this.gt = null; }
       this.object = gltf.scene;
       this.meshes = [];
-      let triangles = 0, vertices = 0, colored = false;
+      let triangles = 0, vertices = 0, colored = false, textured = false;
       const found = [];
       this.object.traverse(o => { if (o.isMesh) found.push(o); });  // collected first: wires are added below
       found.forEach(o => {
         const g = o.geometry, pos = g.getAttribute("position");
         g.userData.rgb = g.getAttribute("color") || null;
         colored = colored || !!g.userData.rgb;
+        o.userData.map = (o.material && o.material.map) || null;  // kept: apply() replaces the material
+        textured = textured || !!o.userData.map;
         vertices += pos ? pos.count : 0;
         triangles += g.index ? g.index.count / 3 : (pos ? pos.count / 3 : 0);
         const wire = new THREE.Mesh(g, new THREE.MeshBasicMaterial({ color: 0x1d232b, wireframe: true, transparent: true, opacity: 0.45 }));
@@ -162,9 +168,10 @@ export class MeshViewer {
       this.vertices = vertices;
       this.scene.add(this.object);
       this.frame(this.object);
-      this.msg.textContent = `${vertices} vertices, ${Math.round(triangles)} triangles${colored ? ", vertex colours" : ""}`;
+      this.msg.textContent = `${vertices} vertices, ${Math.round(triangles)} triangles${colored ? ", vertex colours" : ""}${textured ? ", texture" : ""}`;
       box.dataset.triangles = String(Math.round(triangles));
       box.dataset.colored = String(colored);
+      box.dataset.textured = String(textured);
       this.errors = null;
       if (error) await this.loadErrors(error);
       this.apply();
@@ -254,9 +261,10 @@ export class MeshViewer {
         material = new THREE.MeshStandardMaterial({ vertexColors: true, roughness: 0.8, metalness: 0, side: THREE.DoubleSide });
       } else {
         if (g.userData.rgb) g.setAttribute("color", g.userData.rgb); else g.deleteAttribute("color");
-        const colored = !!g.userData.rgb && mode === "shaded";
+        const map = mode === "shaded" ? mesh.userData.map : null;
+        const colored = !!g.userData.rgb && mode === "shaded" && !map;
         material = new THREE.MeshStandardMaterial({
-          color: mode === "wireframe" ? 0xf4f5f7 : (colored ? 0xffffff : 0xd9773a), vertexColors: colored,
+          color: mode === "wireframe" ? 0xf4f5f7 : (colored || map ? 0xffffff : 0xd9773a), vertexColors: colored, map,
           roughness: 0.55, metalness: 0.05, side: THREE.DoubleSide,
           polygonOffset: true, polygonOffsetFactor: 1, polygonOffsetUnits: 1 });  // the wire stays in front
       }
@@ -394,4 +402,11 @@ if (viewers.length > 1) syncCameras(viewers);
 viewers.forEach(v => v.load(optionsOf(v.box)));
 const select = document.getElementById("mesh-select");
 if (select && viewers.length) select.addEventListener("change", () => viewers[0].load(optionsOf(select.selectedOptions[0])));
+document.querySelectorAll("[data-view-mesh]").forEach(b => b.addEventListener("click", () => {
+  const opt = select && [...select.options].find(o => o.value === b.dataset.viewMesh);
+  if (!opt || !viewers.length) return;
+  select.value = opt.value;
+  viewers[0].load(optionsOf(opt));
+  viewers[0].box.scrollIntoView({ block: "nearest" });
+}));
 window.SdfViewers = viewers;

@@ -237,3 +237,63 @@ def test_sweep_best_job_in_the_browser_comes_from_the_most_reliable_configuratio
         assert browser.console_errors() == []
     finally:
         srv.stop()
+
+
+def test_export_meshes_open_in_the_viewer_with_their_texture(browser, tmp_path_factory, tmp_path):
+    """A run's export (task=export) is viewed from its row of the run page: its textured.glb,
+    served as written, is drawn with its texture (a green one on an orange-shaded run mesh's
+    page), and its mesh.ply through the GLB conversion."""
+    import io
+
+    import numpy as np
+    import pyvista as pv
+    import trimesh
+    from PIL import Image
+
+    from tests.service.svc_helpers import png_bytes, write_run
+
+    root = tmp_path_factory.mktemp("export-runs")
+    run_dir = write_run(root, "fit_images/torus/20990101-000000", task="fit_images",
+                        artifacts=[{"path": "mesh.ply", "kind": "mesh"}])
+    pv.ParametricTorus(ringradius=1.0, crosssectionradius=0.25).triangulate().save(str(run_dir / "mesh.ply"))
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    uv = np.c_[0.5 + 0.5 * sphere.vertices[:, 0], 0.5 + 0.5 * sphere.vertices[:, 1]]
+    sphere.visual = trimesh.visual.TextureVisuals(uv=uv, image=Image.open(io.BytesIO(png_bytes((20, 190, 40), 32))))
+    name = "20990101-010000"
+    ex = write_run(root, f"fit_images/torus/20990101-000000/export/{name}", task="export",
+                   summary={"resolution": 64, "faces": len(sphere.faces), "texture_size": 32},
+                   artifacts=[{"path": "textured.glb", "kind": "textured_mesh"}, {"path": "mesh.ply", "kind": "mesh"}])
+    (ex / "textured.glb").write_bytes(sphere.export(file_type="glb"))
+    pv.Sphere().save(str(ex / "mesh.ply"))
+    srv = LiveServer(root, tmp_path_factory.mktemp("export-cache") / "glb")
+    try:
+        browser.goto(f"{srv.url}/runs/fit_images--torus--20990101-000000")
+        browser.wait_for("document.getElementById('viewer').dataset.state === 'ready'", 60)
+
+        def view(suffix: str) -> np.ndarray:
+            browser.evaluate(f"document.querySelector('button[data-view-mesh$=\"{suffix}\"]').click()")
+            browser.wait_for(f"(() => {{ const v = document.getElementById('viewer');"
+                             f" return v.dataset.state === 'ready' && performance.getEntriesByType('resource')"
+                             f".some(e => e.name.endsWith('{suffix}')) }})()", 60)
+            browser.evaluate("document.getElementById('viewer').scrollIntoView()")
+            browser.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+            rect = browser.evaluate("(() => { const r = document.getElementById('viewer-canvas')"
+                                    ".getBoundingClientRect(); return [r.x, r.y, r.width, r.height] })()")
+            png = browser.screenshot()
+            (tmp_path / f"{suffix.replace('/', '_')}.png").write_bytes(png)
+            x, y, w, h = (int(round(c)) for c in rect)
+            crop = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(float)[max(0, y):y + h, max(0, x):x + w]
+            return crop[np.abs(crop - crop[2, 2]).sum(-1) > 30]  # pixels unlike the background
+
+        px = view(f"/files/export/{name}/textured.glb")
+        assert browser.evaluate("document.getElementById('viewer').dataset.textured") == "true"
+        assert browser.evaluate("document.getElementById('mesh-select').value").endswith("textured.glb")
+        r, g, b = np.median(px, axis=0)
+        assert len(px) > 1000 and g > 1.5 * r and g > 1.5 * b, (r, g, b)  # green: the texture, not orange
+        px = view(f"/meshes/export--{name}--mesh.glb")
+        assert browser.evaluate("document.getElementById('viewer').dataset.textured") == "false"
+        r, g, b = np.median(px, axis=0)
+        assert len(px) > 1000 and r > b and g > 1.5 * b, (r, g, b)  # the orange material
+        assert browser.console_errors() == []
+    finally:
+        srv.stop()

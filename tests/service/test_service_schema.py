@@ -29,7 +29,7 @@ def api_schema(runs_tree, tmp_path_factory):
 
 
 def test_every_api_operation_is_covered():
-    assert ("/api/runs", "GET") in OPERATIONS and len(OPERATIONS) == 10
+    assert ("/api/runs", "GET") in OPERATIONS and len(OPERATIONS) == 11
 
 
 @pytest.mark.parametrize(("path", "method"), OPERATIONS, ids=[f"{m} {p}" for p, m in OPERATIONS])

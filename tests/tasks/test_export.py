@@ -91,6 +91,27 @@ def test_export_writes_its_record_linked_to_the_run(fitted, exported):
                      "textured.mtl": "material", "textured.png": "texture"}
 
 
+def test_the_service_shows_the_export_on_its_runs_page(fitted, exported, tmp_path):
+    """The real export as the results service serves it: on its run's page and API with its numbers,
+    its files served as written, and not a run of the list."""
+    from tests.service.svc_helpers import make_client
+
+    runs, run_dir = fitted
+    rid = json.loads((run_dir / "run.json").read_text())["id"]
+    s = json.loads((exported / "run.json").read_text())["summary"]
+    with make_client(runs, tmp_path / "glb") as c:
+        assert [r["id"] for r in c.get("/api/runs").json()["items"]] == [rid]
+        (x,) = c.get(f"/api/runs/{rid}/exports").json()["items"]
+        assert x["name"] == exported.name and x["status"] == "completed"
+        assert (x["resolution"], x["faces"], x["components"], x["texture_size"]) == (64, s["faces"], 1, 256)
+        assert x["level"] == s["mesh_level"] and len(x["files"]) == 5 and all(f["exists"] for f in x["files"])
+        glb = c.get(f"/api/runs/{rid}/files/export/{exported.name}/textured.glb")
+        assert glb.status_code == 200 and glb.content == (exported / "textured.glb").read_bytes()
+        assert c.get(f"/api/runs/{rid}/meshes/export--{exported.name}--mesh.glb").content[:4] == b"glTF"
+        html = c.get(f"/runs/{rid}").text
+        assert f'href="/api/runs/{rid}/files/export/{exported.name}/textured.obj"' in html
+
+
 def test_mesh_lies_near_the_torus_with_its_colours(fitted, exported):
     def distance(mesh: Mesh) -> float:  # mean |exact SDF| over area-uniform samples
         return float(np.abs(torus_sdf(mesh.sample(20000, np.random.default_rng(0))[0])).mean())
