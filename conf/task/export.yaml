@@ -1,6 +1,7 @@
 # Export a finished fit_images or fit_points run without training again:
 #   python -m sdfrecon task=export run=<run directory or id>
-# writes <run>/export/<YYYYmmdd-HHMMSS>/: mesh.ply (+ textured.obj/.mtl/.png and textured.glb for image runs)
+# writes <run>/export/<YYYYmmdd-HHMMSS>/: mesh.ply (+ textured.obj/.mtl/.png and textured.glb for image runs,
+# and with task.views.enabled=true new views: views/<rgb|depth|normal>_NNN.png and views/<rgb|depth|normal>.gif)
 defaults:
   - base_export   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
@@ -23,3 +24,14 @@ texture:
   enabled: true       # image runs: UV atlas (xatlas) + texture baked from the colour net, OBJ/MTL/PNG and GLB
   size: 1024          # texels a side
   padding: 2          # texels between charts
+views:
+  enabled: false      # image runs: render new views with the run's volume renderer (PNG a frame, and a GIF)
+  path: orbit         # orbit: a ring around the bounding sphere's centre, about the dataset's up
+  frames: 24          # views along the path
+  elevation_deg: 30.0 # the ring's height: degrees above its plane, towards the dataset's up
+  radius_factor: 1.0  # the ring's radius: the training cameras' mean distance to the centre, times this
+  resolution: 256     # pixels a side (square; the training cameras' field of view)
+  rgb: true           # colour: views/rgb_NNN.png, views/rgb.gif
+  depth: true         # depth along the ray, grey from near (bright) to far on one scale for the path: views/depth_*
+  normals: true       # surface normals, (n + 1) / 2 in the scene's axes, white background: views/normal_*
+  fps: 12.0           # the GIFs' frames a second

@@ -12,7 +12,9 @@ of its own (task ``export``, ``source``: the run's id, directory and task):
   ``mesh.ply``), with vertex colours from the colour net for image runs;
 - image runs with ``task.texture.enabled``: ``textured.obj`` + ``textured.mtl`` + ``textured.png``
   and ``textured.glb`` (the texture embedded), baked from the colour net
-  (:mod:`sdfrecon.geometry.texture`).
+  (:mod:`sdfrecon.geometry.texture`);
+- image runs with ``task.views.enabled``: new views along an orbit rendered by the run's volume
+  renderer, ``views/<rgb|depth|normal>_NNN.png`` and a GIF of each (:func:`_views`).
 
 A run that is not a completed fit with a checkpoint is a :class:`ConfigError` naming ``run``.
 """
@@ -21,7 +23,7 @@ from __future__ import annotations
 import time
 from datetime import datetime
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import torch
@@ -32,6 +34,9 @@ from sdfrecon.config.errors import ConfigError
 from sdfrecon.geometry.mesh import Mesh
 from sdfrecon.records.runs import EXPORTS_NAME, RunRecord, read_record
 from sdfrecon.training.checkpoint import CHECKPOINT_NAME
+
+if TYPE_CHECKING:
+    from sdfrecon.tasks.export_settings import ExportViewSettings
 
 #: the tasks whose runs hold a model to export
 EXPORTABLE = ("fit_images", "fit_points")
@@ -132,6 +137,9 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
     images = task == "fit_images"
     if s.clean.visible_only and not images:
         raise ConfigError("task.clean.visible_only", f"{src_dir} is a {task} run: it has no cameras to test against")
+    if s.views.enabled and not images:
+        raise ConfigError("task.views.enabled", f"{src_dir} is a {task} run: it has no colour net and no "
+                          "cameras to render views from")
     record.data["source"] = {"id": src.get("id"), "dir": str(src_dir.resolve()), "task": task, "scene": src.get("scene")}
     record.data["scene"] = src.get("scene")
     record.save()
@@ -181,6 +189,52 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
                           **counts, vertices=mesh.n_vertices, faces=mesh.n_faces, components=mesh.n_components())
     if images and s.texture.enabled:
         record.update_summary(**_texture(mesh, field, device, s.texture.size, s.texture.padding, world, out, record))
+    if images and s.views.enabled:
+        record.update_summary(**_views(fitter, s.views, OmegaConf.create(src["config"]), out, record,
+                                       _bar(cfg, "views", "view")))
+
+
+def _views(fitter: Any, v: ExportViewSettings, src_cfg: DictConfig, out: Path, record: RunRecord, bar: Callable) -> dict[str, Any]:
+    """Render the new views of ``v`` (``task.views``: ``frames`` cameras on an orbit about the dataset's
+    up, :func:`~sdfrecon.tasks.fit_images.turntable_cameras`) with the run's volume renderer and write
+    each kind asked for as ``views/<kind>_NNN.png`` (NNN: the frame) and ``views/<kind>.gif``;
+    returns the summary's view keys.
+
+    Kinds: ``rgb``; ``depth`` along the ray in the scene's units, grey from bright (near) to dark
+    (far) on one scale for the whole path, ``[orbit radius − bound radius, orbit radius + bound
+    radius]`` (every point of the bounding sphere lies in it; background black); ``normal``: the
+    scene's unit normals as ``(n + 1) / 2`` (background white), as the run's evaluation images.
+    """
+    from sdfrecon.data.settings import MultiViewSettings
+    from sdfrecon.render.viz import colorize, save_gif, save_png, to_uint8
+    from sdfrecon.tasks.fit_images import turntable_cameras
+
+    split = fitter.split
+    up = MultiViewSettings.from_config(src_cfg.dataset).up  # a 3-vector in the scene's axes
+    cams = turntable_cameras(split, v.frames, v.resolution, up, v.elevation_deg, v.radius_factor)
+    dist = float((cams[0].center - split.full.bound_center.double()).norm())
+    r = float(split.full.bound_radius)
+    lo, hi = max(dist - r, 0.0), dist + r
+    kinds = [k for k, on in (("rgb", v.rgb), ("depth", v.depth), ("normal", v.normals)) if on]
+    frames: dict[str, list[np.ndarray]] = {k: [] for k in kinds}
+    t0 = time.perf_counter()
+    for i, cam in enumerate(bar(cams, total=len(cams))):
+        view = fitter.render_camera(cam, normals=v.normals)  # normals only when asked: they take the gradient
+        mask = view.opacity.numpy() > 0.5
+        for k in kinds:
+            if k == "rgb":
+                img = to_uint8(view.rgb.numpy())
+            elif k == "depth":
+                img = to_uint8(colorize(view.depth.numpy(), mask, lo, hi))
+            else:
+                img = to_uint8(np.where(mask[..., None], (view.normal.numpy() + 1) / 2, 1.0))
+            record.add_artifact(save_png(out / "views" / f"{k}_{i:03d}.png", img), "image")
+            frames[k].append(img)
+    for k in kinds:
+        record.add_artifact(save_gif(out / "views" / f"{k}.gif", frames[k], fps=v.fps), "gif")
+    return {"views_path": v.path, "views_frames": len(cams), "views_resolution": v.resolution,
+            "views_kinds": kinds, "views_radius": dist, "views_depth_range": [lo, hi],
+            "views_seconds": time.perf_counter() - t0}
 
 
 def _texture(mesh: Mesh, field: Any, device: torch.device, size: int, padding: int, world: np.ndarray | None,

@@ -1,7 +1,8 @@
 """The ``task`` node of ``task=export`` (``conf/task/export.yaml``) as one frozen object:
-:class:`ExportTaskSettings` with its :class:`ExportCleanSettings` (``task.clean``) and
-:class:`ExportTextureSettings` (``task.texture``). Every class checks its values on construction
-and refuses unknown keys, raising :class:`~sdfrecon.config.errors.ConfigError` with the full key."""
+:class:`ExportTaskSettings` with its :class:`ExportCleanSettings` (``task.clean``),
+:class:`ExportTextureSettings` (``task.texture``) and :class:`ExportViewSettings` (``task.views``).
+Every class checks its values on construction and refuses unknown keys, raising
+:class:`~sdfrecon.config.errors.ConfigError` with the full key."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -55,6 +56,51 @@ class ExportTextureSettings(Node):
         require_int("task.texture.padding", self.padding, 0)
 
 
+VIEW_PATHS = ("orbit",)
+"""The camera paths ``task.views.path`` names."""
+
+
+@dataclass(frozen=True)
+class ExportViewSettings(Node):
+    """``task.views`` (image runs): with ``enabled``, new views rendered by the run's volume
+    renderer along ``path``: ``orbit``, ``frames`` cameras evenly spaced in azimuth on a ring
+    around the bounding sphere's centre, raised ``elevation_deg`` degrees towards the dataset's up,
+    at the training cameras' mean distance times ``radius_factor``, with their field of view,
+    ``resolution`` pixels square. Each of ``rgb``, ``depth`` and ``normals`` is written as a PNG a
+    frame and a GIF at ``fps`` frames a second."""
+
+    NODE: ClassVar[str] = "task.views"
+
+    enabled: bool = False
+    path: str = "orbit"
+    frames: int = 24
+    elevation_deg: float = 30.0
+    radius_factor: float = 1.0
+    resolution: int = 256
+    rgb: bool = True
+    depth: bool = True
+    normals: bool = True
+    fps: float = 12.0
+
+    def __post_init__(self) -> None:
+        require_flags(self, "task.views.")
+        if self.path not in VIEW_PATHS:
+            raise ConfigError("task.views.path", f"must be one of {', '.join(VIEW_PATHS)}, got {self.path!r}")
+        require_int("task.views.frames", self.frames, 1)
+        set_frozen(self, "elevation_deg", require_number(
+            "task.views.elevation_deg", self.elevation_deg, -90.0, 90.0, open_low=True, open_high=True,
+            hint="degrees above the ring's plane, towards the dataset's up"))
+        set_frozen(self, "radius_factor", require_number(
+            "task.views.radius_factor", self.radius_factor, open_low=True,
+            hint="times the training cameras' mean distance to the bounding sphere's centre"))
+        require_int("task.views.resolution", self.resolution, 8)
+        if self.resolution > 4096:
+            raise ConfigError("task.views.resolution", f"must be ≤ 4096 pixels, got {self.resolution}")
+        set_frozen(self, "fps", require_number("task.views.fps", self.fps, open_low=True))
+        if self.enabled and not (self.rgb or self.depth or self.normals):
+            raise ConfigError("task.views", "enabled with rgb, depth and normals all false: nothing to render")
+
+
 @dataclass(frozen=True)
 class ExportTaskSettings(Node):
     """``task=export``: mesh a finished run's SDF again at ``resolution`` points per axis over its
@@ -82,6 +128,7 @@ class ExportTaskSettings(Node):
     vertex_colors: bool = True
     clean: ExportCleanSettings = field(default_factory=ExportCleanSettings)
     texture: ExportTextureSettings = field(default_factory=ExportTextureSettings)
+    views: ExportViewSettings = field(default_factory=ExportViewSettings)
 
     def __post_init__(self) -> None:
         if self.name != "export":
@@ -101,3 +148,4 @@ class ExportTaskSettings(Node):
         require_flags(self, "task.")
         nested(self, "clean", ExportCleanSettings)
         nested(self, "texture", ExportTextureSettings)
+        nested(self, "views", ExportViewSettings)

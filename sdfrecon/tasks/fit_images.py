@@ -47,12 +47,13 @@ from sdfrecon.tasks.images_settings import ImageTaskSettings
 
 
 def turntable_cameras(split: ViewSplit, n_frames: int, size: int, up: Any,
-                      elevation_deg: float = 30.0) -> list[Camera]:
+                      elevation_deg: float = 30.0, radius_factor: float = 1.0) -> list[Camera]:
     """Cameras on a ring around the bounding sphere's centre at the training cameras' mean
-    distance and field of view, for a colour turntable of ``size × size`` frames."""
+    distance (times ``radius_factor``) and field of view, for a colour turntable of ``size × size``
+    frames (scene coordinates, as the training cameras)."""
     ds = split.train
     c = ds.bound_center.double()
-    dist = float(np.mean([float((cam.c2w[:3, 3].double() - c).norm()) for cam in ds.cameras]))
+    dist = radius_factor * float(np.mean([float((cam.c2w[:3, 3].double() - c).norm()) for cam in ds.cameras]))
     cam0 = ds.cameras[0]
     fov = 2 * math.degrees(math.atan(cam0.width / (2 * cam0.fx)))
     # the dataset's up as it is (an axis name or any 3-vector: DTU and COLMAP captures have

@@ -36,7 +36,11 @@ TINY_FIT = ["task=fit_images", "dataset=synthetic", "scene=torus", "dataset.came
             "task.train.steps=30", "task.train.keep_checkpoint=weights"]
 # tiles of 32 cells over a 64³ grid (8 tiles), every cleaning switch on
 EXPORT = ["task=export", "task.resolution=64", "task.tile=32", "task.texture.size=256",
-          "task.clean.visible_only=true", "task.clean.min_component_frac=0.1", "task.clean.decimate_faces=3000"]
+          "task.clean.visible_only=true", "task.clean.min_component_frac=0.1", "task.clean.decimate_faces=3000",
+          # 4 new views of 24² along an orbit, a little farther than the training cameras
+          "task.views.enabled=true", "task.views.frames=4", "task.views.resolution=24", "task.views.radius_factor=1.2",
+          "task.views.elevation_deg=40"]
+VIEW_KINDS = ("rgb", "depth", "normal")
 
 
 def _cli(runs: Path, *args: str) -> subprocess.CompletedProcess:
@@ -87,8 +91,10 @@ def test_export_writes_its_record_linked_to_the_run(fitted, exported):
     assert s["source_run"] == src["id"] and s["resolution"] == 64 and s["faces"] <= 3000 < s["faces_extracted"]
     assert s["mesh_level_reason"] if s["mesh_level"] == 0 else s["silhouette_error"] is not None
     kinds = {a["path"]: a["kind"] for a in rec["artifacts"]}
+    views = {f"views/{k}_{i:03d}.png": "image" for k in VIEW_KINDS for i in range(4)}
     assert kinds == {"mesh.ply": "mesh", "textured.glb": "textured_mesh", "textured.obj": "textured_mesh",
-                     "textured.mtl": "material", "textured.png": "texture"}
+                     "textured.mtl": "material", "textured.png": "texture", **views,
+                     **{f"views/{k}.gif": "gif" for k in VIEW_KINDS}}
 
 
 def test_the_service_shows_the_export_on_its_runs_page(fitted, exported, tmp_path):
@@ -104,7 +110,7 @@ def test_the_service_shows_the_export_on_its_runs_page(fitted, exported, tmp_pat
         (x,) = c.get(f"/api/runs/{rid}/exports").json()["items"]
         assert x["name"] == exported.name and x["status"] == "completed"
         assert (x["resolution"], x["faces"], x["components"], x["texture_size"]) == (64, s["faces"], 1, 256)
-        assert x["level"] == s["mesh_level"] and len(x["files"]) == 5 and all(f["exists"] for f in x["files"])
+        assert x["level"] == s["mesh_level"] and len(x["files"]) == 5 + 15 and all(f["exists"] for f in x["files"])
         glb = c.get(f"/api/runs/{rid}/files/export/{exported.name}/textured.glb")
         assert glb.status_code == 200 and glb.content == (exported / "textured.glb").read_bytes()
         assert c.get(f"/api/runs/{rid}/meshes/export--{exported.name}--mesh.glb").content[:4] == b"glTF"
@@ -158,6 +164,62 @@ def test_texture_holds_the_colour_nets_colours(exported, fitter):
     # a texture of another mesh or flipped rows would miss by tens of levels
     shuffled = np.abs(texel - net[rng.permutation(len(net))]).mean()
     assert err < 4.0 and err < 0.5 * shuffled, (err, shuffled)
+
+
+def _trace_torus(o: np.ndarray, d: np.ndarray, world: np.ndarray | None) -> np.ndarray:
+    """The distance along each ray (scene coordinates, unit directions; ``world``: world_from_scene,
+    None: the same) to the exact torus, in scene units, by sphere tracing its SDF; inf for a miss."""
+    a = np.eye(4) if world is None else np.asarray(world, dtype=np.float64)
+    scale = abs(np.linalg.det(a[:3, :3])) ** (1 / 3)
+    t = np.zeros(len(o))
+    for _ in range(200):
+        t += torus_sdf((o + t[:, None] * d) @ a[:3, :3].T + a[:3, 3]) / scale
+    hit = np.abs(torus_sdf((o + t[:, None] * d) @ a[:3, :3].T + a[:3, 3])) < 1e-4
+    return np.where(hit, t, np.inf)
+
+
+def test_new_views_along_an_orbit(fitted, exported, fitter):
+    """task.views: 4 views on an orbit 1.2× the training cameras' distance; each kind a PNG a frame and
+    a GIF of the 4. The PNGs hold the volume renderer's views of those cameras (colour, depth on the
+    path's one scale, normals), and the depth and silhouettes are the exact torus', to the accuracy a
+    30-step fit has (its expected depth lies ~0.09 R behind the surface: VolSDF's β is still wide)."""
+    from PIL import Image
+
+    from sdfrecon.tasks.fit_images import turntable_cameras
+
+    s = json.loads((exported / "run.json").read_text())["summary"]
+    ds = fitter.split.train
+    c = ds.bound_center.double()
+    mean = float(np.mean([float((cam.center - c).norm()) for cam in ds.cameras]))
+    assert s["views_frames"] == 4 and s["views_resolution"] == 24 and s["views_kinds"] == list(VIEW_KINDS)
+    assert s["views_radius"] == pytest.approx(1.2 * mean)
+    lo, hi = s["views_depth_range"]
+    assert (lo, hi) == pytest.approx((1.2 * mean - ds.bound_radius, 1.2 * mean + ds.bound_radius))
+    for k in VIEW_KINDS:
+        gif = Image.open(exported / "views" / f"{k}.gif")
+        assert gif.n_frames == 4 and gif.size == (24, 24)
+    grey = (hi - lo) / (0.85 * 255)  # the distance one grey level of the depth PNGs spans
+    errs, agree = [], []
+    for i, cam in enumerate(turntable_cameras(fitter.split, 4, 24, (0.0, 0.0, 1.0), 40.0, 1.2)):
+        rgb, depth, normal = (np.asarray(Image.open(exported / "views" / f"{k}_{i:03d}.png").convert("RGB"), float)
+                              for k in VIEW_KINDS)
+        view = fitter.render_camera(cam, normals=True)
+        mask = view.opacity.numpy() > 0.5
+        assert np.abs(rgb - 255 * view.rgb.numpy()).max() <= 1.5
+        assert ((depth[..., 0] > 0) == mask).all() and (normal[~mask] == 255).all()  # black / white backgrounds
+        # grey g = 0.15 + 0.85 (1 − (t − lo) / (hi − lo)) back to the distance along the ray
+        t_img = lo + (1 - (depth[..., 0] / 255 - 0.15) / 0.85) * (hi - lo)
+        assert np.abs(t_img - view.depth.numpy())[mask].max() <= grey
+        n_img = normal / 255 * 2 - 1
+        cos = (n_img * view.normal.numpy()).sum(-1)[mask] / np.linalg.norm(n_img, axis=-1)[mask]
+        assert cos.min() > 0.99
+        assert rgb[mask].mean(0)[0] > rgb[mask].mean(0)[1] > rgb[mask].mean(0)[2]  # the orange torus
+        o, d = (x.double().numpy() for x in cam.rays())
+        t = _trace_torus(o, d, fitter.split.full.world_from_scene).reshape(24, 24)
+        agree.append((np.isfinite(t) == mask).mean())
+        errs.append(np.abs(t_img - t)[mask & np.isfinite(t)])
+    assert np.mean(agree) > 0.9, agree  # the silhouettes are the torus'
+    assert np.median(np.concatenate(errs)) < 0.08 * ds.bound_radius, np.median(np.concatenate(errs))
 
 
 def test_cleaning_drops_planted_floaters(exported, fitter):
@@ -221,7 +283,11 @@ def test_the_command_line_refuses_a_run_without_checkpoint(fitted, tmp_path):
 
 
 @pytest.mark.parametrize("key,value", [("resolution", 4), ("level", "high"), ("tile", 30), ("texture", {"size": 8}),
-                                       ("clean", {"min_component_frac": 2.0}), ("clean", {"visible_only": "yes"})])
+                                       ("clean", {"min_component_frac": 2.0}), ("clean", {"visible_only": "yes"}),
+                                       ("views", {"path": "spiral"}), ("views", {"frames": 0}),
+                                       ("views", {"elevation_deg": 90}), ("views", {"radius_factor": 0}),
+                                       ("views", {"resolution": 5000}), ("views", {"depth": "yes"}),
+                                       ("views", {"enabled": True, "rgb": False, "depth": False, "normals": False})])
 def test_settings_name_the_bad_key(key, value):
     with pytest.raises(ConfigError) as e:
         ExportTaskSettings.from_config({key: value})
