@@ -13,7 +13,7 @@ import pytest
 
 from sdfrecon.records import atomic, runs
 from sdfrecon.records.scan import scan_run_dirs
-from tests.service.svc_helpers import NOW, SECRET, make_client, png_bytes, write_run
+from tests.service.svc_helpers import NOW, SECRET, gif_bytes, make_client, png_bytes, write_run
 
 RUN_REL = "fit_images/torus/20261201-100000"
 RUN = "fit_images--torus--20261201-100000"
@@ -68,7 +68,9 @@ def exports_tree(tmp_path_factory, sphere_ply) -> Path:
                  files={"mesh.ply": ("mesh", sphere_ply.read_bytes()), "textured.glb": ("textured_mesh", textured_glb()),
                         "textured.obj": ("textured_mesh", b"mtllib textured.mtl\nv 0 0 0\n"),
                         "textured.mtl": ("material", b"newmtl material0\nmap_Kd textured.png\n"),
-                        "textured.png": ("texture", png_bytes((10, 200, 30)))})
+                        "textured.png": ("texture", png_bytes((10, 200, 30))),
+                        "views/rgb_000.png": ("image", png_bytes()), "views/rgb_001.png": ("image", png_bytes()),
+                        "views/rgb.gif": ("gif", gif_bytes())})
     write_export(run_dir, root, FAILED, status="failed", started=T0 + timedelta(hours=2),
                  error={"type": "ConfigError", "message": "task.clean: the cleaning left no face of the mesh"})
     write_run(root, "fit_images/torus/20261201-130000", task="fit_images", started=T0 + timedelta(hours=4))
@@ -100,8 +102,9 @@ def test_api_lists_a_runs_exports_newest_first(ex_client):
     assert done["level_reason"] == "the silhouette level" and done["summary"]["texture_coverage"] == 0.61
     assert "task.resolution=128" in done["overrides"] and done["url"] == f"/runs/{RUN}#export-{DONE}"
     files = {f["path"]: f for f in done["files"]}
-    assert set(files) == {f"export/{DONE}/{n}" for n in ("mesh.ply", "textured.glb", "textured.obj",
-                                                          "textured.mtl", "textured.png")}
+    assert set(files) == {f"export/{DONE}/{n}" for n in ("mesh.ply", "textured.glb", "textured.obj", "textured.mtl",
+                                                          "textured.png", "views/rgb_000.png", "views/rgb_001.png",
+                                                          "views/rgb.gif")}
     glb = files[f"export/{DONE}/textured.glb"]
     assert glb["exists"] and glb["kind"] == "textured_mesh" and glb["media_type"] == "model/gltf-binary"
     assert glb["url"] == f"/api/runs/{RUN}/files/export/{DONE}/textured.glb" and glb["size"] > 0
@@ -143,6 +146,9 @@ def test_run_page_lists_exports_with_their_files_and_viewer(ex_client):
     for name in ("mesh.ply", "textured.glb", "textured.obj", "textured.mtl", "textured.png"):
         assert f'href="/api/runs/{RUN}/files/export/{DONE}/{name}"' in html, name
     assert "64²" in html and ">960<" in html and "0.0025" in html
+    # the new views: the GIF shown, the frames folded under one line
+    assert f'<img src="/api/runs/{RUN}/files/export/{DONE}/views/rgb.gif"' in html and "2 view images" in html
+    assert f'href="/api/runs/{RUN}/files/export/{DONE}/views/rgb_001.png"' in html
     assert "the cleaning left no face of the mesh" in html
     # the viewer offers the run's mesh, then the export's, each picked by its GLB
     ply_glb = f"/api/runs/{RUN}/meshes/export--{DONE}--mesh.glb"
