@@ -159,15 +159,8 @@ def _render_arrays(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOption
     from sdfrecon.render.viz import _pyvista
 
     pv = _pyvista()
-    cam0 = cameras[0]
-    s = opts.supersample
-    ws, hs = cam0.width * s, cam0.height * s
-    bg = np.asarray(opts.background, np.float32)
-    pl = pv.Plotter(off_screen=True, window_size=[ws, hs], lighting="none")
+    pl = _plotter(pv, cameras[0], opts.supersample, opts.background)
     try:
-        pl.ren_win.SetMultiSamples(0)  # binary sub-samples: coverage comes from our own averaging
-        pl.disable_anti_aliasing()
-        pl.set_background(tuple(opts.background))
         for light in _lights(pv, center, radius, opts):
             pl.add_light(light)
         poly = _poly(mesh, opts)
@@ -179,29 +172,89 @@ def _render_arrays(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOption
         else:
             kw.update(color=tuple(opts.color))
         pl.add_mesh(poly, **kw)
-        imgs, masks = [], []
-        for cam in cameras:
-            c2w = cam.c2w.double().numpy()
-            pos, down, fwd = c2w[:3, 3], c2w[:3, 1], c2w[:3, 2]
-            dist = float(np.linalg.norm(center - pos))
-            focus = pos + fwd * max(float(np.dot(center - pos, fwd)), 1e-3 * max(dist, 1e-9))
-            pl.camera_position = [tuple(pos), tuple(focus), tuple(-down)]
-            pl.camera.view_angle = math.degrees(2.0 * math.atan(0.5 * cam.height / cam.fy))
-            near = max(dist - 1.02 * radius, 1e-4 * max(dist, radius))
-            pl.camera.clipping_range = (near, dist + 1.02 * radius)
-            pl.render()  # screenshot() alone reuses the last rendered frame (first frame: it renders)
-            rgb = np.asarray(pl.screenshot(return_img=True))[..., :3].astype(np.float32) / 255.0
-            depth = np.asarray(pl.get_image_depth(fill_value=np.nan, reset_camera_clipping_range=False))
-            if rgb.shape[:2] != (hs, ws) or depth.shape[:2] != (hs, ws):
-                raise RuntimeError(f"VTK returned a {rgb.shape[1]}×{rgb.shape[0]} image for a "
-                                   f"{ws}×{hs} window")
-            cov = np.isfinite(depth).astype(np.float32)
-            rgb = rgb * cov[..., None] + bg * (1.0 - cov[..., None])
-            imgs.append(_block_mean(rgb, s))
-            masks.append(_block_mean(cov, s))
+        return _shoot(pl, cameras, center, radius, opts.supersample, opts.background)
     finally:
         pl.close()
+
+
+def _plotter(pv: Any, cam0: Camera, s: int, background: Sequence[float]) -> Any:
+    """An off-screen plotter of ``s``× the cameras' size, no lights, multisampling off (binary
+    sub-samples: coverage comes from our own averaging), on ``background``."""
+    pl = pv.Plotter(off_screen=True, window_size=[cam0.width * s, cam0.height * s], lighting="none")
+    pl.ren_win.SetMultiSamples(0)
+    pl.disable_anti_aliasing()
+    pl.set_background(tuple(background))
+    return pl
+
+
+def _shoot(pl: Any, cameras: Sequence[Camera], center: np.ndarray, radius: float, s: int,
+           background: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+    """Render what ``pl`` holds from every camera (the OpenCV → VTK conversion of the module
+    docstring; near/far bracket the sphere ``center``, ``radius``) at ``s``× and box-average:
+    images (N, H, W, 3) composited on ``background`` and coverage masks (N, H, W), float32."""
+    hs, ws = cameras[0].height * s, cameras[0].width * s
+    bg = np.asarray(background, np.float32)
+    imgs, masks = [], []
+    for cam in cameras:
+        c2w = cam.c2w.double().numpy()
+        pos, down, fwd = c2w[:3, 3], c2w[:3, 1], c2w[:3, 2]
+        dist = float(np.linalg.norm(center - pos))
+        focus = pos + fwd * max(float(np.dot(center - pos, fwd)), 1e-3 * max(dist, 1e-9))
+        pl.camera_position = [tuple(pos), tuple(focus), tuple(-down)]
+        pl.camera.view_angle = math.degrees(2.0 * math.atan(0.5 * cam.height / cam.fy))
+        near = max(dist - 1.02 * radius, 1e-4 * max(dist, radius))
+        pl.camera.clipping_range = (near, dist + 1.02 * radius)
+        pl.render()  # screenshot() alone reuses the last rendered frame (first frame: it renders)
+        rgb = np.asarray(pl.screenshot(return_img=True))[..., :3].astype(np.float32) / 255.0
+        depth = np.asarray(pl.get_image_depth(fill_value=np.nan, reset_camera_clipping_range=False))
+        if rgb.shape[:2] != (hs, ws) or depth.shape[:2] != (hs, ws):
+            raise RuntimeError(f"VTK returned a {rgb.shape[1]}×{rgb.shape[0]} image for a "
+                               f"{ws}×{hs} window")
+        cov = np.isfinite(depth).astype(np.float32)
+        rgb = rgb * cov[..., None] + bg * (1.0 - cov[..., None])
+        imgs.append(_block_mean(rgb, s))
+        masks.append(_block_mean(cov, s))
     return np.clip(np.stack(imgs), 0.0, 1.0).astype(np.float32), np.stack(masks).astype(np.float32)
+
+
+def render_textured_views(vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray, texture: np.ndarray,
+                          cameras: Sequence[Camera], background: Sequence[float] = (1.0, 1.0, 1.0),
+                          supersample: int = 3, field_prefix: str = "cameras") -> tuple[np.ndarray, np.ndarray]:
+    """Render a textured mesh unlit (each pixel the bilinearly filtered texel: a texture baked
+    with its shading in it) from ``cameras`` with VTK, pixel-aligned with :meth:`Camera.rays` as
+    :func:`render_mesh_views` (the same camera conversion, supersampling and compositing on
+    ``background``). ``vertices`` (V, 3) in the cameras' world, ``faces`` (F, 3), ``uv`` (V, 2) with
+    v up ((0, 0) the image's bottom-left: glTF/OBJ as trimesh reads them), ``texture`` (S, T, 3)
+    uint8, rows top first. Returns images (N, H, W, 3) and coverage masks (N, H, W), float32 in
+    [0, 1]. Cameras must share one size, a centred principal point and square pixels (a
+    :class:`ConfigError` naming ``<field_prefix>`` otherwise)."""
+    from sdfrecon.render.viz import _pyvista
+
+    if not cameras:
+        raise ConfigError(field_prefix, "no cameras to render")
+    if len({(c.width, c.height) for c in cameras}) != 1:
+        raise ConfigError(field_prefix, "all views must share one image size")
+    for i, c in enumerate(cameras):
+        _check_camera(c, i, field_prefix)
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    if not len(f):
+        raise ValueError("render_textured_views: the mesh has no triangles")
+    lo, hi = v.min(0), v.max(0)
+    center, half = (lo + hi) / 2.0, max(float(np.linalg.norm(hi - lo)) / 2.0, 1e-9)
+    pv = _pyvista()
+    pl = _plotter(pv, cameras[0], supersample, background)
+    try:
+        poly = pv.PolyData(v, np.hstack([np.full((len(f), 1), 3, dtype=np.int64), f]).reshape(-1))
+        poly.active_texture_coordinates = np.asarray(uv, dtype=np.float32)
+        # (pyvista turns an array's rows, top first, to VTK's bottom-first origin itself)
+        tex = pv.Texture(np.ascontiguousarray(np.asarray(texture, dtype=np.uint8)[..., :3]))
+        tex.interpolate = True
+        # lighting off: the colour is the texel's times white, no shading added on top
+        pl.add_mesh(poly, texture=tex, color="white", lighting=False, show_scalar_bar=False)
+        return _shoot(pl, cameras, center, half, supersample, background)
+    finally:
+        pl.close()
 
 
 def _cache_key(mesh: Mesh, cameras: Sequence[Camera], opts: MeshRenderOptions, center: np.ndarray,

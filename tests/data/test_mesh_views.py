@@ -96,6 +96,30 @@ def test_vertex_colours_are_rendered():
     assert q[0] > q[1] > q[2]  # the default material colour (0.8, 0.55, 0.35)
 
 
+
+def test_textured_views_unlit_upright_and_aligned():
+    """A unit quad in z = 0 whose texture is red on top, blue below, green added on the right,
+    seen from +z with +y up: each quadrant its texel's colour exactly (unlit, no flip, no mirror),
+    and its coverage the quad's analytic footprint (the same camera conversion as the Phong renders)."""
+    v = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], float)
+    f = np.array([[0, 1, 2], [0, 2, 3]])
+    tex = np.zeros((8, 8, 3), np.uint8)
+    tex[:4], tex[4:] = (255, 0, 0), (0, 0, 255)
+    tex[:, 4:, 1] = 255
+    cam = Camera.from_fov(32, 32, 30.0, look_at((0.5, 0.5, 3.0), (0.5, 0.5, 0.0), "y"))
+    img, cov = mv.render_textured_views(v, f, v[:, :2], tex, [cam], (0.0, 0.0, 0.0), supersample=1)
+    i = img[0]
+    for (r, c), want in (((10, 12), (1, 0, 0)), ((10, 20), (1, 1, 0)), ((22, 12), (0, 0, 1)), ((22, 20), (0, 1, 1))):
+        assert np.allclose(i[r, c], want, atol=1e-6), ((r, c), i[r, c])
+    o, d = cam.rays()
+    t = -o[:, 2] / d[:, 2]  # where each pixel's ray meets z = 0
+    hit = (o[:, :2] + t[:, None] * d[:, :2]).numpy()
+    want = ((hit >= 0) & (hit <= 1)).all(1).reshape(32, 32)
+    assert np.abs(cov[0] - want).sum() <= 2 * 32 * 0.6  # at most the quad's rim pixels differ
+    assert np.allclose(i[~want & (cov[0] == 0)], 0.0)  # the background elsewhere
+    with pytest.raises(ConfigError, match="square pixels"):
+        mv.render_textured_views(v, f, v[:, :2], tex, [Camera(32, 32, 40.0, 44.0, 16.0, 16.0, cam.c2w)])
+
 # -- procedural meshes --------------------------------------------------------------------------
 
 @pytest.mark.parametrize("name", PROCEDURAL)
