@@ -133,6 +133,8 @@ def test_report_renders_tables(tmp_path, monkeypatch):
     assert "## Fits sharing the cores" in text and "| PASSIVE | beside an image fit |" in text
     assert "## Disk per job" in text and "| checkpoint.pt |" in text and "| **total** |" in text
     assert "## Sweeps that answer" in text and "| torus | volsdf |" in text and "seed noise |" in text
+    # a section whose JSON is not there yet says so (bench-export's)
+    assert "## Export of a finished run" in text and "Results: not yet run (`make bench-export`" in text
 
 
 def test_bench_sweep_reads_the_verdicts_back_and_compares_rankings(tmp_path):
