@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep sweep-views test-cluster serve clean help
+.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep bench-export sweep-views test-cluster serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
@@ -26,6 +26,7 @@ help:
 	@echo "make bench-service  results service: load test (500 runs, 2000 requests), then 1k/10k/100k records (~8 min)"
 	@echo "make bench-disk   disk a completed lego run keeps, by artifact, per keep_checkpoint mode (~8 min)"
 	@echo "make bench-sweep  the views sweep under +profile=ranking with 3 seeds, timed, verdicts read back (~30 min)"
+	@echo "make bench-export task=export on finished runs: textured cow and lego against the volume renderer, floaters cleaned, 1024³ time and memory (~45 min)"
 	@echo "make sweep-views  20 views against all, VolSDF and NeuS, torus and lego, 3 seeds: the answer in ~30 min"
 
 setup:
@@ -55,7 +56,7 @@ stress: setup
 sweeps-quick: setup
 	rc=0; for s in beta s views density; do $(PY) -m sdfrecon +sweep=$$s +profile=quick || rc=1; done; exit $$rc
 
-bench: bench-trace bench-points bench-volsdf bench-geometry bench-layouts bench-robust bench-skips bench-service bench-threads bench-disk bench-sweep
+bench: bench-trace bench-points bench-volsdf bench-geometry bench-layouts bench-robust bench-skips bench-service bench-threads bench-disk bench-sweep bench-export
 	$(PY) benchmarks/report.py
 
 # every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
@@ -110,6 +111,11 @@ bench-disk: setup
 
 bench-sweep: setup
 	$(PY) benchmarks/bench_sweep.py --out benchmarks/results/sweep.json
+
+# issue 33: three 600 s fits (cow, lego, torus_sky), each exported; the textured GLB rendered by VTK
+# from the held-out cameras against the volume renderer, floaters cleaned, lego at 256/512/1024³
+bench-export: setup
+	$(PY) benchmarks/bench_export.py --out benchmarks/results/export.json --md benchmarks/BENCHMARKS.md
 
 sweep-views: setup
 	$(PY) -m sdfrecon +sweep=views +profile=ranking seeds=3
