@@ -26,7 +26,8 @@ texture:
   padding: 2          # texels between charts
 views:
   enabled: false      # image runs: render new views with the run's volume renderer (PNG a frame, and a GIF)
-  path: orbit         # orbit: a ring around the bounding sphere's centre, about the dataset's up
+  path: orbit         # orbit: a ring around the bounding sphere's centre, about the dataset's up;
+                      # cameras / train: the run's own held-out / training cameras (their size; the orbit keys unused)
   frames: 24          # views along the path
   elevation_deg: 30.0 # the ring's height: degrees above its plane, towards the dataset's up
   radius_factor: 1.0  # the ring's radius: the training cameras' mean distance to the centre, times this

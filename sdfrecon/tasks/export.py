@@ -13,8 +13,8 @@ of its own (task ``export``, ``source``: the run's id, directory and task):
 - image runs with ``task.texture.enabled``: ``textured.obj`` + ``textured.mtl`` + ``textured.png``
   and ``textured.glb`` (the texture embedded), baked from the colour net
   (:mod:`sdfrecon.geometry.texture`);
-- image runs with ``task.views.enabled``: new views along an orbit rendered by the run's volume
-  renderer, ``views/<rgb|depth|normal>_NNN.png`` and a GIF of each (:func:`_views`).
+- image runs with ``task.views.enabled``: views along an orbit (or from the run's own held-out or
+  training cameras: ``task.views.path``) rendered by the run's volume renderer, ``views/<rgb|depth|normal>_NNN.png`` and a GIF of each (:func:`_views`).
 
 A run that is not a completed fit with a checkpoint is a :class:`ConfigError` naming ``run``.
 """
@@ -195,15 +195,18 @@ def run(cfg: DictConfig, record: RunRecord) -> None:
 
 
 def _views(fitter: Any, v: ExportViewSettings, src_cfg: DictConfig, out: Path, record: RunRecord, bar: Callable) -> dict[str, Any]:
-    """Render the new views of ``v`` (``task.views``: ``frames`` cameras on an orbit about the dataset's
-    up, :func:`~sdfrecon.tasks.fit_images.turntable_cameras`) with the run's volume renderer and write
-    each kind asked for as ``views/<kind>_NNN.png`` (NNN: the frame) and ``views/<kind>.gif``;
-    returns the summary's view keys.
+    """Render the views of ``v`` (``task.views``; ``path``: ``orbit``, ``frames`` cameras on a ring
+    about the dataset's up, :func:`~sdfrecon.tasks.fit_images.turntable_cameras`; ``cameras`` or
+    ``train``: the run's own held-out or training cameras as its dataset has them, their size and
+    intrinsics) with the run's volume renderer and write each kind asked for as
+    ``views/<kind>_NNN.png`` (NNN: the frame) and ``views/<kind>.gif``; returns the summary's view
+    keys.
 
     Kinds: ``rgb``; ``depth`` along the ray in the scene's units, grey from bright (near) to dark
-    (far) on one scale for the whole path, ``[orbit radius − bound radius, orbit radius + bound
-    radius]`` (every point of the bounding sphere lies in it; background black); ``normal``: the
-    scene's unit normals as ``(n + 1) / 2`` (background white), as the run's evaluation images.
+    (far) on one scale for the whole path, ``[nearest camera distance − bound radius, farthest +
+    bound radius]`` (distances to the bounding sphere's centre: every point of the sphere lies in it;
+    background black); ``normal``: the scene's unit normals as ``(n + 1) / 2`` (background white),
+    as the run's evaluation images.
     """
     from sdfrecon.data.settings import MultiViewSettings
     from sdfrecon.render.viz import colorize, save_gif, save_png, to_uint8
@@ -211,10 +214,13 @@ def _views(fitter: Any, v: ExportViewSettings, src_cfg: DictConfig, out: Path, r
 
     split = fitter.split
     up = MultiViewSettings.from_config(src_cfg.dataset).up  # a 3-vector in the scene's axes
-    cams = turntable_cameras(split, v.frames, v.resolution, up, v.elevation_deg, v.radius_factor)
-    dist = float((cams[0].center - split.full.bound_center.double()).norm())
+    if v.path == "orbit":
+        cams = turntable_cameras(split, v.frames, v.resolution, up, v.elevation_deg, v.radius_factor)
+    else:  # the run's own cameras (scene coordinates, as the orbit's)
+        cams = list((split.eval if v.path == "cameras" else split.train).cameras)
+    dists = [float((c.center - split.full.bound_center.double()).norm()) for c in cams]
     r = float(split.full.bound_radius)
-    lo, hi = max(dist - r, 0.0), dist + r
+    lo, hi = max(min(dists) - r, 0.0), max(dists) + r
     kinds = [k for k, on in (("rgb", v.rgb), ("depth", v.depth), ("normal", v.normals)) if on]
     frames: dict[str, list[np.ndarray]] = {k: [] for k in kinds}
     t0 = time.perf_counter()
@@ -232,8 +238,10 @@ def _views(fitter: Any, v: ExportViewSettings, src_cfg: DictConfig, out: Path, r
             frames[k].append(img)
     for k in kinds:
         record.add_artifact(save_gif(out / "views" / f"{k}.gif", frames[k], fps=v.fps), "gif")
-    return {"views_path": v.path, "views_frames": len(cams), "views_resolution": v.resolution,
-            "views_kinds": kinds, "views_radius": dist, "views_depth_range": [lo, hi],
+    return {"views_path": v.path, "views_frames": len(cams),
+            **({"views_resolution": v.resolution} if v.path == "orbit" else {}),
+            "views_size": [cams[0].width, cams[0].height], "views_kinds": kinds,
+            "views_radius": float(np.mean(dists)), "views_depth_range": [lo, hi],
             "views_seconds": time.perf_counter() - t0}
 
 

@@ -56,8 +56,8 @@ class ExportTextureSettings(Node):
         require_int("task.texture.padding", self.padding, 0)
 
 
-VIEW_PATHS = ("orbit",)
-"""The camera paths ``task.views.path`` names."""
+VIEW_PATHS = ("orbit", "cameras", "train")
+"""The camera paths ``task.views.path`` names: a ring, the run's held-out cameras, its training cameras."""
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,9 @@ class ExportViewSettings(Node):
     renderer along ``path``: ``orbit``, ``frames`` cameras evenly spaced in azimuth on a ring
     around the bounding sphere's centre, raised ``elevation_deg`` degrees towards the dataset's up,
     at the training cameras' mean distance times ``radius_factor``, with their field of view,
-    ``resolution`` pixels square. Each of ``rgb``, ``depth`` and ``normals`` is written as a PNG a
+    ``resolution`` pixels square; ``cameras`` (``train``): the run's own held-out (training)
+    cameras as its dataset has them, each its size and intrinsics (``frames``, ``elevation_deg``,
+    ``radius_factor`` and ``resolution`` are the orbit's alone). Each of ``rgb``, ``depth`` and ``normals`` is written as a PNG a
     frame and a GIF at ``fps`` frames a second."""
 
     NODE: ClassVar[str] = "task.views"

@@ -222,6 +222,35 @@ def test_new_views_along_an_orbit(fitted, exported, fitter):
     assert np.median(np.concatenate(errs)) < 0.08 * ds.bound_radius, np.median(np.concatenate(errs))
 
 
+
+@pytest.mark.parametrize("path", ["cameras", "train"])
+def test_views_from_the_runs_own_cameras(fitted, fitter, tmp_path, path):
+    """task.views.path=cameras (train): the run's held-out (training) cameras as its dataset has
+    them, each PNG the volume renderer's view of that camera, the depth scale spanning them all."""
+    from PIL import Image
+
+    from sdfrecon.records.runs import RunRecord
+    from sdfrecon.tasks.export import _views
+    from sdfrecon.tasks.export_settings import ExportViewSettings
+
+    _, run_dir = fitted
+    src_cfg = OmegaConf.create(json.loads((run_dir / "run.json").read_text())["config"])
+    out = tmp_path / "x"
+    rec = RunRecord.create(out, task="export", runs_root=tmp_path)
+    v = ExportViewSettings.from_config({"enabled": True, "path": path, "depth": False, "normals": False,
+                                        "frames": 1, "resolution": 8})  # the orbit's keys: unused
+    s = _views(fitter, v, src_cfg, out, rec, lambda it, total=None: it)
+    cams = (fitter.split.eval if path == "cameras" else fitter.split.train).cameras
+    assert s["views_path"] == path and s["views_frames"] == len(cams) == (2 if path == "cameras" else 8)
+    assert s["views_size"] == [24, 24] and "views_resolution" not in s and s["views_kinds"] == ["rgb"]
+    c, r = fitter.split.full.bound_center.double(), fitter.split.full.bound_radius
+    d = [float((cam.center - c).norm()) for cam in cams]
+    assert s["views_depth_range"] == pytest.approx([max(min(d) - r, 0.0), max(d) + r])
+    for i, cam in enumerate(cams):
+        png = np.asarray(Image.open(out / "views" / f"rgb_{i:03d}.png").convert("RGB"), float)
+        assert np.abs(png - 255 * fitter.render_camera(cam).rgb.numpy()).max() <= 1.5
+    assert Image.open(out / "views" / "rgb.gif").n_frames == len(cams)
+
 def test_cleaning_drops_planted_floaters(exported, fitter):
     m = load_mesh(exported / "mesh.ply")
     blob, _ = extract_mesh(lambda x: x.norm(dim=-1) - 0.05, 16, (-0.1,) * 3, (0.1,) * 3)
