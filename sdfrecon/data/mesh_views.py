@@ -20,6 +20,10 @@ required (a clear :class:`ConfigError` otherwise). Near/far planes bracket the m
 sphere. VTK's images start at the bottom row; pyvista's screenshot and depth readers flip them
 to the top-row-first order of :meth:`Camera.rays`.
 
+Textured meshes. :func:`render_textured_views` draws a mesh with UVs and a texture unlit (each
+pixel the filtered texel: a texture baked with its shading in it, as ``task=export`` writes one)
+through the same cameras, supersampling and compositing, to score an export against a dataset's views.
+
 Anti-aliasing and soft masks. Each view is rendered with multisampling off at ``supersample``
 (s, default 3) times its size; the high-resolution coverage is where the depth buffer holds
 geometry (pyvista's ``get_image_depth`` gives NaN on the background), the colour is composited
