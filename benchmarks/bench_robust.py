@@ -376,7 +376,14 @@ def section(data: dict | None, png: str = "results/robust.png") -> list[str]:
                    f"{_num(r.get('wall_s'), '.0f')} | {_num(_figure(r, 'psnr'), '.2f')} | "
                    f"{_pct(_figure(r, 'chamfer_l1_frac'))} | {_num(_figure(r, 'fscore'), '.3f')} | "
                    f"{_num(_figure(r, 'normal_consistency'), '.4f')} | {_num(_figure(r, 'components'), '.0f')} |")
-    return out + ["", f"![each fitted mesh beside its truth]({png})", ""]
+    settings = sorted({r["setting"] for r in rows}, key=lambda x: (x != "default", x))
+    extras = meta.get("extra_by_setting", {})
+    out += ["", "Settings: " + "; ".join(
+        f"`{st}`: " + (" ".join(f"`{e}`" for e in extras.get(st, [])) or "the defaults") for st in settings) + "."]
+    out += ["", f"![each fitted mesh beside its truth]({png})", ""]
+    for st in settings[1:]:  # a variant's own sheet, where it was drawn
+        out += [f"![{st}: each fitted mesh beside its truth]({png[:-4]}_{st}.png)", ""]
+    return out
 
 
 def write_section(md: Path, data: dict | None) -> None:
@@ -423,7 +430,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--md", type=Path, default=None, help="also write the results' section into this BENCHMARKS.md")
     ap.add_argument("--md-only", action="store_true", help="only write --md's section from --out")
     args = ap.parse_args(argv)
-    png = args.out.with_suffix(".png")
+    # one contact sheet per setting: robust.png (the defaults), robust_<setting>.png for a variant
+    png = args.out.with_suffix(".png") if args.setting == "default" else \
+        args.out.with_name(f"{args.out.stem}_{args.setting}.png")
     if args.sheet_only or args.md_only:
         data = json.loads(args.out.read_text()) if args.out.is_file() else None
         if args.sheet_only:
@@ -472,7 +481,10 @@ def main(argv: list[str] | None = None) -> int:
         print(line)
     print("targets:", TARGETS["robust"])
     meta = machine_meta("robust", TARGETS)
-    meta.update(cpu=cpu_model(), max_seconds=cap, settings=SETTINGS, extra=extra, size=args.size,
+    # each setting's own overrides: the file holds rows of several invocations
+    before = json.loads(args.out.read_text()).get("meta", {}) if args.out.is_file() and not args.no_merge else {}
+    extras = {**before.get("extra_by_setting", {}), args.setting: extra}
+    meta.update(cpu=cpu_model(), max_seconds=cap, settings=SETTINGS, extra_by_setting=extras, size=args.size,
                 n_views=args.n_views, n_test=args.n_test, camera_distance=rs.CAMERA_DISTANCE, fov_deg=rs.FOV_DEG,
                 px_world=rs.PX, split_rule="generator seed even: dev; odd: test",
                 shapes=[{"shape": s.name, "family": s.family, "seed": s.seed, "split": s.split} for s in rs.SHAPES])

@@ -23,7 +23,7 @@ from tests.tasks.test_fit_points import sphere_file
 
 REPO = Path(__file__).resolve().parent.parent
 ENV = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-STEPS = 400
+STEPS = 150  # killed at step ≥ 40 (its second checkpoint at 25 or 50 loads), resumed to the end
 
 
 def fit_args(tmp_path: Path, runs: Path) -> list[str]:
