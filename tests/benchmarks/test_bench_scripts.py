@@ -41,21 +41,6 @@ def test_bench_points_quick(tmp_path):
     assert 0 < ev["held_out_distance_frac"] < 1 and 0 <= ev["fscore"] <= 1
 
 
-def test_bench_volsdf_quick(tmp_path):
-    path = tmp_path / "volsdf.json"
-    extra = ";".join(["dataset.camera.width=16", "dataset.camera.height=16", "dataset.camera.n_views=8",
-                      "dataset.eval_views=2", "dataset.n_gt_points=2000", "task.train.batch_rays=128",
-                      "renderer.n_coarse=8", "renderer.n_fine=8", "task.mesh.resolution=32"])
-    _run("bench_volsdf.py", "--datasets", "torus", "--settings", "default", "--marks", "1",
-         "--resolution", "32", "--extra", extra, "--out", str(path))
-    data = json.loads(path.read_text())
-    (case,) = data["results"]
-    (ev,) = case["evals"]
-    assert case["dataset"] == "torus" and case["setting"] == "default" and ev["steps"] > 0
-    assert ev["psnr"] > 0 and 0 < ev["ssim"] <= 1 and 0 < ev["chamfer_l1_frac"] < 1
-    assert (tmp_path / "volsdf.png").stat().st_size > 1000  # the PSNR-against-time plot
-
-
 TINY_IMAGES = ["dataset.camera.width=16", "dataset.camera.height=16", "dataset.camera.n_views=8",
                "dataset.eval_views=2", "dataset.n_gt_points=2000", "task.train.batch_rays=128",
                "renderer.n_coarse=8", "renderer.n_fine=8", "renderer.occupancy.resolution=16", "task.mesh.resolution=32"]
@@ -71,6 +56,13 @@ def test_bench_volsdf_summary_compares_the_settings(tmp_path):
     s = data["summary"]["torus"]
     assert s["assignment_seconds"] == 1.0 and "render_seconds_per_view" in s
     assert data["meta"]["peak_rss_mib"] > 0
+    for case in data["results"]:  # every mark is a real evaluation of a fit that trained
+        assert case["dataset"] == "torus"
+        for ev in case["evals"]:
+            assert ev["steps"] > 0 and ev["psnr"] > 0 and 0 < ev["ssim"] <= 1
+    final = next(c for c in data["results"] if c["setting"] == "default")["evals"][-1]
+    assert 0 < final["chamfer_l1_frac"] < 1  # the default's last mark is meshed and scored
+    assert (tmp_path / "volsdf.png").stat().st_size > 1000  # the PSNR-against-time plot
 
 
 def test_bench_volsdf_time_to_reach():
