@@ -56,8 +56,9 @@ def uninterrupted(tmp_path_factory) -> tuple[Path, dict]:
     return tmp, rec
 
 
-def start_and_kill(args: list[str], runs: Path, sig: int) -> tuple[Path, int]:
-    """Start a run, wait for its second checkpoint, send ``sig``; return its run directory and exit code."""
+def start_and_kill(args: list[str], runs: Path, sig: int) -> tuple[Path, int, str]:
+    """Start a run, wait for its second checkpoint, send ``sig``; return its run directory, exit
+    code and stderr."""
     proc = subprocess.Popen(args, cwd=REPO, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     base = runs / "fit_points" / "sphere"
     deadline = time.monotonic() + 240
@@ -74,7 +75,7 @@ def start_and_kill(args: list[str], runs: Path, sig: int) -> tuple[Path, int]:
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)
     assert run_dir is not None
-    return run_dir, proc.returncode
+    return run_dir, proc.returncode, err
 
 
 def resume_and_compare(tmp: Path, runs: Path, run_dir: Path, full: dict) -> None:
@@ -95,17 +96,18 @@ def resume_and_compare(tmp: Path, runs: Path, run_dir: Path, full: dict) -> None
 def test_sigterm_records_interrupted_and_resume_matches_uninterrupted(uninterrupted):
     tmp, full = uninterrupted
     runs = tmp / "runs-term"
-    run_dir, rc = start_and_kill(fit_args(tmp, runs), runs, signal.SIGTERM)
+    run_dir, rc, err = start_and_kill(fit_args(tmp, runs), runs, signal.SIGTERM)
     assert rc == 130
     rec = record(run_dir)
     assert rec["status"] == "interrupted" and "SIGTERM" in rec["error"]["message"]
+    assert "resume=" in err  # the interrupted run says how to continue it
     resume_and_compare(tmp, runs, run_dir, full)
 
 
 def test_sigkill_leaves_a_stale_running_record_and_resume_matches_uninterrupted(uninterrupted):
     tmp, full = uninterrupted
     runs = tmp / "runs-kill"
-    run_dir, rc = start_and_kill(fit_args(tmp, runs), runs, signal.SIGKILL)
+    run_dir, rc, _ = start_and_kill(fit_args(tmp, runs), runs, signal.SIGKILL)
     assert rc == -signal.SIGKILL
     assert record(run_dir)["status"] == "running"  # SIGKILL cannot be caught
     time.sleep(1.2)

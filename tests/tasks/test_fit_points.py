@@ -290,38 +290,6 @@ def test_cli_bad_input_fails_clearly(tmp_path, args, match):
     assert recs and all(_record(r.parent)["status"] == "failed" for r in recs)
 
 
-def test_sigterm_records_interrupted_and_resume_finishes(tmp_path):
-    """SIGTERM mid-training: the record says interrupted (exit 130), the last checkpoint is kept,
-    and resume=<dir> finishes the same run."""
-    import signal
-    import time
-
-    pts = sphere_file(tmp_path)
-    args = ["task=fit_points", "dataset=points", f"dataset.path={pts}", "progress=false",
-            f"runs_dir={tmp_path / 'runs'}", "task.train.batch_points=500", "task.train.n_uniform=256",
-            "task.train.n_near=256", "task.eval.every_steps=0", "task.mesh.resolution=32",
-            "task.gif.frames=0", "task.train.checkpoint_every=5", "task.metrics.n_samples=1000",
-            "task.train.schedule=constant"]
-    proc = subprocess.Popen([sys.executable, "-m", "sdfrecon", *args, "task.train.steps=100000"], cwd=REPO,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    base = tmp_path / "runs" / "fit_points" / "sphere"
-    deadline = time.monotonic() + 120
-    while not list(base.glob("*/checkpoint.pt")):
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()[1][-2000:]
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err[-2000:]
-    (run_dir,) = base.iterdir()
-    rec = _record(run_dir)
-    assert rec["status"] == "interrupted" and "SIGTERM" in rec["error"]["message"]
-    assert "resume=" in err
-    done = _cli(*args, "task.train.steps=20", f"resume={run_dir}")
-    assert done.returncode == 0, done.stderr[-2000:]
-    rec = _record(run_dir)
-    assert rec["status"] == "completed" and rec["summary"]["steps"] >= 20 and rec["resumes"]
-
-
 def test_evaluations_at_the_final_resolution(tmp_path):
     """``task.eval.resolution=null`` meshes each evaluation as the final mesh is meshed (raised
     for thin parts), and the row says at what resolution."""
