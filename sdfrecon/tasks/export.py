@@ -250,7 +250,6 @@ def _texture(mesh: Mesh, field: Any, device: torch.device, size: int, padding: i
     """Atlas ``mesh`` (scene coordinates), bake the colour net into a ``size``² texture, write the
     textured OBJ/MTL/PNG and GLB in the world coordinates ``world`` gives (None: the scene's);
     returns the summary's texture keys."""
-    from sdfrecon.geometry.mesh import similarity_scale
     from sdfrecon.geometry.texture import bake_texture, textured_trimesh, uv_atlas, write_textured
     from sdfrecon.models.field import vertex_colors
 
@@ -262,14 +261,12 @@ def _texture(mesh: Mesh, field: Any, device: torch.device, size: int, padding: i
     # each texel's colour is the colour net's at its surface point, seen along the inverse normal
     image, covered = bake_texture(uvm, normals, size,
                                   lambda p, n: vertex_colors(field, Mesh(p, no_faces, n), device))
-    v, f, n = uvm.vertices, uvm.faces, normals
+    cut = Mesh(uvm.vertices, uvm.faces, normals)
     if world is not None:
-        a = np.asarray(world, dtype=np.float64)[:3]
-        v, n = v @ a[:, :3].T + a[:, 3], n @ (a[:, :3] / similarity_scale(np.asarray(world))).T
-        f = f if np.linalg.det(a[:, :3]) > 0 else f[:, ::-1].copy()
-    paths = write_textured(textured_trimesh(v, f, uvm.uv, image, n), out)
+        cut = cut.similarity(world)  # the UVs stay with their vertices: the transform keeps the order
+    paths = write_textured(textured_trimesh(cut.vertices, cut.faces, uvm.uv, image, cut.normals), out)
     for kind, p in paths.items():
         record.add_artifact(p, {"glb": "textured_mesh", "obj": "textured_mesh", "mtl": "material",
                                 "png": "texture"}[kind])
-    return {"texture_size": size, "texture_coverage": float(covered.mean()), "atlas_vertices": int(len(v)),
+    return {"texture_size": size, "texture_coverage": float(covered.mean()), "atlas_vertices": int(cut.n_vertices),
             "atlas_seconds": t1 - t0, "bake_seconds": time.perf_counter() - t1}
