@@ -62,6 +62,9 @@ from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 
 PARTS = ("textured", "floaters", "resolution")
 DATASETS = {k: GEOMETRY_DATASETS[k] for k in ("cow", "lego", "torus_sky")}
+#: torus_sky without the background-match term (README, "Backgrounds"): the unmasked fit that keeps
+#: floaters and the start sphere's underside, for the cleaning to remove
+DATASETS["torus_sky_no_match"] = [*DATASETS["torus_sky"], "task.train.weights.background_match=0"]
 #: what every fit adds to the default recipe, none of it changing the fit: no turntables, no
 #: evaluation during training (the final one gives the volume renderer's PSNR), the weights kept
 FIT = ["task=fit_images", "task.gif.frames=0", "task.eval.every_steps=0", "task.train.keep_checkpoint=weights"]
@@ -91,18 +94,37 @@ def scoped(extra: list[str], dataset: str) -> list[str]:
     return out
 
 
-def fit(dataset: str, seconds: float, work: Path, extra: list[str]) -> dict:
+def reusable(run_dir: Path, overrides: list[str]) -> dict | None:
+    """``run_task``'s result for the fit already in ``run_dir`` when it is a completed run of
+    exactly ``overrides`` (its record's, less ``progress=false``) that kept its checkpoint; else None."""
+    rec_path = run_dir / "run.json"
+    if not rec_path.is_file() or not (run_dir / "checkpoint.pt").is_file():
+        return None
+    rec = json.loads(rec_path.read_text())
+    if rec.get("status") != "completed" or [o for o in rec.get("overrides", []) if o != "progress=false"] != overrides:
+        return None
+    return {"returncode": 0, "wall_s": rec.get("wall_time_s"), "run_dir": str(run_dir), "status": "completed",
+            "summary": rec.get("summary", {}), "error": None, "reused": True}
+
+
+def fit(dataset: str, seconds: float, work: Path, extra: list[str], reuse: bool = False) -> dict:
     """Fit ``dataset`` by the default recipe for ``seconds`` of training into ``work/fits/<dataset>``
-    (:func:`common.run_task`); the fits[] row: ``dataset``, ``overrides``, ``run_dir``, ``status``,
-    ``wall_s``, ``train_seconds``, ``steps``, ``psnr`` (held-out, volume renderer, dB), ``error``."""
+    (:func:`common.run_task`; with ``reuse``, the completed fit of the same overrides already there,
+    :func:`reusable`); the fits[] row: ``dataset``, ``overrides``, ``run_dir``, ``status``,
+    ``wall_s``, ``train_seconds``, ``steps``, ``psnr`` (held-out, volume renderer, dB), ``error``,
+    ``reused``."""
     ov = [*FIT, *DATASETS[dataset], f"task.train.max_seconds={seconds:g}", *scoped(extra, dataset)]
-    print(f"  fit {dataset}: python -m sdfrecon {' '.join(ov)}", file=sys.stderr, flush=True)
-    res = run_task(ov, work / "fits" / dataset)
+    res = reusable(work / "fits" / dataset, ov) if reuse else None
+    if res is None:
+        print(f"  fit {dataset}: python -m sdfrecon {' '.join(ov)}", file=sys.stderr, flush=True)
+        res = run_task(ov, work / "fits" / dataset)
+    else:
+        print(f"  fit {dataset}: reusing {res['run_dir']}", file=sys.stderr, flush=True)
     s = res.get("summary") or {}
     err = res.get("error")
     return {"dataset": dataset, "overrides": ov, "run_dir": res["run_dir"], "status": res.get("status"),
             "wall_s": res["wall_s"], "train_seconds": s.get("train_seconds"), "steps": s.get("steps"),
-            "psnr": s.get("psnr"), "psnr_views": s.get("psnr_views"),
+            "psnr": s.get("psnr"), "psnr_views": s.get("psnr_views"), "reused": bool(res.get("reused")),
             "error": None if err is None else (err if isinstance(err, str) else json.dumps(err)[:2000])}
 
 
@@ -361,7 +383,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default=",".join(PARTS), help="parts to run, of " + ",".join(PARTS))
     ap.add_argument("--seconds", type=float, default=600.0, help="training seconds of each fit (task.train.max_seconds)")
     ap.add_argument("--datasets", default="cow,lego", help="the textured part's datasets, of cow,lego")
-    ap.add_argument("--floaters-dataset", default="torus_sky", choices=sorted(DATASETS))
+    ap.add_argument("--floaters-dataset", default="torus_sky",
+                    help=f"the floaters part's datasets, comma-separated, of {','.join(sorted(DATASETS))} "
+                    "(torus_sky_no_match: torus_sky without the background-match term, which keeps floaters)")
     ap.add_argument("--resolution-dataset", default="lego", choices=sorted(DATASETS))
     ap.add_argument("--resolutions", default="256,512,1024", help="the resolution part's task.resolution values")
     ap.add_argument("--min-component-frac", type=float, default=0.05,
@@ -372,6 +396,8 @@ def main(argv: list[str] | None = None) -> int:
                     "'<dataset>:<override>' for one dataset only")
     ap.add_argument("--export-extra", default="", help="extra overrides of every export, ';'-separated")
     ap.add_argument("--work", type=Path, default=DEFAULT_WORK, help="the fits and their exports")
+    ap.add_argument("--reuse-fits", action="store_true", help="export the completed fits of the same overrides "
+                    "already under --work instead of training them again")
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--md", type=Path, default=None, help="also write the section into this BENCHMARKS.md")
     ap.add_argument("--md-only", action="store_true", help="only write --md's section from --out")
@@ -385,6 +411,9 @@ def main(argv: list[str] | None = None) -> int:
     bad = [p for p in parts if p not in PARTS]
     if bad or not parts:
         ap.error(f"--only: unknown {bad}; expected some of {','.join(PARTS)}")
+    floater_sets = [d for d in args.floaters_dataset.split(",") if d]
+    if not floater_sets or any(d not in DATASETS for d in floater_sets):
+        ap.error(f"--floaters-dataset: expected some of {','.join(sorted(DATASETS))}, got {args.floaters_dataset!r}")
     datasets = [d for d in args.datasets.split(",") if d]
     if any(d not in ("cow", "lego") for d in datasets):
         ap.error(f"--datasets: expected some of cow,lego, got {args.datasets!r}")
@@ -399,7 +428,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def fitted(ds: str) -> dict | None:
         if ds not in fits:
-            fits[ds] = fit(ds, args.seconds, work, fit_extra)
+            fits[ds] = fit(ds, args.seconds, work, fit_extra, args.reuse_fits)
             r = fits[ds]
             print(f"    {ds}: {r['status']}, {r['steps']} steps, PSNR {_f(r['psnr'], '.2f')}, {r['wall_s']:.0f} s"
                   + (f"  error: {r['error'][:300]}" if r["error"] else ""), file=sys.stderr, flush=True)
@@ -426,19 +455,20 @@ def main(argv: list[str] | None = None) -> int:
             failed |= "error" in row
             new["textured"].append(row)
     if "floaters" in parts:
-        ds = args.floaters_dataset
-        f = fitted(ds)
-        if f is None:
-            new["floaters"] = [{"dataset": ds, "run_dir": fits[ds]["run_dir"], "error": fits[ds]["error"]}]
-            failed = True
-        else:
+        new["floaters"] = []
+        for ds in floater_sets:
+            f = fitted(ds)
+            if f is None:
+                new["floaters"].append({"dataset": ds, "run_dir": fits[ds]["run_dir"], "error": fits[ds]["error"]})
+                failed = True
+                continue
             off = ["task.texture.enabled=false"]
             plain = run_export(f, f"floaters_{ds}_plain", off)
             cleaned = run_export(f, f"floaters_{ds}_clean", off + ["task.clean.visible_only=true",
                                                                      f"task.clean.min_component_frac={args.min_component_frac:g}"])
             row = floaters_row(ds, f, plain, cleaned, args.min_component_frac, args.n_samples)
             failed |= "error" in row
-            new["floaters"] = [row]
+            new["floaters"].append(row)
     if "resolution" in parts:
         ds = args.resolution_dataset
         f = fitted(ds)
@@ -460,6 +490,9 @@ def main(argv: list[str] | None = None) -> int:
                 min_component_frac=args.min_component_frac, supersample=args.supersample, parts=parts)
     data = {"meta": meta, "fits": [*(r for r in old.get("fits", []) if r["dataset"] not in fits), *fits.values()],
             **{p: new.get(p, old.get(p, [])) for p in PARTS}}
+    if "floaters" in new:  # a dataset's row replaces its own; the others' stay
+        data["floaters"] = [*(r for r in old.get("floaters", []) if r.get("dataset") not in floater_sets),
+                            *new["floaters"]]
     data["targets_met"] = {p: [r.get("target_met") for r in data[p] if r.get("target_met") is not None]
                            for p in PARTS}
     atomic_write_json(args.out, data)

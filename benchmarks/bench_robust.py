@@ -27,6 +27,12 @@ count as 0.
     python benchmarks/bench_robust.py --half dev --seeds 2   # the dev half, training seeds 0 and 1
     python benchmarks/bench_robust.py --only thin_rods_13 --max-seconds 60
     python benchmarks/bench_robust.py --setting no_masks --extra "dataset.use_masks=false"
+    python benchmarks/bench_robust.py --setting learned_background \
+        --extra "dataset.use_masks=false;dataset.plain_background=false"
+
+(``no_masks``: the alpha dropped, what a folder of plain RGB renders gives; the defaults then take
+the masks from the plain background, :mod:`sdfrecon.data.plain_background`. ``learned_background``:
+the same with that off, so the background is learned and there is no visual-hull start.)
     python benchmarks/bench_robust.py --sheet-only           # redraw robust.png from robust.json
 
 Results: ``benchmarks/results/robust.json``: ``results[]`` rows in the geometry.json schema
@@ -292,9 +298,10 @@ def contact_sheet(rows: list[dict], path: Path, work: Path | None = None, settin
             a_f.text(0.5, 0.5, "no mesh", ha="center", va="center", transform=a_f.transAxes, fontsize=8)
         cd = _figure(r, "chamfer_l1_frac")
         a_t.set_title(f"{spec.name} ({spec.split})", fontsize=7, loc="left")
-        a_f.set_title(("fit" if setting == "default" else setting) + f": {r['status']}"
-                      + ("" if cd is None else f", CD {100 * cd:.2f}%"), fontsize=7,
+        a_f.set_title(f"fit: {r['status']}" + ("" if cd is None else f", CD {100 * cd:.2f}%"), fontsize=7,
                       color="black" if r["status"] == "completed" else "red", loc="left")
+    if setting != "default":  # the variant's name once, above the tiles (a tile's title has no room)
+        fig.suptitle(f"setting: {setting}", fontsize=8, x=0.005, ha="left")
     fig.tight_layout(pad=0.3, h_pad=0.4, w_pad=0.1)
     from sdfrecon.records.atomic import atomic_file
 

@@ -21,6 +21,7 @@ MEDIA_TYPES: dict[str, str] = {
     ".jpeg": "image/jpeg",
     ".gif": "image/gif",
     ".webp": "image/webp",
+    ".mp4": "video/mp4",  # task=export's view videos (H.264): browsers play them, ranges served
     ".ply": "application/ply",
     ".glb": "model/gltf-binary",
     ".stl": "model/stl",

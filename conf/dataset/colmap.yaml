@@ -24,5 +24,6 @@ view_seed: 0
 cache: true
 cache_dir: null
 up: [0.0, -1.0, 0.0]       # COLMAP's world has no up; -y is the first camera's usual up
+plain_background: auto     # no masks: take them from a background of one colour where the views' borders show one; true / false
 gt_mesh: null              # a ground-truth mesh in COLMAP's world
 n_gt_points: 50000

@@ -20,5 +20,6 @@ view_seed: 0
 cache: true
 cache_dir: null            # null: ~/.cache/sdfrecon/multiview
 up: [0.0, -1.0, 0.0]       # DTU's world: y points down
+plain_background: auto     # no masks: take them from a background of one colour where the views' borders show one; true / false
 gt_mesh: null              # a ground-truth mesh in the input's world coordinates (e.g. a DTU STL point set as a mesh)
 n_gt_points: 50000

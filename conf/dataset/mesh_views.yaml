@@ -45,3 +45,4 @@ gt_mesh: null                # null: the rendered mesh is the ground truth; else
 cache: true                  # renders cached under cache_dir, keyed by the mesh's bytes, every option and the cameras
 cache_dir: null              # null: ~/.cache/sdfrecon/multiview
 up: [0.0, 0.0, 1.0]          # the up axis of cameras, lights and turntables (the cow is y-up: [0, 1, 0])
+plain_background: auto     # no masks: take them from a background of one colour where the views' borders show one; true / false

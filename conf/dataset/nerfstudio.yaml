@@ -22,5 +22,6 @@ view_seed: 0
 cache: true
 cache_dir: null
 up: [0.0, 0.0, 1.0]        # ns-process-data orients +z up
+plain_background: auto     # no masks: take them from a background of one colour where the views' borders show one; true / false
 gt_mesh: null              # a ground-truth mesh in the input's world (before applied_transform)
 n_gt_points: 50000

@@ -36,3 +36,4 @@ view_seed: 0
 n_gt_points: 20000         # ground-truth surface samples for Chamfer / F-score
 gt_mesh: null              # a mesh (file or procedural:<name>) to score against instead of the scene's SDF
 up: [0.0, 0.0, 1.0]
+plain_background: auto     # no masks: take them from a background of one colour where the views' borders show one; true / false

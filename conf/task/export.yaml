@@ -1,7 +1,7 @@
 # Export a finished fit_images or fit_points run without training again:
 #   python -m sdfrecon task=export run=<run directory or id>
 # writes <run>/export/<YYYYmmdd-HHMMSS>/: mesh.ply (+ textured.obj/.mtl/.png and textured.glb for image runs,
-# and with task.views.enabled=true new views: views/<rgb|depth|normal>_NNN.png and views/<rgb|depth|normal>.gif)
+# and with task.views.enabled=true new views: views/<rgb|depth|normal>_NNN.png and views/<rgb|depth|normal>.gif/.mp4)
 defaults:
   - base_export   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - _self_
@@ -27,7 +27,8 @@ texture:
 views:
   enabled: false      # image runs: render new views with the run's volume renderer (PNG a frame, and a GIF)
   path: orbit         # orbit: a ring around the bounding sphere's centre, about the dataset's up;
-                      # cameras / train: the run's own held-out / training cameras (their size; the orbit keys unused)
+                      # cameras / train: the run's own held-out / training cameras (their size; the orbit keys unused);
+                      # dataset: every camera of task.views.dataset, in the run's world (their size)
   frames: 24          # views along the path
   elevation_deg: 30.0 # the ring's height: degrees above its plane, towards the dataset's up
   radius_factor: 1.0  # the ring's radius: the training cameras' mean distance to the centre, times this
@@ -35,4 +36,6 @@ views:
   rgb: true           # colour: views/rgb_NNN.png, views/rgb.gif
   depth: true         # depth along the ray, grey from near (bright) to far on one scale for the path: views/depth_*
   normals: true       # surface normals, (n + 1) / 2 in the scene's axes, white background: views/normal_*
-  fps: 12.0           # the GIFs' frames a second
+  fps: 12.0           # the videos' frames a second
+  video: both         # besides the PNGs, each kind as: gif, mp4 (H.264, imageio-ffmpeg's ffmpeg), both or none
+  dataset: null       # path=dataset: a dataset config node, e.g. {kind: nerf_synthetic, root: DIR, split: test}

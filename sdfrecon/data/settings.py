@@ -43,7 +43,10 @@ class MultiViewSettings(_Kinds):
     count), ``eval_views`` (a count spread evenly, a list of indices, or ``holdout``: the
     dataset's own held-out frames) and ``view_seed``; ``gt_mesh`` (a mesh file or
     ``procedural:<name>`` in the input's world) sampled at ``n_gt_points`` points for Chamfer /
-    F-score; ``up``: the up axis of turntables and pictures (a 3-vector, or an axis name)."""
+    F-score; ``up``: the up axis of turntables and pictures (a 3-vector, or an axis name);
+    ``plain_background``: where the views have no masks, take them from a plain background
+    (:mod:`sdfrecon.data.plain_background`): ``auto`` where the views' borders show one colour,
+    ``true`` (an error where they do not) or ``false`` (fit without masks, the background learned)."""
 
     name: str | None = None
     background: Vec3 = (1.0, 1.0, 1.0)
@@ -53,9 +56,13 @@ class MultiViewSettings(_Kinds):
     gt_mesh: str | None = None
     n_gt_points: int = 50000
     up: Vec3 = (0.0, 0.0, 1.0)
+    plain_background: bool | str = "auto"
 
     def __post_init__(self) -> None:
         self._check_kind()
+        if self.plain_background not in (True, False, "auto") or isinstance(self.plain_background, int) and \
+                not isinstance(self.plain_background, bool):
+            raise ConfigError("dataset.plain_background", f"expected auto, true or false, got {self.plain_background!r}")
         if self.name is not None:
             set_frozen(self, "name", str(self.name))
         set_frozen(self, "background", _background(self.background))

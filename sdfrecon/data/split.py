@@ -22,6 +22,7 @@ from sdfrecon.data.environment import ENVIRONMENTS, with_environment
 from sdfrecon.data.kinds import as_settings
 from sdfrecon.data.multiview import MultiViewDataset
 from sdfrecon.data.nerf_synthetic import load_nerf_synthetic
+from sdfrecon.data.plain_background import PlainBackground, with_plain_background
 from sdfrecon.data.points_settings import ScenePointsSettings
 from sdfrecon.data.settings import (DtuSettings, MeshViewsSettings, MultiViewSettings, NerfstudioSettings,
                                     NerfSyntheticSettings, SyntheticSettings)
@@ -48,6 +49,7 @@ class ViewSplit:
     gt_normals: np.ndarray | None = None
     gt_mesh: Mesh | None = None
     gt_mesh_source: str | None = None
+    plain_background: PlainBackground | None = None
 
     def describe(self) -> dict[str, Any]:
         """JSON-friendly summary of the split (for ``run.json``)."""
@@ -58,7 +60,8 @@ class ViewSplit:
                 "size": [self.full.height, self.full.width],
                 "bound_center": self.full.bound_center.tolist(), "bound_radius": self.full.bound_radius,
                 "background": list(self.full.background), "has_geometry": self.gt_points is not None,
-                "gt_mesh": self.gt_mesh_source}
+                "gt_mesh": self.gt_mesh_source, "has_masks": self.full.masks is not None,
+                **({} if self.plain_background is None else {"plain_background": self.plain_background.as_record()})}
 
 
 def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
@@ -121,6 +124,7 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
         from sdfrecon.data.colmap import colmap_from_config
 
         ds = colmap_from_config(s)
+    ds, plain = with_plain_background(ds, s.plain_background)  # before the bound: its masks give the hull
     if s.gt_mesh is not None:
         from sdfrecon.data.procedural import load_mesh_source
 
@@ -139,7 +143,7 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
     if getattr(s, "bound", None) == "views":
         ds = _bound_from_training_views(ds, train_idx, s.bound_margin)  # type: ignore[attr-defined]
     return ViewSplit(ds, ds.subset(train_idx), ds.subset(eval_idx), train_idx, eval_idx,
-                     gt_points, gt_normals, gt_mesh, gt_src)
+                     gt_points, gt_normals, gt_mesh, gt_src, plain)
 
 
 def _bound_from_training_views(ds: MultiViewDataset, train_idx: list[int], margin: float) -> MultiViewDataset:

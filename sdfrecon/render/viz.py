@@ -54,6 +54,41 @@ def save_gif(path: str | os.PathLike, frames: Sequence, fps: float = 12.0) -> Pa
     return Path(path)
 
 
+def save_mp4(path: str | os.PathLike, frames: Sequence, fps: float = 12.0) -> Path:
+    """Write frames (each H×W×3; sizes may differ) as an H.264 MP4 (yuv420p, which players and
+    browsers take) at ``fps`` frames per second with the ffmpeg that imageio-ffmpeg bundles; return
+    the path. Each frame is padded with black, centred, to the largest frame's size rounded up to
+    even (yuv420p's chroma is subsampled 2×2). Written beside ``path`` and moved into place."""
+    import imageio_ffmpeg
+
+    if not frames:
+        raise ValueError(f"{path}: no frames to write")
+    imgs = [to_uint8(f) for f in frames]
+    h = max(i.shape[0] for i in imgs) + 1 & ~1
+    w = max(i.shape[1] for i in imgs) + 1 & ~1
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")  # ffmpeg picks the format by suffix
+    writer = None
+    try:
+        writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=float(fps), codec="libx264", quality=8,
+                                             macro_block_size=2, ffmpeg_log_level="error")
+        writer.send(None)  # start ffmpeg
+        for img in imgs:
+            canvas = np.zeros((h, w, 3), dtype=np.uint8)
+            y, x = (h - img.shape[0]) // 2, (w - img.shape[1]) // 2
+            canvas[y:y + img.shape[0], x:x + img.shape[1]] = img[..., :3]
+            writer.send(np.ascontiguousarray(canvas))
+        writer.close()
+        writer = None
+        os.replace(tmp, path)
+    finally:
+        if writer is not None:
+            writer.close()  # stops ffmpeg
+        tmp.unlink(missing_ok=True)
+    return path
+
+
 def _pyvista():
     """Import pyvista for off-screen rendering (EGL when there is no X display)."""
     if not os.environ.get("DISPLAY"):

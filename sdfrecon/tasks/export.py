@@ -14,7 +14,7 @@ of its own (task ``export``, ``source``: the run's id, directory and task):
   and ``textured.glb`` (the texture embedded), baked from the colour net
   (:mod:`sdfrecon.geometry.texture`);
 - image runs with ``task.views.enabled``: views along an orbit (or from the run's own held-out or
-  training cameras: ``task.views.path``) rendered by the run's volume renderer, ``views/<rgb|depth|normal>_NNN.png`` and a GIF of each (:func:`_views`).
+  training cameras, or those of another dataset: ``task.views.path``) rendered by the run's volume renderer, ``views/<rgb|depth|normal>_NNN.png`` and a GIF and an MP4 of each (:func:`_views`).
 
 A run that is not a completed fit with a checkpoint is a :class:`ConfigError` naming ``run``.
 """
@@ -102,6 +102,11 @@ def load_fitter(src_cfg: DictConfig, task: str, checkpoint: Path, device: torch.
         from sdfrecon.tasks.image_fitter import build_fitter
     else:
         from sdfrecon.tasks.fit_points import build_fitter
+    if task == "fit_images" and OmegaConf.select(src_cfg, "task.train.start", default=None) is not None:
+        # the start shape (a visual hull: seconds of carving) is in the checkpoint already, as the
+        # grid SDF's prior buffer; starting from the sphere builds the same modules without it
+        src_cfg = src_cfg.copy()
+        OmegaConf.update(src_cfg, "task.train.start", "sphere")
     fitter = build_fitter(src_cfg, device)
     if st.get("model_cfg") != fitter.model_cfg:
         raise ConfigError("run", f"{checkpoint}: made with another model config than run.json's")
@@ -198,9 +203,9 @@ def _views(fitter: Any, v: ExportViewSettings, src_cfg: DictConfig, out: Path, r
     """Render the views of ``v`` (``task.views``; ``path``: ``orbit``, ``frames`` cameras on a ring
     about the dataset's up, :func:`~sdfrecon.tasks.fit_images.turntable_cameras`; ``cameras`` or
     ``train``: the run's own held-out or training cameras as its dataset has them, their size and
-    intrinsics) with the run's volume renderer and write each kind asked for as
-    ``views/<kind>_NNN.png`` (NNN: the frame) and ``views/<kind>.gif``; returns the summary's view
-    keys.
+    intrinsics; ``dataset``: :func:`dataset_cameras`) with the run's volume renderer and write each
+    kind asked for as ``views/<kind>_NNN.png`` (NNN: the frame) and, by ``video``,
+    ``views/<kind>.gif`` and/or ``views/<kind>.mp4``; returns the summary's view keys.
 
     Kinds: ``rgb``; ``depth`` along the ray in the scene's units, grey from bright (near) to dark
     (far) on one scale for the whole path, ``[nearest camera distance − bound radius, farthest +
@@ -209,13 +214,15 @@ def _views(fitter: Any, v: ExportViewSettings, src_cfg: DictConfig, out: Path, r
     as the run's evaluation images.
     """
     from sdfrecon.data.settings import MultiViewSettings
-    from sdfrecon.render.viz import colorize, save_gif, save_png, to_uint8
+    from sdfrecon.render.viz import colorize, save_gif, save_mp4, save_png, to_uint8
     from sdfrecon.tasks.fit_images import turntable_cameras
 
     split = fitter.split
     up = MultiViewSettings.from_config(src_cfg.dataset).up  # a 3-vector in the scene's axes
     if v.path == "orbit":
         cams = turntable_cameras(split, v.frames, v.resolution, up, v.elevation_deg, v.radius_factor)
+    elif v.path == "dataset":
+        cams = dataset_cameras(v.dataset, split.full.world_from_scene)
     else:  # the run's own cameras (scene coordinates, as the orbit's)
         cams = list((split.eval if v.path == "cameras" else split.train).cameras)
     dists = [float((c.center - split.full.bound_center.double()).norm()) for c in cams]
@@ -237,12 +244,37 @@ def _views(fitter: Any, v: ExportViewSettings, src_cfg: DictConfig, out: Path, r
             record.add_artifact(save_png(out / "views" / f"{k}_{i:03d}.png", img), "image")
             frames[k].append(img)
     for k in kinds:
-        record.add_artifact(save_gif(out / "views" / f"{k}.gif", frames[k], fps=v.fps), "gif")
-    return {"views_path": v.path, "views_frames": len(cams),
+        if v.video in ("gif", "both"):
+            record.add_artifact(save_gif(out / "views" / f"{k}.gif", frames[k], fps=v.fps), "gif")
+        if v.video in ("mp4", "both"):
+            record.add_artifact(save_mp4(out / "views" / f"{k}.mp4", frames[k], fps=v.fps), "video")
+    return {"views_path": v.path, "views_frames": len(cams), "views_video": v.video,
             **({"views_resolution": v.resolution} if v.path == "orbit" else {}),
             "views_size": [cams[0].width, cams[0].height], "views_kinds": kinds,
             "views_radius": float(np.mean(dists)), "views_depth_range": [lo, hi],
             "views_seconds": time.perf_counter() - t0}
+
+
+def dataset_cameras(dataset_cfg: dict[str, Any], world_from_run: np.ndarray | None) -> list:
+    """Every camera of the dataset config ``dataset_cfg`` (``task.views.dataset``: any kind
+    :func:`~sdfrecon.data.split.load_multiview` reads, at its ``size``) in the scene coordinates of
+    the run whose input world ``world_from_run`` leads to (None: the run's scene is its world).
+    Each loader may normalise its input (a scale matrix, COLMAP's points): both go through the
+    input's world, ``run ← world ← dataset``, so a capture of the same object in the same world
+    lands where the run's own cameras would. Errors name ``task.views.dataset``."""
+    from sdfrecon.data.split import load_multiview
+
+    cfg = {"eval_views": 1, **dataset_cfg}  # the split is not used: one held-out view keeps it valid
+    try:
+        ds = load_multiview(cfg).full
+    except ConfigError as e:
+        raise ConfigError(f"task.views.{e.field}", str(e)[len(e.field) + 2:]) from e
+    except (OSError, ValueError) as e:
+        raise ConfigError("task.views.dataset", str(e)) from e
+    eye = np.eye(4)
+    m = np.linalg.inv(eye if world_from_run is None else world_from_run) @ \
+        (eye if ds.world_from_scene is None else ds.world_from_scene)
+    return list((ds if np.allclose(m, eye) else ds.transformed(m)).cameras)
 
 
 def _texture(mesh: Mesh, field: Any, device: torch.device, size: int, padding: int, world: np.ndarray | None,

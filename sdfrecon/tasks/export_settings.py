@@ -5,10 +5,12 @@ Every class checks its values on construction and refuses unknown keys, raising
 :class:`~sdfrecon.config.errors.ConfigError` with the full key."""
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from sdfrecon.config.errors import ConfigError, require_flags, require_int, set_frozen
+from sdfrecon.config.root import to_plain
 from sdfrecon.config.settings_base import Node, require_number
 from sdfrecon.tasks.fit_settings import nested
 
@@ -56,8 +58,12 @@ class ExportTextureSettings(Node):
         require_int("task.texture.padding", self.padding, 0)
 
 
-VIEW_PATHS = ("orbit", "cameras", "train")
-"""The camera paths ``task.views.path`` names: a ring, the run's held-out cameras, its training cameras."""
+VIEW_PATHS = ("orbit", "cameras", "train", "dataset")
+"""The camera paths ``task.views.path`` names: a ring, the run's held-out cameras, its training
+cameras, the cameras of another dataset (``task.views.dataset``)."""
+
+VIDEO_KINDS = ("gif", "mp4", "both", "none")
+"""What ``task.views.video`` writes of each kind's frames besides the PNGs."""
 
 
 @dataclass(frozen=True)
@@ -67,9 +73,13 @@ class ExportViewSettings(Node):
     around the bounding sphere's centre, raised ``elevation_deg`` degrees towards the dataset's up,
     at the training cameras' mean distance times ``radius_factor``, with their field of view,
     ``resolution`` pixels square; ``cameras`` (``train``): the run's own held-out (training)
-    cameras as its dataset has them, each its size and intrinsics (``frames``, ``elevation_deg``,
-    ``radius_factor`` and ``resolution`` are the orbit's alone). Each of ``rgb``, ``depth`` and ``normals`` is written as a PNG a
-    frame and a GIF at ``fps`` frames a second."""
+    cameras as its dataset has them, each its size and intrinsics; ``dataset``: every camera of
+    the dataset config node ``dataset`` (any layout the loaders read, e.g. ``{kind: nerf_synthetic,
+    root: DIR, split: test}``), taken into the run's frame through the input's world, so a capture
+    of the same object in the same world gives its own views (``frames``, ``elevation_deg``,
+    ``radius_factor`` and ``resolution`` are the orbit's alone). Each of ``rgb``, ``depth`` and
+    ``normals`` is written as a PNG a frame and, by ``video``, a GIF and/or an MP4 (H.264, the
+    ffmpeg that imageio-ffmpeg bundles) at ``fps`` frames a second."""
 
     NODE: ClassVar[str] = "task.views"
 
@@ -83,11 +93,25 @@ class ExportViewSettings(Node):
     depth: bool = True
     normals: bool = True
     fps: float = 12.0
+    video: str = "both"
+    dataset: Any = None
 
     def __post_init__(self) -> None:
         require_flags(self, "task.views.")
         if self.path not in VIEW_PATHS:
             raise ConfigError("task.views.path", f"must be one of {', '.join(VIEW_PATHS)}, got {self.path!r}")
+        if self.video not in VIDEO_KINDS:
+            raise ConfigError("task.views.video", f"must be one of {', '.join(VIDEO_KINDS)}, got {self.video!r}")
+        if self.path == "dataset":
+            d = to_plain(self.dataset)
+            if not isinstance(d, Mapping) or not d.get("kind"):
+                raise ConfigError("task.views.dataset", "path=dataset takes its cameras from a dataset config with a "
+                                  "kind, e.g. task.views.dataset={kind:nerf_synthetic,root:DIR,split:test}; "
+                                  f"got {d!r}")
+            set_frozen(self, "dataset", dict(d))
+        elif self.dataset is not None:
+            raise ConfigError("task.views.dataset", f"is given but task.views.path={self.path}: set path=dataset "
+                              "to render its cameras")
         require_int("task.views.frames", self.frames, 1)
         set_frozen(self, "elevation_deg", require_number(
             "task.views.elevation_deg", self.elevation_deg, -90.0, 90.0, open_low=True, open_high=True,

@@ -29,6 +29,24 @@ def test_scoped_overrides_pick_their_dataset():
     assert be.scoped(extra, "lego") == ["a=1", "c=3", "dataset.path=procedural:hex_nut"]
 
 
+def test_a_fit_is_reused_only_when_it_is_the_same_completed_one(tmp_path):
+    """--reuse-fits: a completed run of exactly the overrides that kept its checkpoint, nothing else."""
+    ov = ["task=fit_images", "dataset=lego", "task.train.max_seconds=600"]
+    d = tmp_path / "lego"
+    d.mkdir()
+    assert be.reusable(d, ov) is None  # no run there
+    rec = {"status": "completed", "overrides": [*ov, "progress=false"], "wall_time_s": 630.5,
+           "summary": {"steps": 3100, "psnr": 28.7}}
+    (d / "run.json").write_text(json.dumps(rec))
+    assert be.reusable(d, ov) is None  # no checkpoint
+    (d / "checkpoint.pt").write_bytes(b"x")
+    got = be.reusable(d, ov)
+    assert got["reused"] and got["status"] == "completed" and got["wall_s"] == 630.5 and got["summary"]["steps"] == 3100
+    assert be.reusable(d, [*ov[:-1], "task.train.max_seconds=300"]) is None  # another recipe
+    (d / "run.json").write_text(json.dumps({**rec, "status": "failed"}))
+    assert be.reusable(d, ov) is None
+
+
 def test_the_script_runs_every_part_tiny(tmp_path):
     out, md = tmp_path / "export.json", tmp_path / "BENCHMARKS.md"
     md.write_text("# Benchmarks\n\n## Other\n\nx\n")
@@ -41,7 +59,7 @@ def test_the_script_runs_every_part_tiny(tmp_path):
     data = json.loads(out.read_text())
     assert data["meta"]["benchmark"] == "export" and data["meta"]["cpu"] and data["meta"]["seconds"] == 30
     (f,) = data["fits"]
-    assert f["dataset"] == "cow" and f["status"] == "completed" and f["steps"] == 10
+    assert f["dataset"] == "cow" and f["status"] == "completed" and f["steps"] == 10 and not f["reused"]
     assert "task.train.keep_checkpoint=weights" in f["overrides"] and "task.train.max_seconds=30" in f["overrides"]
 
     (t,) = data["textured"]

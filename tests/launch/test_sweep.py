@@ -178,28 +178,33 @@ def only_sweep(tmp_path: Path, name: str) -> Path:
     return d
 
 
-def test_quick_two_job_sweep_completes_and_its_report_lists_both(tmp_path):
-    """`+sweep=beta` with two points runs both jobs in parallel (joblib, one torch thread each)
-    and the callback writes the report: both jobs in the table, the β plot, the contact sheet."""
-    proc = run_sweep(tmp_path, "+sweep=beta", "sweep_point=fixed_0.01,learned", *TINY)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+def test_quick_sweep_completes_its_jobs_reports_them_and_fails_on_the_broken_one(tmp_path):
+    """`+sweep=beta` with three points runs the jobs in parallel (joblib, one torch thread each);
+    one forced to fail (β < 0) is recorded failed, the others complete, the sweep exits 1 naming
+    the failure, and the callback writes the report: every job in the table (the failed one with
+    its error), the β plot, the contact sheet."""
+    proc = run_sweep(tmp_path, "+sweep=beta", "+sweep_points.broken={beta: -1.0, learn_beta: false}",
+                     "sweep_point=broken,fixed_0.01,learned", *TINY)
+    assert proc.returncode == 1 and "1 sweep job(s) failed" in proc.stderr, proc.stderr[-3000:]
     sweep = only_sweep(tmp_path, "beta")
-    recs = [json.loads((sweep / str(i) / "run.json").read_text()) for i in (0, 1)]
-    assert [r["status"] for r in recs] == ["completed", "completed"]
-    assert [r["summary"]["torch_threads"] for r in recs] == [1, 1]
+    recs = [json.loads((sweep / str(i) / "run.json").read_text()) for i in (0, 1, 2)]
+    assert [r["status"] for r in recs] == ["failed", "completed", "completed"]
+    assert [r["summary"]["torch_threads"] for r in recs[1:]] == [1, 1]
     report = json.loads((sweep / "report.json").read_text())
-    assert report["counts"] == {"completed": 2}
-    assert [j["job"] for j in report["jobs"]] == ["0", "1"]
+    assert report["counts"] == {"completed": 2, "failed": 1}
+    assert [(j["job"], j["status"]) for j in report["jobs"]] == [("0", "failed"), ("1", "completed"), ("2", "completed")]
+    assert "model.density.beta" in report["jobs"][0]["error"]
     assert "model.density.beta" in report["swept"] and "model.density.learn_beta" in report["swept"]
     assert all(j["metrics"]["psnr"] is not None and j["metrics"]["chamfer_l1_pct"] is not None
-               for j in report["jobs"])
+               for j in report["jobs"][1:])
     md = (sweep / "report.md").read_text()
+    assert "job 0" in md and "failed: ConfigError" in md
     # (★ marks the best job of its dataset)
-    assert re.search(r"\| 0( ★)? \| completed( \(collapsed\))? \| 0\.01 \| False \|", md), md
-    assert re.search(r"\| 1( ★)? \| completed( \(collapsed\))? \| 0\.05 \| True \|", md), md
+    assert re.search(r"\| 1( ★)? \| completed( \(collapsed\))? \| 0\.01 \| False \|", md), md
+    assert re.search(r"\| 2( ★)? \| completed( \(collapsed\))? \| 0\.05 \| True \|", md), md
     for png in ("metrics.png", "vs_beta.png", "psnr_vs_time.png", "contact_sheet.png"):
         assert (sweep / png).stat().st_size > 1000, png
-    assert f"sweep report: {sweep / 'report.md'}" in proc.stdout
+    assert f"sweep report: {sweep / 'report.md'}" in proc.stdout + proc.stderr
 
 
 def test_views_sweep_over_two_seeds_reports_mean_and_spread(tmp_path):
@@ -230,19 +235,6 @@ def test_views_sweep_over_two_seeds_reports_mean_and_spread(tmp_path):
     assert pair["beyond_noise"] is (pair["p"] < ALPHA), pair
     md = (sweep / "report.md").read_text()
     assert "## Over seeds" in md and " ± " in md and "seed noise" in md
-
-
-def test_a_job_forced_to_fail_shows_failed_in_the_report_and_the_other_completes(tmp_path):
-    proc = run_sweep(tmp_path, "+sweep=beta", "+sweep_points.broken={beta: -1.0, learn_beta: false}",
-                     "sweep_point=broken,fixed_0.05", *TINY)
-    assert proc.returncode == 1
-    assert "1 sweep job(s) failed" in proc.stderr
-    sweep = only_sweep(tmp_path, "beta")
-    report = json.loads((sweep / "report.json").read_text())
-    assert [(j["job"], j["status"]) for j in report["jobs"]] == [("0", "failed"), ("1", "completed")]
-    assert "model.density.beta" in report["jobs"][0]["error"]
-    md = (sweep / "report.md").read_text()
-    assert "job 0" in md and "failed: ConfigError" in md
 
 
 @pytest.mark.ray

@@ -94,7 +94,7 @@ def test_export_writes_its_record_linked_to_the_run(fitted, exported):
     views = {f"views/{k}_{i:03d}.png": "image" for k in VIEW_KINDS for i in range(4)}
     assert kinds == {"mesh.ply": "mesh", "textured.glb": "textured_mesh", "textured.obj": "textured_mesh",
                      "textured.mtl": "material", "textured.png": "texture", **views,
-                     **{f"views/{k}.gif": "gif" for k in VIEW_KINDS}}
+                     **{f"views/{k}.gif": "gif" for k in VIEW_KINDS}, **{f"views/{k}.mp4": "video" for k in VIEW_KINDS}}
 
 
 def test_the_service_shows_the_export_on_its_runs_page(fitted, exported, tmp_path):
@@ -110,7 +110,9 @@ def test_the_service_shows_the_export_on_its_runs_page(fitted, exported, tmp_pat
         (x,) = c.get(f"/api/runs/{rid}/exports").json()["items"]
         assert x["name"] == exported.name and x["status"] == "completed"
         assert (x["resolution"], x["faces"], x["components"], x["texture_size"]) == (64, s["faces"], 1, 256)
-        assert x["level"] == s["mesh_level"] and len(x["files"]) == 5 + 15 and all(f["exists"] for f in x["files"])
+        assert x["level"] == s["mesh_level"] and len(x["files"]) == 5 + 18 and all(f["exists"] for f in x["files"])
+        mp4 = c.get(f"/api/runs/{rid}/files/export/{exported.name}/views/rgb.mp4", headers={"Range": "bytes=0-99"})
+        assert mp4.status_code == 206 and mp4.headers["content-type"] == "video/mp4" and len(mp4.content) == 100
         glb = c.get(f"/api/runs/{rid}/files/export/{exported.name}/textured.glb")
         assert glb.status_code == 200 and glb.content == (exported / "textured.glb").read_bytes()
         assert c.get(f"/api/runs/{rid}/meshes/export--{exported.name}--mesh.glb").content[:4] == b"glTF"
@@ -198,6 +200,11 @@ def test_new_views_along_an_orbit(fitted, exported, fitter):
     for k in VIEW_KINDS:
         gif = Image.open(exported / "views" / f"{k}.gif")
         assert gif.n_frames == 4 and gif.size == (24, 24)
+        # the MP4 (H.264, lossy) holds the same 4 frames, to a few grey levels on average
+        pngs = [np.asarray(Image.open(exported / "views" / f"{k}_{i:03d}.png").convert("RGB"), float) for i in range(4)]
+        frames = _mp4_frames(exported / "views" / f"{k}.mp4")
+        assert len(frames) == 4 and frames[0].shape == (24, 24, 3)
+        assert max(np.abs(f - p).mean() for f, p in zip(frames, pngs)) < 8.0
     grey = (hi - lo) / (0.85 * 255)  # the distance one grey level of the depth PNGs spans
     errs, agree = [], []
     for i, cam in enumerate(turntable_cameras(fitter.split, 4, 24, (0.0, 0.0, 1.0), 40.0, 1.2)):
@@ -250,6 +257,56 @@ def test_views_from_the_runs_own_cameras(fitted, fitter, tmp_path, path):
         png = np.asarray(Image.open(out / "views" / f"rgb_{i:03d}.png").convert("RGB"), float)
         assert np.abs(png - 255 * fitter.render_camera(cam).rgb.numpy()).max() <= 1.5
     assert Image.open(out / "views" / "rgb.gif").n_frames == len(cams)
+
+def _mp4_frames(path: Path) -> list[np.ndarray]:
+    """An MP4's frames (H, W, 3) float in [0, 255], read back through imageio-ffmpeg's ffmpeg."""
+    import imageio_ffmpeg
+
+    gen = imageio_ffmpeg.read_frames(str(path))
+    meta = next(gen)
+    w, h = meta["size"]
+    return [np.frombuffer(f, np.uint8).reshape(h, w, 3).astype(float) for f in gen]
+
+
+def test_views_from_another_datasets_cameras(fitted, fitter, tmp_path):
+    """task.views.path=dataset: the cameras of another capture of the same world (here the run's
+    held-out views written as a Blender folder), each PNG the volume renderer's view of that
+    camera; an MP4 alone with video=mp4. Cameras of a dataset pass through the input's world: a
+    run whose scene is the world scaled by 2 and shifted sees them scaled and shifted the other way."""
+    from PIL import Image
+
+    from sdfrecon.data.nerf_synthetic import write_nerf_synthetic
+    from sdfrecon.records.runs import RunRecord
+    from sdfrecon.tasks.export import _views, dataset_cameras
+    from sdfrecon.tasks.export_settings import ExportViewSettings
+
+    _, run_dir = fitted
+    src_cfg = OmegaConf.create(json.loads((run_dir / "run.json").read_text())["config"])
+    write_nerf_synthetic(tmp_path / "other", fitter.split.eval)
+    other = {"kind": "nerf_synthetic", "root": str(tmp_path / "other"), "size": None}
+    out = tmp_path / "x"
+    rec = RunRecord.create(out, task="export", runs_root=tmp_path)
+    v = ExportViewSettings.from_config({"enabled": True, "path": "dataset", "dataset": other, "depth": False,
+                                        "normals": False, "video": "mp4"})
+    s = _views(fitter, v, src_cfg, out, rec, lambda it, total=None: it)
+    cams = fitter.split.eval.cameras
+    assert s["views_path"] == "dataset" and s["views_frames"] == len(cams) == 2 and s["views_size"] == [24, 24]
+    for i, cam in enumerate(cams):
+        png = np.asarray(Image.open(out / "views" / f"rgb_{i:03d}.png").convert("RGB"), float)
+        assert np.abs(png - 255 * fitter.render_camera(cam).rgb.numpy()).max() <= 1.5
+    assert len(_mp4_frames(out / "views" / "rgb.mp4")) == 2 and not (out / "views" / "rgb.gif").exists()
+    kinds = {a["path"]: a["kind"] for a in rec.data["artifacts"]}
+    assert kinds["views/rgb.mp4"] == "video"
+    world = np.diag([2.0, 2.0, 2.0, 1.0])
+    world[:3, 3] = (0.5, -1.0, 0.25)  # world = 2 · scene + t: scene = (world − t) / 2
+    moved = dataset_cameras(other, world)
+    for a, b in zip(moved, cams):
+        assert np.allclose(a.center.numpy(), (b.center.numpy() - world[:3, 3]) / 2, atol=1e-5)
+        assert np.allclose(a.c2w.numpy()[:3, :3], b.c2w.numpy()[:3, :3], atol=1e-5)
+    with pytest.raises(ConfigError) as e:
+        dataset_cameras({"kind": "nerf_synthetic", "root": str(tmp_path / "nowhere")}, None)
+    assert e.value.field.startswith("task.views.") and "nowhere" in str(e.value)
+
 
 def test_cleaning_drops_planted_floaters(exported, fitter):
     m = load_mesh(exported / "mesh.ply")
@@ -316,7 +373,10 @@ def test_the_command_line_refuses_a_run_without_checkpoint(fitted, tmp_path):
                                        ("views", {"path": "spiral"}), ("views", {"frames": 0}),
                                        ("views", {"elevation_deg": 90}), ("views", {"radius_factor": 0}),
                                        ("views", {"resolution": 5000}), ("views", {"depth": "yes"}),
-                                       ("views", {"enabled": True, "rgb": False, "depth": False, "normals": False})])
+                                       ("views", {"enabled": True, "rgb": False, "depth": False, "normals": False}),
+                                       ("views", {"video": "avi"}), ("views", {"path": "dataset"}),
+                                       ("views", {"path": "dataset", "dataset": {"root": "x"}}),
+                                       ("views", {"dataset": {"kind": "nerf_synthetic", "root": "x"}})])
 def test_settings_name_the_bad_key(key, value):
     with pytest.raises(ConfigError) as e:
         ExportTaskSettings.from_config({key: value})

@@ -309,7 +309,8 @@ def test_the_mesh_level_comes_from_the_masks_and_is_recorded():
     r0 = float(np.linalg.norm(m0.vertices - f.split.full.bound_center.numpy(), axis=1).mean())
     r5 = float(np.linalg.norm(m5.vertices - f.split.full.bound_center.numpy(), axis=1).mean())
     assert r5 > r0 + 0.02, (r0, r5)
-    g = build_fitter(cfg_for("task.train.steps=1", "dataset.use_masks=false"), torch.device("cpu"))
+    g = build_fitter(cfg_for("task.train.steps=1", "dataset.use_masks=false", "dataset.plain_background=false"),
+                     torch.device("cpu"))
     assert g.mesh_level("auto").level == 0.0 and "no masks" in g.mesh_level("auto").reason
 
 
