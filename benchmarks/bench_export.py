@@ -434,6 +434,9 @@ def main(argv: list[str] | None = None) -> int:
                   + (f"  error: {r['error'][:300]}" if r["error"] else ""), file=sys.stderr, flush=True)
         return fits[ds] if fits[ds]["status"] == "completed" else None
 
+    def unfit(ds: str) -> dict:  # a part's row for a dataset whose fit failed
+        return {"dataset": ds, "run_dir": fits[ds]["run_dir"], "error": fits[ds]["error"]}
+
     def run_export(f: dict, name: str, ov: list[str]) -> dict:
         print(f"  export {name}", file=sys.stderr, flush=True)
         ex = export(Path(f["run_dir"]), [*ex_extra, *ov], work / "logs" / f"export_{name}.log")
@@ -448,7 +451,7 @@ def main(argv: list[str] | None = None) -> int:
         for ds in datasets:
             f = fitted(ds)
             if f is None:
-                new["textured"].append({"dataset": ds, "run_dir": fits[ds]["run_dir"], "error": fits[ds]["error"]})
+                new["textured"].append(unfit(ds))
                 failed = True
                 continue
             row = textured_row(ds, f, run_export(f, f"textured_{ds}", []), args.supersample, work)
@@ -459,7 +462,7 @@ def main(argv: list[str] | None = None) -> int:
         for ds in floater_sets:
             f = fitted(ds)
             if f is None:
-                new["floaters"].append({"dataset": ds, "run_dir": fits[ds]["run_dir"], "error": fits[ds]["error"]})
+                new["floaters"].append(unfit(ds))
                 failed = True
                 continue
             off = ["task.texture.enabled=false"]

@@ -60,8 +60,7 @@ class MultiViewSettings(_Kinds):
 
     def __post_init__(self) -> None:
         self._check_kind()
-        if self.plain_background not in (True, False, "auto") or isinstance(self.plain_background, int) and \
-                not isinstance(self.plain_background, bool):
+        if not (isinstance(self.plain_background, bool) or self.plain_background == "auto"):
             raise ConfigError("dataset.plain_background", f"expected auto, true or false, got {self.plain_background!r}")
         if self.name is not None:
             set_frozen(self, "name", str(self.name))

@@ -264,7 +264,8 @@ def dataset_cameras(dataset_cfg: dict[str, Any], world_from_run: np.ndarray | No
     lands where the run's own cameras would. Errors name ``task.views.dataset``."""
     from sdfrecon.data.split import load_multiview
 
-    cfg = {"eval_views": 1, **dataset_cfg}  # the split is not used: one held-out view keeps it valid
+    # the split is not used (one held-out view keeps it valid), nor masks: no plain-background search
+    cfg = {"eval_views": 1, "plain_background": False, **dataset_cfg}
     try:
         ds = load_multiview(cfg).full
     except ConfigError as e:
