@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep bench-export sweep-views test-cluster serve clean help
+.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep bench-export bench-photos bench-supervised sweep-views test-cluster serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
@@ -27,6 +27,8 @@ help:
 	@echo "make bench-disk   disk a completed lego run keeps, by artifact, per keep_checkpoint mode (~8 min)"
 	@echo "make bench-sweep  the views sweep under +profile=ranking with 3 seeds, timed, verdicts read back (~30 min)"
 	@echo "make bench-export task=export on finished runs: textured cow and lego against the volume renderer, floaters cleaned, 1024³ time and memory (~45 min)"
+	@echo "make bench-supervised lego: the assignment's recipe with the default's mask term and hit rays beside the plain one and the default (~40 min)"
+	@echo "make bench-photos dataset=photos: SfM poses of 60 rendered photos against the truth, 3 unrelated photos, fits on SfM vs true poses (~50 min)"
 	@echo "make sweep-views  20 views against all, VolSDF and NeuS, torus and lego, 3 seeds: the answer in ~30 min"
 
 setup:
@@ -56,7 +58,7 @@ stress: setup
 sweeps-quick: setup
 	rc=0; for s in beta s views density; do $(PY) -m sdfrecon +sweep=$$s +profile=quick || rc=1; done; exit $$rc
 
-bench: bench-trace bench-points bench-volsdf bench-geometry bench-layouts bench-robust bench-skips bench-service bench-threads bench-disk bench-sweep bench-export
+bench: bench-trace bench-points bench-volsdf bench-geometry bench-layouts bench-robust bench-skips bench-service bench-threads bench-disk bench-sweep bench-export bench-photos
 	$(PY) benchmarks/report.py
 
 # every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
@@ -117,8 +119,17 @@ bench-sweep: setup
 bench-export: setup
 	$(PY) benchmarks/bench_export.py --out benchmarks/results/export.json --md benchmarks/BENCHMARKS.md
 
+# issue 34: a rendered photo capture posed by pycolmap, scored against its true cameras; three unrelated
+# photos; the default fit on the SfM poses against the same fit on the true ones (with and without masks)
+bench-photos: setup
+	$(PY) benchmarks/bench_photos.py --out benchmarks/results/photos.json --md benchmarks/BENCHMARKS.md
+
 sweep-views: setup
 	$(PY) -m sdfrecon +sweep=views +profile=ranking seeds=3
+
+# issue 32: the assignment's recipe with the default's supervision (mask term, hit rays) beside the plain one
+bench-supervised: setup
+	$(PY) benchmarks/bench_volsdf.py --datasets lego --settings assignment,assignment_supervised,default --out benchmarks/results/supervised.json
 
 # not in `make bench`: the hash grid is optional and loses on this CPU (BENCHMARKS.md keeps its section)
 bench-hashgrid: setup

@@ -57,7 +57,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from bench_geometry import DATASETS as GEOMETRY_DATASETS  # noqa: E402
-from common import cpu_model, machine_meta, run_task  # noqa: E402
+from common import cpu_model, machine_meta, run_task, section_frame, write_md_section  # noqa: E402
 from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 
 PARTS = ("textured", "floaters", "resolution")
@@ -335,24 +335,21 @@ def tables(data: dict) -> list[str]:
 
 def section(data: dict | None) -> list[str]:
     """The BENCHMARKS.md section: the method, and ``data``'s results ("not yet run" without any)."""
-    out = [MD_HEADING, "",
-           "A finished run exported without training again (`task=export run=<run>`). **Textured**: the cow "
-           "(`dataset=mesh_views`, VTK views of the shared `cow.obj`) and lego (128²), each a default "
-           "`task=fit_images` run stopped after the same training time (`task.train.keep_checkpoint=weights`, no "
-           "GIFs), exported with the defaults (256³, a 1024² texture baked from the colour net); the exported "
-           "`textured.glb`, read back by trimesh with its texture, is rendered by VTK unlit from the dataset's "
-           "held-out cameras exactly (intrinsics and OpenCV → VTK pose as the mesh views are rendered, "
-           "supersampled 3×, on the dataset's background) and scored by the project's PSNR against those views, "
-           "beside the volume renderer's held-out PSNR of the same run. **Floaters**: the torus over a textured "
-           "sky without masks (`torus_sky`), exported as meshed and with `task.clean.visible_only=true "
-           "task.clean.min_component_frac=…`, each mesh scored against the exact torus (the truth used only for "
-           "scoring). **Resolution**: the lego run exported at 256³, 512³ and 1024³ (texture off), each its own "
-           "process: wall time and the process's peak resident memory (`ru_maxrss`).", "",
-           "    make bench-export     # python benchmarks/bench_export.py --out benchmarks/results/export.json "
-           "--md benchmarks/BENCHMARKS.md", "",
-           "Targets: " + "; ".join(TARGETS.values()) + ".", ""]
-    if not data or not any(data.get(p) for p in PARTS):
-        return out + ["Results: not yet run (`make bench-export` writes `benchmarks/results/export.json`).", ""]
+    method = ("A finished run exported without training again (`task=export run=<run>`). **Textured**: the cow "
+              "(`dataset=mesh_views`, VTK views of the shared `cow.obj`) and lego (128²), each a default "
+              "`task=fit_images` run stopped after the same training time (`task.train.keep_checkpoint=weights`, no "
+              "GIFs), exported with the defaults (256³, a 1024² texture baked from the colour net); the exported "
+              "`textured.glb`, read back by trimesh with its texture, is rendered by VTK unlit from the dataset's "
+              "held-out cameras exactly (intrinsics and OpenCV → VTK pose as the mesh views are rendered, "
+              "supersampled 3×, on the dataset's background) and scored by the project's PSNR against those views, "
+              "beside the volume renderer's held-out PSNR of the same run. **Floaters**: the torus over a textured "
+              "sky without masks (`torus_sky`), exported as meshed and with `task.clean.visible_only=true "
+              "task.clean.min_component_frac=…`, each mesh scored against the exact torus (the truth used only for "
+              "scoring). **Resolution**: the lego run exported at 256³, 512³ and 1024³ (texture off), each its own "
+              "process: wall time and the process's peak resident memory (`ru_maxrss`).")
+    out, ran = section_frame(MD_HEADING, method, "bench-export", "bench_export.py", "benchmarks/results/export.json", TARGETS, data, PARTS)
+    if not ran:
+        return out
     meta = data.get("meta", {})
     out += [f"{meta.get('time', '')}, CPU {meta.get('cpu', '?')}, {meta.get('threads', '?')} threads, "
             f"{_f(meta.get('seconds'), 'g')} s of training per fit.", ""]
@@ -361,19 +358,7 @@ def section(data: dict | None) -> list[str]:
 
 def write_section(md: Path, data: dict | None) -> None:
     """Put :func:`section` into ``md`` in place of an earlier one, else at the end."""
-    from sdfrecon.records.atomic import atomic_write_text
-
-    lines = md.read_text().splitlines() if md.is_file() else ["# Benchmarks", ""]
-    new = section(data)
-    at = next((i for i, ln in enumerate(lines) if ln.startswith(MD_HEADING.split(" (")[0])), None)
-    if at is None:
-        while lines and not lines[-1].strip():
-            lines.pop()
-        lines += ["", *new]
-    else:
-        end = next((j for j in range(at + 1, len(lines)) if lines[j].startswith("## ")), len(lines))
-        lines[at:end] = new
-    atomic_write_text(md, "\n".join(lines).rstrip("\n") + "\n")
+    write_md_section(md, MD_HEADING, section(data))
 
 
 # -- main ------------------------------------------------------------------------------------------

@@ -3,8 +3,9 @@
 On lego at 128×128 (all 90 training views; the 10 held-out frames scored by PSNR and SSIM) and
 on the synthetic torus (PSNR, SSIM on its evaluation views; Chamfer-L1 and F-score at 1% of the
 diagonal against the exact surface), for the assignment's setting (``+experiment=images_assignment``:
-128 stratified samples a ray, 1024 rays a step, α = 10, β = 0.05, the reference networks) and the
-project's default (``task=fit_images``), each a run of the task (``python -m sdfrecon``;
+128 stratified samples a ray, 1024 rays a step, α = 10, β = 0.05, the reference networks), the same
+with the default's supervision (``assignment_supervised``: its mask term and hit-ray batches; on
+``--supervised-datasets``, lego) and the project's default (``task=fit_images``), each a run of the task (``python -m sdfrecon``;
 ``benchmarks/common.py``), evaluated at equal training times (evaluation excluded; lego at 15 s
 ... 10 min, the torus from 100 views at 1, 2, 5 min) into its ``metrics.jsonl``. The
 ``hashgrid`` setting (the default with the hash-grid encoding, ``model/sdf=hashgrid``, in place of
@@ -30,6 +31,11 @@ from common import machine_meta, run_marks  # noqa: E402
 from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 
 SETTINGS = {"assignment": ["task=fit_images", "+experiment=images_assignment"], "default": ["task=fit_images"],
+            # the assignment's recipe with the default's supervision: its mask term (opacity against
+            # the masks) and hit-ray batches (a quarter of each batch on the object), so a speed-up
+            # against it is the recipe's, not the masks' (issue 32)
+            "assignment_supervised": ["task=fit_images", "+experiment=images_assignment",
+                                      "task.train.weights.mask=0.01", "task.train.hit_fraction=0.25"],
             # the optional hash-grid encoding in place of the dense grids, all else the default's
             "hashgrid": ["task=fit_images", "model/sdf=hashgrid"]}
 DATASETS = {"lego": ["dataset=lego"], "torus": ["dataset=synthetic", "scene=torus"],
@@ -134,7 +140,7 @@ def summarize(results: list[dict]) -> dict:
     out: dict = {"lines": []}
     for ds in sorted({r["dataset"] for r in results}):
         by = {r["setting"]: r for r in results if r["dataset"] == ds}
-        a, d = by.get("assignment"), by.get("default")
+        d = by.get("default")
         entry: dict = {}
         h = by.get("hashgrid")
         if h and d and h["evals"]:
@@ -147,12 +153,18 @@ def summarize(results: list[dict]) -> dict:
                 out["lines"].append(f"{ds}: hash grid against the dense grids at equal time: " + ", ".join(
                     f"{t:.0f} s {ph:.2f} vs {pd:.2f} dB" for t, ph, pd in pairs)
                     + ("; the dense grids win" if all(pd > ph for _, ph, pd in pairs) else ""))
-        if a and d and a["evals"] and d["evals"]:
+        for name, prefix, label in (("assignment", "", "the assignment"),
+                                    ("assignment_supervised", "supervised_", "the assignment with the default's "
+                                     "supervision (mask term, hit rays)")):
+            a = by.get(name)
+            if not (a and d and a["evals"] and d["evals"]):
+                continue
             goal, t_a = a["evals"][-1]["psnr"], a["evals"][-1]["seconds"]
             t_d = time_to_reach(d["evals"], goal)
-            entry.update(assignment_final_psnr=goal, assignment_seconds=t_a, default_seconds_to_reach=t_d,
-                         speedup=None if t_d is None else t_a / t_d)
-            out["lines"].append(f"{ds}: the assignment reaches {goal:.2f} dB in {t_a:.0f} s; the default "
+            entry.update({f"{prefix}assignment_final_psnr": goal, f"{prefix}assignment_seconds": t_a,
+                          f"{prefix}default_seconds_to_reach": t_d,
+                          f"{prefix}speedup": None if t_d is None else t_a / t_d})
+            out["lines"].append(f"{ds}: {label} reaches {goal:.2f} dB in {t_a:.0f} s; the default "
                                 + ("never does" if t_d is None else f"in {t_d:.1f} s: {t_a / t_d:.1f}× faster"))
         if d and d["evals"]:
             last = d["evals"][-1]
@@ -198,7 +210,8 @@ def main() -> None:
     ap.add_argument("--out", default=str(ROOT / "benchmarks/results/volsdf.json"))
     ap.add_argument("--plot", default=None, help="PNG of PSNR against time (default: next to --out)")
     ap.add_argument("--datasets", default="lego,torus100")
-    ap.add_argument("--settings", default="assignment,default", help="of " + ",".join(SETTINGS))
+    ap.add_argument("--settings", default="assignment,assignment_supervised,default", help="of " + ",".join(SETTINGS))
+    ap.add_argument("--supervised-datasets", default="lego", help="datasets the assignment_supervised setting runs on")
     ap.add_argument("--hashgrid-datasets", default="lego", help="datasets the hashgrid setting runs on")
     ap.add_argument("--hashgrid-max", type=float, default=60.0, help="the hashgrid setting's last mark (s)")
     ap.add_argument("--assignment-marks", default=None, help="marks of the assignment setting (default: --marks "
@@ -216,15 +229,17 @@ def main() -> None:
         for st in args.settings.split(","):
             if st == "hashgrid" and ds not in args.hashgrid_datasets.split(","):
                 continue
+            if st == "assignment_supervised" and ds not in args.supervised_datasets.split(","):
+                continue
             ov = SETTINGS[st] + DATASETS[ds] + extra
-            if st == "assignment":  # its early marks are far below anything it reaches later
+            if st.startswith("assignment"):  # its early marks are far below anything it reaches later
                 if args.assignment_marks:
                     am = [float(x) for x in args.assignment_marks.split(",")]
                 elif not args.marks and ds in ASSIGNMENT_MARKS:
                     am = [float(x) for x in ASSIGNMENT_MARKS[ds].split(",")]
                 else:
                     am = [m for m in marks if m >= 60] or marks[-1:]
-            run_marks = am if st == "assignment" else marks
+            run_marks = am if st.startswith("assignment") else marks
             if st == "hashgrid":
                 run_marks = [m for m in marks if m <= args.hashgrid_max] or marks[:1]
             print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)

@@ -91,3 +91,55 @@ def run_marks(overrides: list[str], marks: list[float], work: Path, name: str,
         row = {k: v for k, v in r.items() if k not in ("kind", "at", "time", "step")}
         rows.append({"seconds": m, "steps": r["step"], "train_seconds": r.get("train_seconds"), **row})
     return res, rows
+
+
+def write_md_section(md: Path, heading: str, new: list[str]) -> None:
+    """Put the section ``new`` (its first line ``heading``) into the markdown file ``md`` in place
+    of an earlier one that starts with ``heading`` up to its first `` (``, else at the end."""
+    from sdfrecon.records.atomic import atomic_write_text
+
+    lines = md.read_text().splitlines() if md.is_file() else ["# Benchmarks", ""]
+    at = next((i for i, ln in enumerate(lines) if ln.startswith(heading.split(" (")[0])), None)
+    if at is None:
+        while lines and not lines[-1].strip():
+            lines.pop()
+        lines += ["", *new]
+    else:
+        end = next((j for j in range(at + 1, len(lines)) if lines[j].startswith("## ")), len(lines))
+        lines[at:end] = new
+    atomic_write_text(md, "\n".join(lines).rstrip("\n") + "\n")
+
+
+def fmt(v: object, spec: str) -> str:
+    """``v`` formatted by ``spec``, or an em dash where it is None (a table cell)."""
+    return "—" if v is None else format(v, spec)
+
+
+def verdict(v: bool | None) -> str:
+    """A target's table cell: yes, **no**, or — where it was not measured."""
+    return "—" if v is None else ("yes" if v else "**no**")
+
+
+def table_row(row: dict, cells: list[tuple[str, str | None]]) -> str:
+    """A markdown table row of ``row``'s values: each ``(key, spec)`` formatted by :func:`fmt`
+    (``spec`` None: the value as text; ``target_met``: its :func:`verdict`)."""
+    def cell(key: str, spec: str | None) -> str:
+        v = row.get(key)
+        if key == "target_met":
+            return verdict(v)
+        return str(v) if spec is None else fmt(v, spec)
+
+    return "| " + " | ".join(cell(k, s) for k, s in cells) + " |"
+
+
+def section_frame(heading: str, method: str, target: str, script: str, out: str, targets: dict[str, str],
+                  data: dict | None, parts: tuple[str, ...]) -> tuple[list[str], bool]:
+    """The opening of a benchmark's BENCHMARKS.md section: ``heading``, the ``method``, the make
+    ``target`` with its command (``script`` into ``out``) and the ``targets``; then, without
+    results for any of ``parts`` in ``data``, a "not yet run" line. Returns (lines, has results)."""
+    lines = [heading, "", method, "",
+             f"    make {target}     # python benchmarks/{script} --out {out} --md benchmarks/BENCHMARKS.md", "",
+             "Targets: " + "; ".join(targets.values()) + ".", ""]
+    if not data or not any(data.get(p) for p in parts):
+        return lines + [f"Results: not yet run (`make {target}` writes `{out}`).", ""], False
+    return lines, True

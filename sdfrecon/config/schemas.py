@@ -144,7 +144,7 @@ def schemas() -> dict[tuple[str, str], type]:
     from sdfrecon.config.root import RootSettings
     from sdfrecon.data.points_settings import BunnySettings, MeshPointsSettings, PointFileSettings, ScenePointsSettings
     from sdfrecon.data.settings import (ColmapSettings, DtuSettings, MeshViewsSettings, NerfstudioSettings,
-                                        NerfSyntheticSettings, SyntheticSettings)
+                                        NerfSyntheticSettings, PhotosSettings, SyntheticSettings)
     from sdfrecon.geometry.camera_settings import CAMERA_SETTINGS
     from sdfrecon.models.settings import (ColorSettings, GridSdfSettings, HashGridSdfSettings, MlpSdfSettings,
                                           NeuSNaiveSettings, NeuSSettings, VolSDFSettings)
@@ -168,6 +168,7 @@ def schemas() -> dict[tuple[str, str], type]:
         ("dataset", "base_dtu"): schema_of(DtuSettings),
         ("dataset", "base_nerfstudio"): schema_of(NerfstudioSettings),
         ("dataset", "base_colmap"): schema_of(ColmapSettings),
+        ("dataset", "base_photos"): schema_of(PhotosSettings),
         ("dataset", "base_bunny"): schema_of(BunnySettings),
         ("dataset", "base_points"): schema_of(PointFileSettings),
         ("dataset", "base_mesh"): schema_of(MeshPointsSettings),

@@ -31,17 +31,12 @@ import numpy as np
 import torch
 
 from sdfrecon.config.errors import ConfigError
+from sdfrecon.data.colmap_models import MODELS, N_PARAMS, SUPPORTED
 from sdfrecon.data.kinds import as_settings
 from sdfrecon.data.multiview import MultiViewDataset
 from sdfrecon.data.settings import ColmapSettings
 from sdfrecon.geometry.camera import Camera
 
-# model id → (name, number of parameters); the ones this reader turns into cameras are SUPPORTED
-MODELS = {0: ("SIMPLE_PINHOLE", 3), 1: ("PINHOLE", 4), 2: ("SIMPLE_RADIAL", 4), 3: ("RADIAL", 5),
-          4: ("OPENCV", 8), 5: ("OPENCV_FISHEYE", 8), 6: ("FULL_OPENCV", 12), 7: ("FOV", 5),
-          8: ("SIMPLE_RADIAL_FISHEYE", 4), 9: ("RADIAL_FISHEYE", 5), 10: ("THIN_PRISM_FISHEYE", 12)}
-N_PARAMS = {name: n for name, n in MODELS.values()}
-SUPPORTED = ("SIMPLE_PINHOLE", "PINHOLE", "SIMPLE_RADIAL", "RADIAL", "OPENCV")
 
 
 @dataclass

@@ -1,8 +1,9 @@
 """The bounding sphere of a captured scene whose loader gives none (nerfstudio, COLMAP): from sparse
 points when there are some, otherwise from the cameras.
 
-Points: the sphere around the middle of the 2nd–98th percentile box of the points that holds 98% of
-them, widened by ``margin`` — a few stray points (sky, a far wall) do not inflate it. Cameras: the
+Points: the sphere around the middle of the 2nd–98th percentile box of the points (taken along their
+principal axes, so the same whatever the world's rotation) that holds 98% of them, widened by
+``margin`` — a few stray points (sky, a far wall) do not inflate it. Cameras: the
 point nearest every optical axis in the least-squares sense (an object-centric capture looks at
 its object), and a radius of the median camera distance over ``camera_ratio`` (the NeRF-synthetic
 cameras stand 2.7 radii from their scenes' centres, DTU's about 3). Either can be overridden by
@@ -22,14 +23,36 @@ import numpy as np
 from sdfrecon.config.errors import ConfigError
 
 
+def _geometric_median(pts: np.ndarray, iters: int = 64) -> np.ndarray:
+    """The point of least summed distance to ``pts`` (N, 3) by Weiszfeld's iteration from the mean:
+    robust to strays, and unlike a per-axis median it moves with the points under rotations."""
+    m = pts.mean(0)
+    for _ in range(iters):
+        w = 1.0 / np.maximum(np.linalg.norm(pts - m, axis=1), 1e-12)
+        m_new = (pts * w[:, None]).sum(0) / w.sum()
+        if np.linalg.norm(m_new - m) < 1e-12 * (1.0 + np.linalg.norm(m)):
+            return m_new
+        m = m_new
+    return m
+
+
 def bounds_from_points(points: np.ndarray, margin: float = 1.1, keep: float = 0.98) -> tuple[np.ndarray, float]:
-    """(centre (3,), radius) of the sphere holding ``keep`` of ``points`` (N, 3), times ``margin``."""
+    """(centre (3,), radius) of the sphere holding ``keep`` of ``points`` (N, 3), times ``margin``;
+    equivariant under rotations and translations of the points (the box is along their principal axes)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(1)]
     if len(pts) < 8:
         raise ValueError(f"too few finite points ({len(pts)}) to bound the scene")
-    lo, hi = np.percentile(pts, [100 * (1 - keep) / 2, 100 * (1 + keep) / 2], axis=0)
-    centre = 0.5 * (lo + hi)
+    # the box is taken along the points' principal axes (of those nearest their median: strays do
+    # not tilt them), so the sphere does not depend on how the capture's world is rotated: a
+    # structure-from-motion world's axes are arbitrary, and a box along them about a tilted table
+    # centred the sphere near the table (bench-photos)
+    med = _geometric_median(pts)
+    near = pts[np.linalg.norm(pts - med, axis=1) <= np.quantile(np.linalg.norm(pts - med, axis=1), keep)]
+    _, _, axes = np.linalg.svd(near - near.mean(0), full_matrices=False)
+    q = (pts - med) @ axes.T
+    lo, hi = np.percentile(q, [100 * (1 - keep) / 2, 100 * (1 + keep) / 2], axis=0)
+    centre = med + (0.5 * (lo + hi)) @ axes
     radius = float(np.quantile(np.linalg.norm(pts - centre, axis=1), keep)) * margin
     return centre, radius
 

@@ -8,7 +8,8 @@ Multi-view (image) datasets, read by :func:`sdfrecon.data.split.load_multiview`:
 :class:`MeshViewsSettings` (a mesh rendered by VTK: :class:`MeshCameraSettings`,
 :class:`MeshRenderOptions`), and the captures read from disk, :class:`CaptureSettings` (``root``,
 ``size``, ``cache``, ``cache_dir``): :class:`NerfSyntheticSettings`, :class:`DtuSettings`,
-:class:`NerfstudioSettings` and :class:`ColmapSettings`. The point datasets' settings are in
+:class:`NerfstudioSettings`, :class:`ColmapSettings` and :class:`PhotosSettings` (photos posed by
+structure-from-motion). The point datasets' settings are in
 :mod:`sdfrecon.data.points_settings`; what both families share (one class per ``kind``, the value
 checks, :func:`~sdfrecon.data.kinds.as_settings`, and how every class checks its values, refuses
 unknown keys and reads a node) in :mod:`sdfrecon.data.kinds`.
@@ -28,6 +29,7 @@ from sdfrecon.data.kinds import MIN_POINTS, Vec3, _Kinds, _names, _text, _vec3
 from sdfrecon.data.layout_checks import _background, check_holdout_every, check_size
 from sdfrecon.data.nerf_synthetic import EVAL_SPLITS, SPLITS
 from sdfrecon.data.scene_bounds import BOUND_MARGIN, check_center, check_margin, check_radius
+from sdfrecon.data.sfm import SfmOptions
 from sdfrecon.geometry.camera_settings import CameraSettings, SphereCameraSettings, _count, _real
 
 MESH_CAMERA_KINDS = ("fibonacci", "ring")
@@ -413,7 +415,32 @@ class ColmapSettings(_SparseCaptureSettings):
         _text("dataset.masks_dir", self.masks_dir, nullable=True)
 
 
+@dataclass(frozen=True)
+class PhotosSettings(_SparseCaptureSettings):
+    """``kind: photos`` (``conf/dataset/photos.yaml``): the photos directly in ``root`` (JPEG/PNG,
+    one size), posed by structure-from-motion (``sfm``: :class:`~sdfrecon.data.sfm.SfmOptions`;
+    the model cached in ``root/sfm_dir``), masks in ``masks_dir`` (relative to ``root``; null: none)."""
+
+    kind: str = "photos"
+    sfm_dir: str = "sfm"
+    masks_dir: str | None = None
+    sfm: SfmOptions = field(default_factory=SfmOptions)
+    up: Vec3 = (0.0, -1.0, 0.0)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        _text("dataset.sfm_dir", self.sfm_dir)
+        _text("dataset.masks_dir", self.masks_dir, nullable=True)
+        if not isinstance(self.sfm, SfmOptions):
+            node = to_plain(self.sfm)
+            if not isinstance(node, Mapping):
+                raise ConfigError("dataset.sfm", f"expected a mapping, got {self.sfm!r}")
+            require_known("dataset.sfm", node, _names(SfmOptions))
+            set_frozen(self, "sfm", SfmOptions(**node))
+
+
 MultiViewSettings.KINDS = {c.kind: c for c in (  # type: ignore[misc]
-    NerfSyntheticSettings, SyntheticSettings, MeshViewsSettings, DtuSettings, NerfstudioSettings, ColmapSettings)}
+    NerfSyntheticSettings, SyntheticSettings, MeshViewsSettings, DtuSettings, NerfstudioSettings, ColmapSettings,
+    PhotosSettings)}
 MultiViewSettings.EXPECTED = ("multi-view dataset kind {kind!r}; expected nerf_synthetic, synthetic, mesh_views, "
-                              "dtu, nerfstudio or colmap")
+                              "dtu, nerfstudio, colmap or photos")

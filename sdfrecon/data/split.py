@@ -1,6 +1,6 @@
 """A dataset config → its views split for training: :func:`load_multiview` reads any layout the
 project knows (``dataset.kind``: ``nerf_synthetic``, ``synthetic``, ``mesh_views``, ``dtu``,
-``nerfstudio``, ``colmap``) and returns a :class:`ViewSplit` (training and evaluation views, and
+``nerfstudio``, ``colmap``, ``photos``) and returns a :class:`ViewSplit` (training and evaluation views, and
 the ground-truth surface where there is one).
 
 The dispatcher sits above the layouts: each layout's reader (``sdfrecon/data/<layout>.py``)
@@ -25,7 +25,7 @@ from sdfrecon.data.nerf_synthetic import load_nerf_synthetic
 from sdfrecon.data.plain_background import PlainBackground, with_plain_background
 from sdfrecon.data.points_settings import ScenePointsSettings
 from sdfrecon.data.settings import (DtuSettings, MeshViewsSettings, MultiViewSettings, NerfstudioSettings,
-                                    NerfSyntheticSettings, SyntheticSettings)
+                                    NerfSyntheticSettings, PhotosSettings, SyntheticSettings)
 from sdfrecon.data.synthetic import render_synthetic_views
 from sdfrecon.data.view_selection import select_views
 from sdfrecon.geometry.mesh import Mesh
@@ -64,17 +64,18 @@ class ViewSplit:
                 **({} if self.plain_background is None else {"plain_background": self.plain_background.as_record()})}
 
 
-def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
+def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0, progress: bool = True) -> ViewSplit:
     """Load the multi-view dataset of a ``dataset`` config (a dict, DictConfig or
     :class:`~sdfrecon.data.settings.MultiViewSettings`; ``kind: nerf_synthetic``, ``synthetic``,
-    ``mesh_views``, ``dtu``, ``nerfstudio`` or ``colmap``) and split its views (``n_views``,
+    ``mesh_views``, ``dtu``, ``nerfstudio``, ``colmap`` or ``photos``) and split its views (``n_views``,
     ``eval_views``: a count, a list of indices, or ``holdout`` for the dataset's own held-out
     frames). ``scene_cfg`` is the scene a ``synthetic`` dataset renders. A ``mesh_views``
     dataset's mesh is its ground truth; any dataset may name one as ``gt_mesh`` (a mesh file or
     ``procedural:<name>``, in the input's world coordinates, mapped into the views' frame where
     the loader normalised it), which then replaces it: ``n_gt_points`` area-weighted samples of
-    it, with their face normals (seeded by ``seed``), become ``gt_points``/``gt_normals``. Errors
-    name the field."""
+    it, with their face normals (seeded by ``seed``), become ``gt_points``/``gt_normals``.
+    ``progress``: bars on long loading (a ``photos`` folder's structure-from-motion). Errors name
+    the field."""
     s = as_settings(MultiViewSettings, cfg)
     gt_points = gt_normals = None
     gt_mesh: Mesh | None = None
@@ -120,6 +121,10 @@ def load_multiview(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> ViewSplit:
         from sdfrecon.data.nerfstudio import nerfstudio_from_config
 
         ds = nerfstudio_from_config(s)
+    elif isinstance(s, PhotosSettings):
+        from sdfrecon.data.photos import photos_from_config
+
+        ds = photos_from_config(s, progress=progress)
     else:
         from sdfrecon.data.colmap import colmap_from_config
 

@@ -346,5 +346,6 @@ def build_fitter(cfg: DictConfig, device: torch.device, settings: ImageTaskSetti
     """Load ``cfg.dataset`` (and ``cfg.scene`` for synthetic views) and build an :class:`ImageFitter`
     (``settings``: those of ``cfg.task``, read and checked here when not given)."""
     settings = settings or ImageTaskSettings.from_config(cfg.task)
-    split = load_multiview(to_plain(cfg.dataset), cfg.get("scene"), seed=int(cfg.seed))
+    split = load_multiview(to_plain(cfg.dataset), cfg.get("scene"), seed=int(cfg.seed),
+                           progress=bool(cfg.get("progress", True)))
     return ImageFitter(split, to_plain(cfg.model), settings.train, to_plain(cfg.renderer), device)

@@ -74,6 +74,24 @@ def test_bench_volsdf_time_to_reach():
     assert time_to_reach(ev, 17.0) == 10.0 and time_to_reach(ev, 30.0) is None
 
 
+def test_bench_volsdf_summary_names_each_assignment_recipe():
+    """The plain assignment and the one with the default's supervision each get their speed-up."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from bench_volsdf import summarize  # noqa: E402
+
+    def case(setting: str, marks: list[tuple[float, float]]) -> dict:
+        return {"dataset": "lego", "setting": setting, "evals": [
+            {"seconds": t, "psnr": p, "render_seconds_per_view": 0.1} for t, p in marks]}
+
+    s = summarize([case("assignment", [(600, 22.0)]), case("assignment_supervised", [(600, 24.0)]),
+                   case("default", [(10, 20.0), (20, 23.0), (40, 25.0)])])
+    lego = s["lego"]
+    assert lego["speedup"] == pytest.approx(600 / (10 + 10 * 2 / 3))
+    assert lego["supervised_assignment_final_psnr"] == 24.0
+    assert lego["supervised_speedup"] == pytest.approx(600 / 30.0)
+    assert any("default's supervision" in line and "20.0× faster" in line for line in s["lines"])
+
+
 def test_bench_skips_quick(tmp_path):
     path = tmp_path / "skips.json"
     # a fixed number of steps, not seconds: the variants' agreement must not depend on the machine's load

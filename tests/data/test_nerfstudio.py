@@ -52,6 +52,24 @@ def test_bounds_from_points_and_cameras():
         resolve_bounds(None, -1.0, None, poses, 2.5, "x")
 
 
+def test_bounds_from_points_do_not_depend_on_the_worlds_rotation():
+    """An SfM world's axes are arbitrary: a ground square with an object on it, rotated and moved,
+    gets the same sphere moved with it (a box along the world's axes would centre it lower)."""
+    from scipy.spatial.transform import Rotation
+
+    g = np.random.default_rng(1)
+    ground = np.c_[g.uniform(-1.4, 1.4, 4000), np.full(4000, -0.7), g.uniform(-1.4, 1.4, 4000)]
+    blob = g.normal(size=(1500, 3)) * [0.3, 0.6, 0.5]
+    pts = np.concatenate([ground, blob])
+    c0, r0 = bounds_from_points(pts)
+    for seed in range(3):
+        rot = Rotation.random(random_state=seed).as_matrix()
+        t = g.normal(size=3) * 5
+        c, r = bounds_from_points(pts @ rot.T + t)
+        assert r == pytest.approx(r0, rel=1e-4)
+        np.testing.assert_allclose(c, rot @ c0 + t, atol=1e-4)
+
+
 @pytest.mark.parametrize("masks_as", ["mask", "alpha"])
 def test_round_trip_through_applied_transform(tmp_path, masks_as):
     ds = scene_views()

@@ -214,8 +214,11 @@ def test_views_sweep_over_two_seeds_reports_mean_and_spread(tmp_path):
     # four steps learn little: the collapse rule relaxed, so that every job survives to be grouped
     # (a collapsed job counts as a failure: n of N completed; three views' hull is a blob darker
     # than the empty scene until trained, six views' is not)
+    # (and only the final evaluation, no GIFs: nothing here reads them; the quick sweep above checks both)
+    tiny = [o for o in TINY if not o.startswith(("task.eval.every_steps=", "task.gif.frames="))]
     proc = run_sweep(tmp_path, "+sweep=views", "dataset=synthetic", "model/density=volsdf", "dataset.n_views=6,all",
-                     "seeds=2", *TINY, "task.eval.collapse_margin_db=0", "task.eval.collapse_min_extent=0",
+                     "seeds=2", *tiny, "task.eval.every_steps=0", "task.gif.frames=0",
+                     "task.eval.collapse_margin_db=0", "task.eval.collapse_min_extent=0",
                      "task.eval.collapse_min_recall=0")
     assert proc.returncode == 0, proc.stderr[-3000:]
     sweep = only_sweep(tmp_path, "views")
