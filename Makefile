@@ -27,7 +27,7 @@ help:
 	@echo "make bench-disk   disk a completed lego run keeps, by artifact, per keep_checkpoint mode (~8 min)"
 	@echo "make bench-sweep  the views sweep under +profile=ranking with 3 seeds, timed, verdicts read back (~30 min)"
 	@echo "make bench-export task=export on finished runs: textured cow and lego against the volume renderer, floaters cleaned, 1024³ time and memory (~45 min)"
-	@echo "make bench-supervised lego: the assignment's recipe with the default's mask term and hit rays beside the plain one and the default (~40 min)"
+	@echo "make bench-supervised lego: the assignment's recipe with the default's mask term and hit rays against the default (~20 min; the plain recipe: make bench-volsdf)"
 	@echo "make bench-photos dataset=photos: SfM poses of 60 rendered photos against the truth, 3 unrelated photos, fits on SfM vs true poses (~50 min)"
 	@echo "make sweep-views  20 views against all, VolSDF and NeuS, torus and lego, 3 seeds: the answer in ~30 min"
 
@@ -127,9 +127,10 @@ bench-photos: setup
 sweep-views: setup
 	$(PY) -m sdfrecon +sweep=views +profile=ranking seeds=3
 
-# issue 32: the assignment's recipe with the default's supervision (mask term, hit rays) beside the plain one
+# issue 32: the assignment's recipe with the default's supervision (mask term, hit rays) against the default
+# (bench-volsdf runs it beside the plain recipe too)
 bench-supervised: setup
-	$(PY) benchmarks/bench_volsdf.py --datasets lego --settings assignment,assignment_supervised,default --out benchmarks/results/supervised.json
+	$(PY) benchmarks/bench_volsdf.py --datasets lego --settings assignment_supervised,default --marks 15,20,30,45,60,120 --assignment-marks 600 --out benchmarks/results/supervised.json
 
 # not in `make bench`: the hash grid is optional and loses on this CPU (BENCHMARKS.md keeps its section)
 bench-hashgrid: setup

@@ -452,11 +452,12 @@ def hashgrid(data: dict) -> list[str]:
 def supervised(data: dict) -> list[str]:
     return volsdf(data, "supervised", "Equal supervision: the assignment's recipe with the default's masks "
                   "(`make bench-supervised`, issue 32)",
-                  "Lego 128², one run: the assignment's recipe as it is (`+experiment=images_assignment`: no mask "
-                  "term, rays uniform over the pixels), the same recipe with the default's supervision "
+                  "Lego 128², one run: the assignment's recipe (`+experiment=images_assignment`, whose plain form "
+                  "has no mask term and rays uniform over the pixels) with the default's supervision "
                   "(`assignment_supervised`: `task.train.weights.mask=0.01 task.train.hit_fraction=0.25`, the "
-                  "default's mask term and hit-ray batches), and the default. The speed-ups below are the time "
-                  "the default takes to reach each recipe's 600-s PSNR. ")
+                  "default's mask term and hit-ray batches), against the default. The speed-up below is the time "
+                  "the default takes to reach that recipe's 600-s PSNR (its first mark where it is already above "
+                  "it: a lower bound). The plain recipe is in the VolSDF section (`make bench-volsdf` runs all three). ")
 
 
 def skips(data: dict) -> list[str]:
