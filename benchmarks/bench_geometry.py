@@ -30,6 +30,16 @@ cow, the nut, the plane and the stool of thin rods (``procedural:rods``), with t
 
     python benchmarks/bench_geometry.py --datasets points:plane,points:rods --points-settings default,raw
 
+The scan part (``scan:<mesh>``, issue 37): ``task=fit_points dataset=scan`` on simulated depth scans
+of the same four meshes (6 sensors over the sphere, 128² depth images, noise along the ray 0.2% of
+the diagonal, each point's sensor origin in the .ply), scored against the whole mesh at 30/60 s
+with the plates' thickness against the truth's (:mod:`sdfrecon.evaluation.thickness`) and the
+share of the mesh no sensor saw; its settings (``--scan-settings``, ``SCAN_SETTINGS``) vary the
+views and the noise, drop the origins from the file (``bare``) or switch one use of them off. The
+runs are kept under ``--work``; ``geometry_scans.png`` shows each mesh beside its truth.
+
+    python benchmarks/bench_geometry.py --datasets scan:plane,scan:rods,scan:cow,scan:hex_nut --scan-settings default,bare
+
 Results: ``results[]`` as in volsdf.json (``dataset``, ``setting``, ``overrides``, ``evals[]`` with
 ``seconds``, ``steps``, ``psnr``, ``chamfer_l1_frac``, ``accuracy_frac``, ``completeness_frac``,
 ``fscore``, ``fscore_05``, ``normal_consistency``, ``components``), merged into ``--out`` by
@@ -42,6 +52,7 @@ import argparse
 import datetime
 import json
 import resource
+import shutil
 import sys
 from pathlib import Path
 
@@ -79,7 +90,18 @@ POINTS = {
 }
 for _k, _v in POINTS.items():
     DATASETS[_k] = ["task=fit_points", "dataset=mesh"] + _v
-MARKS = {**{k: "10,30,60" for k in POINTS}, "cow": "60,120,300,600", "hex_nut": "60,120,300,600", "plane": "60,120,300,600",
+# the scan part (issue 37): task=fit_points on simulated depth scans of the same meshes
+# (dataset=scan: VTK depth buffers, noise along the ray, each point's sensor origin in the .ply),
+# scored against the whole mesh (what no sensor saw counts against completeness)
+SCANS = {
+    "scan:cow": [f"dataset.path={SHARED / 'cow.obj'}", "dataset.up=[0,1,0]"],
+    "scan:hex_nut": ["dataset.path=procedural:hex_nut"],
+    "scan:plane": ["dataset.path=procedural:plane"],
+    "scan:rods": ["dataset.path=procedural:rods"],
+}
+for _k, _v in SCANS.items():
+    DATASETS[_k] = ["task=fit_points", "dataset=scan"] + _v
+MARKS = {**{k: "10,30,60" for k in POINTS}, **{k: "30,60" for k in SCANS}, "cow": "60,120,300,600", "hex_nut": "60,120,300,600", "plane": "60,120,300,600",
          "rods": "60,120,300,600", "torus100": "60,120,300", "lego": "60,300,600",
          "torus_sky": "60,120,300,600"}
 # the recipe before this benchmark's regularisers, and each regulariser switched off alone
@@ -143,6 +165,28 @@ POINT_SETTINGS = {
     # sign-agnostic distance regression (SAL) on the near samples, for raw scans
     "raw_unsigned": ["dataset.use_normals=false", "task.train.weights.unsigned=1"],
 }
+# settings of the scan part: `default` is 6 depth images over the whole sphere at noise 0.2% of
+# the diagonal (the issue's target rows); the sweeps vary the views and the noise; `bare` writes the
+# same scan without origins (x y z only, as many scanners export: the fit cannot use the rays);
+# the ablations switch one use of the origins off; `hemisphere` puts the 6 sensors above the
+# horizon only (nothing underneath is seen)
+SCAN_SETTINGS = {
+    "default": [],
+    "v6_n0.1": ["dataset.noise=0.001"],
+    "v6_n0.3": ["dataset.noise=0.003"],
+    "v12_n0.1": ["dataset.camera.n_views=12", "dataset.noise=0.001"],
+    "v12_n0.3": ["dataset.camera.n_views=12", "dataset.noise=0.003"],
+    "bare": ["dataset.origins=false", "dataset.format=xyz"],
+    "hemisphere": ["dataset.camera.min_elevation_deg=0"],
+    "hemisphere_bare": ["dataset.camera.min_elevation_deg=0", "dataset.origins=false", "dataset.format=xyz"],
+}
+# the ablations, on the upper hemisphere (one-sided plates: where the origins matter)
+for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
+                   "no_rays": ["task.train.scan.ray_samples=0"],
+                   "no_behind": ["task.train.scan.behind_samples=0"],
+                   "no_carve_rays": ["task.train.scan.carve_rays=false"],
+                   "origins_unused": ["task.train.scan=null"]}.items():
+    SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",
     "hex_nut": "flat faces: NC ≥ 0.97",
@@ -154,9 +198,13 @@ TARGETS = {
     "points:rods": "thin rods, at 60 s: F@1% ≥ 0.85",
     "points:hex_nut": "flat faces, at 60 s: NC ≥ 0.97",
     "points:cow": "F@1% ≥ 0.95, 1 component",
+    "scan:plane": "6 views, noise 0.2%, at 60 s: accuracy ≤ 0.3%, F@1% ≥ 0.9, plates ≤ 1.5× thick",
+    "scan:rods": "6 views, noise 0.2%, at 60 s: F@1% ≥ 0.9",
+    "scan:cow": "6 views, noise 0.2%, at 60 s: Chamfer-L1 ≤ 0.4%, NC ≥ 0.95, 1 component",
+    "scan:hex_nut": "6 views, noise 0.2%, at 60 s: Chamfer-L1 ≤ 0.4%, NC ≥ 0.95, 1 component",
 }
 KEYS = ("psnr", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore", "fscore_05",
-        "normal_consistency", "components")
+        "normal_consistency", "components", "plate_thickness_ratio", "unseen_area_frac")
 
 
 def zero_level_name(setting: str) -> str:
@@ -175,7 +223,7 @@ def _num(v: float | None, fmt: str) -> str:
 def table(results: list[dict]) -> list[str]:
     """The results as text rows (one per evaluation)."""
     hdr = ("dataset", "setting", "train s", "steps", "PSNR", "CD-L1 %", "acc %", "comp %", "F@0.5%", "F@1%",
-           "NC", "comp.")
+           "NC", "comp.", "plate ×", "unseen %")
     rows = [" | ".join(f"{h:>10}" for h in hdr)]
     for r in results:
         for e in r["evals"]:
@@ -183,7 +231,8 @@ def table(results: list[dict]) -> list[str]:
                 r["dataset"], r["setting"], f"{e['seconds']:.0f}", str(e["steps"]), _num(e.get("psnr"), ".2f"),
                 _pct(e.get("chamfer_l1_frac")), _pct(e.get("accuracy_frac")), _pct(e.get("completeness_frac")),
                 _num(e.get("fscore_05"), ".3f"), _num(e.get("fscore"), ".3f"),
-                _num(e.get("normal_consistency"), ".4f"), _num(e.get("components"), ".0f"))))
+                _num(e.get("normal_consistency"), ".4f"), _num(e.get("components"), ".0f"),
+                _num(e.get("plate_thickness_ratio"), ".2f"), _pct(e.get("unseen_area_frac"), 1))))
     return rows
 
 
@@ -206,6 +255,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--settings", default="default", help="of " + ",".join(SETTINGS))
     ap.add_argument("--points-settings", default="default,raw", help="for the points:* datasets, of "
                     + ",".join(POINT_SETTINGS))
+    ap.add_argument("--scan-settings", default="default,bare", help="for the scan:* datasets, of "
+                    + ",".join(SCAN_SETTINGS))
+    ap.add_argument("--work", default=str(ROOT / "runs/bench-geometry"),
+                    help="where the scan rows' runs are kept (their meshes make the contact sheet)")
     ap.add_argument("--marks", default=None, help="training seconds at which to evaluate (default per dataset: "
                     + "; ".join(f"{k} {v}" for k, v in MARKS.items()) + ")")
     ap.add_argument("--resolution", type=int, default=None,
@@ -223,16 +276,23 @@ def main(argv: list[str] | None = None) -> None:
     results = []
     for ds in args.datasets.split(","):
         marks = [float(x) for x in (args.marks or MARKS[ds]).split(",")]
-        points = ds in POINTS
-        settings = POINT_SETTINGS if points else SETTINGS
-        names = args.points_settings if points else args.settings
+        scan = ds in SCANS
+        points = ds in POINTS or scan
+        settings = SCAN_SETTINGS if scan else POINT_SETTINGS if points else SETTINGS
+        names = args.scan_settings if scan else args.points_settings if points else args.settings
         for st in names.split(","):
             if st not in settings:
                 ap.error(f"{ds}: unknown setting {st!r}; expected one of {sorted(settings)}")
+            mesh = None
             if points:
                 ov = DATASETS[ds] + settings[st] + extra
                 print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
-                evals = [{"psnr": None, **e} for e in run_points_case(ov, marks, args.resolution)]  # no images
+                work = Path(args.work) / f"{ds.replace(':', '_')}_{st}" if scan else None
+                if work is not None:
+                    shutil.rmtree(work, ignore_errors=True)
+                evals = [{"psnr": None, **e} for e in run_points_case(ov, marks, args.resolution, work)]  # no images
+                if work is not None and (work / "case" / "mesh.ply").is_file():
+                    mesh = str(work / "case" / "mesh.ply")
             else:
                 ov = ["task=fit_images"] + DATASETS[ds] + settings[st] + extra
                 print(f"  {ds} / {st}: {' '.join(ov)}", file=sys.stderr, flush=True)
@@ -250,7 +310,7 @@ def main(argv: list[str] | None = None) -> None:
                     e.pop("at_zero_level", None)
             results.append({"dataset": ds, "setting": st, "overrides": ov,
                             "measured": datetime.date.today().isoformat(),  # rows merge across runs
-                            "evals": [{k: v for k, v in e.items()} for e in evals]})
+                            "evals": [{k: v for k, v in e.items()} for e in evals], **({"mesh": mesh} if mesh else {})})
     print("\nGeometry from images: surface error against training time (evaluation excluded)")
     for line in table(results):
         print(line)
@@ -264,7 +324,50 @@ def main(argv: list[str] | None = None) -> None:
     from report import plot_geometry
 
     plot_geometry({"results": merged}, png)
-    print(f"\nwrote {out} and {png}")
+    sheet = scan_sheet(merged, out.with_name(out.stem + "_scans.png"))
+    print(f"\nwrote {out} and {png}" + (f" and {sheet}" if sheet else ""))
+
+
+def scan_sheet(rows: list[dict], path: Path, tile: int = 150) -> Path | None:
+    """Draw ``path``: for each scan shape the truth (grey) beside the mesh of every scan setting
+    whose run kept one (orange), titled by the setting, Chamfer-L1 and F@1% at its last mark.
+    Returns the path, or None when no scan row has a mesh."""
+    from bench_robust import _render_one
+    from sdfrecon.data.points import load_mesh_spec
+    from sdfrecon.geometry.mesh import load_mesh
+
+    scans = [r for r in rows if r["dataset"] in SCANS and r.get("mesh") and Path(r["mesh"]).is_file()]
+    if not scans:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    shapes = [d for d in SCANS if any(r["dataset"] == d for r in scans)]
+    order = [s for s in SCAN_SETTINGS if any(r["setting"] == s for r in scans)]
+    fig, axes = plt.subplots(len(shapes), 1 + len(order), figsize=((1 + len(order)) * tile * 1.25 / 100,
+                             len(shapes) * (tile + 40) / 100), dpi=100, squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for i, ds in enumerate(shapes):
+        spec = next(o.split("=", 1)[1] for o in SCANS[ds] if o.startswith("dataset.path="))
+        truth = load_mesh_spec(spec)[0]
+        axes[i][0].imshow(_render_one(truth, truth, (0.62, 0.66, 0.72), tile))
+        axes[i][0].set_title(f"{ds} truth", fontsize=7, loc="left")
+        for j, st in enumerate(order, start=1):
+            r = next((r for r in scans if r["dataset"] == ds and r["setting"] == st), None)
+            if r is None:
+                continue
+            axes[i][j].imshow(_render_one(load_mesh(r["mesh"]), truth, (0.85, 0.55, 0.3), tile))
+            e = r["evals"][-1] if r["evals"] else {}
+            axes[i][j].set_title(f"{st}\n{_pct(e.get('chamfer_l1_frac'), 2)}% F {_num(e.get('fscore'), '.2f')}",
+                                 fontsize=6, loc="left")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
 
 
 if __name__ == "__main__":

@@ -49,7 +49,8 @@ def run_case(overrides: list[str], marks: list[float], resolution: int | None, w
             row = {"seconds": e["seconds"], "train_seconds": e.get("train_seconds"), "steps": e["steps"],
                    "resolution": e.get("mesh_resolution"), **{k: e.get(k) for k in (
                        "held_out_distance_frac", "chamfer_l1_frac", "accuracy_frac", "completeness_frac", "fscore",
-                       "fscore_05", "components", "mesh_error", "normal_consistency", "mesh_seconds")},
+                       "fscore_05", "components", "mesh_error", "normal_consistency", "mesh_seconds",
+                       "plate_thickness_ratio", "plate_thickness_p90", "plates_lost", "unseen_area_frac")},
                    "status": res["status"]}
             rows.append(row)
             print(f"    {row['seconds']:5.0f}s  steps {row['steps']:5d}  {row['resolution']}³  held-out "

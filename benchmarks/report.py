@@ -97,8 +97,13 @@ def plot_volsdf_geometry(data: dict, path: Path) -> None:
 
 
 def is_points_row(r: dict) -> bool:
-    """A row of bench-geometry's points part (``dataset`` = ``points:<mesh>``)."""
-    return str(r["dataset"]).startswith("points:")
+    """A row of bench-geometry's points or scan part (``dataset`` = ``points:<mesh>`` or ``scan:<mesh>``)."""
+    return str(r["dataset"]).startswith(("points:", "scan:"))
+
+
+def is_scan_row(r: dict) -> bool:
+    """A row of bench-geometry's scan part (``dataset`` = ``scan:<mesh>``)."""
+    return str(r["dataset"]).startswith("scan:")
 
 
 def plot_geometry(data: dict, path: Path) -> None:
@@ -245,10 +250,12 @@ def geometry(data: dict) -> list[str]:
     def num(e: dict, k: str, fmt: str) -> str:
         return "—" if e.get(k) is None else format(e[k], fmt)
 
-    def table(results: list[dict], level: bool = False) -> list[str]:
-        # ``level``: the isosurface meshed (world units; rows from before task.mesh.level: 0)
+    def table(results: list[dict], level: bool = False, scan: bool = False) -> list[str]:
+        # ``level``: the isosurface meshed (world units; rows from before task.mesh.level: 0);
+        # ``scan``: the plates' thickness against the truth's and the share of the mesh no sensor saw
         cols = ["dataset", "setting", "measured", "train s", "steps", "PSNR dB"] + (["mesh level"] if level else []) + \
-            ["Chamfer-L1 %", "accuracy %", "completeness %", "F@0.5%", "F@1%", "NC", "components"]
+            ["Chamfer-L1 %", "accuracy %", "completeness %", "F@0.5%", "F@1%", "NC", "components"] + \
+            (["plate thickness ×", "unseen %"] if scan else [])
         rows = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
         for r in results:
             for e in r["evals"]:
@@ -257,7 +264,8 @@ def geometry(data: dict) -> list[str]:
                     r["dataset"], r["setting"], str(r.get("measured", "—")), f"{e['seconds']:.0f}",
                     str(e.get("steps", "—")), num(e, "psnr", ".2f"), *lv, pct(e, "chamfer_l1_frac"),
                     pct(e, "accuracy_frac"), pct(e, "completeness_frac"), num(e, "fscore_05", ".3f"),
-                    num(e, "fscore", ".3f"), num(e, "normal_consistency", ".4f"), num(e, "components", ".0f")]) + " |")
+                    num(e, "fscore", ".3f"), num(e, "normal_consistency", ".4f"), num(e, "components", ".0f"),
+                    *([num(e, "plate_thickness_ratio", ".2f"), pct(e, "unseen_area_frac")] if scan else [])]) + " |")
         return rows
 
     out = ["## Geometry from images (`make bench-geometry`)", "", _meta(data["meta"]), "",
@@ -272,9 +280,10 @@ def geometry(data: dict) -> list[str]:
            "fit meshed at the zero level at the same marks; rows with level +0.0000 and no such twin were meshed "
            "before the level existed.", ""]
     images = [r for r in data["results"] if not is_points_row(r)]
-    points = [r for r in data["results"] if is_points_row(r)]
+    points = [r for r in data["results"] if is_points_row(r) and not is_scan_row(r)]
+    scans = [r for r in data["results"] if is_scan_row(r)]
     out += table(images, level=True)
-    t = {k: v for k, v in data["meta"].get("targets", {}).items() if not k.startswith("points:")}
+    t = {k: v for k, v in data["meta"].get("targets", {}).items() if not k.startswith(("points:", "scan:"))}
     if t:
         out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]
     if (IMG["dir"] / "geometry.png").is_file():
@@ -296,6 +305,26 @@ def geometry(data: dict) -> list[str]:
         if (IMG["dir"] / "geometry_points.png").is_file():
             out += ["", f"![Points: Chamfer-L1 and normal consistency against training time]"
                         f"({IMG['prefix']}/geometry_points.png)"]
+    if scans:
+        out += ["", "## Geometry from scans (`make bench-geometry`, scan part)", "",
+                "`task=fit_points dataset=scan` on simulated depth scans of the same meshes "
+                "(`sdfrecon/data/scan_capture.py`): VTK depth buffers of 128² from 6 sensors over the sphere (`v12`: "
+                "12), Gaussian noise along each view ray of 0.2% of the diagonal (`n0.1`, `n0.3`: 0.1%, 0.3%), "
+                "returns beyond 80° of incidence lost, nothing the sensors do not see; written as a .ply with each "
+                "point's sensor origin and read back, no normals. Scored over the whole mesh (unseen parts count "
+                "against completeness) at 60 s of training. `bare`: the same scan as x y z only (no origins: the "
+                "fit cannot use the rays); `no_orient`, `no_rays`, `no_carve_rays`: one use of the origins off; "
+                "`origins_unused`: all of them off (`task.train.scan=null`); `hemisphere*`: the 6 sensors above "
+                "the horizon only. Plate thickness: the median over probe lines through the truth's plates "
+                "(`sdfrecon/evaluation/thickness.py`) of the mesh's thickness over the truth's (1: faithful; "
+                "at most 7 is measured); unseen: the share of the mesh's area farther than 3 × max(noise, "
+                "spacing) from every point (surface the fit closed where no sensor looked).", ""]
+        out += table(scans, scan=True)
+        t = {k: v for k, v in data["meta"].get("targets", {}).items() if k.startswith("scan:")}
+        if t:
+            out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]
+        if (IMG["dir"] / "geometry_scans.png").is_file():
+            out += ["", f"![Scans: each mesh beside its truth]({IMG['prefix']}/geometry_scans.png)"]
     return out + [""]
 
 

@@ -8,4 +8,6 @@ kind: bunny
 path: ../shared/data/bunny_pointcloud.npz   # relative to the working directory or the project root
 key: verts
 split: alternate
+columns: null
+sensor: null
 up: [0.0, 1.0, 0.0]     # the up axis of pictures (the bunny and the cow are y-up)

@@ -42,6 +42,7 @@ task:
                               # (no surface where there is no data: a raw plane's accuracy 4.4% -> 0.8%)
       unsigned: 0.0           # | |f| - δ | on the near-surface samples (SAL: sign-agnostic distance)
       curvature: 0.0          # mean |Δf| on the near-surface samples (central differences of curvature_step)
+      rays: 1.0               # a scan's view segments are free space: relu(δ - margin - f) on samples of them
     estimate_normals_k: 0     # without normals in the data: estimate them (up to sign) from this many
                               # nearest points, for a sign-agnostic normal term (0: off)
     eikonal_raw: [0, 200, 0.1]  # without (or not using) normals: the eikonal weight from ×1 at step 0
@@ -53,6 +54,20 @@ task:
       clearance: 5.0          # point spacings (0: off); scan holes wider than about this leak into the interior
                               # (a raw stool of rods at 60 s: F@1% 0.77 -> 0.995, make bench-geometry)
       resolution: 64          # voxels per axis over the network's box
+    scan:                     # points with sensor origins (a scan: dataset=scan, or a file that has them);
+                              # null: the origins unused (sdfrecon/geometry/view_rays.py)
+      orient_normals: true    # no normals in the data: estimate them from normals_k neighbours and turn
+                              # them toward their sensor, for the oriented normal term
+      normals_k: 16
+      ray_samples: 512        # free-space samples a step on the sensor -> point segments (0: off) ...
+      ray_stop: 3.0           # ... trusted up to this many × max(noise estimated from the points, spacing)
+                              # short of the point; the margins of the free-space terms scale the same way
+      behind_samples: 512     # samples a step on the rays' continuation behind their point (0: off), up to ...
+      behind_depth: 16.0      # ... this many × the same; the free-space bound there (signed where the carving says
+                              # outside): a surface seen from one side
+                              # (a wing from above) does not grow a slab beneath it (8 → 16 on a dev plate
+                              # shape seen from above: F@1% 0.67 → 0.99; the bench shapes were not tuned on)
+      carve_rays: true        # free voxels the segments cross are outside in the carving grid
     curvature_step: 0.01      # the curvature term's difference step, network units
     off_surface_scale: 100.0
     free_space_margin: 2.0    # the free-space term's margin, in point spacings (median nearest-neighbour distance)

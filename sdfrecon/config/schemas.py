@@ -142,7 +142,8 @@ def renderer_volume_schema() -> type:
 def schemas() -> dict[tuple[str, str], type]:
     """Every schema by ``(group, name)`` (group ``""``: the root config)."""
     from sdfrecon.config.root import RootSettings
-    from sdfrecon.data.points_settings import BunnySettings, MeshPointsSettings, PointFileSettings, ScenePointsSettings
+    from sdfrecon.data.points_settings import (BunnySettings, MeshPointsSettings, PointFileSettings, ScanSettings,
+                                               ScenePointsSettings)
     from sdfrecon.data.settings import (ColmapSettings, DtuSettings, MeshViewsSettings, NerfstudioSettings,
                                         NerfSyntheticSettings, PhotosSettings, SyntheticSettings)
     from sdfrecon.geometry.camera_settings import CAMERA_SETTINGS
@@ -173,6 +174,7 @@ def schemas() -> dict[tuple[str, str], type]:
         ("dataset", "base_points"): schema_of(PointFileSettings),
         ("dataset", "base_mesh"): schema_of(MeshPointsSettings),
         ("dataset", "base_scene"): schema_of(ScenePointsSettings),
+        ("dataset", "base_scan"): schema_of(ScanSettings),
         ("model/sdf", "base_mlp"): schema_of(MlpSdfSettings),
         ("model/sdf", "base_grid"): schema_of(GridSdfSettings),
         ("model/sdf", "base_hashgrid"): schema_of(HashGridSdfSettings),

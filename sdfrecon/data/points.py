@@ -8,7 +8,6 @@ in original coordinates.
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -19,10 +18,11 @@ from sdfrecon.config.errors import ConfigError
 from sdfrecon.config.root import resolve_path
 from sdfrecon.data.kinds import MIN_POINTS, as_settings
 from sdfrecon.data.points_settings import (MeshPointsSettings, PointDatasetSettings, PointFileSettings,
-                                           ScenePointsSettings)
+                                           ScanSettings, ScenePointsSettings)
+from sdfrecon.data.scan_io import SCAN_SUFFIXES, read_scan
 from sdfrecon.geometry.mesh import Mesh, load_mesh
 
-POINT_SUFFIXES = (".npy", ".npz", ".ply", ".xyz", ".txt")
+POINT_SUFFIXES = SCAN_SUFFIXES
 MESH_SUFFIXES = (".ply", ".obj", ".stl", ".vtk", ".vtp", ".off")
 
 
@@ -57,7 +57,9 @@ class Normalization:
 @dataclass
 class PointCloud:
     """Training points (N, 3) with optional normals, held-out points (M, 3) and ground truth, all
-    in original coordinates. ``gt_sdf`` maps original points (K, 3) to exact signed distances."""
+    in original coordinates. ``gt_sdf`` maps original points (K, 3) to exact signed distances;
+    ``origins`` (N, 3), where the data has them, the sensor position each training point was seen
+    from (a scan: free space lies between the two)."""
 
     name: str
     points: np.ndarray
@@ -67,6 +69,7 @@ class PointCloud:
     gt_mesh: Mesh | None = None
     gt_sdf: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
     source: str = ""
+    origins: np.ndarray | None = field(default=None, repr=False)  # (N, 3): each training point's sensor
 
     @property
     def diagonal(self) -> float:
@@ -75,26 +78,6 @@ class PointCloud:
             return self.gt_mesh.bbox_diagonal()
         pts = self.points if self.held_out is None else np.vstack([self.points, self.held_out])
         return float(np.linalg.norm(pts.max(0) - pts.min(0)))
-
-
-def _check_points(arr: Any, where: str) -> np.ndarray:
-    """Validate an (N, 3) or (N, 6) array of finite numbers; return float64."""
-    a = np.asarray(arr)
-    if a.dtype.kind not in "fiu":
-        raise ConfigError(where, f"expected numeric points, got dtype {a.dtype}")
-    if a.size == 0:
-        raise ConfigError(where, f"the point set is empty (an array of shape {a.shape})")
-    if a.ndim != 2 or a.shape[1] not in (3, 6):
-        raise ConfigError(where, f"expected an array of shape (N, 3) or (N, 6), got {a.shape}")
-    if a.shape[0] < MIN_POINTS:
-        raise ConfigError(where, f"only {a.shape[0]} points; at least {MIN_POINTS} are needed")
-    a = a.astype(np.float64)
-    bad = ~np.isfinite(a).all(1)
-    if bad.any():
-        raise ConfigError(where, f"{int(bad.sum())} point(s) contain NaN or Inf (first at row {int(np.argmax(bad))})")
-    if float(np.ptp(a[:, :3], axis=0).max()) <= 0:
-        raise ConfigError(where, "all points coincide")
-    return a
 
 
 def _resolve(path: Any, field_name: str = "dataset.path") -> Path:
@@ -107,95 +90,64 @@ def _resolve(path: Any, field_name: str = "dataset.path") -> Path:
 
 
 def read_points(path: str | Path, key: str | None = None) -> tuple[np.ndarray, np.ndarray | None]:
-    """Read raw points (and normals if present) from .npy, .npz, .ply, .xyz/.txt.
-
-    Returns ``(points (N, 3), normals (N, 3) or None)``; raises ConfigError naming the file.
-    """
-    p = Path(path)
-    suf = p.suffix.lower()
-    where = f"{p}"
-    normals = None
-    try:
-        if suf == ".npy":
-            arr = np.load(p, allow_pickle=False)
-        elif suf == ".npz":
-            with np.load(p, allow_pickle=False) as z:
-                keys = list(z.keys())
-                k = key or next((c for c in ("points", "verts", "vertices", "xyz") if c in keys), None)
-                if k is None or k not in keys:
-                    raise ConfigError("dataset.key", f"{p}: no array {key or 'points/verts'!r}; "
-                                      f"the file holds {keys}")
-                where = f"{p}[{k!r}]"
-                arr = z[k]
-                if "normals" in keys:
-                    normals = _check_points(z["normals"], f"{p}['normals']")[:, :3]
-        elif suf == ".ply":
-            import pyvista as pv
-            poly = pv.read(str(p))
-            arr = np.asarray(poly.points)
-            for name in ("Normals", "normals"):
-                if name in poly.point_data:
-                    normals = np.asarray(poly.point_data[name], dtype=np.float64)
-        elif suf in (".xyz", ".txt"):
-            with warnings.catch_warnings():  # an empty file: our error says so, not numpy's warning
-                warnings.simplefilter("ignore", UserWarning)
-                arr = np.loadtxt(p, ndmin=2)
-        else:
-            raise ConfigError("dataset.path", f"{p}: unsupported point file type {suf!r}; "
-                              f"expected one of {POINT_SUFFIXES}")
-    except ConfigError:
-        raise
-    except Exception as e:
-        raise ConfigError("dataset.path", f"{p}: cannot read points ({type(e).__name__}: {e})") from e
-    a = _check_points(arr, where)
-    if a.shape[1] == 6:
-        a, normals = a[:, :3], a[:, 3:]
-    if normals is not None:
-        if normals.shape != a.shape:
-            raise ConfigError(where, f"normals have shape {normals.shape}, points {a.shape}")
-        normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    return a, normals
+    """Read raw points (N, 3) and their unit normals (N, 3) or None from any file
+    :func:`~sdfrecon.data.scan_io.read_scan` reads; raises ConfigError naming the file."""
+    scan = read_scan(path, key)
+    return scan.points, scan.normals
 
 
 def _split(points: np.ndarray, normals: np.ndarray | None, mode: str
-           ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray | None]:
+           ) -> tuple[slice, slice]:
+    """The training and held-out rows of a split ``mode``."""
     if mode == "alternate":  # the assignment trains on [::2]; the other half is held out
-        tr, ho = slice(0, None, 2), slice(1, None, 2)
-        return points[tr], None if normals is None else normals[tr], points[ho], \
-            None if normals is None else normals[ho]
-    return points, normals, points, normals  # none (the settings allow no other mode)
+        return slice(0, None, 2), slice(1, None, 2)
+    return slice(None), slice(None)  # none (the settings allow no other mode)
+
+
+def load_mesh_spec(spec: Any, field_name: str = "dataset.path") -> tuple[Mesh, Path]:
+    """The mesh of ``spec``: a mesh file (MESH_SUFFIXES) or ``procedural:<name>``
+    (:mod:`sdfrecon.data.procedural`), and its path; a ConfigError naming ``field_name``."""
+    from sdfrecon.data.procedural import PREFIX, load_mesh_source
+
+    if isinstance(spec, str) and spec.strip().startswith(PREFIX):
+        return load_mesh_source(spec, field_name)
+    path = _resolve(spec, field_name)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise ConfigError(field_name, f"{path}: unsupported mesh type {path.suffix!r}; expected one of {MESH_SUFFIXES}")
+    try:
+        return load_mesh(path), path
+    except (ValueError, FileNotFoundError) as e:
+        raise ConfigError(field_name, str(e)) from e
 
 
 def load_point_cloud(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> PointCloud:
     """Return the point cloud described by a ``dataset`` config (a dict, DictConfig or
     :class:`~sdfrecon.data.points_settings.PointDatasetSettings`; ``kind``: bunny | points | mesh |
-    scene), its samples drawn with ``seed``. ``scene_cfg`` is the scene config used by
+    scene | scan), its samples (and a scan's noise) drawn with ``seed``. ``scene_cfg`` is the scene config used by
     ``kind: scene``."""
     s = as_settings(PointDatasetSettings, cfg)
     name = s.name if s.name is not None else s.kind  # type: ignore[attr-defined]
     rng = np.random.default_rng(int(seed))
     if isinstance(s, PointFileSettings):  # bunny, points
         path = _resolve(s.path)
-        pts, nrm = read_points(path, s.key)
-        tr, trn, ho, hon = _split(pts, nrm, s.split)
-        if len(tr) < MIN_POINTS:
-            raise ConfigError("dataset.split", f"{path}: only {len(tr)} training points after the split")
-        return PointCloud(name, tr, trn, ho, hon, source=str(path))
-    if isinstance(s, MeshPointsSettings):  # a mesh file, or procedural:<name> (sdfrecon.data.procedural)
-        from sdfrecon.data.procedural import PREFIX, load_mesh_source
+        scan = read_scan(path, s.key, getattr(s, "columns", None), getattr(s, "sensor", None))
+        tr, ho = _split(scan.points, scan.normals, s.split)
+        nrm, org = scan.normals, scan.origins
+        if len(scan.points[tr]) < MIN_POINTS:
+            raise ConfigError("dataset.split", f"{path}: only {len(scan.points[tr])} training points after the split")
+        return PointCloud(name, scan.points[tr], None if nrm is None else nrm[tr], scan.points[ho],
+                          None if nrm is None else nrm[ho], source=str(path),
+                          origins=None if org is None else org[tr])
+    if isinstance(s, ScanSettings):
+        from sdfrecon.data.scan_dataset import scan_file
 
-        spec = s.path
-        if isinstance(spec, str) and spec.strip().startswith(PREFIX):
-            mesh, path = load_mesh_source(spec, "dataset.path")
-        else:
-            path = _resolve(spec)
-            if path.suffix.lower() not in MESH_SUFFIXES:
-                raise ConfigError("dataset.path", f"{path}: unsupported mesh type {path.suffix!r}; "
-                                  f"expected one of {MESH_SUFFIXES}")
-            try:
-                mesh = load_mesh(path)
-            except (ValueError, FileNotFoundError) as e:
-                raise ConfigError("dataset.path", str(e)) from e
+        mesh, _ = load_mesh_spec(s.path)
+        scan = read_scan(scan_file(s, mesh, seed))
+        ho, hon = mesh.sample(s.n_held_out, rng)
+        return PointCloud(name, scan.points, scan.normals, ho, hon, gt_mesh=mesh, source=str(scan_file(s, mesh, seed)),
+                          origins=scan.origins)
+    if isinstance(s, MeshPointsSettings):  # a mesh file, or procedural:<name> (sdfrecon.data.procedural)
+        mesh, path = load_mesh_spec(s.path)
         pts, nrm = mesh.sample(s.n_points, rng)
         ho, hon = mesh.sample(s.n_held_out, rng)
         return PointCloud(name, pts, nrm if s.use_normals else None, ho, hon, gt_mesh=mesh, source=str(path))

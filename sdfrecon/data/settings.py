@@ -279,13 +279,7 @@ class MeshViewsSettings(MultiViewSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        if self.path is None or self.path == "???":
-            raise ConfigError("dataset.path", "missing: a mesh file (.ply/.obj/.stl/.vtk) or procedural:<name>")
-        set_frozen(self, "path", str(self.path))
-        if self.camera is None:
-            raise ConfigError("dataset.camera", "missing: the cameras to render the mesh from")
-        if not isinstance(self.camera, MeshCameraSettings):
-            set_frozen(self, "camera", MeshCameraSettings.from_config(self.camera))
+        check_mesh_and_cameras(self, "the cameras to render the mesh from")
         self.render_options()  # checks the shading
         set_frozen(self, "bound_margin", check_margin(self.bound_margin))
         _bound_choice(self.bound)
@@ -294,6 +288,16 @@ class MeshViewsSettings(MultiViewSettings):
     def render_options(self) -> MeshRenderOptions:
         """The shading of these settings (with ``background`` and ``up``)."""
         return MeshRenderOptions(**{k: getattr(self, k) for k in _SHADING})
+
+
+def check_mesh_and_cameras(s: Any, cameras: str) -> None:
+    """Check a mesh dataset's ``path`` (required) and read its ``camera`` block (``cameras``: what they are)."""
+    if s.path is None or s.path == "???":
+        raise ConfigError("dataset.path", "missing: a mesh file (.ply/.obj/.stl/.vtk) or procedural:<name>")
+    set_frozen(s, "path", str(s.path))
+    if s.camera is None:
+        raise ConfigError("dataset.camera", f"missing: {cameras}")
+    set_frozen(s, "camera", s.camera if isinstance(s.camera, MeshCameraSettings) else MeshCameraSettings.from_config(s.camera))
 
 
 @dataclass(frozen=True)

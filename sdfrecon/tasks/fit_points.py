@@ -12,8 +12,14 @@ their coarse-to-fine levels and grid learning rate). The network works in normal
 (:class:`~sdfrecon.data.points.Normalization`); meshes and metrics are reported in the input's
 original coordinates.
 
+Points with sensor origins (a scan, :mod:`sdfrecon.geometry.view_rays`): the noise estimated from the
+points scales the margins, normals are estimated and turned toward their sensor (then oriented),
+and samples on the view segments get the signed free-space bound; the carving grid takes the free
+voxels the segments cross as outside (``task.train.scan``).
+
 Outputs in the run directory: ``mesh.ply``, ``mesh_error.npy`` (each vertex's distance to the
-ground truth, a fraction of its diagonal) and ``gt_mesh.ply`` (for the viewer's error colours and
+ground truth, a fraction of its diagonal), ``mesh_support.npy`` (each vertex's distance to the
+nearest input point, input units: where the fit closed unseen surface) and ``gt_mesh.ply`` (for the viewer's error colours and
 overlay), ``turntable.gif`` (mesh), ``points.gif`` (input), ``checkpoint.pt``; evaluation rows in
 ``metrics.jsonl``; final metrics in the summary.
 """
@@ -33,9 +39,11 @@ from sdfrecon.config.root import to_plain
 from sdfrecon.config.settings_base import as_settings
 from sdfrecon.data.points import Normalization, PointCloud, estimate_normals, load_point_cloud
 from sdfrecon.data.points_settings import PointDatasetSettings
-from sdfrecon.evaluation.mesh_error import GroundTruth
+from sdfrecon.evaluation.mesh_error import GroundTruth, save_npy
 from sdfrecon.evaluation.metrics import surface_metrics
+from sdfrecon.evaluation.thickness import PlateProbe
 from sdfrecon.geometry.carving import OutsideCarving
+from sdfrecon.geometry.view_rays import ViewRays, estimate_noise
 from sdfrecon.geometry.mesh import Mesh
 from sdfrecon.geometry.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
@@ -87,17 +95,39 @@ class PointFitter(CheckpointMixin):
         sub = pts[np.random.default_rng(0).permutation(len(pts))[:4096]]
         self.spacing = float(np.median(self.tree.query(sub, k=2)[0][:, 1]))
         self.free_margin = t.free_space_margin * self.spacing
+        self.noise = self.rays = None
+        self.reach = self.spacing
+        self._plates: PlateProbe | None = None
+        sc = t.scan
+        if self.cloud.origins is not None and sc.used:
+            self._use_origins(pts, sc)
         # occupancy carving: free space connected to the box's boundary is outside, where the
         # free-space term becomes signed (a raw scan's film between thin parts flips to outside)
         carve = t.carve
         self.carving = OutsideCarving(self.tree, carve.clearance * self.spacing, carve.resolution) \
             if carve.clearance else None
+        if self.carving is not None and self.rays is not None and sc.carve_rays:
+            # free voxels a view segment crosses are outside, whether or not the flood reached them
+            self.carving.grid |= self.carving.free & self.rays.crossed(carve.resolution)
         # the grids' learning rate is this times lr (an MLP has no grids: 1)
         lr_factor = sdf_settings(self.model_cfg).lr_factor
         self.opt = make_optimizer(param_groups(self.model, t.lr, lr_factor), t)
         self.sched = make_scheduler(self.opt, t, t.steps, clock=lambda count: t.schedule_step(count, self.train_seconds))
         self.guard = NanGuard(t.max_nan_steps)
         self.last_losses: dict[str, float] = {}
+
+    def _use_origins(self, pts: np.ndarray, sc: Any) -> None:
+        """A scan with sensor origins: the noise estimated from the points scales the margins;
+        normals estimated and turned toward their sensor (then oriented); the view segments,
+        stopped short of their points by the noise's reach, for free-space samples."""
+        self.noise = estimate_noise(pts, sc.normals_k)
+        self.reach = reach = max(self.noise, self.spacing)
+        self.free_margin = self.train.free_space_margin * reach
+        self.rays = ViewRays(pts, self.norm.to_net(self.cloud.origins), sc.ray_stop * reach)
+        if self.normals is None and sc.orient_normals:
+            n = self.rays.orient(estimate_normals(pts, sc.normals_k))
+            self.normals = torch.as_tensor(n, dtype=torch.float32, device=self.device)
+            self.oriented = True
 
     # -- initialisation ----------------------------------------------------------------------
     def pretrain_sphere(self) -> None:
@@ -166,13 +196,32 @@ class PointFitter(CheckpointMixin):
                 losses["free_space"] = free_space_loss(d_off, delta, self.free_margin, outside)
             if w["unsigned"] > 0 and n_near:  # the near samples come first in d_off
                 losses["unsigned"] = unsigned_distance_loss(d_off[:n_near], delta[:n_near])
+        n_rays = t.scan.ray_samples if self.rays is not None else 0
+        if n_rays and w["rays"] > 0:
+            # a scan's view segments are outside: the free-space bound, signed
+            x_ray = self.rays.sample(n_rays, self.device)
+            d_ray = self.model(x_ray)
+            delta_r = torch.as_tensor(self.tree.query(x_ray.cpu().numpy(), workers=1)[0], dtype=torch.float32,
+                                      device=self.device)
+            losses["rays"] = free_space_loss(d_ray, delta_r, self.free_margin, torch.ones_like(delta_r, dtype=torch.bool))
+        n_behind = t.scan.behind_samples if self.rays is not None else 0
+        if n_behind and w["rays"] > 0:
+            # behind a seen point nothing was seen: the free-space bound there, signed where the
+            # carving's flood reached, keeps a surface seen from one side (a plate seen from
+            # above) from growing a solid beneath it that no sample would otherwise visit
+            x_b = self.rays.behind(n_behind, self.device, t.scan.behind_depth * self.reach)
+            d_b = self.model(x_b)
+            delta_b = torch.as_tensor(self.tree.query(x_b.cpu().numpy(), workers=1)[0], dtype=torch.float32,
+                                      device=self.device)
+            outside_b = None if self.carving is None else self.carving.outside(x_b)
+            losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b)
         if w["curvature"] > 0 and n_near:
             # mean |Δf| by central differences on the near samples: bumps cost, flat faces do not
             _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)
             losses["curvature"] = curvature_loss(lap)
         if want_normals:
             losses["normal"] = normal_loss(g_s, self.normals[idx], oriented=self.oriented)
-        total = sum(w[k] * v for k, v in losses.items())
+        total = sum(w["rays" if k == "behind" else k] * v for k, v in losses.items())
         self.opt.zero_grad(set_to_none=True)
         total.backward()
         if self.guard.check(total.detach(), self.model, self.step_count):
@@ -249,7 +298,29 @@ class PointFitter(CheckpointMixin):
                               tau_frac=metrics.tau_frac, n_samples=int(n_samples or metrics.n_samples))
         res["mesh_seconds"] = stats.seconds
         res["mesh_evaluated_fraction"] = stats.evaluated_fraction
+        res["unseen_area_frac"] = float(self.support(m)[1])
+        if c.gt_mesh is not None:
+            if self._plates is None:  # the truth's plates, probed once
+                self._plates = PlateProbe(c.gt_mesh, n_probe=2000)
+            res |= self._plates.measure(m)
         return m, res
+
+    #: a mesh point farther than this many × max(noise, spacing) from every data point is unseen
+    UNSEEN_REACH = 3.0
+
+    def support(self, mesh: Mesh) -> tuple[np.ndarray, float]:
+        """Which parts of ``mesh`` (original coordinates) the data saw: each vertex's distance to
+        the nearest data point (V,), original units, and the share of the mesh's area farther than
+        :attr:`UNSEEN_REACH` × max(noise, spacing) from every point (surface the fit closed where
+        no sensor looked: a completeness map, not a measured surface)."""
+        if mesh.n_faces == 0:
+            return np.zeros(len(mesh.vertices)), 0.0
+        d_net = self.tree.query(self.norm.to_net(mesh.vertices), workers=-1)[0]
+        reach = self.UNSEEN_REACH * max(self.noise or 0.0, self.spacing)
+        tri = mesh.vertices[mesh.faces]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        unseen = (d_net[mesh.faces] > reach).mean(1)  # a face's share of unseen corners
+        return d_net / self.norm.scale, float((area * unseen).sum() / max(area.sum(), 1e-300))
 
     # -- checkpoints --------------------------------------------------------------------------
     def module(self) -> nn.Module:
@@ -305,6 +376,9 @@ class PointFitRun(FitRun):
         if mesh is None:
             raise MeshingError(f"final mesh: {metrics['mesh_error']}")
         self.log_row("final", metrics)
+        # where the data saw the surface: each vertex's distance to the nearest input point
+        support, _ = fitter.support(mesh)
+        self.record.add_artifact(save_npy(self.out_dir / "mesh_support.npy", support.astype(np.float32)), "support")
         # per-vertex error and the ground truth beside the mesh, for the viewer's colours and overlay
         self.save_mesh(mesh, GroundTruth(c.gt_mesh, c.gt_sdf, c.held_out if c.held_out is not None else c.points),
                        float(metrics["diagonal"]))

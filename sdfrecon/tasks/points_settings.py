@@ -2,7 +2,7 @@
 ``conf/task/fit_points.yaml``, so a caller that leans on a default fits as the app does.
 
 :class:`PointTaskSettings` is the whole ``task`` node: :class:`PointTrainSettings`
-(``task.train``, with its :class:`LossWeights` and :class:`CarveSettings`),
+(``task.train``, with its :class:`LossWeights`, :class:`CarveSettings` and :class:`ScanFitSettings`),
 :class:`PointEvalSettings` (``task.eval``), :class:`MeshSettings` (``task.mesh``),
 :class:`~sdfrecon.tasks.fit_settings.MetricsSettings` (``task.metrics``) and :class:`GifSettings`
 (``task.gif``); the keys it shares with ``task=fit_images`` are checked in their base classes
@@ -10,7 +10,7 @@
 refuses unknown keys, raising :class:`~sdfrecon.config.errors.ConfigError` with the config key
 (``task.train.lr``, ``task.train.carve.clearance``, ``task.mesh.cells_across``, …). Build them
 with ``from_config`` from a dict or DictConfig; a missing key takes the default, a null is a value
-(``max_seconds`` and ``eikonal_raw`` null: off; ``carve`` null: no carving; ``checkpoint_every``,
+(``max_seconds`` and ``eikonal_raw`` null: off; ``carve`` null: no carving; ``scan`` null: sensor origins unused; ``checkpoint_every``,
 ``eval.every_steps`` and ``eval.at_seconds`` null: never), anything else null is refused.
 """
 from __future__ import annotations
@@ -37,6 +37,7 @@ class LossWeights(Weights):
     free_space: float = 1.0
     unsigned: float = 0.0
     curvature: float = 0.0
+    rays: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,56 @@ class CarveSettings:
         return cls(**cfg)
 
 
+@dataclass(frozen=True)
+class ScanFitSettings:
+    """``task.train.scan``: what the fit takes from the sensor origins of a scan's points (used
+    only where the data has them, :mod:`sdfrecon.geometry.view_rays`). ``orient_normals``: data
+    without normals gets normals estimated from its ``normals_k`` nearest points and turned toward
+    their sensor, for the oriented normal term; ``ray_samples`` free-space samples a step on the
+    sensor → point segments (0: off), trusted up to ``ray_stop`` × the larger of the estimated
+    noise and the point spacing short of their point, with the free-space term signed there;
+    ``behind_samples`` a step on the rays' continuation up to ``behind_depth`` × the same behind
+    their point (0: off), with the free-space term signed where the carving says outside (a
+    surface seen from one side grows no slab beneath it); ``carve_rays``: voxels these segments cross are outside in the carving grid."""
+
+    orient_normals: bool = True
+    normals_k: int = 16
+    ray_samples: int = 512
+    ray_stop: float = 3.0
+    behind_samples: int = 512
+    behind_depth: float = 16.0
+    carve_rays: bool = True
+
+    def __post_init__(self) -> None:
+        p = "task.train.scan."
+        require_flags(self, p)
+        require_int(p + "normals_k", self.normals_k, 3)
+        require_int(p + "ray_samples", self.ray_samples, 0)
+        require_int(p + "behind_samples", self.behind_samples, 0)
+        set_frozen(self, "behind_depth", require_number(p + "behind_depth", self.behind_depth, open_low=True,
+                                                        hint="noise or spacing multiples"))
+        set_frozen(self, "ray_stop", require_number(p + "ray_stop", self.ray_stop, open_low=True,
+                                                    hint="noise or spacing multiples"))
+
+    @classmethod
+    def from_config(cls, cfg: Any) -> "ScanFitSettings":
+        """A null node: the origins unused."""
+        cfg = to_plain(cfg)
+        if cfg is None:
+            return cls(orient_normals=False, ray_samples=0, behind_samples=0, carve_rays=False)
+        if not isinstance(cfg, Mapping):
+            raise ConfigError("task.train.scan", f"expected a mapping (or null: unused), got {cfg!r}")
+        unknown = set(cfg) - set(field_names(cls))
+        if unknown:
+            raise ConfigError("task.train.scan", f"unknown key(s) {sorted(unknown)}; expected {field_names(cls)}")
+        return cls(**cfg)
+
+    @property
+    def used(self) -> bool:
+        """Whether any part of the origins is used."""
+        return self.orient_normals or self.ray_samples > 0 or self.behind_samples > 0 or self.carve_rays
+
+
 @dataclass(frozen=True, kw_only=True)
 class PointTrainSettings(TrainSettings):
     """``task.train``: steps and time, sampling, optimiser and schedule, loss weights and their
@@ -83,6 +134,7 @@ class PointTrainSettings(TrainSettings):
     #: (start_step, end_step, factor), or None: a constant eikonal weight
     eikonal_raw: tuple[int, int, float] | None = (0, 200, 0.1)
     carve: CarveSettings = field(default_factory=CarveSettings)
+    scan: ScanFitSettings = field(default_factory=ScanFitSettings)
     curvature_step: float = 0.01
     free_space_margin: float = 2.0
     checkpoint_every: int = 200
@@ -102,6 +154,7 @@ class PointTrainSettings(TrainSettings):
             raise ConfigError(p + "estimate_normals_k", f"must be 0 (off) or an integer ≥ 3, got {k!r}")
         set_frozen(self, "eikonal_raw", step_ramp(p + "eikonal_raw", self.eikonal_raw, with_factor=True))
         nested(self, "carve", CarveSettings)
+        nested(self, "scan", ScanFitSettings)
         set_frozen(self, "free_space_margin", require_number(p + "free_space_margin", self.free_space_margin,
                                                              hint="point spacings"))
 

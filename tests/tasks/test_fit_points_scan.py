@@ -1,0 +1,96 @@
+"""``task=fit_points`` on points with sensor origins (a scan): the origins orient the estimated
+normals and give free-space samples on the view segments; unseen surface and the plates'
+thickness are reported (sdfrecon/tasks/fit_points.py, sdfrecon/geometry/view_rays.py)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from sdfrecon.config.errors import ConfigError
+from sdfrecon.config.schemas import register_resolvers
+from sdfrecon.data.scan_io import write_scan
+from sdfrecon.tasks.fit_points import build_fitter
+from sdfrecon.tasks.points_settings import PointTrainSettings
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def half_sphere_scan(tmp_path: Path, n: int = 3000) -> Path:
+    """Points on the cap of a unit sphere a sensor above sees (its sensor in the .ply)."""
+    v = np.random.default_rng(0).normal(size=(4 * n, 3))
+    p = v / np.linalg.norm(v, axis=1, keepdims=True)
+    p = p[p[:, 2] > 0.3][:n]   # what a sensor at z = 4 sees of the unit sphere (z > 1/4), off its rim
+    path = tmp_path / "dome.ply"
+    write_scan(path, p, origins=np.tile([0.0, 0.0, 4.0], (len(p), 1)))
+    return path
+
+
+def cfg_for(path: Path, *extra: str):
+    register_resolvers()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        return compose("config", overrides=["task=fit_points", "dataset=points", f"dataset.path={path}",
+                                            "dataset.split=none", "task.train.batch_points=1000",
+                                            "task.train.n_uniform=256", "task.train.n_near=256", *extra])
+
+
+def test_origins_orient_the_estimated_normals_and_give_the_ray_term(tmp_path):
+    f = build_fitter(cfg_for(half_sphere_scan(tmp_path)), torch.device("cpu"))
+    assert f.rays is not None and f.oriented and f.noise is not None
+    n, p = f.normals.numpy(), f.points.numpy() - f.norm.to_net(np.zeros((1, 3)))  # from the sphere's centre
+    assert ((n * p).sum(1) / np.linalg.norm(p, axis=1) > 0.9).mean() > 0.98      # outward on the dome
+    assert f.eikonal_factor() == 1.0                      # oriented normals hold the gradient
+    losses = f.step()
+    assert "rays" in losses and np.isfinite(losses["rays"]) and "behind" in losses and np.isfinite(losses["behind"])
+    # the free voxels the segments cross were added to the carving grid
+    crossed = f.rays.crossed(f.carving.resolution) & f.carving.free
+    assert f.carving.grid[crossed].all()
+
+
+def test_the_ray_term_pushes_a_surface_out_of_seen_free_space(tmp_path):
+    """With the sensor's segments, samples between the sensor and the dome end up outside (f > 0)."""
+    torch.manual_seed(0)
+    f = build_fitter(cfg_for(half_sphere_scan(tmp_path), "task.train.steps=100"), torch.device("cpu"))
+    for _ in range(100):
+        f.step()
+    x = f.rays.sample(2000, torch.device("cpu"))
+    with torch.no_grad():
+        d = f.model(x)
+    assert (d > 0).float().mean() > 0.97
+
+
+def test_origins_unused_with_scan_null_and_unused_without_origins(tmp_path):
+    f = build_fitter(cfg_for(half_sphere_scan(tmp_path), "task.train.scan=null"), torch.device("cpu"))
+    assert f.rays is None and f.normals is None and not {"rays", "behind"} & set(f.step())
+    bare = tmp_path / "bare.xyz"
+    np.savetxt(bare, np.random.default_rng(1).normal(size=(500, 3)))
+    g = build_fitter(cfg_for(bare), torch.device("cpu"))
+    assert g.rays is None and g.noise is None
+
+
+def test_evaluation_reports_unseen_surface_and_plate_thickness(tmp_path):
+    cfg = cfg_for(half_sphere_scan(tmp_path), "task.train.steps=60")
+    f = build_fitter(cfg, torch.device("cpu"))
+    for _ in range(60):
+        f.step()
+    m, res = f.evaluate(48, {"resolution": 48, "cells_across": 0}, {"n_samples": 2000})
+    # the fit closes the dome's open underside: that part of the mesh is unseen
+    assert m is not None and 0.1 < res["unseen_area_frac"] < 0.9
+    dist, frac = f.support(m)
+    assert dist.shape == (len(m.vertices),) and frac == pytest.approx(res["unseen_area_frac"])
+    assert "plate_thickness_ratio" not in res              # no ground-truth mesh
+
+
+@pytest.mark.parametrize("node,field", [({"normals_k": 2}, "task.train.scan.normals_k"),
+                                        ({"ray_samples": -1}, "task.train.scan.ray_samples"),
+                                        ({"ray_stop": 0}, "task.train.scan.ray_stop"),
+                                        ({"behind_depth": -1.0}, "task.train.scan.behind_depth"),
+                                        ({"rays": 1}, "task.train.scan")])
+def test_scan_settings_refuse_bad_values(node, field):
+    with pytest.raises(ConfigError) as e:
+        PointTrainSettings.from_config({"scan": node}) if hasattr(PointTrainSettings, "from_config") \
+            else PointTrainSettings(scan=node)
+    assert e.value.field == field
