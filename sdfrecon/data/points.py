@@ -96,8 +96,7 @@ def read_points(path: str | Path, key: str | None = None) -> tuple[np.ndarray, n
     return scan.points, scan.normals
 
 
-def _split(points: np.ndarray, normals: np.ndarray | None, mode: str
-           ) -> tuple[slice, slice]:
+def _split(mode: str) -> tuple[slice, slice]:
     """The training and held-out rows of a split ``mode``."""
     if mode == "alternate":  # the assignment trains on [::2]; the other half is held out
         return slice(0, None, 2), slice(1, None, 2)
@@ -130,8 +129,8 @@ def load_point_cloud(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> PointClo
     rng = np.random.default_rng(int(seed))
     if isinstance(s, PointFileSettings):  # bunny, points
         path = _resolve(s.path)
-        scan = read_scan(path, s.key, getattr(s, "columns", None), getattr(s, "sensor", None))
-        tr, ho = _split(scan.points, scan.normals, s.split)
+        scan = read_scan(path, s.key, s.columns, s.sensor)
+        tr, ho = _split(s.split)
         nrm, org = scan.normals, scan.origins
         if len(scan.points[tr]) < MIN_POINTS:
             raise ConfigError("dataset.split", f"{path}: only {len(scan.points[tr])} training points after the split")
@@ -142,10 +141,10 @@ def load_point_cloud(cfg: Any, scene_cfg: Any = None, seed: int = 0) -> PointClo
         from sdfrecon.data.scan_dataset import scan_file
 
         mesh, _ = load_mesh_spec(s.path)
-        scan = read_scan(scan_file(s, mesh, seed))
+        path = scan_file(s, mesh, seed)
+        scan = read_scan(path)
         ho, hon = mesh.sample(s.n_held_out, rng)
-        return PointCloud(name, scan.points, scan.normals, ho, hon, gt_mesh=mesh, source=str(scan_file(s, mesh, seed)),
-                          origins=scan.origins)
+        return PointCloud(name, scan.points, scan.normals, ho, hon, gt_mesh=mesh, source=str(path), origins=scan.origins)
     if isinstance(s, MeshPointsSettings):  # a mesh file, or procedural:<name> (sdfrecon.data.procedural)
         mesh, path = load_mesh_spec(s.path)
         pts, nrm = mesh.sample(s.n_points, rng)

@@ -14,8 +14,9 @@ original coordinates.
 
 Points with sensor origins (a scan, :mod:`sdfrecon.geometry.view_rays`): the noise estimated from the
 points scales the margins, normals are estimated and turned toward their sensor (then oriented),
-and samples on the view segments get the signed free-space bound; the carving grid takes the free
-voxels the segments cross as outside (``task.train.scan``).
+samples on the view segments get the signed free-space bound, samples behind the points the bound
+signed where the carving says outside (the term ``behind``, weighted by ``weights.rays``); the
+carving grid takes the free voxels the segments cross as outside (``task.train.scan``).
 
 Outputs in the run directory: ``mesh.ply``, ``mesh_error.npy`` (each vertex's distance to the
 ground truth, a fraction of its diagonal), ``mesh_support.npy`` (each vertex's distance to the
@@ -43,9 +44,9 @@ from sdfrecon.evaluation.mesh_error import GroundTruth, save_npy
 from sdfrecon.evaluation.metrics import surface_metrics
 from sdfrecon.evaluation.thickness import PlateProbe
 from sdfrecon.geometry.carving import OutsideCarving
-from sdfrecon.geometry.view_rays import ViewRays, estimate_noise
 from sdfrecon.geometry.mesh import Mesh
 from sdfrecon.geometry.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
+from sdfrecon.geometry.view_rays import ViewRays, estimate_noise
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
 from sdfrecon.models.settings import sdf_settings
 from sdfrecon.records.runs import RunRecord
