@@ -2,13 +2,14 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep bench-export bench-photos bench-supervised bench-scans sweep-views test-cluster serve clean help
+.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep bench-export bench-photos bench-supervised bench-scans sweep-views test-bench test-cluster serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
 	@echo "make render       sphere-trace the torus (seconds)"
 	@echo "make test         set up and run the test suite"
-	@echo "make test-cluster the Ray tests (not in make test; CI runs both): a local instance, loopback clusters, a node killed mid-sweep (~3 min)"
+	@echo "make test-bench   the benchmark scripts end to end at tiny sizes (not in make test; CI runs it, ~3 min)"
+	@echo "make test-cluster the Ray tests (not in make test; CI runs it): a local instance, loopback clusters, a node killed mid-sweep (~3 min)"
 	@echo "make stress       long stress cases: properties, extreme training, CLI fuzz, kills (~25 min)"
 	@echo "make sweeps-quick the four sweeps (beta, s, views, density) on torus + lego, quick profile (~40 min)"
 	@echo "make status       where the runs of a sweep stand, from their records (DIR=runs/sweeps/<name>/<time>)"
@@ -42,7 +43,12 @@ render: setup
 	$(PY) -m sdfrecon task=render scene=torus
 
 test: setup
-	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile -m "not ray"
+	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile -m "not ray and not bench"
+
+# the benchmark scripts end to end at tiny sizes (not in `make test`; .ci/run runs it): each
+# `make bench-*` command's script, its JSON and its BENCHMARKS.md section (~3 min)
+test-bench: setup
+	$(PY) -m pytest -q -p no:cacheprovider -n auto --dist loadfile -m bench tests/benchmarks
 
 # the Ray tests (not in `make test`; .ci/run runs both): a sweep on a local Ray instance, loopback
 # clusters, a node killed mid-sweep, data and environment checked on each node (~3 min)

@@ -71,3 +71,20 @@ def test_the_readme_layout_names_every_subpackage():
 def test_the_finders_see_the_layers():
     assert {"config/", "records/", "records/report/", "tasks/"} <= subpackages()
     assert "runs" in modules_of("records/") and "write" in modules_of("records/report/")
+
+
+def test_ci_runs_every_marked_group_and_make_test_leaves_out_only_those():
+    """`make test` leaves out the groups other targets run (Ray: make test-cluster; the benchmark
+    scripts end to end: make test-bench), every test file under tests/benchmarks/ is marked so, and
+    .ci/run runs all three targets: no test is run by none."""
+    make = (ROOT / "Makefile").read_text()
+    test_cmd = re.search(r"^test: setup\n\t(.+)$", make, re.M).group(1)
+    assert '-m "not ray and not bench"' in test_cmd
+    assert re.search(r"^test-bench: setup\n\t.+-m bench tests/benchmarks$", make, re.M)
+    assert re.search(r"^test-cluster: setup\n\t.+-m ray ", make, re.M)
+    ci = [line.split("#")[0].strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert {"make test", "make test-bench", "make test-cluster"} <= set(ci)
+    for f in sorted((ROOT / "tests" / "benchmarks").glob("test_*.py")):
+        assert re.search(r"^pytestmark = pytest\.mark\.bench$", f.read_text(), re.M), f.name
+    assert not [f for f in (ROOT / "tests").rglob("test_*.py") if "mark.bench" in f.read_text()
+                and f.parent.name != "benchmarks" and f.name != "test_layout.py"]

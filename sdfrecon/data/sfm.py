@@ -277,6 +277,24 @@ def _child(conn: Any, folder: str, names: list[str], opts: dict, tmp: str, progr
 CHILD: Callable[..., None] = _child
 
 
+def _died(folder: Path, code: int | None, tmp: Path) -> str:
+    """The error for an SfM process that died with ``code`` (negative: the signal) before it sent
+    anything. A SIGBUS there is COLMAP's SQLite database (memory-mapped in ``tmp``) losing its
+    backing store: most often the disk under ``tmp`` filled up, so that says how much is free."""
+    import signal
+
+    how = f"signal {-code}" if code is not None and code < 0 else f"exit code {code}"
+    hint = "run it again; if it repeats, fewer features: dataset.sfm.max_features=4096"
+    if code == -signal.SIGBUS:
+        try:
+            free = f"{shutil.disk_usage(tmp.parent).free / 2**20:.0f} MB free there now"
+        except OSError:
+            free = "its free space unknown"
+        how = f"signal {-code}, SIGBUS: its database in {tmp.parent} lost its backing store"
+        hint = f"most often that disk ran full ({free}); free some space and run it again"
+    return f"{folder}: structure-from-motion's process died ({how}) before it finished; nothing was written ({hint})"
+
+
 def _in_child(folder: Path, names: list[str], opts: SfmOptions, tmp: Path, progress: bool) -> dict:
     """:func:`_stages` in a process of its own (spawned: nothing of this one's threads or OpenMP
     runtimes in it), so that COLMAP's native aborts, its OpenMP runtime and its memory stay out of
@@ -301,10 +319,7 @@ def _in_child(folder: Path, names: list[str], opts: SfmOptions, tmp: Path, progr
             proc.join(5)
         recv.close()
     if msg is None:
-        code = proc.exitcode
-        how = f"signal {-code}" if code is not None and code < 0 else f"exit code {code}"
-        raise RuntimeError(f"{folder}: structure-from-motion's process died ({how}) before it finished; nothing was "
-                           "written (run it again; if it repeats, fewer features: dataset.sfm.max_features=4096)")
+        raise RuntimeError(_died(folder, proc.exitcode, tmp))
     if msg[0] == "config":
         raise ConfigError(msg[1], msg[2])
     if msg[0] == "error":

@@ -10,11 +10,16 @@ import json
 import math
 import sys
 
+import pytest
+
 from tests.benchmarks.helpers import REPO
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 
 import bench_export as be  # noqa: E402
+
+# the benchmark scripts end to end: `make test-bench` (.ci/run runs it), not `make test`
+pytestmark = pytest.mark.bench
 
 TINY = ["dataset.camera.n_views=8", "dataset.camera.width=24", "dataset.camera.height=24", "dataset.eval_views=2",
         "dataset.n_gt_points=2000", "dataset.supersample=1", "task.train.batch_rays=256", "renderer.n_coarse=16",

@@ -9,8 +9,12 @@ from __future__ import annotations
 import json
 import sys
 
+import pytest
 
 from tests.benchmarks.helpers import REPO, _run  # noqa: F401  (REPO: used by some tests)
+
+# the benchmark scripts end to end: `make test-bench` (.ci/run runs it), not `make test`
+pytestmark = pytest.mark.bench
 
 
 def test_bench_geometry_quick(tmp_path):

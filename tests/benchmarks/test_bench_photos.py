@@ -18,6 +18,9 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 
 import bench_photos as bp  # noqa: E402
 
+# the benchmark scripts end to end: `make test-bench` (.ci/run runs it), not `make test`
+pytestmark = pytest.mark.bench
+
 pytest.importorskip("pycolmap")
 COW = REPO.parent / "shared" / "data" / "cow.obj"
 

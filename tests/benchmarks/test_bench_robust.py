@@ -17,6 +17,9 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 import bench_robust as br  # noqa: E402
 import robust_shapes as rs  # noqa: E402
 
+# the benchmark scripts end to end: `make test-bench` (.ci/run runs it), not `make test`
+pytestmark = pytest.mark.bench
+
 
 @pytest.fixture(scope="module")
 def built() -> dict[str, rs.Shape]:

@@ -9,7 +9,12 @@ import json
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests.benchmarks.helpers import REPO, _run
+
+# the benchmark scripts end to end: `make test-bench` (.ci/run runs it), not `make test`
+pytestmark = pytest.mark.bench
 
 
 def test_bench_geometry_scan_part(tmp_path):

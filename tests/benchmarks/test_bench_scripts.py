@@ -11,6 +11,9 @@ import pytest
 
 from tests.benchmarks.helpers import BUNNY, REPO, _run
 
+# the benchmark scripts end to end: `make test-bench` (.ci/run runs it), not `make test`
+pytestmark = pytest.mark.bench
+
 
 def test_bench_trace_quick(tmp_path):
     path = tmp_path / "trace.json"

@@ -14,13 +14,22 @@ def abort_mid_run(conn: Any, folder: str, names: list, opts: dict, tmp: str, pro
 
 
 def raise_in_mapping(conn: Any, folder: str, names: list, opts: dict, tmp: str, progress: bool) -> None:
-    """The real stages, with the mapper raising once features and matches are in the database."""
-    import pycolmap
-
+    """What the real child does when a stage raises (the mapper out of memory, say, with features,
+    matches and a models folder already in ``tmp``): its type and text sent back."""
     from sdfrecon.data import sfm
 
-    def boom(*args: Any, **kwargs: Any) -> None:
+    def stages(*args: Any, **kwargs: Any) -> None:
+        (Path(tmp) / "database.db").write_bytes(b"features and matches")
+        (Path(tmp) / "models" / "0").mkdir(parents=True)
         raise MemoryError("out of memory in the mapper")
 
-    pycolmap.incremental_mapping = boom
+    sfm._stages = stages
     sfm._child(conn, folder, names, opts, tmp, progress)
+
+
+def bus_error(conn: Any, folder: str, names: list, opts: dict, tmp: str, progress: bool) -> None:
+    """Die as SQLite does when its memory-mapped database loses its disk (SIGBUS)."""
+    import signal
+
+    (Path(tmp) / "database.db").write_bytes(b"half a database")
+    os.kill(os.getpid(), signal.SIGBUS)

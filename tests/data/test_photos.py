@@ -141,7 +141,8 @@ def test_folders_sfm_cannot_start_on_are_refused(tmp_path):
 
 
 @pytest.mark.parametrize("child, error", [("abort_mid_run", "process died \\(signal 6\\)"),
-                                          ("raise_in_mapping", "failed: MemoryError: out of memory in the mapper")])
+                                          ("raise_in_mapping", "failed: MemoryError: out of memory in the mapper"),
+                                          ("bus_error", r"signal 7, SIGBUS: .*most often that disk ran full \(\d+ MB free")])
 def test_a_failed_or_crashed_run_keeps_the_previous_model_and_leaves_no_temporary(posed, tmp_path, monkeypatch,
                                                                                   child, error):
     """SfM runs in a process of its own: a native abort there (COLMAP's failed CHECKs abort) or an
