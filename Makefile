@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep bench-export bench-photos bench-supervised bench-scans sweep-views test-bench test-cluster serve clean help
+.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep bench-export bench-photos bench-supervised bench-scans bench-scans-sweep sweep-views test-bench test-cluster serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
@@ -20,7 +20,8 @@ help:
 	@echo "make bench-points neural SDF from points: error vs training time, assignment vs default recipe"
 	@echo "make bench-volsdf volume rendering (lego 128², torus from 100 views): error vs time, assignment vs default (~31 min)"
 	@echo "make bench-geometry surfaces from VTK views of meshes (cow, hex nut, thin plane) + torus, and from points on them: error vs time"
-	@echo "make bench-scans  surfaces from simulated depth scans (6/12 sensors, noise 0.1-0.3%) of the same meshes (~75 min)"
+	@echo "make bench-scans  surfaces from simulated depth scans (6 sensors, noise 0.2%, with and without origins, one ablation per use of them) of the same meshes (~60 min)"
+	@echo "make bench-scans-sweep  the scans' 6/12 views x 0.1/0.3% noise, and the 5 dev shapes the scan fit was tuned on (~45 min)"
 	@echo "make bench-layouts the cow's views in the Blender, DTU, nerfstudio, COLMAP layouts: one surface in each world (~25 min)"
 	@echo "make bench-robust the image fit on generated shapes (thin rods, plates, knots, many parts, ...): the test half (<= 90 min)"
 	@echo "make bench-hashgrid the optional hash-grid encoding against the default's dense grids, lego, first minute (~6 min)"
@@ -96,19 +97,24 @@ bench-geometry: setup
 	$(PY) benchmarks/bench_geometry.py --datasets hex_nut,plane --settings baseline,no_numerical,no_hit_rays,no_starve_guard --marks 60,120 --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:cow,points:hex_nut,points:plane,points:rods --points-settings default,raw --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:plane,points:rods --points-settings baseline --out benchmarks/results/geometry.json
-	$(MAKE) bench-scans
-
-# issue 37: simulated depth scans of the same four meshes (6 sensors over the sphere or the upper hemisphere,
-# noise 0.2% of the diagonal along the ray, sensor origins in the .ply) and without origins, then one ablation
-# per use of the origins on the thin shapes seen from above, then the views x noise sweep; fits of 60 s, one at a
-# time (~50 min in all)
-bench-scans: setup
-	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:plane,scan:rods,scan:cow,scan:hex_nut --scan-settings default,bare,hemisphere,hemisphere_bare --out benchmarks/results/geometry.json
-	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:plane,scan:rods --scan-settings hemisphere_no_orient,hemisphere_no_rays,hemisphere_no_behind,hemisphere_no_carve_rays,hemisphere_origins_unused --out benchmarks/results/geometry.json
-	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:plane,scan:rods,scan:cow,scan:hex_nut --scan-settings v6_n0.1,v6_n0.3,v12_n0.1,v12_n0.3 --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:plane,points:rods --points-settings no_carve,raw_no_carve,raw_fixed_resolution --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:plane --points-settings no_normal_term,no_free_space,raw_no_free_space,raw_constant_eikonal,grid --out benchmarks/results/geometry.json
 	$(PY) benchmarks/bench_geometry.py --datasets points:hex_nut --points-settings curvature --out benchmarks/results/geometry.json
+	$(MAKE) bench-scans bench-scans-sweep
+
+# issue 37: simulated depth scans of the same four meshes (6 sensors over the sphere or the upper hemisphere,
+# noise 0.2% of the diagonal along the ray, sensor origins in the .ply) and without origins, then one ablation
+# per use of the origins on the thin shapes seen from above; fits of 60 s, one at a time (~60 min)
+bench-scans: setup
+	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:plane,scan:rods,scan:cow,scan:hex_nut --scan-settings default,bare,hemisphere,hemisphere_bare --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:plane,scan:rods,scan:cow,scan:hex_nut --scan-settings hemisphere_all_normals --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:plane,scan:rods --scan-settings hemisphere_no_orient,hemisphere_no_rays,hemisphere_no_behind,hemisphere_no_carve_rays,hemisphere_origins_unused --out benchmarks/results/geometry.json
+
+# the scans' views x noise sweep on the same meshes, and the 5 dev shapes the scan fit's defaults were tuned on
+# (the robust benchmark's dev half, seen from above) (~45 min)
+bench-scans-sweep: setup
+	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:plane,scan:rods,scan:cow,scan:hex_nut --scan-settings v6_n0.1,v6_n0.3,v12_n0.1,v12_n0.3 --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:thin_rods_10,scan:thin_rods_12,scan:thin_plates_20,scan:tubes_knots_30,scan:multi_part_40 --scan-settings hemisphere --out benchmarks/results/geometry.json
 
 # the cow's views in the Blender, DTU, nerfstudio and COLMAP layouts, each in its own world: the same surface?
 bench-layouts: setup

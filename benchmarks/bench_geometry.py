@@ -40,6 +40,12 @@ runs are kept under ``--work``; ``geometry_scans.png`` shows each mesh beside it
 
     python benchmarks/bench_geometry.py --datasets scan:plane,scan:rods,scan:cow,scan:hex_nut --scan-settings default,bare
 
+The scan fit's defaults are tuned on other shapes: ``scan:<name>`` for the dev half of the robust
+benchmark's generated shapes (``SCAN_DEV``: thin rods, plates, knots, many parts; written once
+under ``runs/bench-geometry/dev-shapes``); the four meshes above are the test set.
+
+    python benchmarks/bench_geometry.py --datasets scan:thin_rods_10,scan:thin_plates_20 --scan-settings hemisphere
+
 Results: ``results[]`` as in volsdf.json (``dataset``, ``setting``, ``overrides``, ``evals[]`` with
 ``seconds``, ``steps``, ``psnr``, ``chamfer_l1_frac``, ``accuracy_frac``, ``completeness_frac``,
 ``fscore``, ``fscore_05``, ``normal_consistency``, ``components``), merged into ``--out`` by
@@ -99,8 +105,27 @@ SCANS = {
     "scan:plane": ["dataset.path=procedural:plane"],
     "scan:rods": ["dataset.path=procedural:rods"],
 }
+# the dev shapes the scan fit's defaults are tuned on (the robust benchmark's dev half, even seeds:
+# benchmarks/robust_shapes.py); the four above are the held-out test set, reported, never tuned on
+SCAN_DEV = ("thin_rods_10", "thin_rods_12", "thin_plates_20", "tubes_knots_30", "multi_part_40")
+DEV_SHAPES = ROOT / "runs" / "bench-geometry" / "dev-shapes"
+for _n in SCAN_DEV:
+    SCANS[f"scan:{_n}"] = [f"dataset.path={DEV_SHAPES / (_n + '.ply')}"]
 for _k, _v in SCANS.items():
     DATASETS[_k] = ["task=fit_points", "dataset=scan"] + _v
+
+
+def ensure_dev_shape(ds: str) -> None:
+    """Write the mesh of a dev scan shape (``scan:<robust shape>``) where its dataset reads it, once."""
+    name = ds.split(":", 1)[1]
+    path = DEV_SHAPES / f"{name}.ply"
+    if name in SCAN_DEV and not path.is_file():
+        from robust_shapes import build
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.ply")
+        build(name).mesh.save_ply(tmp)
+        tmp.replace(path)
 MARKS = {**{k: "10,30,60" for k in POINTS}, **{k: "30,60" for k in SCANS}, "cow": "60,120,300,600", "hex_nut": "60,120,300,600", "plane": "60,120,300,600",
          "rods": "60,120,300,600", "torus100": "60,120,300", "lego": "60,300,600",
          "torus_sky": "60,120,300,600"}
@@ -185,7 +210,10 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "no_rays": ["task.train.scan.ray_samples=0"],
                    "no_behind": ["task.train.scan.behind_samples=0"],
                    "no_carve_rays": ["task.train.scan.carve_rays=false"],
-                   "origins_unused": ["task.train.scan=null"]}.items():
+                   "origins_unused": ["task.train.scan=null"],
+                   # every estimated normal used and the eikonal held (the recipe before 2026-12-24)
+                   "all_normals": ["task.train.scan.normals_min_planarity=0", "task.train.scan.normals_min_cos=0",
+                                   "task.train.scan.hold_eikonal_share=0"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",
@@ -277,6 +305,8 @@ def main(argv: list[str] | None = None) -> None:
     for ds in args.datasets.split(","):
         marks = [float(x) for x in (args.marks or MARKS[ds]).split(",")]
         scan = ds in SCANS
+        if scan:
+            ensure_dev_shape(ds)
         points = ds in POINTS or scan
         settings = SCAN_SETTINGS if scan else POINT_SETTINGS if points else SETTINGS
         names = args.scan_settings if scan else args.points_settings if points else args.settings

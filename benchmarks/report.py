@@ -101,6 +101,10 @@ def is_points_row(r: dict) -> bool:
     return str(r["dataset"]).startswith(("points:", "scan:"))
 
 
+#: the scan part's test shapes (its other rows are the dev shapes the defaults were tuned on)
+SCAN_TEST = ("plane", "rods", "cow", "hex_nut")
+
+
 def is_scan_row(r: dict) -> bool:
     """A row of bench-geometry's scan part (``dataset`` = ``scan:<mesh>``)."""
     return str(r["dataset"]).startswith("scan:")
@@ -314,12 +318,22 @@ def geometry(data: dict) -> list[str]:
                 "point's sensor origin and read back, no normals. Scored over the whole mesh (unseen parts count "
                 "against completeness) at 60 s of training. `bare`: the same scan as x y z only (no origins: the "
                 "fit cannot use the rays); `no_orient`, `no_rays`, `no_carve_rays`: one use of the origins off; "
-                "`origins_unused`: all of them off (`task.train.scan=null`); `hemisphere*`: the 6 sensors above "
+                "`origins_unused`: all of them off (`task.train.scan=null`); `all_normals`: every estimated normal "
+                "used, not only the trusted ones (planar, facing their sensor), and the eikonal weight held (the "
+                "recipe before 2026-12-24); `hemisphere*`: the 6 sensors above "
                 "the horizon only. Plate thickness: the median over probe lines through the truth's plates "
                 "(`sdfrecon/evaluation/thickness.py`) of the mesh's thickness over the truth's (1: faithful; "
                 "at most 7 is measured); unseen: the share of the mesh's area farther than 3 × max(noise, "
                 "spacing) from every point (surface the fit closed where no sensor looked).", ""]
-        out += table(scans, scan=True)
+        # the dev shapes the scan fit's defaults were tuned on (bench_geometry.SCAN_DEV) apart
+        # from the four it is reported on
+        dev = [r for r in scans if str(r["dataset"]).split(":", 1)[1] not in SCAN_TEST]
+        out += table([r for r in scans if r not in dev], scan=True)
+        if dev:
+            out += ["", "Dev shapes, which the scan fit's defaults were tuned on (the robust benchmark's dev "
+                        "half, `benchmarks/robust_shapes.py`: rods, plates, knots, many parts; the rows above "
+                        "were not tuned on):", ""]
+            out += table(dev, scan=True)
         t = {k: v for k, v in data["meta"].get("targets", {}).items() if k.startswith("scan:")}
         if t:
             out += ["", "Targets: " + "; ".join(f"{k}: {v}" for k, v in t.items())]

@@ -57,8 +57,15 @@ task:
     scan:                     # points with sensor origins (a scan: dataset=scan, or a file that has them);
                               # null: the origins unused (sdfrecon/geometry/view_rays.py)
       orient_normals: true    # no normals in the data: estimate them from normals_k neighbours and turn
-                              # them toward their sensor, for the oriented normal term
+                              # them toward their sensor, for the oriented normal term ...
       normals_k: 16
+      normals_min_planarity: 0.9  # ... trusted where 1 - λ0/λ1 of the neighbourhood is at least this (a rod
+                              # a few points across is a line: its normal is any direction around it) ...
+      normals_min_cos: 0.3    # ... and the ray meets it within acos(0.3) = 73° (grazing: its sign is a guess)
+      hold_eikonal_share: 0.5 # the eikonal weight held at 1 only when this share of points have trusted
+                              # normals, else it decays as for a raw cloud (dev shapes seen from above, 60 s:
+                              # a stool of rods F@1% 0.83 -> 0.995, another 0.75 -> 0.86, knots 0.95 -> 0.97,
+                              # plates 0.994 -> 0.995; the four bench shapes were not tuned on)
       ray_samples: 512        # free-space samples a step on the sensor -> point segments (0: off) ...
       ray_stop: 3.0           # ... trusted up to this many × max(noise estimated from the points, spacing)
                               # short of the point; the margins of the free-space terms scale the same way

@@ -199,11 +199,20 @@ def _scene_points(s: ScenePointsSettings, scene_cfg: Any, rng: np.random.Generat
 def estimate_normals(points: np.ndarray, k: int = 16) -> np.ndarray:
     """Unit normals (N, 3), up to sign, of points (N, 3): the direction of least variance of each
     point's ``k`` nearest neighbours (itself included; principal component analysis)."""
+    return estimate_normals_and_planarity(points, k)[0]
+
+
+def estimate_normals_and_planarity(points: np.ndarray, k: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`estimate_normals` (N, 3) and each neighbourhood's planarity (N,), 1 − λ₀/λ₁ ∈ [0, 1]
+    (the least variance over the middle one): near 1 on a patch of surface; low on a line (a rod a
+    few points across, whose least-variance direction is any around it) or where the noise
+    outgrows the spacing, where the normal means nothing. Both float32."""
     from scipy.spatial import cKDTree
 
     pts = np.asarray(points, dtype=np.float64)
     k = int(min(max(k, 3), len(pts)))
     _, idx = cKDTree(pts).query(pts, k=k, workers=-1)
     nb = pts[idx] - pts[idx].mean(axis=1, keepdims=True)            # (N, k, 3) centred neighbourhoods
-    _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))     # ascending eigenvalues
-    return vecs[:, :, 0].astype(np.float32)
+    lam, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", nb, nb))   # ascending eigenvalues
+    planar = 1.0 - np.maximum(lam[:, 0], 0.0) / np.maximum(lam[:, 1], 1e-30)
+    return vecs[:, :, 0].astype(np.float32), np.clip(planar, 0.0, 1.0).astype(np.float32)

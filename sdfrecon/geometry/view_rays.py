@@ -10,7 +10,9 @@ the network's box ([-1, 1]³, network units) and gives
 - :meth:`ViewRays.behind`: samples on the rays' continuation just behind their points, where a
   surface seen from one side may hide a solid of any thickness (the free-space bound checks it);
 - :meth:`ViewRays.crossed`: the voxels of a grid that some segment crosses, known outside;
-- :meth:`ViewRays.orient`: normals (known up to sign) turned toward their sensor, outward.
+- :meth:`ViewRays.orient`: normals (known up to sign) turned toward their sensor, outward;
+- :meth:`ViewRays.facing`: how squarely each ray meets its point's normal (a grazing return's sign
+  is a guess).
 
 :func:`estimate_noise` measures the scan's noise from the points alone (the spread of each
 neighbourhood across its best-fitting plane), so margins scale with what the data shows.
@@ -139,3 +141,9 @@ class ViewRays:
         n = np.asarray(normals, dtype=np.float64)
         flip = (n * self.dirs).sum(1) > 0  # the sensor is outside: the normal points back along the ray
         return np.where(flip[:, None], -n, n)
+
+    def facing(self, normals: np.ndarray) -> np.ndarray:
+        """|cos| of the angle between each of ``normals`` (N, 3, unit) and its view ray (N,): 1 seen
+        head-on, near 0 at grazing incidence, where noise along the ray and a curved neighbourhood
+        can tilt an estimated normal past the ray and its orientation flips."""
+        return np.abs((np.asarray(normals, dtype=np.float64) * self.dirs).sum(1))

@@ -13,7 +13,8 @@ their coarse-to-fine levels and grid learning rate). The network works in normal
 original coordinates.
 
 Points with sensor origins (a scan, :mod:`sdfrecon.geometry.view_rays`): the noise estimated from the
-points scales the margins, normals are estimated and turned toward their sensor (then oriented),
+points scales the margins, normals are estimated and turned toward their sensor (then oriented,
+and trusted only on planar neighbourhoods the ray meets squarely),
 samples on the view segments get the signed free-space bound, samples behind the points the bound
 signed where the carving says outside (the term ``behind``, weighted by ``weights.rays``); the
 carving grid takes the free voxels the segments cross as outside (``task.train.scan``).
@@ -38,7 +39,7 @@ from torch import nn
 
 from sdfrecon.config.root import to_plain
 from sdfrecon.config.settings_base import as_settings
-from sdfrecon.data.points import Normalization, PointCloud, estimate_normals, load_point_cloud
+from sdfrecon.data.points import Normalization, PointCloud, estimate_normals, estimate_normals_and_planarity, load_point_cloud
 from sdfrecon.data.points_settings import PointDatasetSettings
 from sdfrecon.evaluation.mesh_error import GroundTruth, save_npy
 from sdfrecon.evaluation.metrics import surface_metrics
@@ -96,7 +97,7 @@ class PointFitter(CheckpointMixin):
         sub = pts[np.random.default_rng(0).permutation(len(pts))[:4096]]
         self.spacing = float(np.median(self.tree.query(sub, k=2)[0][:, 1]))
         self.free_margin = t.free_space_margin * self.spacing
-        self.noise = self.rays = None
+        self.noise = self.rays = self.normal_weight = None
         self.reach = self.spacing
         self._plates: PlateProbe | None = None
         sc = t.scan
@@ -126,9 +127,28 @@ class PointFitter(CheckpointMixin):
         self.free_margin = self.train.free_space_margin * reach
         self.rays = ViewRays(pts, self.norm.to_net(self.cloud.origins), sc.ray_stop * reach)
         if self.normals is None and sc.orient_normals:
-            n = self.rays.orient(estimate_normals(pts, sc.normals_k))
+            n, planar = estimate_normals_and_planarity(pts, sc.normals_k)
+            n = self.rays.orient(n)
+            # the normal term only where the estimate means something: a planar neighbourhood the
+            # ray meets squarely (a rod's line of points, a grazing return: left to the other terms)
+            trusted = (planar >= sc.normals_min_planarity) & (self.rays.facing(n) >= sc.normals_min_cos)
             self.normals = torch.as_tensor(n, dtype=torch.float32, device=self.device)
+            self.normal_weight = torch.as_tensor(trusted, dtype=torch.float32, device=self.device)
             self.oriented = True
+
+    @property
+    def trusted_share(self) -> float:
+        """The share of the points whose normal the normal term uses (1 without a scan's estimate)."""
+        return 1.0 if self.normal_weight is None else float(self.normal_weight.mean())
+
+    def describe_scan(self) -> dict[str, float]:
+        """What the fit read off a scan's points and origins (empty without them): the noise
+        estimated across the surface and the point spacing (input units), the share of trusted
+        normals and of usable view segments."""
+        if self.rays is None:
+            return {}
+        return {"noise": self.noise / self.norm.scale, "spacing": self.spacing / self.norm.scale,
+                "normals_trusted": self.trusted_share, "rays_usable": self.rays.usable}
 
     # -- initialisation ----------------------------------------------------------------------
     def pretrain_sphere(self) -> None:
@@ -221,7 +241,8 @@ class PointFitter(CheckpointMixin):
             _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)
             losses["curvature"] = curvature_loss(lap)
         if want_normals:
-            losses["normal"] = normal_loss(g_s, self.normals[idx], oriented=self.oriented)
+            losses["normal"] = normal_loss(g_s, self.normals[idx], oriented=self.oriented,
+                                           weight=None if self.normal_weight is None else self.normal_weight[idx])
         total = sum(w["rays" if k == "behind" else k] * v for k, v in losses.items())
         self.opt.zero_grad(set_to_none=True)
         total.backward()
@@ -234,11 +255,13 @@ class PointFitter(CheckpointMixin):
 
     def eikonal_factor(self) -> float:
         """The eikonal weight's factor at this step. Data with oriented normals and the normal term
-        on: 1 (the normal term holds the gradient). A raw scan: ``eikonal_raw`` = [a, b, f], 1 until step a, then linear
+        on: 1 (the normal term holds the gradient; a scan's estimated normals only when at least
+        ``scan.hold_eikonal_share`` of them are trusted). A raw scan: ``eikonal_raw`` = [a, b, f], 1 until step a, then linear
         to f at step b (steps of the schedule, :meth:`TrainSettings.schedule_step`): a strong eikonal first shapes a clean global SDF, a weak one later lets
         the surface sharpen into thin parts that (‖∇f‖ − 1)² would smooth into a balloon."""
         sched = self.train.eikonal_raw
-        held = self.oriented and self.train.weights.normal > 0
+        held = self.oriented and self.train.weights.normal > 0 and self.trusted_share >= (
+            self.train.scan.hold_eikonal_share if self.normal_weight is not None else 0.0)
         if held or sched is None:
             return 1.0
         return ramp(self.train.schedule_step(self.step_count, self.train_seconds), *sched)
@@ -359,7 +382,7 @@ class PointFitRun(FitRun):
         c = self.fitter.cloud
         return dict(dataset=c.name, source=c.source, n_train=len(c.points),
                     n_held_out=0 if c.held_out is None else len(c.held_out), has_normals=c.normals is not None,
-                    normalization=self.fitter.norm.as_dict(),
+                    normalization=self.fitter.norm.as_dict(), **({"scan": sc} if (sc := self.fitter.describe_scan()) else {}),
                     parameters=sum(p.numel() for p in self.fitter.model.parameters()))
 
     def evaluate(self, tag: str) -> dict[str, Any]:

@@ -72,7 +72,12 @@ class ScanFitSettings:
     """``task.train.scan``: what the fit takes from the sensor origins of a scan's points (used
     only where the data has them, :mod:`sdfrecon.geometry.view_rays`). ``orient_normals``: data
     without normals gets normals estimated from its ``normals_k`` nearest points and turned toward
-    their sensor, for the oriented normal term; ``ray_samples`` free-space samples a step on the
+    their sensor, for the oriented normal term, trusted only where the neighbourhood is planar
+    (``normals_min_planarity`` ≤ 1 − λ₀/λ₁: a rod a few points across is a line, whose normal is
+    any direction around it) and the ray meets it squarely (``normals_min_cos`` ≤ |cos|: a
+    grazing return's sign is a guess); the eikonal weight is held at 1 (the normal term holds the
+    gradient) only when at least ``hold_eikonal_share`` of the points have a trusted normal, and
+    otherwise decays as for a raw cloud (``eikonal_raw``: thin parts sharpen); ``ray_samples`` free-space samples a step on the
     sensor → point segments (0: off), trusted up to ``ray_stop`` × the larger of the estimated
     noise and the point spacing short of their point, with the free-space term signed there;
     ``behind_samples`` a step on the rays' continuation up to ``behind_depth`` × the same behind
@@ -81,6 +86,9 @@ class ScanFitSettings:
 
     orient_normals: bool = True
     normals_k: int = 16
+    normals_min_planarity: float = 0.9
+    normals_min_cos: float = 0.3
+    hold_eikonal_share: float = 0.5
     ray_samples: int = 512
     ray_stop: float = 3.0
     behind_samples: int = 512
@@ -91,6 +99,8 @@ class ScanFitSettings:
         p = "task.train.scan."
         require_flags(self, p)
         require_int(p + "normals_k", self.normals_k, 3)
+        for name in ("normals_min_planarity", "normals_min_cos", "hold_eikonal_share"):
+            set_frozen(self, name, require_number(p + name, getattr(self, name), 0.0, 1.0))
         require_int(p + "ray_samples", self.ray_samples, 0)
         require_int(p + "behind_samples", self.behind_samples, 0)
         set_frozen(self, "behind_depth", require_number(p + "behind_depth", self.behind_depth, open_low=True,

@@ -42,12 +42,16 @@ def unsigned_distance_loss(d: Tensor, data_distance: Tensor) -> Tensor:
     return (d.abs() - data_distance).abs().mean()
 
 
-def normal_loss(grad: Tensor, normals: Tensor, oriented: bool = True) -> Tensor:
+def normal_loss(grad: Tensor, normals: Tensor, oriented: bool = True, weight: Tensor | None = None) -> Tensor:
     """Mean 1 − cos(∇f, n) at surface points with known unit normals; with ``oriented=False``
-    1 − |cos| (normals known up to sign, e.g. estimated from the points)."""
+    1 − |cos| (normals known up to sign, e.g. estimated from the points). ``weight`` (N,): the
+    weighted mean instead (0 where a normal is not trusted; all zero: 0)."""
     g = grad / grad.norm(dim=-1, keepdim=True).clamp_min(1e-8)
     c = (g * normals).sum(-1)
-    return (1.0 - (c if oriented else c.abs())).mean()
+    per = 1.0 - (c if oriented else c.abs())
+    if weight is None:
+        return per.mean()
+    return (per * weight).sum() / weight.sum().clamp_min(1.0)
 
 
 # the six axis offsets of central differences, in the order +x, −x, +y, −y, +z, −z

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sdfrecon.config.errors import ConfigError
-from sdfrecon.data.points import Normalization, estimate_normals, load_point_cloud, read_points
+from sdfrecon.data.points import Normalization, estimate_normals, estimate_normals_and_planarity, load_point_cloud, read_points
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
 BUNNY = SHARED / "bunny_pointcloud.npz"
@@ -112,3 +112,19 @@ def test_estimated_normals_are_the_surface_normals_up_to_sign():
     assert n.shape == (4000, 3) and n.dtype == np.float32
     assert np.allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-5)
     assert np.abs((n * v).sum(1)).min() > 0.99
+
+
+def test_planarity_tells_a_surface_from_a_line_of_points():
+    """A sphere's neighbourhoods are planar (1 − λ₀/λ₁ near 1); a rod thinner than the noise is a line,
+    whose least-variance direction is any around it: its planarity is low (its normal is not to be
+    trusted); the normals are :func:`estimate_normals`'s."""
+    rng = np.random.default_rng(2)
+    v = rng.normal(size=(4000, 3))
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    n, planar = estimate_normals_and_planarity(v, k=16)
+    assert planar.shape == (4000,) and planar.dtype == np.float32
+    assert np.allclose(n, estimate_normals(v, k=16)) and (planar > 0.9).mean() > 0.99
+    t = np.linspace(0.0, 1.0, 400)
+    rod = np.stack([t, rng.normal(0.0, 0.003, 400), rng.normal(0.0, 0.003, 400)], axis=1)  # noise > radius
+    _, p_rod = estimate_normals_and_planarity(rod, k=16)
+    assert (p_rod < 0.9).mean() > 0.95         # below the scan fit's default threshold (task.train.scan)

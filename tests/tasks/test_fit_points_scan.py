@@ -50,6 +50,31 @@ def test_origins_orient_the_estimated_normals_and_give_the_ray_term(tmp_path):
     assert f.carving.grid[crossed].all()
 
 
+def test_only_normals_of_planar_neighbourhoods_facing_their_sensor_are_trusted(tmp_path):
+    """A rod above the dome, thinner than the scan's noise: its neighbourhoods are lines, whose PCA
+    normal is any direction around them, so the normal term leaves them out, as it does the dome's
+    grazing rim; the rest of the dome keeps its oriented normals."""
+    v = np.random.default_rng(0).normal(size=(12000, 3))
+    p = v / np.linalg.norm(v, axis=1, keepdims=True)
+    p = p[p[:, 2] > 0.3][:3000]
+    t = np.linspace(-0.8, 0.8, 400)
+    rod = np.stack([t, np.zeros(400), np.full(400, 1.3)], axis=1)
+    rod[:, 1:] += np.random.default_rng(1).normal(0.0, 0.003, (400, 2))
+    pts = np.concatenate([p, rod])
+    path = tmp_path / "dome_rod.ply"
+    write_scan(path, pts, origins=np.tile([0.0, 0.0, 4.0], (len(pts), 1)))
+    f = build_fitter(cfg_for(path), torch.device("cpu"))
+    w = f.normal_weight.numpy()
+    on_rod = f.points.numpy()[:, 2] > f.norm.to_net(np.array([[0.0, 0.0, 1.15]]))[0, 2]
+    assert on_rod.sum() == 400 and w[on_rod].mean() < 0.05
+    cos = np.abs((f.normals.numpy() * f.rays.dirs).sum(1))
+    sc = f.train.scan
+    assert w[~on_rod & (cos < sc.normals_min_cos)].max(initial=0.0) == 0.0   # grazing: left out
+    assert w[~on_rod & (cos >= sc.normals_min_cos)].mean() > 0.98          # facing and planar: kept
+    assert f.describe_scan()["normals_trusted"] == pytest.approx(float(w.mean()), abs=1e-6)
+    assert np.isfinite(f.step()["normal"])
+
+
 def test_the_ray_term_pushes_a_surface_out_of_seen_free_space(tmp_path):
     """With the sensor's segments, samples between the sensor and the dome end up outside (f > 0)."""
     torch.manual_seed(0)
@@ -88,6 +113,8 @@ def test_evaluation_reports_unseen_surface_and_plate_thickness(tmp_path):
                                         ({"ray_samples": -1}, "task.train.scan.ray_samples"),
                                         ({"ray_stop": 0}, "task.train.scan.ray_stop"),
                                         ({"behind_depth": -1.0}, "task.train.scan.behind_depth"),
+                                        ({"normals_min_planarity": 1.5}, "task.train.scan.normals_min_planarity"),
+                                        ({"normals_min_cos": -0.1}, "task.train.scan.normals_min_cos"),
                                         ({"rays": 1}, "task.train.scan")])
 def test_scan_settings_refuse_bad_values(node, field):
     with pytest.raises(ConfigError) as e:

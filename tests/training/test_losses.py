@@ -77,3 +77,11 @@ def test_normal_loss_oriented_and_up_to_sign():
     n = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
     assert float(normal_loss(grad, n)) == pytest.approx(1.0)  # (0 + 2) / 2
     assert float(normal_loss(grad, n, oriented=False)) == pytest.approx(0.0)
+
+
+def test_normal_loss_weights_leave_out_the_points_they_zero():
+    grad = torch.tensor([[0.0, 0.0, 2.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+    n = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    w = torch.tensor([1.0, 0.0, 1.0])
+    assert float(normal_loss(grad, n, weight=w)) == pytest.approx(0.5)   # (0 + 1) / 2: the flipped one left out
+    assert float(normal_loss(grad, n, weight=torch.zeros(3))) == 0.0       # no trusted normal: no term
