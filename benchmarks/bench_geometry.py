@@ -215,6 +215,7 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "all_normals": ["task.train.scan.normals_min_planarity=0", "task.train.scan.normals_min_cos=0",
                                    "task.train.scan.hold_eikonal_share=0"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
+SCAN_SETTINGS["all_normals"] = SCAN_SETTINGS["hemisphere_all_normals"][1:]  # over the sphere
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",
     "hex_nut": "flat faces: NC ≥ 0.97",
