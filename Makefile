@@ -21,7 +21,7 @@ help:
 	@echo "make bench-volsdf volume rendering (lego 128², torus from 100 views): error vs time, assignment vs default (~31 min)"
 	@echo "make bench-geometry surfaces from VTK views of meshes (cow, hex nut, thin plane) + torus, and from points on them: error vs time"
 	@echo "make bench-scans  surfaces from simulated depth scans (6 sensors, noise 0.2%, with and without origins, one ablation per use of them) of the same meshes (~60 min)"
-	@echo "make bench-scans-sweep  the scans' 6/12 views x 0.1/0.3% noise, and the 5 dev shapes the scan fit was tuned on (~45 min)"
+	@echo "make bench-scans-sweep  the scans' 6/12 views x 0.1/0.3% noise, and the 5 dev shapes the scan fit was tuned on (~50 min)"
 	@echo "make bench-layouts the cow's views in the Blender, DTU, nerfstudio, COLMAP layouts: one surface in each world (~25 min)"
 	@echo "make bench-robust the image fit on generated shapes (thin rods, plates, knots, many parts, ...): the test half (<= 90 min)"
 	@echo "make bench-hashgrid the optional hash-grid encoding against the default's dense grids, lego, first minute (~6 min)"
@@ -111,10 +111,12 @@ bench-scans: setup
 	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:plane,scan:rods --scan-settings hemisphere_no_orient,hemisphere_no_rays,hemisphere_no_behind,hemisphere_no_carve_rays,hemisphere_origins_unused --out benchmarks/results/geometry.json
 
 # the scans' views x noise sweep on the same meshes, and the 5 dev shapes the scan fit's defaults were tuned on
-# (the robust benchmark's dev half, seen from above) (~45 min)
+# (the robust benchmark's dev half, seen from above; the rods over the sphere too), each with every estimated
+# normal used (~50 min)
 bench-scans-sweep: setup
 	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:plane,scan:rods,scan:cow,scan:hex_nut --scan-settings v6_n0.1,v6_n0.3,v12_n0.1,v12_n0.3 --out benchmarks/results/geometry.json
-	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:thin_rods_10,scan:thin_rods_12,scan:thin_plates_20,scan:tubes_knots_30,scan:multi_part_40 --scan-settings hemisphere --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:thin_rods_10,scan:thin_rods_12,scan:thin_plates_20,scan:tubes_knots_30,scan:multi_part_40 --scan-settings hemisphere,hemisphere_all_normals --out benchmarks/results/geometry.json
+	$(PY) benchmarks/bench_geometry.py --marks 60 --datasets scan:thin_rods_10,scan:thin_rods_12 --scan-settings default,all_normals --out benchmarks/results/geometry.json
 
 # the cow's views in the Blender, DTU, nerfstudio and COLMAP layouts, each in its own world: the same surface?
 bench-layouts: setup
