@@ -98,6 +98,7 @@ class PointFitter(CheckpointMixin):
         self.spacing = float(np.median(self.tree.query(sub, k=2)[0][:, 1]))
         self.free_margin = t.free_space_margin * self.spacing
         self.noise = self.rays = self.normal_weight = None
+        self.trusted_share = 1.0  # the share of the points whose normal the normal term uses (read once: no sync a step)
         self.reach = self.spacing
         self._plates: PlateProbe | None = None
         sc = t.scan
@@ -134,12 +135,8 @@ class PointFitter(CheckpointMixin):
             trusted = (planar >= sc.normals_min_planarity) & (self.rays.facing(n) >= sc.normals_min_cos)
             self.normals = torch.as_tensor(n, dtype=torch.float32, device=self.device)
             self.normal_weight = torch.as_tensor(trusted, dtype=torch.float32, device=self.device)
+            self.trusted_share = float(trusted.mean())
             self.oriented = True
-
-    @property
-    def trusted_share(self) -> float:
-        """The share of the points whose normal the normal term uses (1 without a scan's estimate)."""
-        return 1.0 if self.normal_weight is None else float(self.normal_weight.mean())
 
     def describe_scan(self) -> dict[str, float]:
         """What the fit read off a scan's points and origins (empty without them): the noise
