@@ -121,7 +121,8 @@ class PointFitter(CheckpointMixin):
 
     def _use_origins(self, pts: np.ndarray, sc: Any) -> None:
         """A scan with sensor origins: the noise estimated from the points scales the margins;
-        normals estimated and turned toward their sensor (then oriented); the view segments,
+        normals estimated and turned toward their sensor (then oriented; trusted only where planar
+        and met squarely by their ray); the view segments,
         stopped short of their points by the noise's reach, for free-space samples."""
         self.noise = estimate_noise(pts, sc.normals_k)
         self.reach = reach = max(self.noise, self.spacing)
@@ -257,8 +258,8 @@ class PointFitter(CheckpointMixin):
         to f at step b (steps of the schedule, :meth:`TrainSettings.schedule_step`): a strong eikonal first shapes a clean global SDF, a weak one later lets
         the surface sharpen into thin parts that (‖∇f‖ − 1)² would smooth into a balloon."""
         sched = self.train.eikonal_raw
-        held = self.oriented and self.train.weights.normal > 0 and self.trusted_share >= (
-            self.train.scan.hold_eikonal_share if self.normal_weight is not None else 0.0)
+        # (the share is 1 where the normals are the data's own: held whatever the threshold)
+        held = self.oriented and self.train.weights.normal > 0 and self.trusted_share >= self.train.scan.hold_eikonal_share
         if held or sched is None:
             return 1.0
         return ramp(self.train.schedule_step(self.step_count, self.train_seconds), *sched)

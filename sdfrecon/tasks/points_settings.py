@@ -15,13 +15,12 @@ with ``from_config`` from a dict or DictConfig; a missing key takes the default,
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from sdfrecon.config.errors import ConfigError, require_flags, require_int, set_frozen
 from sdfrecon.config.root import to_plain
-from sdfrecon.config.settings_base import field_names, require_number
+from sdfrecon.config.settings_base import node_dict, require_number
 from sdfrecon.tasks.fit_settings import (EvalSettings, MarchingCubesSettings, MetricsSettings, TaskSettings,
                                          TrainSettings, TurntableSettings, Weights, nested, step_ramp)
 
@@ -57,14 +56,7 @@ class CarveSettings:
     def from_config(cls, cfg: Any) -> "CarveSettings":
         """A null node: no carving."""
         cfg = to_plain(cfg)
-        if cfg is None:
-            return cls(clearance=0.0)
-        if not isinstance(cfg, Mapping):
-            raise ConfigError("task.train.carve", f"expected a mapping (or null: off), got {cfg!r}")
-        unknown = set(cfg) - set(field_names(cls))
-        if unknown:
-            raise ConfigError("task.train.carve", f"unknown key(s) {sorted(unknown)}; expected clearance, resolution")
-        return cls(**cfg)
+        return cls(clearance=0.0) if cfg is None else cls(**node_dict("task.train.carve", cfg, cls))
 
 
 @dataclass(frozen=True)
@@ -114,12 +106,7 @@ class ScanFitSettings:
         cfg = to_plain(cfg)
         if cfg is None:
             return cls(orient_normals=False, ray_samples=0, behind_samples=0, carve_rays=False)
-        if not isinstance(cfg, Mapping):
-            raise ConfigError("task.train.scan", f"expected a mapping (or null: unused), got {cfg!r}")
-        unknown = set(cfg) - set(field_names(cls))
-        if unknown:
-            raise ConfigError("task.train.scan", f"unknown key(s) {sorted(unknown)}; expected {field_names(cls)}")
-        return cls(**cfg)
+        return cls(**node_dict("task.train.scan", cfg, cls))
 
     @property
     def used(self) -> bool:

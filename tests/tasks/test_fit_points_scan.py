@@ -8,15 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from sdfrecon.config.errors import ConfigError
-from sdfrecon.config.schemas import register_resolvers
 from sdfrecon.data.scan_io import write_scan
 from sdfrecon.tasks.fit_points import build_fitter
 from sdfrecon.tasks.points_settings import PointTrainSettings
-
-REPO = Path(__file__).resolve().parents[2]
+from tests.tasks.test_fit_points import cfg_for as points_cfg
 
 
 def half_sphere_scan(tmp_path: Path, n: int = 3000) -> Path:
@@ -30,11 +27,8 @@ def half_sphere_scan(tmp_path: Path, n: int = 3000) -> Path:
 
 
 def cfg_for(path: Path, *extra: str):
-    register_resolvers()
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        return compose("config", overrides=["task=fit_points", "dataset=points", f"dataset.path={path}",
-                                            "dataset.split=none", "task.train.batch_points=1000",
-                                            "task.train.n_uniform=256", "task.train.n_near=256", *extra])
+    """The points fit's test config (tests/tasks/test_fit_points.py) on every point of ``path``."""
+    return points_cfg(path, "dataset.split=none", *extra)
 
 
 def test_origins_orient_the_estimated_normals_and_give_the_ray_term(tmp_path):
