@@ -2,7 +2,7 @@
 PY := .venv/bin/python
 SETUP_STAMP := .venv/.installed
 
-.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep bench-export bench-photos bench-supervised bench-scans bench-scans-sweep sweep-views test-bench test-cluster serve clean help
+.PHONY: setup run render test status stress sweeps-quick bench bench-quick bench-trace bench-points bench-volsdf bench-hashgrid bench-skips bench-service bench-geometry bench-layouts bench-robust bench-threads bench-disk bench-sweep bench-export bench-photos bench-peer bench-profile bench-supervised bench-scans bench-scans-sweep sweep-views test-bench test-cluster serve clean help
 
 help:
 	@echo "make run          set up and reconstruct the synthetic torus by VolSDF volume rendering (a few minutes)"
@@ -32,6 +32,8 @@ help:
 	@echo "make bench-export task=export on finished runs: textured cow and lego against the volume renderer, floaters cleaned, 1024³ time and memory (~45 min)"
 	@echo "make bench-supervised lego: the assignment's recipe with the default's mask term and hit rays against the default (~20 min; the plain recipe: make bench-volsdf)"
 	@echo "make bench-photos dataset=photos: SfM poses of 60 rendered photos against the truth, 3 unrelated photos, fits on SfM vs true poses (~50 min)"
+	@echo "make bench-peer   lego 128²: sdfrecon against nerfstudio (nerfacto, neus-facto) on the same CPU, in its own pinned venv (~60 min; the venv ~6 GB, once)"
+	@echo "make bench-profile where one default lego step spends its time: phases, parts, matrix products against the sgemm peak (~2 min)"
 	@echo "make sweep-views  20 views against all, VolSDF and NeuS, torus and lego, 3 seeds: the answer in ~30 min"
 
 setup:
@@ -66,7 +68,7 @@ stress: setup
 sweeps-quick: setup
 	rc=0; for s in beta s views density; do $(PY) -m sdfrecon +sweep=$$s +profile=quick || rc=1; done; exit $$rc
 
-bench: bench-trace bench-points bench-volsdf bench-geometry bench-layouts bench-robust bench-skips bench-service bench-threads bench-disk bench-sweep bench-export bench-photos
+bench: bench-trace bench-points bench-volsdf bench-geometry bench-layouts bench-robust bench-skips bench-service bench-threads bench-disk bench-sweep bench-export bench-photos bench-peer bench-profile
 	$(PY) benchmarks/report.py
 
 # every benchmark at a small size (about 3 minutes), into benchmarks/results/quick/
@@ -154,6 +156,14 @@ sweep-views: setup
 
 # issue 32: the assignment's recipe with the default's supervision (mask term, hit rays) against the default
 # (bench-volsdf runs it beside the plain recipe too)
+# sdfrecon against a third-party system on the same CPU (issue 32): nerfstudio in .peer-venv, made from
+# benchmarks/peer/requirements.txt by the script (not a project dependency)
+bench-peer: setup
+	$(PY) benchmarks/bench_peer.py --out benchmarks/results/peer.json --md benchmarks/BENCHMARKS.md
+
+bench-profile: setup
+	$(PY) benchmarks/bench_profile.py --out benchmarks/results/profile.json --md benchmarks/BENCHMARKS.md
+
 bench-supervised: setup
 	$(PY) benchmarks/bench_volsdf.py --datasets lego --settings assignment_supervised,default --marks 15,20,30,45,60,120 --assignment-marks 600 --out benchmarks/results/supervised.json
 
