@@ -299,21 +299,27 @@ def section(data: dict | None, prefix: str = "results") -> list[str]:
     for k, v in ordered(data.get("peers", {})):
         when.setdefault(v.get("measured", meta.get("time", "")), []).append(k)
     if len(when) > 1:
-        lines += ["Runs of this benchmark: sdfrecon and " + "; ".join(f"{', '.join(ks)} at {t}" for t, ks in when.items()
-                                                                   if t == meta.get("time")) + "; "
-                  + "; ".join(f"{', '.join(ks)} at {t}" for t, ks in when.items() if t != meta.get("time"))
-                  + " (one process at a time, the same machine).", ""]
+        now = ", ".join(["sdfrecon"] + when.get(meta.get("time", ""), []))
+        before = "; ".join(f"{', '.join(ks)} at {t}" for t, ks in when.items() if t != meta.get("time"))
+        lines += [f"Runs of this benchmark: {now} at {meta.get('time', '')}; {before} (one process at a time, the "
+                  "same machine).", ""]
     rates = ([f"sdfrecon {sdf[-1]['steps'] / sdf[-1]['seconds']:.1f} steps/s (1,024 rays a step)"] if sdf else []) + [
         f"{k} {v['rows'][-1]['steps'] / v['rows'][-1]['seconds']:.2f} steps/s ({fmt(v.get('rays_per_batch'), ',')} rays)"
         for k, v in ordered(data.get("peers", {})) if v.get("rows")]
+    summary = data.get("summary", {})
+    behind = bool(summary) and all(r["gap_db"] is not None and r["gap_db"] > 0
+                                   for s_ in summary.values() for r in s_["rows"])
     if rates:
-        lines += ["Training steps a second at the last mark: " + "; ".join(rates) + ". Why nerfacto is behind here: on a "
-                  "CPU it runs nerfstudio's pure-torch field (the hash encoding and MLPs that tiny-cuda-nn fuses on a GPU) on "
-                  "400 samples a ray (256 and 96 through its two proposal networks, 48 through the field), so a step of 1,024 rays costs several "
-                  "times sdfrecon's; and in the few hundred steps 600 s allow, its colour has not formed (the renders "
-                  "below: grey, then one flat colour without the embedding). nerfstudio's own issues report the torch "
-                  "implementation well below tiny-cuda-nn's quality as well as slower (nerfstudio issues 1927, 2759). "
-                  "Its published Blender results come from 30,000 GPU steps.", ""]
+        text = "Training steps a second at the last mark: " + "; ".join(rates) + "."
+        if behind:  # the reasons, as measured here: the step rates above, the renders below
+            text += (" Why nerfacto is behind here: on a CPU it runs nerfstudio's pure-torch field (the hash encoding "
+                     "and MLPs that tiny-cuda-nn fuses on a GPU) on 400 samples a ray (256 and 96 through its two "
+                     "proposal networks, 48 through the field), so a step of 1,024 rays costs several times sdfrecon's; "
+                     "and in the few hundred steps 600 s allow, its colour has not formed (the renders below: grey, "
+                     "then one flat colour without the embedding). nerfstudio's own issues report the torch "
+                     "implementation well below tiny-cuda-nn's quality as well as slower (nerfstudio issues 1927, "
+                     "2759). Its published Blender results come from 30,000 GPU steps.")
+        lines += [text, ""]
     early = [r for r in sdf if r["mark"] < min(marks)]
     if early:
         lines += ["sdfrecon before the first mark (its time to a peer's PSNR is read off these): "
@@ -368,9 +374,6 @@ def main() -> None:
     data = {"meta": {**machine_meta("bench_peer", TARGETS), "cpu": cpu_model()}, "marks": marks,
             "sdfrecon": old.get("sdfrecon", []), "peers": old.get("peers", {}),
             "peer_versions": old.get("peer_versions", {})}
-    import torch
-
-    data["meta"]["torch"] = torch.__version__
     if not args.rescore:
         py = ensure_venv()
         data["peer_versions"] = peer_versions(py)

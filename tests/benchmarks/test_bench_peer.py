@@ -91,6 +91,14 @@ def test_report_names_a_peer_that_could_not_run_and_why(tmp_path):
     assert "| 600 s | 26.00 | 30.00 | +4.00 | 90 s | 6.7× |" in text
     assert "| 60 s | 15.00 | 25.00 | +10.00 | ≤ 60 s | ≥ 1.0× |" in text
     assert "Ahead at every mark from 120 s: yes." in text and "AMD EPYC" in text
+    assert "Why nerfacto is behind here" in text and "sdfrecon 0.1 steps/s (1,024 rays a step); nerfacto 0.01 steps/s (— rays)" in text
+    # a peer ahead at a mark: the gap is shown and no reason for it being behind is given
+    peers["nerfacto"]["rows"][-1]["psnr"] = 31.0
+    data["summary"] = bench_peer.summarize(sdf, peers)
+    bench_peer.write_md(data, md)
+    text = md.read_text()
+    assert "| 600 s | 31.00 | 30.00 | -1.00 |" in text and "Ahead at every mark from 120 s: **no**." in text
+    assert "Why nerfacto is behind here" not in text
 
 
 def test_the_peer_driver_runs_without_sdfrecon_and_knows_the_same_peers():
