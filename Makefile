@@ -80,6 +80,7 @@ bench-quick: setup
 	$(PY) benchmarks/bench_geometry.py --datasets hex_nut --marks 20 --resolution 128 --no-merge --out $(Q)/geometry.json
 	$(PY) benchmarks/bench_skips.py --dataset torus --train-seconds 15 --views 2 --steps 5 --out $(Q)/skips.json
 	$(PY) benchmarks/bench_service.py --runs 100 --requests 300 --scale 300 --out $(Q)/service.json
+	$(PY) benchmarks/bench_profile.py --dataset synthetic --extra "scene=torus" --warmup 20 --steps 5 --out $(Q)/profile.json
 	$(PY) benchmarks/report.py --results $(Q) --out $(Q)/BENCHMARKS.md
 
 bench-trace: setup

@@ -219,11 +219,13 @@ def main() -> None:
 
 def section(data: dict | None) -> list[str]:
     """The BENCHMARKS.md section of ``data`` ("not yet run" without it)."""
+    what = ("`" + " ".join(o for o in data["overrides"] if o != "progress=false") + "`" if data
+            else "the default lego fit (`task=fit_images dataset=lego`, 128²)")
     lines = [MD_HEADING, "",
-             f"One default lego step (`task=fit_images dataset=lego`, 128², after the warm-up steps that bring "
-             "it to the middle of a 600-s run's schedule), profiled steps under torch.profiler; the step time is measured without the profiler "
-             "and the profiler's shares applied to it. Forward operators are attributed to the innermost sdfrecon "
-             "module on their Python stack; backward ones by the forward operator their autograd node differentiates.",
+             f"One training step of {what}, after warm-up steps that bring it into the middle of a 600-s run's "
+             "schedule, profiled under torch.profiler; the step time is measured without the profiler and the "
+             "profiler's shares applied to it. Forward operators are attributed to the innermost sdfrecon module on "
+             "their Python stack; backward ones by the forward operator their autograd node differentiates.",
              "", "    make bench-profile     # python benchmarks/bench_profile.py --out benchmarks/results/profile.json "
              "--md benchmarks/BENCHMARKS.md", ""]
     if not data:
