@@ -284,15 +284,18 @@ def section(data: dict | None, prefix: str = "results") -> list[str]:
 
     sdf = data.get("sdfrecon", [])
     if sdf:
-        lines.append("| sdfrecon (default) | " + " | ".join(cells(sdf)) + f" | {sdf[-1]['steps']} | "
-                     f"{max(r['peak_rss_mib'] for r in sdf) / 1024:.2f} |")
+        # a run that failed or collapsed says so beside its rows (they are what it reached before)
+        status = next((r["status"] for r in sdf if r.get("status", "completed") != "completed"), None)
+        lines.append(f"| sdfrecon (default){f' ({status})' if status else ''} | " + " | ".join(cells(sdf))
+                     + f" | {sdf[-1]['steps']} | {max(r['peak_rss_mib'] for r in sdf) / 1024:.2f} |")
     for k, v in ordered(data.get("peers", {})):
         rows = v.get("rows", [])
         if v.get("status") != "completed" and not rows:
             lines.append(f"| nerfstudio {k} | " + " | ".join("—" for _ in marks)
                          + f" | did not run | {fmt((v.get('peak_rss_mib') or 0) / 1024, '.2f')} |")
             continue
-        lines.append(f"| nerfstudio {k} | " + " | ".join(cells(rows)) + f" | {rows[-1]['steps'] if rows else '—'} | "
+        failed = f" ({v.get('status')}: {v.get('error')})" if v.get("status") != "completed" else ""
+        lines.append(f"| nerfstudio {k}{failed} | " + " | ".join(cells(rows)) + f" | {rows[-1]['steps']} | "
                      f"{max(r['peak_rss_mib'] for r in rows) / 1024:.2f} |")
     lines += ["", "PSNR dB / SSIM at each mark of training time.", ""]
     when = {}

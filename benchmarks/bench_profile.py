@@ -134,26 +134,19 @@ def main() -> None:
     optim_us = sum(e.cpu_time_total for e in events if e.name.startswith(("Optimizer.step", "Optimizer.zero_grad"))
                    and not (e.cpu_parent and e.cpu_parent.name.startswith("Optimizer.")))
     ops_us = sum(e.self_cpu_time_total for e in events)
-    in_backward: set[int] = set()
 
-    def mark_children(e) -> None:
-        for c in e.cpu_children:
-            in_backward.add(id(c))
-            mark_children(c)
+    def subtrees(prefixes: tuple[str, ...]) -> set[int]:
+        """The ids of the events named by ``prefixes`` and of everything they call."""
+        seen: set[int] = set()
+        stack = [e for e in events if e.name.startswith(prefixes)]
+        while stack:
+            e = stack.pop()
+            seen.add(id(e))
+            stack.extend(e.cpu_children)
+        return seen
 
-    for e in events:
-        if e.name.startswith("autograd::engine::evaluate_function"):
-            in_backward.add(id(e))
-            mark_children(e)
-    in_optim: set[int] = set()
-    for e in events:
-        if e.name.startswith(("Optimizer.step", "Optimizer.zero_grad")):
-            in_optim.add(id(e))
-            stack = list(e.cpu_children)
-            while stack:
-                c = stack.pop()
-                in_optim.add(id(c))
-                stack.extend(c.cpu_children)
+    in_backward = subtrees(("autograd::engine::evaluate_function",))
+    in_optim = subtrees(("Optimizer.step", "Optimizer.zero_grad"))
 
     fwd_parts: dict[str, float] = defaultdict(float)
     fwd_kinds: dict[str, float] = defaultdict(float)

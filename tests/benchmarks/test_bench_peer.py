@@ -99,6 +99,13 @@ def test_report_names_a_peer_that_could_not_run_and_why(tmp_path):
     text = md.read_text()
     assert "| 600 s | 31.00 | 30.00 | -1.00 |" in text and "Ahead at every mark from 120 s: **no**." in text
     assert "Why nerfacto is behind here" not in text
+    # a peer that stopped after some marks, and an sdfrecon run that collapsed: each row says so
+    peers["nerfacto"].update(status="failed", error="timed out after 3600 s")
+    data["sdfrecon"] = [dict(r, status="collapsed") for r in sdf]
+    bench_peer.write_md(data, md)
+    text = md.read_text()
+    assert "| nerfstudio nerfacto (failed: timed out after 3600 s) | 15.00 dB / 0.800 |" in text
+    assert "| sdfrecon (default) (collapsed) | 25.00 dB / 0.900 |" in text
 
 
 def test_the_peer_driver_runs_without_sdfrecon_and_knows_the_same_peers():
