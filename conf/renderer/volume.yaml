@@ -5,7 +5,9 @@ defaults:
   - _self_
 
 name: volume
-n_coarse: 32               # stratified samples per ray inside the bounding sphere (no gradients)
+n_coarse: 64               # stratified samples per ray inside the bounding sphere (no gradients; issue 32, lego 128²
+                           # at 600 s, AMD EPYC: 30.43 dB in 2,961 steps against 29.43 in 3,676 at 32; a fit trained
+                           # at 32 and rendered at 64: +0.52 dB, so the coarse pass missed surface at 32)
 n_fine: 32                 # importance samples drawn from the coarse weights
 conservative: true         # fine samples and skipping from the lowest SDF a 1-Lipschitz field can reach between coarse samples
 coarse_phase:              # the first `steps` training steps use at most these many samples: the field is still blurry

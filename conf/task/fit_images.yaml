@@ -31,10 +31,11 @@ task:
     steps: 3500               # ~10 min on lego 128² on a 2-core CPU (make bench-volsdf)
     max_steps: null           # stop after this many steps (null: steps, the schedule's length; a cosine holds its floor past it)
     max_seconds: null         # stop after this much training time (evaluation excluded)
-    schedule_clock: steps     # steps | budget: with max_seconds, budget runs the learning rate and curvature_decay on the
+    schedule_clock: budget    # steps | budget: with max_seconds, budget runs the learning rate and curvature_decay on the
                               # larger of step/steps and train_seconds/max_seconds, so a time budget ends on the
                               # schedule's tail (low rate, curvature decayed); steps: the budget cuts it short (dev at
-                              # 420 s, budget vs steps: thin_rods_12 Chamfer 0.56% vs 0.64%, NC 0.940 vs 0.946; genus_60 0.29% vs 0.28%)
+                              # 420 s, budget vs steps: thin_rods_12 Chamfer 0.56% vs 0.64%, NC 0.940 vs 0.946; genus_60 0.29% vs 0.28%;
+                              # the default since lego 128² at 600 s ends on the tail on any machine: issue 32)
     batch_rays: 1024
     hit_fraction: 0.25        # at least this share of each batch from rays whose pixel shows the object
                               # (mask ≥ 0.5; extra draws only where it covers less; null: uniform): thin

@@ -2,9 +2,18 @@
 
 Default architecture (the reference writeup's): harmonic embedding 3 → 39, Linear 39 → 128 + ReLU,
 four Linear 128 → 128 + ReLU, Linear 128 → 3 + Sigmoid. Optional inputs are concatenated to the
-embedding before the first layer, in this order: SDF features (``n_features``, from
+embedding before the first layer, in this order: the triplane's features (3·``plane_channels``,
+below), SDF features (``n_features``, from
 ``SDFNet.forward_with_features``), the unit normal (3, ``use_normals``) and the embedded unit view
 direction (``use_view_dirs``, ``view_frequencies`` harmonics; IDR/VolSDF's rendering network).
+
+Optionally (``plane_resolution`` > 0) the point also reads a **triplane**: three axis-aligned
+feature planes P_xy, P_xz, P_yz of C channels on R² vertices over the box's [-1, 1]², read
+bilinearly at the point's projections and concatenated (3C inputs). They give
+the colour the detail of a fine grid for a fraction of its cost (EG3D, TensoRF): on a CPU a 512²
+triplane lookup and its backward cost about a seventh of a 128³ grid's (its gradient is 3·R²·C
+floats to zero, not R³·C), and they leave the SDF's geometry to the SDF's own grids. They learn at
+the grids' rate (:meth:`grid_parameters`); points outside the box read the planes' borders.
 
 Points are in whatever coordinates the SDF network works in (its normalised box); normals and view
 directions are unit vectors in the same frame.
@@ -14,6 +23,7 @@ from __future__ import annotations
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from sdfrecon.config.settings_base import as_settings
@@ -28,18 +38,26 @@ class ColorNet(nn.Module):
     def __init__(self, n_frequencies: int = ColorSettings.n_frequencies, hidden: int = ColorSettings.hidden,
                  n_layers: int = ColorSettings.n_layers, n_features: int = ColorSettings.n_features,
                  use_normals: bool = ColorSettings.use_normals, use_view_dirs: bool = ColorSettings.use_view_dirs,
-                 view_frequencies: int = ColorSettings.view_frequencies):
+                 view_frequencies: int = ColorSettings.view_frequencies,
+                 plane_resolution: int = ColorSettings.plane_resolution,
+                 plane_channels: int = ColorSettings.plane_channels,
+                 plane_init_std: float = ColorSettings.plane_init_std):
         super().__init__()
         ColorSettings(n_frequencies=n_frequencies, hidden=hidden, n_layers=n_layers, n_features=n_features,
-                      use_normals=use_normals, use_view_dirs=use_view_dirs,
-                      view_frequencies=view_frequencies)  # checks every value, naming its key
+                      use_normals=use_normals, use_view_dirs=use_view_dirs, view_frequencies=view_frequencies,
+                      plane_resolution=plane_resolution, plane_channels=plane_channels,
+                      plane_init_std=plane_init_std)  # checks every value, naming its key
         self.n_features = n_features
         self.use_normals = use_normals
         self.use_view_dirs = use_view_dirs
         self.embedding = HarmonicEmbedding(n_frequencies, key="model.color.n_frequencies")
         self.view_embedding = HarmonicEmbedding(view_frequencies, key="model.color.view_frequencies") \
             if use_view_dirs else None
-        d_in = self.embedding.out_dim + self.n_features + (3 if use_normals else 0) + \
+        # the triplane (3, C, R, R): planes xy, xz, yz, each indexed [channel, second axis, first axis]
+        self.planes = nn.Parameter(torch.randn(3, plane_channels, plane_resolution, plane_resolution)
+                                   * float(plane_init_std)) if plane_resolution else None
+        n_plane = 3 * plane_channels if plane_resolution else 0
+        d_in = self.embedding.out_dim + n_plane + self.n_features + (3 if use_normals else 0) + \
             (self.view_embedding.out_dim if self.view_embedding is not None else 0)
         self.in_dim = d_in
         self.layers = nn.ModuleList([nn.Linear(d_in if i == 0 else hidden, hidden) for i in range(n_layers)])
@@ -59,13 +77,28 @@ class ColorNet(nn.Module):
         SDF network's feature head)."""
         s = as_settings(ColorSettings, cfg)
         return cls(s.n_frequencies, s.hidden, s.n_layers, s.n_features if n_features is None else n_features,
-                   s.use_normals, s.use_view_dirs, s.view_frequencies)
+                   s.use_normals, s.use_view_dirs, s.view_frequencies, s.plane_resolution, s.plane_channels,
+                   s.plane_init_std)
+
+    def grid_parameters(self) -> list[nn.Parameter]:
+        """The triplane, if any (it learns at the grids' rate: :func:`sdfrecon.models.sdf.param_groups`)."""
+        return [] if self.planes is None else [self.planes]
+
+    def plane_features(self, points: Tensor) -> Tensor:
+        """The triplane's features (N, 3C) at points (N, 3) of the box: planes xy, xz, yz in turn,
+        C channels each, read bilinearly (beyond [-1, 1]: the border)."""
+        uv = torch.stack([points[:, [0, 1]], points[:, [0, 2]], points[:, [1, 2]]])  # (3, N, 2)
+        f = F.grid_sample(self.planes, uv.unsqueeze(2), mode="bilinear", padding_mode="border",
+                          align_corners=True)  # (3, C, N, 1)
+        return f.squeeze(-1).permute(2, 0, 1).reshape(points.shape[0], -1)
 
     def forward(self, points: Tensor, normals: Tensor | None = None, view_dirs: Tensor | None = None,
                 features: Tensor | None = None) -> Tensor:
         """Return RGB (N, 3) in (0, 1) at points (N, 3); the optional inputs the network was built
         with are required (N, 3 / N, 3 / N, n_features), the others are ignored."""
         parts = [self.embedding(points)]
+        if self.planes is not None:
+            parts.append(self.plane_features(points))
         if self.n_features:
             if features is None or features.shape[-1] != self.n_features:
                 got = None if features is None else tuple(features.shape)

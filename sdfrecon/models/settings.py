@@ -194,8 +194,10 @@ class ColorSettings(Node):
     """``model.color`` (:class:`~sdfrecon.models.color_net.ColorNet`): ``n_frequencies``
     harmonics of the point, ``n_layers`` ReLU layers of ``hidden``, ``n_features`` SDF features
     fed in (the SDF grows a head that wide; 0: none), the normal (``use_normals``) and the view
-    direction embedded with ``view_frequencies`` harmonics (``use_view_dirs``). Defaults: the
-    reference writeup's network (``conf/model/color/assignment.yaml``)."""
+    direction embedded with ``view_frequencies`` harmonics (``use_view_dirs``), and ``plane_channels``
+    features from each of three axis-aligned feature planes of ``plane_resolution``² vertices
+    (0: none; a triplane, EG3D/TensoRF). Defaults: the reference writeup's network
+    (``conf/model/color/assignment.yaml``)."""
 
     NODE: ClassVar[str] = "model.color"
 
@@ -207,12 +209,18 @@ class ColorSettings(Node):
     use_normals: bool = False
     use_view_dirs: bool = False
     view_frequencies: int = 4
+    plane_resolution: int = 0
+    plane_channels: int = 4
+    plane_init_std: float = 0.01
 
     def __post_init__(self) -> None:
         p = "model.color."
         for key, lo in (("n_frequencies", 0), ("hidden", 1), ("n_layers", 1), ("n_features", 0),
-                        ("view_frequencies", 0)):
+                        ("view_frequencies", 0), ("plane_resolution", 0), ("plane_channels", 1)):
             require_int(p + key, getattr(self, key), lo)
+        if self.plane_resolution == 1:
+            raise ConfigError(p + "plane_resolution", "must be 0 (no planes) or at least 2 vertices a side, got 1")
+        set_frozen(self, "plane_init_std", require_number(p + "plane_init_std", self.plane_init_std, 0.0, 1.0))
         require_flags(self, p)
 
 

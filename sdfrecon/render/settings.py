@@ -64,7 +64,7 @@ class SamplingSettings:
     lowest SDF a 1-Lipschitz field can reach between coarse samples (thin sheets are not missed)."""
 
     sampler: str = "hierarchical"
-    n_coarse: int = 32
+    n_coarse: int = 64
     n_fine: int = 32
     perturb: bool = True
     conservative: bool = True

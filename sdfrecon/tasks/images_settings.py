@@ -104,6 +104,7 @@ class ImageTrainSettings(TrainSettings):
     ``auto``: the hull where the views have masks and the SDF a grid to hold it, else the sphere)."""
 
     steps: int = 3500
+    schedule_clock: str = "budget"  # a time budget ends on the schedule's tail on any machine (issue 32)
     batch_rays: int = 1024
     hit_fraction: float | None = 0.25
     photometric: str = "l1"

@@ -180,3 +180,21 @@ def test_a_flag_on_the_command_line_is_written_true_or_false(value, ok):
     with pytest.raises(ConfigError, match=r"task\.eval\.zero_level: must be true or false"):
         check_flag_overrides(overrides, cfg)
 
+
+
+def test_fit_images_default_recipe_builds_its_field():
+    """task=fit_images composes to the recipe issue 32 measured (64 coarse samples a ray, the
+    schedule on the budget's clock, the colour's 512² triplane) and builds a field whose triplane
+    learns at the grids' rate."""
+    from sdfrecon.models.field import SurfaceField
+    from sdfrecon.render.settings import RendererSettings
+    from sdfrecon.tasks.images_settings import ImageTaskSettings
+
+    cfg = _compose(["task=fit_images"], hydra_cfg=False)
+    plain = OmegaConf.to_container(cfg, resolve=True)
+    assert RendererSettings.from_config(plain["renderer"]).volume.sampling.n_coarse == 64
+    assert ImageTaskSettings.from_config(cfg.task).train.schedule_clock == "budget"
+    field = SurfaceField.from_config(plain["model"], (0.0, 0.0, 0.0), 1.0)
+    assert field.color_net.planes.shape == (3, 4, 512, 512)
+    groups = field.param_groups(1e-3, 10.0)
+    assert any(p is field.color_net.planes for p in groups[1]["params"]) and groups[1]["lr"] == pytest.approx(1e-2)

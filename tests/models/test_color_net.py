@@ -87,3 +87,53 @@ def test_from_config():
 def test_bad_config(cfg, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
         ColorNet.from_config(cfg)
+
+
+def test_triplane_reads_each_plane_at_the_points_projections():
+    """Plane xy at (x, y), xz at (x, z), yz at (y, z), bilinear between vertices, borders beyond."""
+    torch.manual_seed(0)
+    R, C = 9, 2
+    net = ColorNet(n_frequencies=0, hidden=8, n_layers=1, plane_resolution=R, plane_channels=C)
+    assert net.in_dim == 3 + 3 * C and net.planes.shape == (3, C, R, R)
+    with torch.no_grad():
+        net.planes.copy_(torch.randn_like(net.planes))
+    P = net.planes.detach()
+    i, j, k = 2, 5, 7  # a vertex: exact values
+    x = (torch.tensor([[i, j, k]], dtype=torch.float64) / (R - 1) * 2 - 1).float()
+    f = net.plane_features(x).reshape(3, C)
+    torch.testing.assert_close(f[0], P[0, :, j, i])
+    torch.testing.assert_close(f[1], P[1, :, k, i])
+    torch.testing.assert_close(f[2], P[2, :, k, j])
+    # halfway between two vertices along x: the mean of theirs on the two planes that see x
+    xm = x.clone()
+    xm[0, 0] += 1.0 / (R - 1)
+    fm = net.plane_features(xm).reshape(3, C)
+    torch.testing.assert_close(fm[0], 0.5 * (P[0, :, j, i] + P[0, :, j, i + 1]))
+    torch.testing.assert_close(fm[2], f[2])  # yz does not see x
+    # beyond the box: the border vertex
+    far = torch.tensor([[5.0, -5.0, 0.0]])
+    torch.testing.assert_close(net.plane_features(far).reshape(3, C)[0], P[0, :, 0, R - 1])
+
+
+def test_triplane_learns_at_the_grid_rate_and_gets_gradients():
+    from sdfrecon.models.sdf import param_groups
+
+    net = ColorNet(n_frequencies=0, hidden=8, n_layers=1, plane_resolution=16, plane_channels=2)
+    groups = param_groups(net, 1e-3, 10.0)
+    assert [len(g["params"]) for g in groups][1] == 1 and groups[1]["params"][0] is net.planes
+    assert groups[1]["lr"] == pytest.approx(1e-2)
+    x = torch.rand(64, 3) * 2 - 1
+    net(x).sum().backward()
+    assert net.planes.grad is not None and net.planes.grad.abs().sum() > 0
+    # only the vertices around the points' projections receive gradient
+    assert (net.planes.grad != 0).float().mean() < 0.9
+    assert ColorNet(hidden=8, n_layers=1).grid_parameters() == []
+
+
+@pytest.mark.parametrize("kw,key", [({"plane_resolution": 1}, "plane_resolution"),
+                                    ({"plane_resolution": -2}, "plane_resolution"),
+                                    ({"plane_resolution": 8, "plane_channels": 0}, "plane_channels"),
+                                    ({"plane_resolution": 8, "plane_init_std": -1.0}, "plane_init_std")])
+def test_triplane_settings_are_checked(kw, key):
+    with pytest.raises(ConfigError, match=f"model.color.{key}"):
+        ColorNet(**kw)

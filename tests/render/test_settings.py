@@ -119,8 +119,8 @@ def test_training_and_evaluation_settings():
     assert late == s.volume and late.sampling.perturb
     assert dataclasses.replace(early, sampling=late.sampling) == late  # only the counts differ
     ev = s.for_evaluation()
-    assert not ev.sampling.perturb and ev.chunk == 65536 // 64
-    assert ev.compositing == s.volume.compositing and ev.sampling.n_coarse == 32
+    assert not ev.sampling.perturb and ev.chunk == 65536 // (64 + 32)
+    assert ev.compositing == s.volume.compositing and (ev.sampling.n_coarse, ev.sampling.n_fine) == (64, 32)
     s2 = RendererSettings.from_config({**_yaml(), "eval_n_coarse": 48, "eval_n_fine": 0, "eval_chunk_samples": 480})
     ev2 = s2.for_evaluation()
     assert (ev2.sampling.n_coarse, ev2.sampling.n_fine, ev2.chunk) == (48, 0, 10)

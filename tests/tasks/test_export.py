@@ -33,7 +33,10 @@ TINY_FIT = ["task=fit_images", "dataset=synthetic", "scene=torus", "dataset.came
             "task.train.batch_rays=256", "renderer.n_coarse=16", "renderer.n_fine=8", "task.train.n_eik_uniform=128",
             "task.train.n_eik_near=128", "task.eval.resolution=32", "task.eval.every_steps=0",
             "task.eval.n_samples=2000", "task.mesh.resolution=32", "task.metrics.n_samples=2000", "task.gif.frames=0",
-            "task.train.steps=30", "task.train.keep_checkpoint=weights"]
+            "task.train.steps=30", "task.train.keep_checkpoint=weights",
+            # no triplane: in 30 steps its planes, learning at the grids' rate, still tint the colours
+            # (blue over green at 32² or 512²), and the colours are asserted below
+            "model.color.plane_resolution=0"]
 # tiles of 32 cells over a 64³ grid (8 tiles), every cleaning switch on
 EXPORT = ["task=export", "task.resolution=64", "task.tile=32", "task.texture.size=256",
           "task.clean.visible_only=true", "task.clean.min_component_frac=0.1", "task.clean.decimate_faces=3000",

@@ -12,3 +12,6 @@ n_features: 0          # SDF-network features fed in (0: none)
 use_normals: false     # the SDF normal as an input (needs a double backward per sample)
 use_view_dirs: false
 view_frequencies: 4
+plane_resolution: 0    # no triplane
+plane_channels: 4
+plane_init_std: 0.01
