@@ -181,7 +181,6 @@ def test_a_flag_on_the_command_line_is_written_true_or_false(value, ok):
         check_flag_overrides(overrides, cfg)
 
 
-
 def test_fit_images_default_recipe_builds_its_field():
     """task=fit_images composes to the recipe issue 32 measured (64 coarse samples a ray, the
     schedule on the budget's clock, the colour's 512² triplane) and builds a field whose triplane
