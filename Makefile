@@ -32,7 +32,7 @@ help:
 	@echo "make bench-export task=export on finished runs: textured cow and lego against the volume renderer, floaters cleaned, 1024³ time and memory (~45 min)"
 	@echo "make bench-supervised lego: the assignment's recipe with the default's mask term and hit rays against the default (~20 min; the plain recipe: make bench-volsdf)"
 	@echo "make bench-photos dataset=photos: SfM poses of 60 rendered photos against the truth, 3 unrelated photos, fits on SfM vs true poses (~50 min)"
-	@echo "make bench-peer   lego 128²: sdfrecon against nerfstudio (nerfacto, neus-facto) on the same CPU, in its own pinned venv (~60 min; the venv ~6 GB, once)"
+	@echo "make bench-peer   lego 128²: sdfrecon against nerfstudio (nerfacto, neus-facto) on the same CPU, in its own pinned venv and sdfrecon over seeds 0-2 (~90 min; the venv ~6 GB, once)"
 	@echo "make bench-profile where one default lego step spends its time: phases, parts, matrix products against the sgemm peak (~2 min)"
 	@echo "make sweep-views  20 views against all, VolSDF and NeuS, torus and lego, 3 seeds: the answer in ~30 min"
 
@@ -160,7 +160,7 @@ sweep-views: setup
 # sdfrecon against a third-party system on the same CPU (issue 32): nerfstudio in .peer-venv, made from
 # benchmarks/peer/requirements.txt by the script (not a project dependency)
 bench-peer: setup
-	$(PY) benchmarks/bench_peer.py --out benchmarks/results/peer.json --md benchmarks/BENCHMARKS.md
+	$(PY) benchmarks/bench_peer.py --seeds 0,1,2 --out benchmarks/results/peer.json --md benchmarks/BENCHMARKS.md
 
 bench-profile: setup
 	$(PY) benchmarks/bench_profile.py --out benchmarks/results/profile.json --md benchmarks/BENCHMARKS.md

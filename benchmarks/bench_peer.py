@@ -21,12 +21,18 @@ mark, the peer's training time over the time sdfrecon takes to reach the PSNR th
 (linear between sdfrecon's marks; "≥" where sdfrecon was already there at its first mark). Writes
 JSON, a BENCHMARKS.md section, a PSNR-against-time plot and a picture of the held-out views.
 
-    python benchmarks/bench_peer.py --out benchmarks/results/peer.json --md benchmarks/BENCHMARKS.md   (make bench-peer)
+    python benchmarks/bench_peer.py --seeds 0,1,2 --out benchmarks/results/peer.json --md benchmarks/BENCHMARKS.md   (make bench-peer)
     python benchmarks/bench_peer.py --peers nerfacto-cpu --marks 60,120 --no-sdfrecon        # a part
+    python benchmarks/bench_peer.py --peers "" --seeds 1,2   # sdfrecon's seeds 1, 2 alone (seed 0 and the peers kept)
     python benchmarks/bench_peer.py --rescore      # score and write again from the renders kept in --work
 
+sdfrecon runs once per training seed of ``--seeds`` (seed 0's run gives the ratios and pictures);
+the table gives each seed, their mean at each mark (every run counted: a failed one at 0 dB where
+it has no row) and how many runs reached 30 dB at the last mark.
+
 Targets (issue 32, 2-core CPU): ahead of nerfacto at every mark from 120 s (PSNR), or the table says
-by how much and why; peak memory ≤ 4 GiB (sdfrecon).
+by how much and why; held-out PSNR ≥ 30 dB at 600 s in the mean over the seeds; peak memory ≤ 4 GiB
+(sdfrecon).
 """
 from __future__ import annotations
 
@@ -46,7 +52,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from common import cpu_model, fmt, machine_meta, write_md_section  # noqa: E402
+from common import cpu_model, fmt, machine_meta, verdict, write_md_section  # noqa: E402
 from sdfrecon.records.atomic import atomic_write_json  # noqa: E402
 
 PEERS = ("nerfacto", "nerfacto-cpu", "nerfacto-cpu-noembed", "neus-facto")
@@ -58,7 +64,9 @@ MD_HEADING = "## Against nerfstudio on the same CPU (`make bench-peer`, issue 32
 TARGETS = {
     "ahead": "sdfrecon's held-out PSNR ahead of nerfacto at every mark from 120 s, or the table says by how much and why",
     "memory": "sdfrecon's peak memory ≤ 4 GiB",
+    "psnr": "sdfrecon's held-out PSNR ≥ 30 dB at 600 s, in the mean over its seeds (failed runs counted)",
 }
+PSNR_TARGET = 30.0  # dB at 600 s (issue 32)
 
 
 # -- the peer's environment ----------------------------------------------------------------------
@@ -157,16 +165,51 @@ def score_peer(prog: dict, out: Path, gt: np.ndarray) -> list[dict]:
     return rows
 
 
-def run_sdfrecon(marks: list[float], work: Path) -> list[dict]:
-    """sdfrecon's default on lego, evaluated by its task at ``marks``; its final evaluation's strips
-    (``case/eval/<view>.png``: truth | render | depth | normal) kept in ``work``."""
+def run_sdfrecon(marks: list[float], work: Path, seed: int = 0) -> list[dict]:
+    """sdfrecon's default on lego with training seed ``seed`` (cfg ``seed=``), evaluated by its task
+    at ``marks``; its final evaluation's strips (``case/eval/<view>.png``: truth | render | depth |
+    normal) kept in ``work``."""
     from bench_volsdf import DATASETS, SETTINGS, run_case
 
     if work.exists():
         shutil.rmtree(work)
-    rows = run_case(SETTINGS["default"] + DATASETS["lego"], marks,
+    rows = run_case(SETTINGS["default"] + DATASETS["lego"] + [f"seed={seed}"], marks,
                     geometry=False, resolution=128, n_eval_views=None, work=work)
     return [{"mark": m, **r} for m, r in zip(marks, rows)]
+
+
+def sdfrecon_runs(old: dict) -> dict[str, dict]:
+    """The sdfrecon runs of an earlier ``--out``, by seed (as text, JSON's keys): ``{"rows",
+    "measured"}``. A file from before ``--seeds`` has one run, its ``sdfrecon`` rows: seed 0."""
+    runs = dict(old.get("sdfrecon_runs") or {})
+    if not runs and old.get("sdfrecon"):
+        runs["0"] = {"rows": old["sdfrecon"], "measured": old.get("meta", {}).get("time", "")}
+    return runs
+
+
+def seed_stats(runs: dict[str, dict], marks: list[float], target: float = PSNR_TARGET) -> dict:
+    """Over the seeds' runs: per mark the mean, lowest and highest PSNR of the runs, and at the last
+    mark how many completed runs reached ``target`` dB (the success rate's numerator). Every run is
+    counted: a collapsed one with the PSNR it measured, one that failed before a mark with 0 dB
+    there (``complete`` False: the mean is a floor, not hidden)."""
+    out = {"seeds": sorted(runs, key=int), "marks": [], "target_db": target}
+    for m in marks:
+        vals, complete = [], True
+        for k in out["seeds"]:
+            r = next((x for x in runs[k]["rows"] if x["mark"] == m), None)
+            ok = r is not None and r.get("psnr") is not None
+            complete &= ok
+            vals.append(float(r["psnr"]) if ok else 0.0)
+        out["marks"].append({"mark": m, "n": len(vals), "complete": complete,
+                             "mean_psnr": float(np.mean(vals)) if vals else None,
+                             "min_psnr": min(vals, default=None), "max_psnr": max(vals, default=None)})
+    last = out["marks"][-1] if out["marks"] else None
+    out["reached"] = None if last is None else sum(
+        1 for k in out["seeds"]
+        if any(x["mark"] == last["mark"] and x.get("status", "completed") == "completed"
+               and (x.get("psnr") or 0.0) >= target for x in runs[k]["rows"]))
+    out["target_met"] = None if last is None else bool(last["mean_psnr"] >= target)
+    return out
 
 
 # -- summary --------------------------------------------------------------------------------------
@@ -265,7 +308,7 @@ def section(data: dict | None, prefix: str = "results") -> list[str]:
              "`nerfacto-cpu`'s renders came out grey: a test view gets a zero embedding, which the colour head had not "
              "learnt to do without in 682 steps; `neus-facto` with its defaults. Training time excludes set-up and the "
              "renders at each mark.", "",
-             "    make bench-peer     # python benchmarks/bench_peer.py --out benchmarks/results/peer.json "
+             "    make bench-peer     # python benchmarks/bench_peer.py --seeds 0,1,2 --out benchmarks/results/peer.json "
              "--md benchmarks/BENCHMARKS.md", "",
              "Targets: " + "; ".join(TARGETS.values()) + ".", ""]
     if not data:
@@ -298,14 +341,16 @@ def section(data: dict | None, prefix: str = "results") -> list[str]:
         lines.append(f"| nerfstudio {k}{failed} | " + " | ".join(cells(rows)) + f" | {rows[-1]['steps']} | "
                      f"{max(r['peak_rss_mib'] for r in rows) / 1024:.2f} |")
     lines += ["", "PSNR dB / SSIM at each mark of training time.", ""]
-    when = {}
+    lines += seed_lines(data)
+    when: dict[str, list[str]] = {}
+    # sdfrecon's rows are seed 0's run, which a later --seeds invocation keeps with its own date
+    sdf_when = ((data.get("sdfrecon_runs") or {}).get("0") or {}).get("measured") or meta.get("time", "")
+    when.setdefault(sdf_when, []).append("sdfrecon")
     for k, v in ordered(data.get("peers", {})):
         when.setdefault(v.get("measured", meta.get("time", "")), []).append(k)
     if len(when) > 1:
-        now = ", ".join(["sdfrecon"] + when.get(meta.get("time", ""), []))
-        before = "; ".join(f"{', '.join(ks)} at {t}" for t, ks in when.items() if t != meta.get("time"))
-        lines += [f"Runs of this benchmark: {now} at {meta.get('time', '')}; {before} (one process at a time, the "
-                  "same machine).", ""]
+        lines += ["Runs of this benchmark: " + "; ".join(f"{', '.join(ks)} at {t}" for t, ks in when.items())
+                  + " (one process at a time, the same machine).", ""]
     rates = ([f"sdfrecon {sdf[-1]['steps'] / sdf[-1]['seconds']:.1f} steps/s (1,024 rays a step)"] if sdf else []) + [
         f"{k} {v['rows'][-1]['steps'] / v['rows'][-1]['seconds']:.2f} steps/s ({fmt(v.get('rays_per_batch'), ',')} rays)"
         for k, v in ordered(data.get("peers", {})) if v.get("rows")]
@@ -347,6 +392,35 @@ def section(data: dict | None, prefix: str = "results") -> list[str]:
     return lines
 
 
+def seed_lines(data: dict) -> list[str]:
+    """The table of sdfrecon's runs over training seeds (``--seeds``) and their mean, with the
+    success rate at the last mark; nothing where only one seed ran."""
+    runs, st = data.get("sdfrecon_runs") or {}, data.get("seed_stats")
+    if len(runs) < 2 or not st:
+        return []
+    marks = [r["mark"] for r in st["marks"]]
+    lines = [f"sdfrecon's default over {len(runs)} training seeds (`--seeds`; `seed=` of the recipe, each its own run, "
+             "one at a time; a failed or collapsed run is counted in the mean):", "",
+             "| seed | measured | " + " | ".join(f"{m:g} s" for m in marks) + " | steps at the last |",
+             "|---|---|" + "---|" * len(marks) + "---|"]
+    for k in st["seeds"]:
+        by = {r["mark"]: r for r in runs[k]["rows"]}
+        status = next((r["status"] for r in runs[k]["rows"] if r.get("status", "completed") != "completed"), None)
+        cells = [fmt(by[m]["psnr"] if m in by else None, ".2f") for m in marks]
+        last = by.get(marks[-1], {})
+        lines.append(f"| {k}{f' ({status})' if status else ''} | {runs[k].get('measured', '')} | "
+                     + " | ".join(cells) + f" | {fmt(last.get('steps'), ',')} |")
+    lines.append(f"| **mean** ({len(runs)} runs) | | "
+                 + " | ".join(f"**{r['mean_psnr']:.2f}**" + ("" if r["complete"] else " (a floor: a run failed)")
+                              for r in st["marks"]) + " | |")
+    lines.append("| lowest – highest | | " + " | ".join(f"{r['min_psnr']:.2f} – {r['max_psnr']:.2f}"
+                                                       for r in st["marks"]) + " | |")
+    lines += ["", f"At {marks[-1]:g} s: mean {st['marks'][-1]['mean_psnr']:.2f} dB over {len(runs)} runs "
+              f"(target ≥ {st['target_db']:g} dB: {verdict(st['target_met'])}); {st['reached']} of {len(runs)} runs "
+              f"reached {st['target_db']:g} dB on their own.", ""]
+    return lines
+
+
 def write_md(data: dict, md: Path) -> None:
     """Put :func:`section` into ``md`` in place of an earlier one, else at the end."""
     write_md_section(md, MD_HEADING, section(data))
@@ -359,6 +433,9 @@ def main() -> None:
     ap.add_argument("--sdfrecon-marks", default="5,10,15,30",
                     help="sdfrecon's evaluations before the first of --marks too (the time to a peer's PSNR)")
     ap.add_argument("--no-sdfrecon", action="store_true", help="keep sdfrecon's rows of --out (the peers alone)")
+    ap.add_argument("--seeds", default="0",
+                    help="sdfrecon's training seeds to run (comma-separated); runs of other seeds in --out are kept. "
+                         "Seed 0's run gives the ratios and the pictures; the table gives each seed and their mean")
     ap.add_argument("--rescore", action="store_true", help="no training: score the renders kept in --work again")
     ap.add_argument("--work", type=Path, default=DEFAULT_WORK)
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/peer.json")
@@ -374,8 +451,12 @@ def main() -> None:
 
     ds = lego()
     gt = ds.images[ds.holdout].numpy()
+    try:
+        seeds = sorted({int(x) for x in args.seeds.split(",") if x.strip()})
+    except ValueError:
+        ap.error(f"--seeds: {args.seeds!r} is not a comma-separated list of integers")
     data = {"meta": {**machine_meta("bench_peer", TARGETS), "cpu": cpu_model()}, "marks": marks,
-            "sdfrecon": old.get("sdfrecon", []), "peers": old.get("peers", {}),
+            "sdfrecon": old.get("sdfrecon", []), "sdfrecon_runs": sdfrecon_runs(old), "peers": old.get("peers", {}),
             "peer_versions": old.get("peer_versions", {})}
     if not args.rescore:
         py = ensure_venv()
@@ -383,9 +464,15 @@ def main() -> None:
         scene = write_scene(ds, args.work / "lego128")
         if not args.no_sdfrecon:
             # first: its peak memory is the largest of this process's children so far (getrusage)
-            print("  sdfrecon default", file=sys.stderr, flush=True)
             extra = [float(m) for m in args.sdfrecon_marks.split(",") if m]
-            data["sdfrecon"] = run_sdfrecon(sorted(set(extra) | set(marks)), args.work / "sdfrecon")
+            for seed in seeds:
+                print(f"  sdfrecon default, seed {seed}", file=sys.stderr, flush=True)
+                # seed 0 keeps its folder's name: the picture reads its strips from work/sdfrecon
+                rows = run_sdfrecon(sorted(set(extra) | set(marks)),
+                                    args.work / ("sdfrecon" if seed == 0 else f"sdfrecon_seed{seed}"), seed)
+                data["sdfrecon_runs"][str(seed)] = {"rows": rows, "measured": data["meta"]["time"]}
+            if "0" in data["sdfrecon_runs"]:
+                data["sdfrecon"] = data["sdfrecon_runs"]["0"]["rows"]
         for p in peers:
             prog = run_peer(py, p, scene, marks, args.work, args.timeout)
             prog["measured"] = data["meta"]["time"]  # this invocation (peers kept from --out keep theirs)
@@ -400,6 +487,7 @@ def main() -> None:
         for p, prog in data["peers"].items():
             prog["rows"] = score_peer(prog, args.work / p, gt)
     data["summary"] = summarize(data["sdfrecon"], data["peers"])
+    data["seed_stats"] = seed_stats(data["sdfrecon_runs"], marks) if data["sdfrecon_runs"] else None
     args.out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(args.out, data)
     png = args.out.with_suffix(".png")
@@ -418,6 +506,12 @@ def main() -> None:
                   f"  gap {fmt(r['gap_db'], '+.2f')}  ratio {fmt(r['speedup'], '.1f')}")
         if s["status"] != "completed":
             print(f"{k:14s} {s['status']}: {s.get('error')}")
+    st = data["seed_stats"]
+    if st:
+        for r in st["marks"]:
+            print(f"sdfrecon over seeds {','.join(st['seeds'])} {r['mark']:5g}s  mean {r['mean_psnr']:6.2f}"
+                  f"  min {r['min_psnr']:6.2f}  max {r['max_psnr']:6.2f}")
+        print(f"sdfrecon ≥ {st['target_db']:g} dB at {marks[-1]:g} s: {st['reached']} of {len(st['seeds'])} runs")
     print(f"wrote {args.out}")
 
 

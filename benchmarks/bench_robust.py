@@ -78,7 +78,7 @@ DEFAULT_MAX_SECONDS = 420.0
 #: training (the final one is the result), no checkpoint kept
 SETTINGS = ["task.gif.frames=0", "task.eval.every_steps=0", "task.train.keep_checkpoint=none"]
 TARGETS = {"robust": "test half, defaults: 0 collapses in ≥ 8 shapes; median Chamfer-L1 ≤ 0.5% of the diagonal, "
-                     "worst ≤ 1.5%; thin families (thin_rods, thin_plates, tubes_knots) F@1% ≥ 0.9; median NC ≥ 0.96"}
+                     "worst ≤ 1.5%; each thin family (thin_rods, thin_plates, tubes_knots) median F@1% ≥ 0.9; median NC ≥ 0.96"}
 TARGET = {"median_chamfer": 0.005, "worst_chamfer": 0.015, "thin_fscore": 0.9, "median_nc": 0.96, "min_n": 8}
 FIGURES = (*KEYS, "ssim", "mesh_level", "train_seconds", "steps", "mesh_seconds", "eval_render_seconds",
            "mesh_level_seconds", "collapse_recall")
@@ -167,6 +167,10 @@ def _stats(rows: list[dict]) -> dict:
             "median_fscore": float(np.median([x["fscore"] for x in p])),
             "median_fscore_thin": float(np.median(thin)) if thin else None,
             "min_fscore_thin": float(np.min(thin)) if thin else None, "n_thin": len(thin),
+            # the target is per thin family: a median over all thin shapes would let the rods and
+            # knots carry a family that fails (the plates)
+            "thin_family_fscore": {fam: float(np.median([x["fscore"] for x, r in zip(p, rows) if r["family"] == fam]))
+                                   for fam in rs.THIN_FAMILIES if any(r["family"] == fam for r in rows)},
             "median_psnr": (float(np.median([v for v in (_figure(r, "psnr") for r in rows) if v is not None]))
                             if any(_figure(r, "psnr") is not None for r in rows) else None),
             "median_wall_s": float(np.median([r.get("wall_s") or 0.0 for r in rows]))}
@@ -179,7 +183,7 @@ def target_met(st: dict) -> bool | None:
     return bool(st["collapsed"] == 0 and st["failed"] == 0
                 and st["median_chamfer_l1_frac"] is not None and st["median_chamfer_l1_frac"] <= TARGET["median_chamfer"]
                 and st["worst_chamfer_l1_frac"] is not None and st["worst_chamfer_l1_frac"] <= TARGET["worst_chamfer"]
-                and (st["median_fscore_thin"] is None or st["median_fscore_thin"] >= TARGET["thin_fscore"])
+                and all(v >= TARGET["thin_fscore"] for v in st.get("thin_family_fscore", {}).values())
                 and st["median_nc"] >= TARGET["median_nc"])
 
 
@@ -261,11 +265,20 @@ def contact_sheet(rows: list[dict], path: Path, work: Path | None = None, settin
                   tile: int = 150, per_row: int = 4) -> Path | None:
     """Draw ``path``: for every shape (:data:`robust_shapes.SHAPES` order) the truth (grey) beside
     the mesh fitted with ``setting`` and training seed 0 (orange; a blank tile where there is none),
-    titled by split, status and Chamfer-L1, both seen from one camera framing the truth. Returns the path, or None with no rows of ``setting``."""
+    titled by split, status and Chamfer-L1, both seen from one camera framing the truth. Returns the
+    path, or None with no rows of ``setting`` or where an existing sheet is kept because a scored
+    row's mesh is missing here (a sheet of blank tiles would replace a true one)."""
     from sdfrecon.geometry.mesh import load_mesh
 
     mine = {r["shape"]: r for r in rows if r["setting"] == setting and r["seed"] == 0}
     if not mine:
+        return None
+    # a row that scored a mesh whose file is not on this disk (its fit ran in another checkout):
+    # a sheet drawn now would show "no mesh" for it, so an existing sheet is kept instead
+    gone = sorted(k for k, r in mine.items() if _figure(r, "chamfer_l1_frac") is not None and mesh_path(r, work) is None)
+    if gone and path.is_file():
+        print(f"  kept {path}: the meshes of {', '.join(gone)} are not on this disk (their fits ran elsewhere); "
+              "rerun those shapes, then --sheet-only, to redraw it", file=sys.stderr)
         return None
     specs = [s for s in rs.SHAPES if s.name in mine]
     import matplotlib
@@ -319,6 +332,16 @@ def _span(v: list[float]) -> str:
     return lo if lo == hi else f"{lo}–{hi}"
 
 
+def _lowest(st: dict) -> str:
+    """`` (family v)``: the thin family with the lowest median F@1% of a whole half's row (the
+    target's binding one); empty for a family's own row or without thin shapes."""
+    fams = st.get("thin_family_fscore") or {}
+    if st.get("family") or not fams:
+        return ""
+    k = min(fams, key=fams.get)
+    return f" ({k} {fams[k]:.3f})"
+
+
 def shapes_lines() -> list[str]:
     """The shape list as a Markdown table: name, family, split, what its generator drew."""
     out = ["| shape | family | split | drawn |", "|---|---|---|---|"]
@@ -368,12 +391,12 @@ def section(data: dict | None, png: str = "results/robust.png") -> list[str]:
     meta = data.get("meta", {})
     out += [f"{meta.get('time', '')}, CPU {meta.get('cpu', '?')}, {meta.get('threads', '?')} threads.", "",
             "| split | setting | family | n | collapsed | median CD-L1 % | worst CD-L1 % (shape) | median NC | "
-            "median F@1% | thin F@1% | target |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "median F@1% | thin F@1% (lowest family) | target |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in data.get("summary") or summarize(rows):
         verdict = s.get("target_met")
         out.append(f"| {s['split']} | {s['setting']} | {s['family'] or '**all**'} | {s['n']} | {s['collapsed']} | "
                    f"{_cd(s, 'median')} | {_cd(s, 'worst')} ({s['worst_shape']}) | {_num(s['median_nc'], '.4f')} | "
-                   f"{_num(s['median_fscore'], '.3f')} | {_num(s.get('median_fscore_thin'), '.3f')} | "
+                   f"{_num(s['median_fscore'], '.3f')} | {_num(s.get('median_fscore_thin'), '.3f')}{_lowest(s)} | "
                    + ("" if s["family"] else ("—" if verdict is None else ("met" if verdict else "MISSED"))) + " |")
     out += ["", "| shape | family | split | setting | seed | status | steps | train s | wall s | PSNR dB | "
             "CD-L1 % | F@1% | NC | components |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -450,6 +473,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.md_only:
             if args.md is None:
                 ap.error("--md-only needs --md")
+            if data is not None:  # the summary is derived: its rules as they are now, into --out too
+                data["summary"] = summarize(data["results"])
+                atomic_write_json(args.out, data)
             write_section(args.md, data)
             print(f"wrote the section into {args.md}")
         return 0

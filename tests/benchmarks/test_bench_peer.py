@@ -108,6 +108,47 @@ def test_report_names_a_peer_that_could_not_run_and_why(tmp_path):
     assert "| sdfrecon (default) (collapsed) | 25.00 dB / 0.900 |" in text
 
 
+def test_seeds_give_a_mean_that_counts_every_run_and_a_success_rate(tmp_path):
+    def rows(p600, status="completed", upto=600):
+        return [{"mark": m, "seconds": m, "steps": 10 * m, "psnr": p, "ssim": 0.9, "peak_rss_mib": 1000.0,
+                 "status": status} for m, p in [(60, 24.0), (120, 25.0), (300, 28.0), (600, p600)] if m <= upto]
+
+    # a file from before --seeds: its one run is seed 0, with the file's date
+    old = {"meta": {"time": "2026-12-23T12:00:00"}, "sdfrecon": rows(29.9)}
+    runs = bench_peer.sdfrecon_runs(old)
+    assert list(runs) == ["0"] and runs["0"]["measured"] == "2026-12-23T12:00:00"
+    runs["1"] = {"rows": rows(30.5), "measured": "2026-12-24T14:00:00"}
+    runs["2"] = {"rows": rows(30.3), "measured": "2026-12-24T14:15:00"}
+    st = bench_peer.seed_stats(runs, [60, 120, 300, 600])
+    last = st["marks"][-1]
+    assert st["seeds"] == ["0", "1", "2"] and last["n"] == 3 and last["complete"]
+    assert abs(last["mean_psnr"] - (29.9 + 30.5 + 30.3) / 3) < 1e-9 and (last["min_psnr"], last["max_psnr"]) == (29.9, 30.5)
+    assert st["reached"] == 2 and st["target_met"] is True
+    # a collapsed run counts with what it measured and is no success; one that failed before 600 s counts 0 dB there
+    runs["3"] = {"rows": rows(31.0, status="collapsed"), "measured": "x"}
+    runs["10"] = {"rows": rows(0, status="failed", upto=300), "measured": "y"}
+    st = bench_peer.seed_stats(runs, [60, 120, 300, 600])
+    last = st["marks"][-1]
+    assert st["seeds"] == ["0", "1", "2", "3", "10"] and not last["complete"] and st["reached"] == 2
+    assert abs(last["mean_psnr"] - (29.9 + 30.5 + 30.3 + 31.0 + 0.0) / 5) < 1e-9 and st["target_met"] is False
+    assert st["marks"][2]["complete"] and st["marks"][2]["mean_psnr"] == 28.0
+    # the report: a row a seed, the mean, the success rate, and when each was measured
+    del runs["3"], runs["10"]
+    data = {"meta": {"time": "2026-12-24T14:15:00", "cpu": "AMD EPYC", "torch": "2.13.0"}, "marks": [60, 120, 300, 600],
+            "sdfrecon": runs["0"]["rows"], "sdfrecon_runs": runs, "peers": {},
+            "seed_stats": bench_peer.seed_stats(runs, [60, 120, 300, 600])}
+    data["summary"] = {}
+    text = "\n".join(bench_peer.section(data))
+    assert "| 1 | 2026-12-24T14:00:00 | 24.00 | 25.00 | 28.00 | 30.50 | 6,000 |" in text
+    assert "| **mean** (3 runs) | | **24.00** | **25.00** | **28.00** | **30.23** | |" in text
+    assert "| lowest – highest | | 24.00 – 24.00 | 25.00 – 25.00 | 28.00 – 28.00 | 29.90 – 30.50 | |" in text
+    assert "At 600 s: mean 30.23 dB over 3 runs (target ≥ 30 dB: yes); 2 of 3 runs reached 30 dB on their own." in text
+    # one seed: no seed table
+    data["sdfrecon_runs"] = {"0": runs["0"]}
+    data["seed_stats"] = bench_peer.seed_stats(data["sdfrecon_runs"], [60, 120, 300, 600])
+    assert "**mean**" not in "\n".join(bench_peer.section(data))
+
+
 def test_the_peer_driver_runs_without_sdfrecon_and_knows_the_same_peers():
     """The driver runs in nerfstudio's environment: it may not import sdfrecon (or its torch pin)."""
     path = REPO / "benchmarks" / "peer" / "nerfstudio_run.py"

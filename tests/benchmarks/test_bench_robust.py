@@ -197,6 +197,31 @@ def test_the_summary_counts_a_collapse_in_the_rate_and_the_worst():
     assert all(s["target_met"] is None for s in br.summarize(rows) if s["family"] is None)
 
 
+def test_each_thin_family_must_reach_the_f_score_target():
+    """Rods and knots at F 1.0 must not carry the plates at 0.62: the median over all thin shapes
+    passes, the plates' family does not, and the verdict says missed."""
+    test = [s.name for s in rs.shapes_of("test")]
+    rows = [_row(n, cd=0.002, f=0.62 if rs.BY_NAME[n].family == "thin_plates" else 1.0) for n in test]
+    whole = br.summarize(rows)[0]
+    assert whole["median_fscore_thin"] == pytest.approx(1.0) and whole["thin_family_fscore"]["thin_plates"] == 0.62
+    assert set(whole["thin_family_fscore"]) == set(rs.THIN_FAMILIES) and whole["target_met"] is False
+    table = "\n".join(br.section({"results": rows, "summary": br.summarize(rows), "meta": {}}))
+    assert "| 1.000 (thin_plates 0.620) | MISSED |" in table
+    rows = [_row(n, cd=0.002, f=0.91) for n in test]
+    assert br.summarize(rows)[0]["target_met"] is True
+
+
+def test_md_only_summarises_again_by_the_rules_of_now(tmp_path):
+    """A results file keeps the summary of the run that wrote it; --md-only derives it anew."""
+    test = [s.name for s in rs.shapes_of("test")]
+    rows = [_row(n, cd=0.002, f=0.62 if rs.BY_NAME[n].family == "thin_plates" else 1.0) for n in test]
+    out, md = tmp_path / "robust.json", tmp_path / "BENCHMARKS.md"
+    stale = [dict(br.summarize(rows)[0], target_met=True)]
+    out.write_text(json.dumps({"results": rows, "summary": stale, "meta": {}}))
+    assert br.main(["--md-only", "--md", str(md), "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["summary"][0]["target_met"] is False and "MISSED" in md.read_text()
+
+
 def test_merge_replaces_by_shape_setting_and_seed(tmp_path):
     path = tmp_path / "robust.json"
     old = [_row("genus_61", cd=0.1), _row("genus_61", seed=1), _row("genus_61", setting="no_masks")]
@@ -204,6 +229,14 @@ def test_merge_replaces_by_shape_setting_and_seed(tmp_path):
     merged = br.merge(path, [_row("genus_61", cd=0.2)])
     assert len(merged) == 3 and merged[-1]["evals"][0]["chamfer_l1_frac"] == 0.2
     assert sorted((r["setting"], r["seed"]) for r in merged) == [("default", 0), ("default", 1), ("no_masks", 0)]
+
+
+def test_the_sheet_is_kept_where_a_scored_mesh_is_not_on_this_disk(tmp_path, capsys):
+    png = tmp_path / "robust.png"
+    png.write_bytes(b"an earlier sheet")
+    row = dict(_row("genus_61", cd=0.1), run_dir=str(tmp_path / "elsewhere"))
+    assert br.contact_sheet([row], png, tmp_path / "work") is None
+    assert png.read_bytes() == b"an earlier sheet" and "genus_61" in capsys.readouterr().err
 
 
 def test_section_without_results_says_not_yet_run(tmp_path):
