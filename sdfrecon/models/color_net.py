@@ -7,6 +7,15 @@ below), SDF features (``n_features``, from
 ``SDFNet.forward_with_features``), the unit normal (3, ``use_normals``) and the embedded unit view
 direction (``use_view_dirs``, ``view_frequencies`` harmonics; IDR/VolSDF's rendering network).
 
+With ``view_encoding: sh`` the view direction is not an input of the MLP: the head writes, per
+point, a base colour logit and the coefficients of a degree-``sh_degree`` real spherical-harmonic
+expansion (:mod:`sdfrecon.models.spherical_harmonics`, degrees 1 … L), and the colour is
+``sigmoid(base + Σ c_lm·Y_lm(d))``. The view dependence at a point is then a smooth, low-order
+function of the direction (Plenoxels, 3D Gaussian splatting): enough for highlights, too little to
+paint onto a wrong surface what the true one would show from each side (the parallax of a fin
+behind a filled web), so the images keep pressing on the geometry. The coefficients' rows of the
+head start at zero: a fit starts view-independent and grows the view dependence the images need.
+
 Optionally (``plane_resolution`` > 0) the point also reads a **triplane**: three axis-aligned
 feature planes P_xy, P_xz, P_yz of C channels on R² vertices over the box's [-1, 1]², read
 bilinearly at the point's projections and concatenated (3C inputs). They give
@@ -28,6 +37,7 @@ from torch import Tensor, nn
 
 from sdfrecon.config.settings_base import as_settings
 from sdfrecon.models.embedding import HarmonicEmbedding
+from sdfrecon.models.spherical_harmonics import sh_basis, sh_count
 from sdfrecon.models.settings import ColorSettings
 
 
@@ -41,18 +51,22 @@ class ColorNet(nn.Module):
                  view_frequencies: int = ColorSettings.view_frequencies,
                  plane_resolution: int = ColorSettings.plane_resolution,
                  plane_channels: int = ColorSettings.plane_channels,
-                 plane_init_std: float = ColorSettings.plane_init_std):
+                 plane_init_std: float = ColorSettings.plane_init_std,
+                 view_encoding: str = ColorSettings.view_encoding, sh_degree: int = ColorSettings.sh_degree):
         super().__init__()
         ColorSettings(n_frequencies=n_frequencies, hidden=hidden, n_layers=n_layers, n_features=n_features,
                       use_normals=use_normals, use_view_dirs=use_view_dirs, view_frequencies=view_frequencies,
                       plane_resolution=plane_resolution, plane_channels=plane_channels,
-                      plane_init_std=plane_init_std)  # checks every value, naming its key
+                      plane_init_std=plane_init_std, view_encoding=view_encoding,
+                      sh_degree=sh_degree)  # checks every value, naming its key
         self.n_features = n_features
         self.use_normals = use_normals
         self.use_view_dirs = use_view_dirs
         self.embedding = HarmonicEmbedding(n_frequencies, key="model.color.n_frequencies")
         self.view_embedding = HarmonicEmbedding(view_frequencies, key="model.color.view_frequencies") \
-            if use_view_dirs else None
+            if use_view_dirs and view_encoding == "harmonic" else None
+        # degree-L spherical-harmonic view dependence: the head's (L+1)² − 1 coefficients per channel
+        self.sh_degree = sh_degree if use_view_dirs and view_encoding == "sh" else 0
         # the triplane (3, C, R, R): planes xy, xz, yz, each indexed [channel, second axis, first axis]
         self.planes = nn.Parameter(torch.randn(3, plane_channels, plane_resolution, plane_resolution)
                                    * float(plane_init_std)) if plane_resolution else None
@@ -61,7 +75,12 @@ class ColorNet(nn.Module):
             (self.view_embedding.out_dim if self.view_embedding is not None else 0)
         self.in_dim = d_in
         self.layers = nn.ModuleList([nn.Linear(d_in if i == 0 else hidden, hidden) for i in range(n_layers)])
-        self.head = nn.Linear(hidden, 3)
+        self.n_sh = sh_count(self.sh_degree) - 1 if self.sh_degree else 0
+        self.head = nn.Linear(hidden, 3 * (1 + self.n_sh))
+        if self.n_sh:
+            with torch.no_grad():  # the view dependence starts at zero
+                self.head.weight[3:].zero_()
+                self.head.bias[3:].zero_()
         self.act = nn.ReLU()
 
     @classmethod
@@ -78,7 +97,7 @@ class ColorNet(nn.Module):
         s = as_settings(ColorSettings, cfg)
         return cls(s.n_frequencies, s.hidden, s.n_layers, s.n_features if n_features is None else n_features,
                    s.use_normals, s.use_view_dirs, s.view_frequencies, s.plane_resolution, s.plane_channels,
-                   s.plane_init_std)
+                   s.plane_init_std, s.view_encoding, s.sh_degree)
 
     def grid_parameters(self) -> list[nn.Parameter]:
         """The triplane, if any (it learns at the grids' rate: :func:`sdfrecon.models.sdf.param_groups`)."""
@@ -108,11 +127,16 @@ class ColorNet(nn.Module):
             if normals is None:
                 raise ValueError("ColorNet was built with use_normals but got no normals")
             parts.append(normals)
+        if self.use_view_dirs and view_dirs is None:
+            raise ValueError("ColorNet was built with use_view_dirs but got no view directions")
         if self.view_embedding is not None:
-            if view_dirs is None:
-                raise ValueError("ColorNet was built with use_view_dirs but got no view directions")
             parts.append(self.view_embedding(view_dirs))
         h = torch.cat(parts, dim=-1) if len(parts) > 1 else parts[0]
         for lin in self.layers:
             h = self.act(lin(h))
-        return torch.sigmoid(self.head(h))
+        out = self.head(h)
+        if not self.n_sh:
+            return torch.sigmoid(out)
+        coef = out[:, 3:].reshape(-1, 3, self.n_sh)  # (N, 3, K): per channel, degrees 1 … L
+        y = sh_basis(view_dirs, self.sh_degree, key="model.color.sh_degree")[:, 1:]  # (N, K)
+        return torch.sigmoid(out[:, :3] + (coef * y[:, None, :]).sum(-1))

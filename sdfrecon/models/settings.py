@@ -189,6 +189,10 @@ def sdf_settings(cfg: Any) -> SdfSettings:
 
 # -- model.color ----------------------------------------------------------------------------------
 
+VIEW_ENCODINGS = ("harmonic", "sh")
+SH_MAX_DEGREE = 3  # sdfrecon.models.spherical_harmonics.MAX_DEGREE (settings import no torch)
+
+
 @dataclass(frozen=True)
 class ColorSettings(Node):
     """``model.color`` (:class:`~sdfrecon.models.color_net.ColorNet`): ``n_frequencies``
@@ -196,8 +200,10 @@ class ColorSettings(Node):
     fed in (the SDF grows a head that wide; 0: none), the normal (``use_normals``) and the view
     direction embedded with ``view_frequencies`` harmonics (``use_view_dirs``), and ``plane_channels``
     features from each of three axis-aligned feature planes of ``plane_resolution``² vertices
-    (0: none; a triplane, EG3D/TensoRF). Defaults: the reference writeup's network
-    (``conf/model/color/assignment.yaml``)."""
+    (0: none; a triplane, EG3D/TensoRF). ``view_encoding``: ``harmonic`` (the embedded direction is an
+    input of the MLP) or ``sh`` (the MLP writes per-point coefficients of real spherical harmonics of
+    the direction up to ``sh_degree``, a low-order view dependence). Defaults: the reference writeup's
+    network (``conf/model/color/assignment.yaml``)."""
 
     NODE: ClassVar[str] = "model.color"
 
@@ -212,9 +218,15 @@ class ColorSettings(Node):
     plane_resolution: int = 0
     plane_channels: int = 4
     plane_init_std: float = 0.01
+    view_encoding: str = "harmonic"
+    sh_degree: int = 2
 
     def __post_init__(self) -> None:
         p = "model.color."
+        _one_of(p + "view_encoding", self.view_encoding, VIEW_ENCODINGS)
+        require_int(p + "sh_degree", self.sh_degree, 1)
+        if self.sh_degree > SH_MAX_DEGREE:
+            raise ConfigError(p + "sh_degree", f"must be at most {SH_MAX_DEGREE}, got {self.sh_degree}")
         for key, lo in (("n_frequencies", 0), ("hidden", 1), ("n_layers", 1), ("n_features", 0),
                         ("view_frequencies", 0), ("plane_resolution", 0), ("plane_channels", 1)):
             require_int(p + key, getattr(self, key), lo)
