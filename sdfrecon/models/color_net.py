@@ -16,6 +16,11 @@ paint onto a wrong surface what the true one would show from each side (the para
 behind a filled web), so the images keep pressing on the geometry. The coefficients' rows of the
 head start at zero: a fit starts view-independent and grows the view dependence the images need.
 
+``view_weight`` (a buffer, saved with the weights; 1 unless a fit's ``task.train.view_ramp`` holds
+it lower) scales the view dependence: the embedded direction (harmonic) or the expansion (sh). At 0
+the colour is a function of the point alone, so early in a fit every view must agree on a surface
+point's colour, and the images carve what a view-dependent colour could paint over.
+
 Optionally (``plane_resolution`` > 0) the point also reads a **triplane**: three axis-aligned
 feature planes P_xy, P_xz, P_yz of C channels on R² vertices over the box's [-1, 1]², read
 bilinearly at the point's projections and concatenated (3C inputs). They give
@@ -67,6 +72,8 @@ class ColorNet(nn.Module):
             if use_view_dirs and view_encoding == "harmonic" else None
         # degree-L spherical-harmonic view dependence: the head's (L+1)² − 1 coefficients per channel
         self.sh_degree = sh_degree if use_view_dirs and view_encoding == "sh" else 0
+        if use_view_dirs:
+            self.register_buffer("view_weight", torch.ones(()))
         # the triplane (3, C, R, R): planes xy, xz, yz, each indexed [channel, second axis, first axis]
         self.planes = nn.Parameter(torch.randn(3, plane_channels, plane_resolution, plane_resolution)
                                    * float(plane_init_std)) if plane_resolution else None
@@ -99,6 +106,17 @@ class ColorNet(nn.Module):
                    s.use_normals, s.use_view_dirs, s.view_frequencies, s.plane_resolution, s.plane_channels,
                    s.plane_init_std, s.view_encoding, s.sh_degree)
 
+    def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:
+        # weights saved before the view weight existed had the full view dependence
+        if self.use_view_dirs:
+            state_dict.setdefault(prefix + "view_weight", torch.ones(()))
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+
+    def set_view_weight(self, weight: float) -> None:
+        """Scale the view dependence by ``weight`` in [0, 1] (no view directions: nothing to do)."""
+        if self.use_view_dirs:
+            self.view_weight.fill_(float(weight))
+
     def grid_parameters(self) -> list[nn.Parameter]:
         """The triplane, if any (it learns at the grids' rate: :func:`sdfrecon.models.sdf.param_groups`)."""
         return [] if self.planes is None else [self.planes]
@@ -130,7 +148,7 @@ class ColorNet(nn.Module):
         if self.use_view_dirs and view_dirs is None:
             raise ValueError("ColorNet was built with use_view_dirs but got no view directions")
         if self.view_embedding is not None:
-            parts.append(self.view_embedding(view_dirs))
+            parts.append(self.view_embedding(view_dirs) * self.view_weight)
         h = torch.cat(parts, dim=-1) if len(parts) > 1 else parts[0]
         for lin in self.layers:
             h = self.act(lin(h))
@@ -139,4 +157,4 @@ class ColorNet(nn.Module):
             return torch.sigmoid(out)
         coef = out[:, 3:].reshape(-1, 3, self.n_sh)  # (N, 3, K): per channel, degrees 1 … L
         y = sh_basis(view_dirs, self.sh_degree, key="model.color.sh_degree")[:, 1:]  # (N, K)
-        return torch.sigmoid(out[:, :3] + (coef * y[:, None, :]).sum(-1))
+        return torch.sigmoid(out[:, :3] + (coef * y[:, None, :]).sum(-1) * self.view_weight)

@@ -142,6 +142,11 @@ class ImageFitter(ImageEvaluation, CheckpointMixin):
         """The volume weight's schedule, as :meth:`curvature_factor`'s over ``volume_decay``."""
         return self._decay(self.train.volume_decay)
 
+    def view_factor(self) -> float:
+        """The colour's view dependence: 0 until ``view_ramp[0]``, then linear to 1 at ``view_ramp[1]``
+        (1 without a ramp), on the schedule's steps as :meth:`curvature_factor`."""
+        return 1.0 if self.train.view_ramp is None else 1.0 - self._decay(self.train.view_ramp)
+
     def _decay(self, decay: tuple[int, int] | None) -> float:
         if decay is None:
             return 1.0
@@ -232,6 +237,7 @@ class ImageFitter(ImageEvaluation, CheckpointMixin):
         w = t.weights.as_dict()
         w["curvature"] *= self.curvature_factor()
         w["volume"] *= self.volume_factor()
+        self.field.color_net.set_view_weight(self.view_factor())
         n = self.rays["o"].shape[0]
         n_batch = min(t.batch_rays, n)
         k_hit = int(round(self.hit_draw * n_batch)) if self.hit_rays.numel() else 0

@@ -99,7 +99,9 @@ class ImageTrainSettings(TrainSettings):
     finite-difference step), its weight falling linearly to 0 over ``volume_decay`` as the curvature's
     over ``curvature_decay``; the curvature weight falling linearly to 0 over the steps
     ``curvature_decay`` ([start, end]; null: constant); ``n_eik_uniform`` eikonal points uniform in
-    the network's box and ``n_eik_near`` from the renderer's samples; the ``start`` shape (``hull``:
+    the network's box and ``n_eik_near`` from the renderer's samples; the colour's view dependence
+    rising linearly from 0 to full over the steps ``view_ramp`` ([start, end]; null: full from step 0;
+    :meth:`ColorNet.set_view_weight`); the ``start`` shape (``hull``:
     the training masks' visual hull, with ``hull`` its settings; ``sphere``: ``model.sdf.init_radius``;
     ``auto``: the hull where the views have masks and the SDF a grid to hold it, else the sphere)."""
 
@@ -118,6 +120,8 @@ class ImageTrainSettings(TrainSettings):
     volume_decay: tuple[int, int] | None = None
     #: (start_step, end_step), or None: a constant curvature weight
     curvature_decay: tuple[int, int] | None = (200, 2500)
+    #: (start_step, end_step), or None: the colour's full view dependence from step 0
+    view_ramp: tuple[int, int] | None = None
     n_eik_uniform: int = 512
     n_eik_near: int = 512
     checkpoint_every: int = 250
@@ -143,6 +147,7 @@ class ImageTrainSettings(TrainSettings):
                                                         hint="network units; null: the finite-difference step"))
         set_frozen(self, "curvature_decay", step_ramp(p + "curvature_decay", self.curvature_decay))
         set_frozen(self, "volume_decay", step_ramp(p + "volume_decay", self.volume_decay))
+        set_frozen(self, "view_ramp", step_ramp(p + "view_ramp", self.view_ramp))
         for name in ("n_eik_uniform", "n_eik_near"):
             require_int(p + name, getattr(self, name), 0)
         _choice(p + "start", self.start, STARTS)

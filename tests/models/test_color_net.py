@@ -137,3 +137,81 @@ def test_triplane_learns_at_the_grid_rate_and_gets_gradients():
 def test_triplane_settings_are_checked(kw, key):
     with pytest.raises(ConfigError, match=f"model.color.{key}"):
         ColorNet(**kw)
+
+
+def _sh_net(**kw) -> ColorNet:
+    return ColorNet(n_frequencies=0, hidden=16, n_layers=2, n_features=4, use_view_dirs=True,
+                    view_encoding="sh", **kw)
+
+
+def test_sh_view_encoding_is_a_low_order_expansion_of_the_direction():
+    """The MLP does not see the direction; the head writes a base logit and degree 1 … L coefficients a
+    channel, and the colour is sigmoid(base + Σ c·Y(d)); it starts view-independent."""
+    from sdfrecon.models.spherical_harmonics import sh_basis
+
+    torch.manual_seed(0)
+    net = _sh_net(sh_degree=2)
+    assert net.in_dim == 3 + 4  # no view inputs
+    assert net.head.out_features == 3 * 9
+    x, f = torch.randn(7, 3), torch.randn(7, 4)
+    d = torch.nn.functional.normalize(torch.randn(7, 3), dim=-1)
+    torch.testing.assert_close(net(x, view_dirs=d, features=f), net(x, view_dirs=-d, features=f))
+    with torch.no_grad():
+        net.head.weight.normal_()
+        net.head.bias.normal_()
+    rgb = net(x, view_dirs=d, features=f)
+    assert not torch.allclose(rgb, net(x, view_dirs=-d, features=f))
+    h = torch.cat([x, f], -1)
+    for lin in net.layers:
+        h = torch.relu(lin(h))
+    out = net.head(h)
+    expect = torch.sigmoid(out[:, :3] + (out[:, 3:].reshape(7, 3, 8) * sh_basis(d, 2)[:, None, 1:]).sum(-1))
+    torch.testing.assert_close(rgb, expect)
+    with pytest.raises(ValueError, match="view directions"):
+        net(x, features=f)
+
+
+def test_sh_view_encoding_fits_a_smooth_view_dependence_but_not_a_sharp_one():
+    """At one point, degree 1 fits a colour linear in the direction, and cannot follow one that flips
+    across ten bands of the sphere (the parallax a painted wrong surface would need)."""
+    torch.manual_seed(0)
+    d = torch.nn.functional.normalize(torch.randn(512, 3), dim=-1)
+    x, f = torch.zeros(512, 3), torch.zeros(512, 4)
+    smooth = torch.sigmoid(2 * d[:, :1]).expand(-1, 3)
+    sharp = (torch.sin(10 * d[:, :1]) > 0).float().expand(-1, 3)
+
+    def fit(target: torch.Tensor) -> float:
+        net = _sh_net(sh_degree=1)
+        opt = torch.optim.Adam(net.parameters(), lr=2e-2)
+        for _ in range(300):
+            opt.zero_grad()
+            loss = (net(x, view_dirs=d, features=f) - target).abs().mean()
+            loss.backward()
+            opt.step()
+        return float(loss.detach())
+
+    assert fit(smooth) < 0.02
+    assert fit(sharp) > 0.3
+
+
+@pytest.mark.parametrize("kw,key", [({"view_encoding": "fourier"}, "view_encoding"),
+                                    ({"view_encoding": "sh", "sh_degree": 0}, "sh_degree"),
+                                    ({"view_encoding": "sh", "sh_degree": 4}, "sh_degree")])
+def test_sh_settings_are_checked(kw, key):
+    with pytest.raises(ConfigError, match=f"model.color.{key}"):
+        ColorNet(use_view_dirs=True, **kw)
+
+
+@pytest.mark.parametrize("encoding", ["harmonic", "sh"])
+def test_the_view_weight_is_saved_and_old_weights_load_with_the_full_view_dependence(encoding):
+    net = ColorNet(hidden=8, n_layers=1, use_view_dirs=True, view_encoding=encoding)
+    net.set_view_weight(0.25)
+    state = net.state_dict()
+    assert float(state["view_weight"]) == 0.25
+    other = ColorNet(hidden=8, n_layers=1, use_view_dirs=True, view_encoding=encoding)
+    other.load_state_dict(state)
+    assert float(other.view_weight) == 0.25
+    del state["view_weight"]  # weights saved before the key existed
+    other.load_state_dict(state)
+    assert float(other.view_weight) == 1.0
+    assert "view_weight" not in ColorNet(hidden=8, n_layers=1).state_dict()

@@ -379,3 +379,28 @@ def test_hit_rays_fill_each_batch_up_to_the_floor(monkeypatch):
     # an object that covers more than the floor is drawn uniformly; null turns it off
     assert build_fitter(cfg_for("task.train.hit_fraction=0.01"), torch.device("cpu")).hit_draw == 0.0
     assert build_fitter(cfg_for("task.train.hit_fraction=null"), torch.device("cpu")).hit_draw == 0.0
+
+
+def test_the_view_ramp_holds_the_colour_view_independent_then_lets_the_direction_in():
+    """view_ramp [2, 4]: the colour net's view weight is 0 for steps 0–2, 0.5 at 3, 1 from 4; at 0 the
+    colour of a point is the same from every direction; without a ramp it is 1 from step 0."""
+    torch.manual_seed(0)
+    f = build_fitter(cfg_for("task.train.view_ramp=[2,4]"), torch.device("cpu"))
+    net = f.field.color_net
+    assert net.use_view_dirs
+    weights = []
+    for _ in range(6):
+        f.step()
+        weights.append(float(net.view_weight))
+    assert weights == [0.0, 0.0, 0.0, 0.5, 1.0, 1.0]
+    net.set_view_weight(0.0)
+    x = torch.rand(5, 3) * 2 - 1
+    _, feat = f.field.sdf_net.forward_with_features(x)
+    d = torch.nn.functional.normalize(torch.randn(5, 3), dim=-1)
+    with torch.no_grad():
+        torch.testing.assert_close(net(x, view_dirs=d, features=feat), net(x, view_dirs=-d, features=feat))
+    g = build_fitter(cfg_for(), torch.device("cpu"))
+    g.step()
+    assert float(g.field.color_net.view_weight) == 1.0
+    with pytest.raises(ConfigError, match=r"task\.train\.view_ramp"):
+        build_fitter(cfg_for("task.train.view_ramp=[4,2]"), torch.device("cpu"))
