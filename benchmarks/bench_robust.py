@@ -444,6 +444,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--only", default="", help="these shapes (comma-separated names) instead of a half: "
                     + ",".join(rs.BY_NAME))
     ap.add_argument("--seeds", type=int, default=1, help="training seeds 0 … N−1 per shape (cfg seed=)")
+    ap.add_argument("--first-seed", type=int, default=0,
+                    help="start the seeds here (seeds first … first+N−1; the rows of others in --out are kept)")
     ap.add_argument("--max-seconds", type=float, default=DEFAULT_MAX_SECONDS,
                     help="training time of each fit (task.train.max_seconds; 0: the schedule's full length)")
     ap.add_argument("--setting", default="default", help="the rows' setting name (a variant: with --extra)")
@@ -485,6 +487,8 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--only: {e}")
     if args.seeds < 1:
         ap.error("--seeds must be at least 1")
+    if args.first_seed < 0:
+        ap.error("--first-seed must be at least 0")
     extra = [e for e in args.extra.split(";") if e]
     cap = None if not args.max_seconds else float(args.max_seconds)
     work = args.work.resolve()
@@ -493,7 +497,7 @@ def main(argv: list[str] | None = None) -> int:
         shape = rs.build(spec)
         folder, truth = rs.write_scene(shape, work / "shapes", n_views=args.n_views, n_test=args.n_test,
                                        size=args.size, cache_dir=work / "cache", supersample=args.supersample)
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             ov = [*scene_overrides(folder, truth, work, args.size), *SETTINGS,
                   *([f"task.train.max_seconds={cap:g}"] if cap else []), f"seed={seed}", *extra]
             print(f"  {spec.name} ({spec.family}, {spec.split}) / {args.setting} / seed {seed}: python -m sdfrecon "

@@ -72,6 +72,7 @@ task:
                               # constant): smooth while the shape forms, then let detail in (lego
                               # 128² at 600 s: 28.6 dB without the term, 24 dB with it constant,
                               # 28.8 ending at step 1200, 27.9 at 2500, where the nut's faces are flat: NC 0.973)
+    curvature_floor: 0.0      # the curvature weight's factor once curvature_decay has ended (0: none)
     n_eik_uniform: 512        # eikonal points uniform in the network's box
     n_eik_near: 512           # eikonal points drawn from the samples the renderer evaluated
     off_surface_scale: 100.0

@@ -133,10 +133,11 @@ class ImageFitter(ImageEvaluation, CheckpointMixin):
         return float(cell())
 
     def curvature_factor(self) -> float:
-        """The curvature weight's schedule: 1 until ``curvature_decay[0]``, then linear to 0 at
-        ``curvature_decay[1]`` (constant 1 without one): smooth early, let detail in late. Steps of
-        the schedule (:meth:`ImageTrainSettings.schedule_step`: a time budget's share of them)."""
-        return self._decay(self.train.curvature_decay)
+        """The curvature weight's schedule: 1 until ``curvature_decay[0]``, then linear to
+        ``curvature_floor`` at ``curvature_decay[1]`` (constant 1 without one): smooth early, let
+        detail in late. Steps of the schedule (:meth:`ImageTrainSettings.schedule_step`: a time
+        budget's share of them)."""
+        return self._decay(self.train.curvature_decay, self.train.curvature_floor)
 
     def volume_factor(self) -> float:
         """The volume weight's schedule, as :meth:`curvature_factor`'s over ``volume_decay``."""
@@ -147,10 +148,10 @@ class ImageFitter(ImageEvaluation, CheckpointMixin):
         (1 without a ramp), on the schedule's steps as :meth:`curvature_factor`."""
         return 1.0 if self.train.view_ramp is None else 1.0 - self._decay(self.train.view_ramp)
 
-    def _decay(self, decay: tuple[int, int] | None) -> float:
+    def _decay(self, decay: tuple[int, int] | None, final: float = 0.0) -> float:
         if decay is None:
             return 1.0
-        return ramp(self.train.schedule_step(self.step_count, self.train_seconds), *decay)
+        return ramp(self.train.schedule_step(self.step_count, self.train_seconds), *decay, final=final)
 
     # -- rendering ----------------------------------------------------------------------------
     def render(self, o: Tensor, d: Tensor, near: Tensor, far: Tensor, training: bool,

@@ -97,8 +97,8 @@ class ImageTrainSettings(TrainSettings):
     (autograd, or numerical: central differences of ``fd_step`` network units, null: the finest
     grid cell in use); the ``volume`` term's width τ ``volume_width`` (network units; null: the
     finite-difference step), its weight falling linearly to 0 over ``volume_decay`` as the curvature's
-    over ``curvature_decay``; the curvature weight falling linearly to 0 over the steps
-    ``curvature_decay`` ([start, end]; null: constant); ``n_eik_uniform`` eikonal points uniform in
+    over ``curvature_decay``; the curvature weight falling linearly to ``curvature_floor`` (a factor
+    in [0, 1]) over the steps ``curvature_decay`` ([start, end]; null: constant); ``n_eik_uniform`` eikonal points uniform in
     the network's box and ``n_eik_near`` from the renderer's samples; the colour's view dependence
     rising linearly from 0 to full over the steps ``view_ramp`` ([start, end]; null: full from step 0;
     :meth:`ColorNet.set_view_weight`); the ``start`` shape (``hull``:
@@ -120,6 +120,8 @@ class ImageTrainSettings(TrainSettings):
     volume_decay: tuple[int, int] | None = None
     #: (start_step, end_step), or None: a constant curvature weight
     curvature_decay: tuple[int, int] | None = (200, 2500)
+    #: the curvature weight's factor after ``curvature_decay`` (0: none)
+    curvature_floor: float = 0.0
     #: (start_step, end_step), or None: the colour's full view dependence from step 0
     view_ramp: tuple[int, int] | None = None
     n_eik_uniform: int = 512
@@ -146,6 +148,8 @@ class ImageTrainSettings(TrainSettings):
                                                         open_high=True, nullable=True,
                                                         hint="network units; null: the finite-difference step"))
         set_frozen(self, "curvature_decay", step_ramp(p + "curvature_decay", self.curvature_decay))
+        set_frozen(self, "curvature_floor", require_number(p + "curvature_floor", self.curvature_floor, 0.0, 1.0,
+                                                           hint="a factor of weights.curvature"))
         set_frozen(self, "volume_decay", step_ramp(p + "volume_decay", self.volume_decay))
         set_frozen(self, "view_ramp", step_ramp(p + "view_ramp", self.view_ramp))
         for name in ("n_eik_uniform", "n_eik_near"):

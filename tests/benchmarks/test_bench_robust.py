@@ -258,13 +258,15 @@ def test_the_script_writes_a_row_end_to_end(tmp_path):
                       "task.mesh.vertex_colors=false"])
     rc = br.main(["--only", "genus_61", "--size", "16", "--n-views", "6", "--n-test", "2", "--supersample", "1",
                   "--max-seconds", "0", "--work", str(tmp_path / "work"), "--out", str(out), "--md", str(md),
-                  "--extra", extra])
+                  "--extra", extra, "--first-seed", "1"])
     assert rc == 0
     data = json.loads(out.read_text())
-    assert {(r["shape"], r["seed"]) for r in data["results"]} == {("genus_60", 0), ("genus_61", 0)}
+    # --first-seed 1: the new row is seed 1's, trained with seed=1
+    assert {(r["shape"], r["seed"]) for r in data["results"]} == {("genus_60", 0), ("genus_61", 1)}
     row = next(r for r in data["results"] if r["shape"] == "genus_61")
     assert row["split"] == "test" and row["family"] == "genus" and row["shape_seed"] == 61
     assert row["status"] in ("completed", "collapsed") and row["setting"] == "default"
+    assert "seed=1" in row["overrides"]
     assert "dataset=nerf_synthetic" in row["overrides"] and any(o.startswith("dataset.gt_mesh=") for o in row["overrides"])
     (ev,) = row["evals"]
     assert ev["steps"] == 20 and ev["psnr"] > 0 and 0 < ev["chamfer_l1_frac"] < 1

@@ -404,3 +404,17 @@ def test_the_view_ramp_holds_the_colour_view_independent_then_lets_the_direction
     assert float(g.field.color_net.view_weight) == 1.0
     with pytest.raises(ConfigError, match=r"task\.train\.view_ramp"):
         build_fitter(cfg_for("task.train.view_ramp=[4,2]"), torch.device("cpu"))
+
+
+def test_the_curvature_weight_falls_to_its_floor():
+    """curvature_decay [2, 4] with curvature_floor 0.2: 1 until step 2, then linear to 0.2 at 4, held."""
+    torch.manual_seed(0)
+    f = build_fitter(cfg_for("task.train.gradient=numerical", "task.train.curvature_decay=[2,4]",
+                             "task.train.curvature_floor=0.2"), torch.device("cpu"))
+    factors = []
+    for _ in range(6):
+        f.step()
+        factors.append(f.curvature_factor())
+    assert factors == pytest.approx([1.0, 1.0, 0.6, 0.2, 0.2, 0.2])
+    with pytest.raises(ConfigError, match=r"task\.train\.curvature_floor"):
+        build_fitter(cfg_for("task.train.curvature_floor=1.5"), torch.device("cpu"))
