@@ -65,9 +65,11 @@ task:
     fd_step: null             # the difference step in network units (null: the finest grid cell in use)
     volume_width: null        # the volume term's τ, network units (null: the finite-difference step)
     volume_decay: null        # [start, end] steps: the volume weight falls linearly to 0 (null: constant)
-    view_ramp: null           # [start, end] steps: the colour's view dependence rises linearly from 0 to full
+    view_ramp: [1500, 2500]   # [start, end] steps: the colour's view dependence rises linearly from 0 to full
                               # (null: full from step 0); view-independent early, every view must agree on a
                               # point's colour, so the images carve what a view-dependent colour paints over
+                              # (robust dev, 420 s: thin_plates_20 Chamfer 1.281% -> 0.778%, deep_concave_70
+                              # 0.816% -> 0.847%; lego 128² 30.41 dB at 600 s)
     curvature_decay: [200, 2500]  # [start, end] steps: the curvature weight falls linearly to 0 (null:
                               # constant): smooth while the shape forms, then let detail in (lego
                               # 128² at 600 s: 28.6 dB without the term, 24 dB with it constant,

@@ -123,7 +123,7 @@ class ImageTrainSettings(TrainSettings):
     #: the curvature weight's factor after ``curvature_decay`` (0: none)
     curvature_floor: float = 0.0
     #: (start_step, end_step), or None: the colour's full view dependence from step 0
-    view_ramp: tuple[int, int] | None = None
+    view_ramp: tuple[int, int] | None = (1500, 2500)
     n_eik_uniform: int = 512
     n_eik_near: int = 512
     checkpoint_every: int = 250
