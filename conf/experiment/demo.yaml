@@ -15,10 +15,12 @@ dataset:
 
 task:
   train:
-    steps: 700         # 0.14% Chamfer-L1, 1 component, 3 min in all (the mesh at the silhouettes' level,
+    steps: 700         # 0.12% Chamfer-L1, 1 component, 3 min in all (the mesh at the silhouettes' level,
                        # task.mesh.level=auto; at the zero level 900 steps gave 0.49%)
     curvature_decay: [200, 1200]  # the recipe measured for the demo (the default fades it out by step 2500,
                                   # past the demo's end)
+    view_ramp: null    # the view direction from step 0: the default lets it in from step 1500, past the demo's end
+                       # (700 steps, AMD EPYC, 2026-12-24: 0.122% Chamfer-L1 without the ramp, 0.157% with it)
     hit_fraction: 0.65  # the torus covers 31% of its rays: half of each batch drawn from the hits
                         # (0.45% Chamfer-L1 at 800 steps against 0.84% at 900 uniform, and faster steps)
   eval:

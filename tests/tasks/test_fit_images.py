@@ -197,7 +197,9 @@ def test_vertex_colors_are_the_colour_net_seen_head_on(use_normals):
     features (and its normal where the net takes one); the field is left in train mode."""
     import numpy as np
 
-    f = build_fitter(cfg_for("task.train.steps=2", f"model.color.use_normals={str(use_normals).lower()}"),
+    # view_ramp null: the view direction counts from step 0 (the default's ramp holds it at 0 early)
+    f = build_fitter(cfg_for("task.train.steps=2", "task.train.view_ramp=null",
+                             f"model.color.use_normals={str(use_normals).lower()}"),
                      torch.device("cpu"))
     f.step()
     mesh, _ = f.mesh(32, {})
@@ -383,7 +385,7 @@ def test_hit_rays_fill_each_batch_up_to_the_floor(monkeypatch):
 
 def test_the_view_ramp_holds_the_colour_view_independent_then_lets_the_direction_in():
     """view_ramp [2, 4]: the colour net's view weight is 0 for steps 0–2, 0.5 at 3, 1 from 4; at 0 the
-    colour of a point is the same from every direction; without a ramp it is 1 from step 0."""
+    colour of a point is the same from every direction; without a ramp (null) it is 1 from step 0."""
     torch.manual_seed(0)
     f = build_fitter(cfg_for("task.train.view_ramp=[2,4]"), torch.device("cpu"))
     net = f.field.color_net
@@ -399,7 +401,7 @@ def test_the_view_ramp_holds_the_colour_view_independent_then_lets_the_direction
     d = torch.nn.functional.normalize(torch.randn(5, 3), dim=-1)
     with torch.no_grad():
         torch.testing.assert_close(net(x, view_dirs=d, features=feat), net(x, view_dirs=-d, features=feat))
-    g = build_fitter(cfg_for(), torch.device("cpu"))
+    g = build_fitter(cfg_for("task.train.view_ramp=null"), torch.device("cpu"))
     g.step()
     assert float(g.field.color_net.view_weight) == 1.0
     with pytest.raises(ConfigError, match=r"task\.train\.view_ramp"):

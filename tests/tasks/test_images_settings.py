@@ -92,6 +92,8 @@ BAD = [  # (key under task., a bad value) per family of settings
     ("train.weights.curvature", float("inf")), ("train.weights.background_match", -0.1),
     ("train.weights.volume", -0.01), ("train.volume_width", 0), ("train.volume_width", "wide"),
     ("train.volume_decay", [10, 5]), ("train.volume_decay", 3),
+    ("train.view_ramp", [2500, 1500]), ("train.view_ramp", 7), ("train.curvature_floor", -0.1),
+    ("train.curvature_floor", 2), ("train.curvature_floor", "half"),
     ("train.mask_loss", "dice"), ("train.mask_edge_px", -1),
     ("train.mask_edge_px", 0.5), ("train.gradient", "forward"), ("train.fd_step", 0), ("train.fd_step", 1),
     ("train.fd_step", True), ("train.curvature_decay", [100, 10]), ("train.curvature_decay", [1, 2, 3]),
