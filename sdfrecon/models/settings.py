@@ -190,7 +190,7 @@ def sdf_settings(cfg: Any) -> SdfSettings:
 # -- model.color ----------------------------------------------------------------------------------
 
 VIEW_ENCODINGS = ("harmonic", "sh")
-SH_MAX_DEGREE = 3  # sdfrecon.models.spherical_harmonics.MAX_DEGREE (settings import no torch)
+SH_MAX_DEGREE = 3  # the highest degree sdfrecon.models.spherical_harmonics evaluates
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,7 @@ from torch import Tensor
 import torch
 
 from sdfrecon.config.errors import ConfigError
-
-MAX_DEGREE = 3
+from sdfrecon.models.settings import SH_MAX_DEGREE as MAX_DEGREE
 
 _C0 = 0.28209479177387814
 _C1 = 0.4886025119029199
