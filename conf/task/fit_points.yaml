@@ -74,6 +74,10 @@ task:
                               # outside): a surface seen from one side
                               # (a wing from above) does not grow a slab beneath it (8 → 16 on a dev plate
                               # shape seen from above: F@1% 0.67 → 0.99; the bench shapes were not tuned on)
+      behind_unsigned: true   # ... and unsigned where it has not (false: nothing there; a thin part's hidden
+                              # face is nearer than the nearest point says, and the unsigned bound pushes it away)
+      ray_cap: null           # the bound on the segments at most this × the same (null: uncapped; a segment
+                              # passing an unseen surface is nearer to it than to any point)
       carve_rays: true        # free voxels the segments cross are outside in the carving grid
     curvature_step: 0.01      # the curvature term's difference step, network units
     off_surface_scale: 100.0

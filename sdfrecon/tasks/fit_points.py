@@ -222,6 +222,9 @@ class PointFitter(CheckpointMixin):
             d_ray = self.model(x_ray)
             delta_r = torch.as_tensor(self.tree.query(x_ray.cpu().numpy(), workers=1)[0], dtype=torch.float32,
                                       device=self.device)
+            if t.scan.ray_cap is not None:
+                # only the sign is sure on a segment: it may pass an unseen surface nearer than any point
+                delta_r = delta_r.clamp_max(self.free_margin + t.scan.ray_cap * self.reach)
             losses["rays"] = free_space_loss(d_ray, delta_r, self.free_margin, torch.ones_like(delta_r, dtype=torch.bool))
         n_behind = t.scan.behind_samples if self.rays is not None else 0
         if n_behind and w["rays"] > 0:
@@ -233,7 +236,11 @@ class PointFitter(CheckpointMixin):
             delta_b = torch.as_tensor(self.tree.query(x_b.cpu().numpy(), workers=1)[0], dtype=torch.float32,
                                       device=self.device)
             outside_b = None if self.carving is None else self.carving.outside(x_b)
-            losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b)
+            if t.scan.behind_unsigned or outside_b is None:
+                losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b)
+            else:
+                # the signed bound where the flood reached; elsewhere a hidden face may be nearer than δ
+                losses["behind"] = (torch.relu(delta_b - self.free_margin - d_b) * outside_b).sum() / len(d_b)
         if w["curvature"] > 0 and n_near:
             # mean |Δf| by central differences on the near samples: bumps cost, flat faces do not
             _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)

@@ -74,7 +74,13 @@ class ScanFitSettings:
     noise and the point spacing short of their point, with the free-space term signed there;
     ``behind_samples`` a step on the rays' continuation up to ``behind_depth`` × the same behind
     their point (0: off), with the free-space term signed where the carving says outside (a
-    surface seen from one side grows no slab beneath it); ``carve_rays``: voxels these segments cross are outside in the carving grid."""
+    surface seen from one side grows no slab beneath it) and, with ``behind_unsigned``, unsigned
+    elsewhere (false: no bound where the carving has not reached: behind a thin part's seen face
+    its hidden face is nearer than the nearest point says, and the unsigned bound pushes it away,
+    thickening the part); ``ray_cap``: on the view segments the bound is at most this × the same
+    (f ≥ min(δ − margin, ray_cap × reach); null: uncapped): a segment passing an unseen surface is
+    nearer to it than to any point, and the full bound pushes that surface off (a joint no sensor
+    saw comes apart); ``carve_rays``: voxels these segments cross are outside in the carving grid."""
 
     orient_normals: bool = True
     normals_k: int = 16
@@ -85,6 +91,8 @@ class ScanFitSettings:
     ray_stop: float = 3.0
     behind_samples: int = 512
     behind_depth: float = 16.0
+    behind_unsigned: bool = True
+    ray_cap: float | None = None
     carve_rays: bool = True
 
     def __post_init__(self) -> None:
@@ -97,6 +105,8 @@ class ScanFitSettings:
         require_int(p + "behind_samples", self.behind_samples, 0)
         set_frozen(self, "behind_depth", require_number(p + "behind_depth", self.behind_depth, open_low=True,
                                                         hint="noise or spacing multiples"))
+        set_frozen(self, "ray_cap", require_number(p + "ray_cap", self.ray_cap, open_low=True, nullable=True,
+                                                   hint="noise or spacing multiples; null: uncapped"))
         set_frozen(self, "ray_stop", require_number(p + "ray_stop", self.ray_stop, open_low=True,
                                                     hint="noise or spacing multiples"))
 
