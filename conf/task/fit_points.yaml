@@ -76,6 +76,8 @@ task:
                               # shape seen from above: F@1% 0.67 → 0.99; the bench shapes were not tuned on)
       behind_unsigned: true   # ... and unsigned where it has not (false: nothing there; a thin part's hidden
                               # face is nearer than the nearest point says, and the unsigned bound pushes it away)
+      behind_sign: carving    # what says outside there: carving (the flood and the crossed voxels) | rays (the crossed
+                              # voxels alone: the flood runs into a solid whose far face no sensor saw)
       ray_cap: null           # the bound on the segments at most this × the same (null: uncapped; a segment
                               # passing an unseen surface is nearer to it than to any point)
       carve_rays: true        # free voxels the segments cross are outside in the carving grid

@@ -92,8 +92,14 @@ class OutsideCarving:
         beyond the box count as outside)."""
         if self._grid_t is None or self._grid_t.device != x.device:
             self._grid_t = torch.as_tensor(self.grid, device=x.device)
-        r = self.resolution
-        idx = torch.floor((x.detach() + 1.0) * (r / 2.0)).long()
-        inside_box = ((idx >= 0) & (idx < r)).all(-1)
-        idx = idx.clamp(0, r - 1)
-        return torch.where(inside_box, self._grid_t[idx[:, 0], idx[:, 1], idx[:, 2]], torch.ones_like(inside_box))
+        return in_voxels(self._grid_t, x)
+
+
+def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
+    """Whether each sample x (N, 3), network units, lies in a True voxel of ``grid`` (R, R, R)
+    bool over [-1, 1]³: (N,) bool (points beyond the box count as True: outside)."""
+    r = grid.shape[0]
+    idx = torch.floor((x.detach() + 1.0) * (r / 2.0)).long()
+    inside_box = ((idx >= 0) & (idx < r)).all(-1)
+    idx = idx.clamp(0, r - 1)
+    return torch.where(inside_box, grid[idx[:, 0], idx[:, 1], idx[:, 2]], torch.ones_like(inside_box))

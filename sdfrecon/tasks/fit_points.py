@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 from scipy.spatial import cKDTree
-from torch import nn
+from torch import Tensor, nn
 
 from sdfrecon.config.root import to_plain
 from sdfrecon.config.settings_base import as_settings
@@ -44,7 +44,7 @@ from sdfrecon.data.points_settings import PointDatasetSettings
 from sdfrecon.evaluation.mesh_error import GroundTruth, save_npy
 from sdfrecon.evaluation.metrics import surface_metrics
 from sdfrecon.evaluation.thickness import PlateProbe
-from sdfrecon.geometry.carving import OutsideCarving
+from sdfrecon.geometry.carving import OutsideCarving, in_voxels
 from sdfrecon.geometry.mesh import Mesh
 from sdfrecon.geometry.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
 from sdfrecon.geometry.view_rays import ViewRays, estimate_noise
@@ -109,9 +109,14 @@ class PointFitter(CheckpointMixin):
         carve = t.carve
         self.carving = OutsideCarving(self.tree, carve.clearance * self.spacing, carve.resolution) \
             if carve.clearance else None
-        if self.carving is not None and self.rays is not None and sc.carve_rays:
-            # free voxels a view segment crosses are outside, whether or not the flood reached them
-            self.carving.grid |= self.carving.free & self.rays.crossed(carve.resolution)
+        self.behind_grid: Tensor | None = None  # what signs the bound behind the points (None: the carving)
+        if self.carving is not None and self.rays is not None and (sc.carve_rays or sc.behind_sign == "rays"):
+            crossed = self.carving.free & self.rays.crossed(carve.resolution)
+            if sc.carve_rays:
+                # free voxels a view segment crosses are outside, whether or not the flood reached them
+                self.carving.grid |= crossed
+            if sc.behind_sign == "rays":
+                self.behind_grid = torch.as_tensor(crossed, device=self.device)
         # the grids' learning rate is this times lr (an MLP has no grids: 1)
         lr_factor = sdf_settings(self.model_cfg).lr_factor
         self.opt = make_optimizer(param_groups(self.model, t.lr, lr_factor), t)
@@ -235,7 +240,8 @@ class PointFitter(CheckpointMixin):
             d_b = self.model(x_b)
             delta_b = torch.as_tensor(self.tree.query(x_b.cpu().numpy(), workers=1)[0], dtype=torch.float32,
                                       device=self.device)
-            outside_b = None if self.carving is None else self.carving.outside(x_b)
+            outside_b = None if self.carving is None else \
+                self.carving.outside(x_b) if self.behind_grid is None else in_voxels(self.behind_grid, x_b)
             if t.scan.behind_unsigned or outside_b is None:
                 losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b)
             else:

@@ -59,6 +59,10 @@ class CarveSettings:
         return cls(clearance=0.0) if cfg is None else cls(**node_dict("task.train.carve", cfg, cls))
 
 
+#: what signs the bound behind a scan's points (``task.train.scan.behind_sign``)
+BEHIND_SIGNS = ("carving", "rays")
+
+
 @dataclass(frozen=True)
 class ScanFitSettings:
     """``task.train.scan``: what the fit takes from the sensor origins of a scan's points (used
@@ -77,7 +81,9 @@ class ScanFitSettings:
     surface seen from one side grows no slab beneath it) and, with ``behind_unsigned``, unsigned
     elsewhere (false: no bound where the carving has not reached: behind a thin part's seen face
     its hidden face is nearer than the nearest point says, and the unsigned bound pushes it away,
-    thickening the part); ``ray_cap``: on the view segments the bound is at most this × the same
+    thickening the part); ``behind_sign``: which outside signs it, ``carving`` (the flood from the box's
+    boundary and the crossed voxels) or ``rays`` (the crossed voxels alone: the flood runs into a
+    solid whose far face no sensor saw and sets that face at the clearance); ``ray_cap``: on the view segments the bound is at most this × the same
     (f ≥ min(δ − margin, ray_cap × reach); null: uncapped): a segment passing an unseen surface is
     nearer to it than to any point, and the full bound pushes that surface off (a joint no sensor
     saw comes apart); ``carve_rays``: voxels these segments cross are outside in the carving grid."""
@@ -92,6 +98,7 @@ class ScanFitSettings:
     behind_samples: int = 512
     behind_depth: float = 16.0
     behind_unsigned: bool = True
+    behind_sign: str = "carving"
     ray_cap: float | None = None
     carve_rays: bool = True
 
@@ -105,6 +112,8 @@ class ScanFitSettings:
         require_int(p + "behind_samples", self.behind_samples, 0)
         set_frozen(self, "behind_depth", require_number(p + "behind_depth", self.behind_depth, open_low=True,
                                                         hint="noise or spacing multiples"))
+        if self.behind_sign not in BEHIND_SIGNS:
+            raise ConfigError(p + "behind_sign", f"must be one of {', '.join(BEHIND_SIGNS)}, got {self.behind_sign!r}")
         set_frozen(self, "ray_cap", require_number(p + "ray_cap", self.ray_cap, open_low=True, nullable=True,
                                                    hint="noise or spacing multiples; null: uncapped"))
         set_frozen(self, "ray_stop", require_number(p + "ray_stop", self.ray_stop, open_low=True,

@@ -110,6 +110,7 @@ def test_evaluation_reports_unseen_surface_and_plate_thickness(tmp_path):
                                         ({"ray_cap": 0.0}, "task.train.scan.ray_cap"),
                                         ({"ray_cap": "wide"}, "task.train.scan.ray_cap"),
                                         ({"behind_unsigned": "no"}, "task.train.scan.behind_unsigned"),
+                                        ({"behind_sign": "flood"}, "task.train.scan.behind_sign"),
                                         ({"normals_min_planarity": 1.5}, "task.train.scan.normals_min_planarity"),
                                         ({"normals_min_cos": -0.1}, "task.train.scan.normals_min_cos"),
                                         ({"rays": 1}, "task.train.scan")])
