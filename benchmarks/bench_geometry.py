@@ -159,6 +159,13 @@ SETTINGS = {
     # no masks (torus_sky): without the background-match term, a surface painted the learned
     # background's colour (the torus's hole filled, the starting sphere's underside) costs nothing
     "no_background_match": ["task.train.weights.background_match=0"],
+    # the colour's view dependence from step 0 (the default lets it in over schedule steps 1500-2500):
+    # on the hex nut at 600 s, 0.421% and F@1% 0.956 against 0.551% and 0.815 (2026-12-24)
+    "no_view_ramp": ["task.train.view_ramp=null"],
+    # the ramp over steps 750-1250, half as late
+    "view_ramp_750": ["task.train.view_ramp=[750,1250]"],
+    # the recipe of 2026-12-23: no colour triplane, 32 coarse samples, the view direction from step 0
+    "recipe_1223": ["task.train.view_ramp=null", "model.color.plane_resolution=0", "renderer.n_coarse=32"],
 }
 # settings of the points part: the default recipe uses the normals the input has; ``raw`` drops
 # them (a raw scan); ablations switch one part of the recipe off
@@ -211,11 +218,17 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "no_behind": ["task.train.scan.behind_samples=0"],
                    "no_carve_rays": ["task.train.scan.carve_rays=false"],
                    "origins_unused": ["task.train.scan=null"],
+                   # the bound on the view segments capped at 2 reaches (the sign is all a segment is sure of)
+                   "ray_cap2": ["task.train.scan.ray_cap=2.0"],
+                   "ray_cap4": ["task.train.scan.ray_cap=4.0"],
+                   # the bound behind the points signed by the crossed voxels alone, nothing elsewhere
+                   "behind_rays": ["task.train.scan.behind_sign=rays", "task.train.scan.behind_unsigned=false"],
                    # every estimated normal used and the eikonal held (the recipe before 2026-12-24)
                    "all_normals": ["task.train.scan.normals_min_planarity=0", "task.train.scan.normals_min_cos=0",
                                    "task.train.scan.hold_eikonal_share=0"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
-SCAN_SETTINGS["all_normals"] = SCAN_SETTINGS["hemisphere_all_normals"][1:]  # over the sphere
+for _name in ("all_normals", "ray_cap2", "ray_cap4"):  # over the sphere too
+    SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",
     "hex_nut": "flat faces: NC ≥ 0.97",

@@ -227,10 +227,10 @@ class PointFitter(CheckpointMixin):
             d_ray = self.model(x_ray)
             delta_r = torch.as_tensor(self.tree.query(x_ray.cpu().numpy(), workers=1)[0], dtype=torch.float32,
                                       device=self.device)
-            if t.scan.ray_cap is not None:
-                # only the sign is sure on a segment: it may pass an unseen surface nearer than any point
-                delta_r = delta_r.clamp_max(self.free_margin + t.scan.ray_cap * self.reach)
-            losses["rays"] = free_space_loss(d_ray, delta_r, self.free_margin, torch.ones_like(delta_r, dtype=torch.bool))
+            # the cap: only the sign is sure on a segment, which may pass an unseen surface nearer than any point
+            cap = None if t.scan.ray_cap is None else t.scan.ray_cap * self.reach
+            losses["rays"] = free_space_loss(d_ray, delta_r, self.free_margin, torch.ones_like(delta_r, dtype=torch.bool),
+                                             cap=cap)
         n_behind = t.scan.behind_samples if self.rays is not None else 0
         if n_behind and w["rays"] > 0:
             # behind a seen point nothing was seen: the free-space bound there, signed where the
@@ -242,11 +242,9 @@ class PointFitter(CheckpointMixin):
                                       device=self.device)
             outside_b = None if self.carving is None else \
                 self.carving.outside(x_b) if self.behind_grid is None else in_voxels(self.behind_grid, x_b)
-            if t.scan.behind_unsigned or outside_b is None:
-                losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b)
-            else:
-                # the signed bound where the flood reached; elsewhere a hidden face may be nearer than δ
-                losses["behind"] = (torch.relu(delta_b - self.free_margin - d_b) * outside_b).sum() / len(d_b)
+            # outside_only: where the flood has not reached, a thin part's hidden face may be nearer than δ
+            losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b,
+                                               outside_only=not t.scan.behind_unsigned)
         if w["curvature"] > 0 and n_near:
             # mean |Δf| by central differences on the near samples: bumps cost, flat faces do not
             _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)

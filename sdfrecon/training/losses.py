@@ -21,7 +21,8 @@ def off_surface_loss(d: Tensor, scale: float = 100.0) -> Tensor:
     return torch.exp(-scale * d.abs()).mean()
 
 
-def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Tensor | None = None) -> Tensor:
+def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Tensor | None = None, *,
+                    cap: float | None = None, outside_only: bool = False) -> Tensor:
     """Mean relu(δ(x) − margin − |f(x)|) at points x with distance δ(x) to the nearest data point.
 
     The surface passes within about the sampling spacing of the data, so a point farther than
@@ -30,9 +31,18 @@ def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Te
     Sign-agnostic, so it holds for raw scans without normals; zero on a correct SDF. Where
     ``outside`` (N,) bool says a point is known to lie outside the shape (occupancy carving,
     :mod:`sdfrecon.geometry.carving`) the bound is signed, relu(δ − margin − f): a region wrongly left
-    inside (a film between thin parts) is pushed to flip sign, which |f| cannot ask."""
+    inside (a film between thin parts) is pushed to flip sign, which |f| cannot ask.
+
+    ``cap``: the bound is at most this (δ − margin is too much where the nearest surface is one the
+    data missed); ``outside_only``: no bound where ``outside`` is False (the mean still over all N)."""
+    bound = data_distance - margin
+    if cap is not None:
+        bound = bound.clamp_max(cap)
     f = d.abs() if outside is None else torch.where(outside, d, d.abs())
-    return torch.relu(data_distance - margin - f).mean()
+    per = torch.relu(bound - f)
+    if outside_only and outside is not None:
+        per = per * outside
+    return per.mean()
 
 
 def unsigned_distance_loss(d: Tensor, data_distance: Tensor) -> Tensor:

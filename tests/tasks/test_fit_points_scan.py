@@ -81,6 +81,20 @@ def test_the_ray_term_pushes_a_surface_out_of_seen_free_space(tmp_path):
     assert (d > 0).float().mean() > 0.97
 
 
+def test_behind_sign_rays_signs_the_bound_behind_the_points_by_the_crossed_voxels_alone(tmp_path):
+    """behind_sign=rays: the bound behind the points is signed where a view segment crossed a
+    free voxel, not where the flood from the box's boundary reached (it runs under a one-sided
+    surface into the solid the sensor could not see into); the carving grid keeps both."""
+    path = half_sphere_scan(tmp_path)
+    f = build_fitter(cfg_for(path, "task.train.scan.behind_sign=rays"), torch.device("cpu"))
+    crossed = f.rays.crossed(f.carving.resolution) & f.carving.free
+    assert f.behind_grid is not None and np.array_equal(f.behind_grid.numpy(), crossed)
+    assert f.carving.grid.sum() > crossed.sum() and f.carving.grid[crossed].all()
+    assert np.isfinite(f.step()["behind"])
+    g = build_fitter(cfg_for(path), torch.device("cpu"))
+    assert g.behind_grid is None                           # the default: the carving's outside
+
+
 def test_origins_unused_with_scan_null_and_unused_without_origins(tmp_path):
     f = build_fitter(cfg_for(half_sphere_scan(tmp_path), "task.train.scan=null"), torch.device("cpu"))
     assert f.rays is None and f.normals is None and not {"rays", "behind"} & set(f.step())

@@ -72,6 +72,25 @@ def test_free_space_is_zero_for_the_true_sdf_and_penalises_surface_far_from_the_
     assert abs(float(loss) - float((d_sheet - margin).mean())) < 1e-6 and float(loss) > 0.35
 
 
+def test_free_space_cap_bounds_what_it_asks_and_outside_only_leaves_the_rest_free():
+    """A segment that passes 0.1 from a surface the data missed, 0.6 from the nearest point: the
+    uncapped bound asks f ≥ 0.6 − margin there, which the true SDF (0.1) fails; capped at 0.05 it
+    asks only f ≥ 0.05, which the true SDF meets. outside_only: samples not known outside cost
+    nothing, while the known-outside ones keep the signed bound, averaged over all samples."""
+    delta, margin = torch.full((4,), 0.6), 0.1
+    true_f = torch.full((4,), 0.1)
+    assert float(free_space_loss(true_f, delta, margin)) == pytest.approx(0.4)
+    assert float(free_space_loss(true_f, delta, margin, cap=0.05)) == 0.0
+    assert float(free_space_loss(torch.zeros(4), delta, margin, cap=0.05)) == pytest.approx(0.05)
+    outside = torch.tensor([True, True, False, False])
+    d = torch.tensor([-0.2, 0.0, -0.2, 0.0])
+    full = free_space_loss(d, delta, margin, outside)      # signed on the first two, |f| on the rest
+    assert float(full) == pytest.approx((0.7 + 0.5 + 0.3 + 0.5) / 4)
+    only = free_space_loss(d, delta, margin, outside, outside_only=True)
+    assert float(only) == pytest.approx((0.7 + 0.5) / 4)
+    assert float(free_space_loss(d, delta, margin, None, outside_only=True)) == float(free_space_loss(d, delta, margin))
+
+
 def test_normal_loss_oriented_and_up_to_sign():
     grad = torch.tensor([[0.0, 0.0, 2.0], [0.0, 0.0, -1.0]])
     n = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
