@@ -74,8 +74,7 @@ task:
                               # outside): a surface seen from one side
                               # (a wing from above) does not grow a slab beneath it (8 → 16 on a dev plate
                               # shape seen from above: F@1% 0.67 → 0.99; the bench shapes were not tuned on)
-      behind_unsigned: true   # ... and unsigned where it has not (false: nothing there; a thin part's hidden
-                              # face is nearer than the nearest point says, and the unsigned bound pushes it away)
+      behind_unsigned: true   # ... and unsigned where it has not (false: no bound where nothing says outside)
       behind_sign: carving    # what says outside there: carving (the flood and the crossed voxels) | rays (the crossed
                               # voxels alone: the flood runs into a solid whose far face no sensor saw)
       ray_cap: null           # the bound on the segments at most this × the same (null: uncapped; a segment

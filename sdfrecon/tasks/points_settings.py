@@ -79,14 +79,15 @@ class ScanFitSettings:
     ``behind_samples`` a step on the rays' continuation up to ``behind_depth`` × the same behind
     their point (0: off), with the free-space term signed where the carving says outside (a
     surface seen from one side grows no slab beneath it) and, with ``behind_unsigned``, unsigned
-    elsewhere (false: no bound where the carving has not reached: behind a thin part's seen face
-    its hidden face is nearer than the nearest point says, and the unsigned bound pushes it away,
-    thickening the part); ``behind_sign``: which outside signs it, ``carving`` (the flood from the box's
-    boundary and the crossed voxels) or ``rays`` (the crossed voxels alone: the flood runs into a
-    solid whose far face no sensor saw and sets that face at the clearance); ``ray_cap``: on the view segments the bound is at most this × the same
-    (f ≥ min(δ − margin, ray_cap × reach); null: uncapped): a segment passing an unseen surface is
-    nearer to it than to any point, and the full bound pushes that surface off (a joint no sensor
-    saw comes apart); ``carve_rays``: voxels these segments cross are outside in the carving grid."""
+    elsewhere (false: no bound where nothing says outside); ``behind_sign``: which outside signs
+    it, ``carving`` (the flood from the box's boundary and the crossed voxels) or ``rays`` (the
+    crossed voxels alone: the flood runs under a one-sided surface into the solid no sensor saw
+    into, and sets its hidden face at the clearance); ``ray_cap``: on the view segments the bound
+    is at most this × the same (f ≥ min(δ − margin, ray_cap × reach); null: uncapped): a segment
+    passing a surface no sensor saw is nearer to it than to any point, and the full bound pushes
+    that surface off (a joint comes apart). The last three were measured on the dev shapes on
+    2026-12-24 and left at their defaults (BENCHMARKS.md, the scans' dev table); ``carve_rays``:
+    voxels these segments cross are outside in the carving grid."""
 
     orient_normals: bool = True
     normals_k: int = 16
