@@ -242,7 +242,7 @@ class PointFitter(CheckpointMixin):
                                       device=self.device)
             outside_b = None if self.carving is None else \
                 self.carving.outside(x_b) if self.behind_grid is None else in_voxels(self.behind_grid, x_b)
-            # outside_only: where the flood has not reached, a thin part's hidden face may be nearer than δ
+            # behind_unsigned=false: no bound where nothing says outside
             losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b,
                                                outside_only=not t.scan.behind_unsigned)
         if w["curvature"] > 0 and n_near:
