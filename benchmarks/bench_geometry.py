@@ -164,6 +164,11 @@ SETTINGS = {
     "no_view_ramp": ["task.train.view_ramp=null"],
     # the ramp over steps 750-1250, half as late
     "view_ramp_750": ["task.train.view_ramp=[750,1250]"],
+    # the mask term on every pixel (the default skips those within one pixel of a coverage edge)
+    "mask_edge_0": ["task.train.mask_edge_px=0"],
+    # the first layer's weights on the embedded direction started at zero (the ramp then lets in no
+    # random view signal): the nut at 600 s 0.525%, NC 0.9686, no better than the default (2026-12-24)
+    "view_init_zero": ["model.color.view_init=zero"],
     # the recipe of 2026-12-23: no colour triplane, 32 coarse samples, the view direction from step 0
     "recipe_1223": ["task.train.view_ramp=null", "model.color.plane_resolution=0", "renderer.n_coarse=32"],
 }
@@ -225,9 +230,13 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "behind_rays": ["task.train.scan.behind_sign=rays", "task.train.scan.behind_unsigned=false"],
                    # every estimated normal used and the eikonal held (the recipe before 2026-12-24)
                    "all_normals": ["task.train.scan.normals_min_planarity=0", "task.train.scan.normals_min_cos=0",
-                                   "task.train.scan.hold_eikonal_share=0"]}.items():
+                                   "task.train.scan.hold_eikonal_share=0"],
+                   # the two halves of all_normals: the eikonal held whenever normals are estimated
+                   # (not only where half of them are trusted), and every estimated normal trusted
+                   "hold_eikonal": ["task.train.scan.hold_eikonal_share=0"],
+                   "trust_all_normals": ["task.train.scan.normals_min_planarity=0", "task.train.scan.normals_min_cos=0"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
-for _name in ("all_normals", "ray_cap2", "ray_cap4"):  # over the sphere too
+for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

@@ -16,6 +16,12 @@ paint onto a wrong surface what the true one would show from each side (the para
 behind a filled web), so the images keep pressing on the geometry. The coefficients' rows of the
 head start at zero: a fit starts view-independent and grows the view dependence the images need.
 
+With ``view_init: zero`` the first layer's weights on the embedded direction start at zero (as the
+sh head's coefficient rows do): the colour starts view-independent whatever ``view_weight`` is, and
+the direction's weights then grow by the gradient alone (scaled by ``view_weight``). With PyTorch's
+random start, the weights on the direction get no gradient while ``view_weight`` is 0, so a ramp
+lets their random start in as it rises.
+
 ``view_weight`` (a buffer, saved with the weights; 1 unless a fit's ``task.train.view_ramp`` holds
 it lower) scales the view dependence: the embedded direction (harmonic) or the expansion (sh). At 0
 the colour is a function of the point alone, so early in a fit every view must agree on a surface
@@ -57,13 +63,14 @@ class ColorNet(nn.Module):
                  plane_resolution: int = ColorSettings.plane_resolution,
                  plane_channels: int = ColorSettings.plane_channels,
                  plane_init_std: float = ColorSettings.plane_init_std,
-                 view_encoding: str = ColorSettings.view_encoding, sh_degree: int = ColorSettings.sh_degree):
+                 view_encoding: str = ColorSettings.view_encoding, sh_degree: int = ColorSettings.sh_degree,
+                 view_init: str = ColorSettings.view_init):
         super().__init__()
         ColorSettings(n_frequencies=n_frequencies, hidden=hidden, n_layers=n_layers, n_features=n_features,
                       use_normals=use_normals, use_view_dirs=use_view_dirs, view_frequencies=view_frequencies,
                       plane_resolution=plane_resolution, plane_channels=plane_channels,
                       plane_init_std=plane_init_std, view_encoding=view_encoding,
-                      sh_degree=sh_degree)  # checks every value, naming its key
+                      sh_degree=sh_degree, view_init=view_init)  # checks every value, naming its key
         self.n_features = n_features
         self.use_normals = use_normals
         self.use_view_dirs = use_view_dirs
@@ -83,6 +90,9 @@ class ColorNet(nn.Module):
         self.in_dim = d_in
         self.layers = nn.ModuleList([nn.Linear(d_in if i == 0 else hidden, hidden) for i in range(n_layers)])
         self.n_sh = sh_count(self.sh_degree) - 1 if self.sh_degree else 0
+        if self.view_embedding is not None and view_init == "zero":
+            with torch.no_grad():  # the direction's columns: the embedding comes last in the input
+                self.layers[0].weight[:, d_in - self.view_embedding.out_dim:].zero_()
         self.head = nn.Linear(hidden, 3 * (1 + self.n_sh))
         if self.n_sh:
             with torch.no_grad():  # the view dependence starts at zero
@@ -104,7 +114,7 @@ class ColorNet(nn.Module):
         s = as_settings(ColorSettings, cfg)
         return cls(s.n_frequencies, s.hidden, s.n_layers, s.n_features if n_features is None else n_features,
                    s.use_normals, s.use_view_dirs, s.view_frequencies, s.plane_resolution, s.plane_channels,
-                   s.plane_init_std, s.view_encoding, s.sh_degree)
+                   s.plane_init_std, s.view_encoding, s.sh_degree, s.view_init)
 
     def _load_from_state_dict(self, state_dict: dict, prefix: str, *args: Any, **kwargs: Any) -> None:
         # weights saved before the view weight existed had the full view dependence

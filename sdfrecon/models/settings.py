@@ -190,6 +190,8 @@ def sdf_settings(cfg: Any) -> SdfSettings:
 # -- model.color ----------------------------------------------------------------------------------
 
 VIEW_ENCODINGS = ("harmonic", "sh")
+#: how the first layer's weights on the embedded view direction start (``model.color.view_init``)
+VIEW_INITS = ("random", "zero")
 SH_MAX_DEGREE = 3  # the highest degree sdfrecon.models.spherical_harmonics evaluates
 
 
@@ -202,8 +204,11 @@ class ColorSettings(Node):
     features from each of three axis-aligned feature planes of ``plane_resolution``² vertices
     (0: none; a triplane, EG3D/TensoRF). ``view_encoding``: ``harmonic`` (the embedded direction is an
     input of the MLP) or ``sh`` (the MLP writes per-point coefficients of real spherical harmonics of
-    the direction up to ``sh_degree``, a low-order view dependence). Defaults: the reference writeup's
-    network (``conf/model/color/assignment.yaml``)."""
+    the direction up to ``sh_degree``, a low-order view dependence). ``view_init`` (harmonic): the
+    first layer's weights on the embedded direction start ``random`` (PyTorch's default) or at
+    ``zero``, so the colour starts view-independent and a ``task.train.view_ramp`` lets in no random
+    view signal (measured on the hex nut, 2026-12-24: no better; README). Defaults: the reference
+    writeup's network (``conf/model/color/assignment.yaml``)."""
 
     NODE: ClassVar[str] = "model.color"
 
@@ -220,10 +225,12 @@ class ColorSettings(Node):
     plane_init_std: float = 0.01
     view_encoding: str = "harmonic"
     sh_degree: int = 2
+    view_init: str = "random"
 
     def __post_init__(self) -> None:
         p = "model.color."
         _one_of(p + "view_encoding", self.view_encoding, VIEW_ENCODINGS)
+        _one_of(p + "view_init", self.view_init, VIEW_INITS)
         require_int(p + "sh_degree", self.sh_degree, 1)
         if self.sh_degree > SH_MAX_DEGREE:
             raise ConfigError(p + "sh_degree", f"must be at most {SH_MAX_DEGREE}, got {self.sh_degree}")

@@ -196,7 +196,9 @@ def test_sh_view_encoding_fits_a_smooth_view_dependence_but_not_a_sharp_one():
 
 @pytest.mark.parametrize("kw,key", [({"view_encoding": "fourier"}, "view_encoding"),
                                     ({"view_encoding": "sh", "sh_degree": 0}, "sh_degree"),
-                                    ({"view_encoding": "sh", "sh_degree": 4}, "sh_degree")])
+                                    ({"view_encoding": "sh", "sh_degree": 4}, "sh_degree"),
+                                    ({"view_init": "ones"}, "view_init"),
+                                    ({"view_init": 0}, "view_init")])
 def test_sh_settings_are_checked(kw, key):
     with pytest.raises(ConfigError, match=f"model.color.{key}"):
         ColorNet(use_view_dirs=True, **kw)
@@ -215,3 +217,34 @@ def test_the_view_weight_is_saved_and_old_weights_load_with_the_full_view_depend
     other.load_state_dict(state)
     assert float(other.view_weight) == 1.0
     assert "view_weight" not in ColorNet(hidden=8, n_layers=1).state_dict()
+
+
+def test_zero_view_init_starts_view_independent_and_learns_the_direction():
+    """``view_init=zero``: the first layer's columns on the embedded direction start at 0 (the rest
+    as PyTorch starts them), so every view gives one colour at step 0 at any view weight; the
+    columns get the gradient (scaled by the view weight) and a fit then grows a view dependence."""
+    torch.manual_seed(0)
+    kw = dict(n_frequencies=0, hidden=16, n_layers=2, n_features=4, use_view_dirs=True, view_frequencies=2)
+    net = ColorNet(view_init="zero", **kw)
+    k = net.view_embedding.out_dim
+    w0 = net.layers[0].weight
+    assert torch.all(w0[:, -k:] == 0) and torch.all(w0[:, :-k] != 0)
+    x, f = torch.randn(32, 3), torch.randn(32, 4)
+    d = torch.nn.functional.normalize(torch.randn(32, 3), dim=-1)
+    assert torch.equal(net(x, view_dirs=d, features=f), net(x, view_dirs=-d, features=f))
+    # the random start (PyTorch's default) is view-dependent from the first step
+    rand = ColorNet(**kw)
+    assert not torch.allclose(rand(x, view_dirs=d, features=f), rand(x, view_dirs=-d, features=f))
+    # a target that depends on the view alone: the direction's columns learn it
+    target = torch.sigmoid(3 * d[:, :1]).expand(-1, 3)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-2)
+    net.set_view_weight(0.5)
+    for _ in range(300):
+        opt.zero_grad()
+        loss = (net(x, view_dirs=d, features=f) - target).abs().mean()
+        loss.backward()
+        opt.step()
+    assert net.layers[0].weight[:, -k:].abs().max() > 0.05
+    assert loss.item() < 0.05
+    # the setting reaches the net from a config node
+    assert torch.all(ColorNet.from_config({"use_view_dirs": True, "view_init": "zero"}).layers[0].weight[:, -27:] == 0)

@@ -15,6 +15,7 @@ view_frequencies: 4
 view_encoding: harmonic  # harmonic: the embedded direction is an MLP input; sh: per-point spherical-harmonic
                          # coefficients up to sh_degree (a low-order view dependence that cannot paint geometry)
 sh_degree: 2
+view_init: random        # harmonic: the first layer's weights on the direction start random (PyTorch) or zero
 plane_resolution: 512  # a triplane of 4-channel 512² feature planes for the colour detail the 128³ SDF
                        # grid cannot hold (0: none; sdfrecon/models/color_net.py). Issue 32, lego 128² at
                        # 600 s, AMD EPYC: 30.43 dB in 2,961 steps against 29.94 in 3,585 without; +17 ms a step
