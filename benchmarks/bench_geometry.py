@@ -154,7 +154,8 @@ SETTINGS = {
     "no_fill_cavities": ["task.mesh.fill_cavities=false"],
     # NeuS's density in place of VolSDF's: its opacity along a ray that grazes the surface is ½
     # exactly at the zero level, where VolSDF's Laplace tail puts the rendered silhouette about
-    # 2–3 β outside it (the images then pull the surface inward by as much)
+    # 2–3 β outside it (the images then pull the surface inward by as much); on the nut's flat sides
+    # VolSDF leaves the zero level 0.024 inside, NeuS within 0.0024 (600 s: 0.274%, NC 0.978; 2026-12-24)
     "neus": ["model/density=neus"],
     # no masks (torus_sky): without the background-match term, a surface painted the learned
     # background's colour (the torus's hole filled, the starting sphere's underside) costs nothing
