@@ -51,10 +51,13 @@ def test_sfm_and_unrelated_parts_run_and_write_the_section(tmp_path):
                     "--work", str(tmp_path / "work"), "--out", str(out), "--md", str(md)]) == 0
     data = json.loads(out.read_text())
     s = data["sfm"]
-    assert s["registered"] == 20 and s["rotation_deg_median"] < 0.5 and s["centre_pct_median"] < 1.0
+    # the benchmark's target (≥ 95%): the mapper's threads make which photo it leaves out, if any,
+    # vary between runs (19 of 20 was seen once in 2026-12-24's runs, 20 in the others)
+    assert s["registered"] >= 19 and s["registered_frac"] >= bp.TARGET["registered"]
+    assert s["rotation_deg_median"] < 0.5 and s["centre_pct_median"] < 1.0 and s["target_met"]
     assert set(s["seconds"]) == {"features", "matching", "mapping"} and s["n_points3D"] > 100
     u = data["unrelated"]
     assert u["returncode"] != 0 and u["error_lines"] == 1 and "registered 0 of 3" in u["error"] and u["target_met"]
     text = md.read_text()
-    assert text.count(bp.MD_HEADING) == 1 and "## Other" in text and "| 20 (320×240) | 20 (100%)" in text
+    assert text.count(bp.MD_HEADING) == 1 and "## Other" in text and f"| 20 (320×240) | {s['registered']} ({100 * s['registered_frac']:.0f}%)" in text
     assert bp.section(None)[-2].startswith("Results: not yet run")
