@@ -235,9 +235,11 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    # the two halves of all_normals: the eikonal held whenever normals are estimated
                    # (not only where half of them are trusted), and every estimated normal trusted
                    "hold_eikonal": ["task.train.scan.hold_eikonal_share=0"],
-                   "trust_all_normals": ["task.train.scan.normals_min_planarity=0", "task.train.scan.normals_min_cos=0"]}.items():
+                   "trust_all_normals": ["task.train.scan.normals_min_planarity=0", "task.train.scan.normals_min_cos=0"],
+                   # the SDF MLP given 4 harmonic frequencies of the point (NeRF's positional encoding)
+                   "pe4": ["model.sdf.n_frequencies=4"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
-for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals"):  # over the sphere too
+for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

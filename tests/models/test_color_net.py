@@ -199,7 +199,7 @@ def test_sh_view_encoding_fits_a_smooth_view_dependence_but_not_a_sharp_one():
                                     ({"view_encoding": "sh", "sh_degree": 4}, "sh_degree"),
                                     ({"view_init": "ones"}, "view_init"),
                                     ({"view_init": 0}, "view_init")])
-def test_sh_settings_are_checked(kw, key):
+def test_view_settings_are_checked(kw, key):
     with pytest.raises(ConfigError, match=f"model.color.{key}"):
         ColorNet(use_view_dirs=True, **kw)
 
@@ -247,4 +247,5 @@ def test_zero_view_init_starts_view_independent_and_learns_the_direction():
     assert net.layers[0].weight[:, -k:].abs().max() > 0.05
     assert loss.item() < 0.05
     # the setting reaches the net from a config node
-    assert torch.all(ColorNet.from_config({"use_view_dirs": True, "view_init": "zero"}).layers[0].weight[:, -27:] == 0)
+    cfg_net = ColorNet.from_config({"use_view_dirs": True, "view_init": "zero"})
+    assert torch.all(cfg_net.layers[0].weight[:, -cfg_net.view_embedding.out_dim:] == 0)
