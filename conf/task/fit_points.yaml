@@ -6,7 +6,7 @@
 defaults:
   - base_fit_points@task   # the schema (sdfrecon/config/schemas.py): types and keys checked
   - override /dataset: bunny
-  - override /model/sdf: geometric
+  - override /model/sdf: geometric_residual   # the MLP + a 64³ grid of offsets near the data
 
 task:
   name: fit_points
@@ -43,6 +43,8 @@ task:
       unsigned: 0.0           # | |f| - δ | on the near-surface samples (SAL: sign-agnostic distance)
       curvature: 0.0          # mean |Δf| on the near-surface samples (central differences of curvature_step)
       rays: 1.0               # a scan's view segments are free space: relu(δ - margin - f) on samples of them
+      residual: 0.1           # the grid of offsets' mean squared gradient (model/sdf=geometric_residual): smooth unless
+                              # the data asks (dev stool of rods: 0 -> 1 component, NC 0.940 -> 0.949; 1: 2 components)
     estimate_normals_k: 0     # without normals in the data: estimate them (up to sign) from this many
                               # nearest points, for a sign-agnostic normal term (0: off)
     eikonal_raw: [0, 200, 0.1]  # without (or not using) normals: the eikonal weight from ×1 at step 0
@@ -83,6 +85,8 @@ task:
     curvature_step: 0.01      # the curvature term's difference step, network units
     off_surface_scale: 100.0
     free_space_margin: 2.0    # the free-space term's margin, in point spacings (median nearest-neighbour distance)
+    residual_support: 1       # with a residual grid (model.sdf.residual_resolution): only its vertices within this many
+                              # cells of a data point move (-1: all); elsewhere the field is the MLP's
     pretrain_sphere_steps: 0  # fit the SDF of a sphere first (the assignment's initialisation)
     pretrain_radius: 0.5
     max_nan_steps: 20         # steps with NaN/Inf loss are skipped; abort after this many
@@ -105,6 +109,8 @@ task:
     block: 8
     skip_factor: 1.5
     largest_component: false
+    min_points: 16            # components fewer data points support (each point: its nearest vertex, within 3 x
+                              # max(noise, spacing)) are dropped as specks around stray returns (0: none)
 
   metrics:
     tau_frac: 0.01            # F-score threshold as a fraction of the ground truth's diagonal

@@ -1,5 +1,5 @@
 """Cleaning an extracted mesh for export (``task=export``'s ``task.clean``): what no training
-camera sees, components far smaller than the largest, and decimation to a face budget. Each
+camera sees, components far smaller than the largest or that almost no data point supports, and decimation to a face budget. Each
 function returns a new :class:`~sdfrecon.geometry.mesh.Mesh` (its coordinates unchanged) and
 leaves the input alone."""
 from __future__ import annotations
@@ -52,6 +52,30 @@ def drop_small_components(mesh: Mesh, min_frac: float) -> tuple[Mesh, int]:
         return mesh, 0
     area = np.bincount(face_label, weights=mesh.face_areas(), minlength=n)
     keep = area >= float(min_frac) * area.max()
+    return mesh.subset_faces(keep[face_label]), int(n - keep.sum())
+
+
+def drop_unsupported_components(mesh: Mesh, points: np.ndarray, reach: float, min_points: int) -> tuple[Mesh, int]:
+    """``mesh`` less the connected components that fewer than ``min_points`` of the data ``points``
+    (P, 3, the mesh's units) support, and how many were dropped. A point supports the component
+    of its nearest vertex when that vertex is within ``reach``: a speck the fit raised around a few
+    stray returns has a handful, any surface the data defines has many (``min_points`` ≤ 0: the
+    mesh as it is). A component no point is near (a surface closed where nothing was seen, apart
+    from the rest) counts none: it goes too, unless it is the only one."""
+    if min_points <= 0 or mesh.n_faces == 0:
+        return mesh, 0
+    n, face_label = mesh.component_labels()
+    if n <= 1:
+        return mesh, 0
+    from scipy.spatial import cKDTree
+
+    vertex_label = np.zeros(mesh.n_vertices, dtype=np.int64)
+    vertex_label[mesh.faces.reshape(-1)] = np.repeat(face_label, 3)
+    d, nearest = cKDTree(mesh.vertices).query(np.asarray(points, dtype=np.float64), workers=-1)
+    support = np.bincount(vertex_label[nearest[d <= float(reach)]], minlength=n)
+    keep = support >= int(min_points)
+    if not keep.any():  # nothing is supported: leave the mesh to the metrics rather than return none
+        return mesh, 0
     return mesh.subset_faces(keep[face_label]), int(n - keep.sum())
 
 

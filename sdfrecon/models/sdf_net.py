@@ -8,6 +8,9 @@ Two configurations (``conf/model/sdf``):
   as the SDF of a sphere of radius ``init_radius``; Atzmon & Lipman, SAL), optional skip
   connection re-injecting the embedding, and embedding weights initialised at zero so high
   frequencies enter only as training needs them.
+
+Either may add a fine grid of offsets (``residual_resolution``, :mod:`sdfrecon.models.residual_grid`):
+``d(x) = MLP(x) + trilinear(G, x)``, G zero at the start, so the start is the MLP's.
 """
 from __future__ import annotations
 
@@ -18,6 +21,7 @@ import torch
 from torch import Tensor, nn
 
 from sdfrecon.models.embedding import HarmonicEmbedding
+from sdfrecon.models.residual_grid import ResidualGrid
 from sdfrecon.models.settings import MlpSdfSettings
 
 
@@ -28,11 +32,12 @@ class SDFNet(nn.Module):
                  n_layers: int = MlpSdfSettings.n_layers, activation: str = MlpSdfSettings.activation,
                  softplus_beta: float = MlpSdfSettings.softplus_beta, init: str = MlpSdfSettings.init,
                  init_radius: float = MlpSdfSettings.init_radius, skips: Sequence[int] = MlpSdfSettings.skips,
-                 n_features: int = 0):
+                 n_features: int = 0, residual_resolution: int = MlpSdfSettings.residual_resolution):
         super().__init__()
         cfg = MlpSdfSettings(n_frequencies=n_frequencies, hidden=hidden, n_layers=n_layers, activation=activation,
                              softplus_beta=softplus_beta, init=init, init_radius=init_radius,
-                             skips=tuple(skips) if isinstance(skips, (list, tuple)) else skips)
+                             skips=tuple(skips) if isinstance(skips, (list, tuple)) else skips,
+                             residual_resolution=residual_resolution)
         n_frequencies, hidden, n_layers, skips = cfg.n_frequencies, cfg.hidden, cfg.n_layers, cfg.skips
         self.embedding = HarmonicEmbedding(n_frequencies, key="model.sdf.n_frequencies")
         self.skips = skips
@@ -47,6 +52,8 @@ class SDFNet(nn.Module):
         self.act: nn.Module = nn.ReLU() if cfg.activation == "relu" else nn.Softplus(beta=cfg.softplus_beta)
         if cfg.init == "geometric":
             self._geometric_init(cfg.init_radius)
+        # local capacity the MLP lacks (a thin part under a large face); None: the MLP alone
+        self.residual = ResidualGrid(cfg.residual_resolution) if cfg.residual_resolution else None
 
     @classmethod
     def from_config(cls, cfg: Any, n_features: int = 0) -> "SDFNet":
@@ -54,7 +61,7 @@ class SDFNet(nn.Module):
         keys are an error) with a feature head of ``n_features``."""
         s = cfg if isinstance(cfg, MlpSdfSettings) else MlpSdfSettings.from_config(cfg)
         return cls(s.n_frequencies, s.hidden, s.n_layers, s.activation, s.softplus_beta, s.init, s.init_radius,
-                   s.skips, n_features=n_features)
+                   s.skips, n_features=n_features, residual_resolution=s.residual_resolution)
 
     @torch.no_grad()
     def _geometric_init(self, radius: float) -> None:
@@ -82,7 +89,8 @@ class SDFNet(nn.Module):
                 h = torch.cat([h, e], dim=-1) / math.sqrt(2.0)
             h = self.act(lin(h))
         out = self.head(h)
-        return out[..., 0], out[..., 1:]
+        d = out[..., 0] if self.residual is None else out[..., 0] + self.residual(x.reshape(-1, 3)).reshape(x.shape[:-1])
+        return d, out[..., 1:]
 
     def forward(self, x: Tensor) -> Tensor:
         """Return signed distances (N,) at normalised points (N, 3)."""

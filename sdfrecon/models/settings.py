@@ -49,12 +49,12 @@ class MlpSdfSettings(Node):
     ``geometric`` or any name but ``grid`` / ``hashgrid``): ``n_frequencies`` harmonics of the
     input, ``n_layers`` hidden layers of ``hidden`` units with ``activation`` (``softplus_beta``
     for softplus), ``init`` ``default`` or ``geometric`` (a sphere of ``init_radius`` network
-    units), ``skips``: layers (1 … n_layers − 1) that take the embedding again. Defaults: the
-    reference writeup's network (``conf/model/sdf/assignment.yaml``)."""
+    units), ``skips``: layers (1 … n_layers − 1) that take the embedding again;
+    ``residual_resolution`` > 0: a grid of that many vertices per axis of signed-distance offsets
+    added to the MLP (:mod:`sdfrecon.models.residual_grid`; 0: none), learning at ``lr_factor`` ×
+    the task's rate. Defaults: the reference writeup's network (``conf/model/sdf/assignment.yaml``)."""
 
     NODE: ClassVar[str] = "model.sdf"
-    #: an MLP has no feature grids: one learning rate for every parameter
-    lr_factor: ClassVar[float] = 1.0
 
     name: str = "assignment"
     n_frequencies: int = 6
@@ -65,10 +65,16 @@ class MlpSdfSettings(Node):
     init: str = "default"
     init_radius: float = 0.5
     skips: tuple[int, ...] = ()
+    residual_resolution: int = 0
+    lr_factor: float = 1.0
 
     def __post_init__(self) -> None:
         p = "model.sdf."
         require_int(p + "n_frequencies", self.n_frequencies, 0)
+        require_int(p + "residual_resolution", self.residual_resolution, 0)
+        if self.residual_resolution == 1:
+            raise ConfigError(p + "residual_resolution", "need 0 (no residual grid) or at least 2 vertices per axis, got 1")
+        set_frozen(self, "lr_factor", require_number(p + "lr_factor", self.lr_factor, open_low=True))
         require_int(p + "hidden", self.hidden, 1)
         require_int(p + "n_layers", self.n_layers, 1)
         _one_of(p + "activation", self.activation, ACTIVATIONS)

@@ -46,6 +46,7 @@ from sdfrecon.evaluation.metrics import surface_metrics
 from sdfrecon.evaluation.thickness import PlateProbe
 from sdfrecon.geometry.carving import OutsideCarving, in_voxels
 from sdfrecon.geometry.mesh import Mesh
+from sdfrecon.geometry.mesh_clean import drop_unsupported_components
 from sdfrecon.geometry.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
 from sdfrecon.geometry.view_rays import ViewRays, estimate_noise
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
@@ -119,10 +120,15 @@ class PointFitter(CheckpointMixin):
                 self.behind_grid = torch.as_tensor(crossed, device=self.device)
         # the grids' learning rate is this times lr (an MLP has no grids: 1)
         lr_factor = sdf_settings(self.model_cfg).lr_factor
+        # a residual grid (model.sdf.residual_resolution) moves only near the data
+        for m in self.model.modules():
+            if hasattr(m, "set_support"):
+                m.set_support(self.points, t.residual_support)
         self.opt = make_optimizer(param_groups(self.model, t.lr, lr_factor), t)
         self.sched = make_scheduler(self.opt, t, t.steps, clock=lambda count: t.schedule_step(count, self.train_seconds))
         self.guard = NanGuard(t.max_nan_steps)
         self.last_losses: dict[str, float] = {}
+        self.specks_dropped = 0  # components the last mesh lost to drop_unsupported_components
 
     def _use_origins(self, pts: np.ndarray, sc: Any) -> None:
         """A scan with sensor origins: the noise estimated from the points scales the margins;
@@ -249,6 +255,10 @@ class PointFitter(CheckpointMixin):
             # mean |Δf| by central differences on the near samples: bumps cost, flat faces do not
             _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)
             losses["curvature"] = curvature_loss(lap)
+        if w["residual"] > 0:
+            rough = [m.roughness() for m in self.model.modules() if hasattr(m, "roughness")]
+            if rough:  # the grid of offsets, smooth unless the data asks (sdfrecon/models/residual_grid.py)
+                losses["residual"] = sum(rough)
         if want_normals:
             losses["normal"] = normal_loss(g_s, self.normals[idx], oriented=self.oriented,
                                            weight=None if self.normal_weight is None else self.normal_weight[idx])
@@ -288,6 +298,9 @@ class PointFitter(CheckpointMixin):
                                     largest_component=ms.largest_component)
         finally:
             self.model.train()
+        # specks raised around a few stray returns: the components almost no data point supports
+        m, self.specks_dropped = drop_unsupported_components(
+            m, self.points.cpu().numpy(), self.UNSEEN_REACH * max(self.noise or 0.0, self.spacing), ms.min_points)
         return m.transformed(1.0 / self.norm.scale, self.norm.center), stats
 
     def mesh_resolution(self, mesh_cfg: MeshSettings | Mapping[str, Any]) -> tuple[int, float]:
@@ -330,6 +343,7 @@ class PointFitter(CheckpointMixin):
                               held_out=gt, diagonal=c.diagonal,
                               tau_frac=metrics.tau_frac, n_samples=int(n_samples or metrics.n_samples))
         res["mesh_seconds"] = stats.seconds
+        res["specks_dropped"] = self.specks_dropped
         res["mesh_evaluated_fraction"] = stats.evaluated_fraction
         res["unseen_area_frac"] = float(self.support(m)[1])
         if c.gt_mesh is not None:

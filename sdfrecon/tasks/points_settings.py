@@ -37,6 +37,7 @@ class LossWeights(Weights):
     unsigned: float = 0.0
     curvature: float = 0.0
     rays: float = 1.0
+    residual: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -154,12 +155,14 @@ class PointTrainSettings(TrainSettings):
     scan: ScanFitSettings = field(default_factory=ScanFitSettings)
     curvature_step: float = 0.01
     free_space_margin: float = 2.0
+    residual_support: int = 1
     checkpoint_every: int = 200
 
     def __post_init__(self) -> None:
         super().__post_init__()
         p = "task.train."
         require_int(p + "batch_points", self.batch_points, 1)
+        require_int(p + "residual_support", self.residual_support, -1)
         for name in ("n_uniform", "n_near"):
             require_int(p + name, getattr(self, name), 0)
         for name in ("near_sigma", "curvature_step"):
@@ -192,15 +195,19 @@ class MeshSettings(MarchingCubesSettings):
     """``task.mesh``: marching cubes over [-``box``, ``box``]³ at ``resolution`` points per axis,
     raised until the thinnest part spans ``cells_across`` cells (0: fixed), at most
     ``max_resolution``; ``block``, ``skip_factor`` (the sparse evaluation) and
-    ``largest_component`` are :func:`~sdfrecon.geometry.meshing.extract_mesh`'s."""
+    ``largest_component`` are :func:`~sdfrecon.geometry.meshing.extract_mesh`'s; components fewer
+    than ``min_points`` data points support are dropped
+    (:func:`~sdfrecon.geometry.mesh_clean.drop_unsupported_components`; 0: none)."""
 
     resolution: int = 256
     cells_across: float = 3.0
     max_resolution: int = 512
+    min_points: int = 16
 
     def __post_init__(self) -> None:
         super().__post_init__()
         require_int("task.mesh.max_resolution", self.max_resolution, 8)
+        require_int("task.mesh.min_points", self.min_points, 0)
         set_frozen(self, "cells_across", require_number("task.mesh.cells_across", self.cells_across,
                                                         hint="0: fixed resolution"))
 

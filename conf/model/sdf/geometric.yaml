@@ -12,3 +12,6 @@ softplus_beta: 100.0
 init: geometric
 init_radius: 0.5
 skips: []
+residual_resolution: 0    # > 0: a grid of this many vertices per axis of signed-distance offsets added to the
+                          # MLP, zero at the start (local capacity: sdfrecon/models/residual_grid.py; 0: none)
+lr_factor: 1.0            # the offsets' learning rate is this times the task's (10 on a 128³ grid: specks everywhere)
