@@ -178,6 +178,9 @@ SETTINGS = {
 POINT_SETTINGS = {
     "default": [],
     "raw": ["dataset.use_normals=false"],
+    # the recipe before 2026-12-25: the SDF MLP alone (no grid of offsets), every component kept
+    "mlp": ["model.sdf.residual_resolution=0", "task.mesh.min_points=0"],
+    "raw_mlp": ["dataset.use_normals=false", "model.sdf.residual_resolution=0", "task.mesh.min_points=0"],
     # the recipe before issue 15: the normals the input has left unused, no free-space term, the
     # eikonal weight constant, no carving, the mesh at 256³, 1024 + 1024 off-surface samples
     "baseline": ["task.train.weights.normal=0", "task.train.weights.free_space=0", "task.train.eikonal_raw=null",

@@ -305,7 +305,9 @@ def geometry(data: dict) -> list[str]:
                 "`baseline`: the recipe before issue 15 (normals unused, no free-space term, no carving, "
                 "256³); `no_*`: the default with one part off (`no_carve`: no occupancy carving); "
                 "`*_fixed_resolution`: the mesh at 256³; `grid`: the dense grids of fit_images for the MLP; "
-                "`raw_unsigned`: sign-agnostic distance regression (SAL) added.", ""]
+                "`raw_unsigned`: sign-agnostic distance regression (SAL) added; `mlp`, `raw_mlp`: the recipe before "
+                "2026-12-25, the SDF MLP alone (`model.sdf.residual_resolution=0`, no grid of offsets) and every "
+                "component kept (`task.mesh.min_points=0`).", ""]
         out += table(points)
         t = {k: v for k, v in data["meta"].get("targets", {}).items() if k.startswith("points:")}
         if t:
@@ -329,7 +331,11 @@ def geometry(data: dict) -> list[str]:
                 "× max(noise, spacing) (`task.train.scan.ray_cap`); `behind_rays`: the bound behind the points "
                 "signed by the voxels a segment crossed alone and off elsewhere (`behind_sign=rays`, "
                 "`behind_unsigned=false`); `pe4`: the SDF MLP given 4 harmonic frequencies of the point "
-                "(`model.sdf.n_frequencies=4`; the default gives it the point alone); rows at 150 s are dev measurements run to the 1,200-step cap, the fit "
+                "(`model.sdf.n_frequencies=4`; the default gives it the point alone); `mlp`: the recipe before "
+                "2026-12-25, the SDF MLP alone (no 64³ grid of offsets, `model.sdf.residual_resolution=0`) and every "
+                "component kept (`task.mesh.min_points=0`); `keep_specks`: the default with every component kept; "
+                "`residual128`: the grid of offsets at 128³ (the other ablations measured before 2026-12-25 switch "
+                "their part off the `mlp` recipe: see each row's date); rows at 150 s are dev measurements run to the 1,200-step cap, the fit "
                 "the 60-s rows got on a faster hour of the machine; `hemisphere*`: the 6 sensors above "
                 "the horizon only. Plate thickness: the median over probe lines through the truth's plates "
                 "(`sdfrecon/evaluation/thickness.py`) of the mesh's thickness over the truth's (1: faithful; "

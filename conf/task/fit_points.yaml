@@ -82,10 +82,13 @@ task:
       ray_cap: null           # the bound on the segments at most this × the same (null: uncapped; a segment
                               # passing an unseen surface is nearer to it than to any point)
       carve_rays: true        # free voxels the segments cross are outside in the carving grid
+      residual: true          # the grid of offsets (model/sdf=geometric_residual) moves on a scan only; elsewhere it is
+                              # off and the network is the MLP's (clean samples at 60 s: the cow 0.058% -> 0.075%, the
+                              # nut 0.063% -> 0.098% with it on; a scan's stool of rods 2 -> 1 component)
     curvature_step: 0.01      # the curvature term's difference step, network units
     off_surface_scale: 100.0
     free_space_margin: 2.0    # the free-space term's margin, in point spacings (median nearest-neighbour distance)
-    residual_support: 1       # with a residual grid (model.sdf.residual_resolution): only its vertices within this many
+    residual_support: 1       # with a residual grid moving (scan.residual): only its vertices within this many
                               # cells of a data point move (-1: all); elsewhere the field is the MLP's
     pretrain_sphere_steps: 0  # fit the SDF of a sphere first (the assignment's initialisation)
     pretrain_radius: 0.5

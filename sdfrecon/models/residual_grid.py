@@ -13,6 +13,12 @@ random features of cells no sample visits to arbitrary values (specks); this gri
 and a vertex moves only when a sample near it asks, so where no loss looks the network stays the
 MLP's. Trilinear interpolation is continuous and differentiable twice almost everywhere
 (``grid_sample``), so the eikonal and normal terms act on the sum.
+
+What task=fit_points adds (README, *The grid of offsets*): only the vertices within
+``task.train.residual_support`` cells of a data point move (:meth:`ResidualGrid.set_support`;
+elsewhere the field is the MLP's, which closes unseen surface smoothly), and the offsets' mean
+squared gradient (:meth:`ResidualGrid.roughness`) is a loss term, ``weights.residual``, so the
+offsets follow the data's shape and not its noise.
 """
 from __future__ import annotations
 
@@ -35,6 +41,28 @@ class ResidualGrid(nn.Module):
         self.values = nn.Parameter(torch.zeros(1, 1, resolution, resolution, resolution))
         # 1 at the vertices that may move (set_support), 0 elsewhere: a buffer, so a checkpoint carries it
         self.register_buffer("support", torch.ones(1, 1, resolution, resolution, resolution))
+        # False: the grid is off (zero, never read: no cost); a buffer too, mirrored in a Python bool
+        # so a lookup needs no device sync
+        self.register_buffer("on", torch.tensor(True))
+        self._on = True
+
+    @property
+    def is_on(self) -> bool:
+        """Whether the grid is read (:meth:`switch_off` turns it off)."""
+        return self._on
+
+    @torch.no_grad()
+    def switch_off(self) -> None:
+        """Zero the grid and stop reading it: the network is the MLP's alone (what task=fit_points
+        does off a scan, ``task.train.scan.residual``)."""
+        self.values.zero_()
+        self.support.zero_()
+        self.on.fill_(False)
+        self._on = False
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
+        self._on = bool(self.on)
 
     @torch.no_grad()
     def set_support(self, points: Tensor, cells: int) -> None:
@@ -43,6 +71,8 @@ class ResidualGrid(nn.Module):
         unseen surface smoothly, and no sample's eikonal or free-space term can raise a speck
         there. ``cells`` < 0: every vertex (the default)."""
         r = self.resolution
+        self.on.fill_(True)
+        self._on = True
         if cells < 0:
             self.support.fill_(1.0)
             return
@@ -54,6 +84,8 @@ class ResidualGrid(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """Offsets (N,) at normalised points (N, 3)."""
+        if not self._on:
+            return x.new_zeros(x.shape[0])
         return F.grid_sample(self.values * self.support, x.reshape(1, -1, 1, 1, 3), mode="bilinear",
                              padding_mode="border", align_corners=True).reshape(-1)
 

@@ -120,10 +120,14 @@ class PointFitter(CheckpointMixin):
                 self.behind_grid = torch.as_tensor(crossed, device=self.device)
         # the grids' learning rate is this times lr (an MLP has no grids: 1)
         lr_factor = sdf_settings(self.model_cfg).lr_factor
-        # a residual grid (model.sdf.residual_resolution) moves only near the data
+        # a residual grid (model.sdf.residual_resolution) moves only near the data, and only on a scan:
+        # on clean samples the MLP alone is at the floor and the grid costs steps (README, The grid of offsets)
         for m in self.model.modules():
             if hasattr(m, "set_support"):
-                m.set_support(self.points, t.residual_support)
+                if self.rays is not None and sc.residual:
+                    m.set_support(self.points, t.residual_support)
+                else:
+                    m.switch_off()
         self.opt = make_optimizer(param_groups(self.model, t.lr, lr_factor), t)
         self.sched = make_scheduler(self.opt, t, t.steps, clock=lambda count: t.schedule_step(count, self.train_seconds))
         self.guard = NanGuard(t.max_nan_steps)
@@ -256,7 +260,7 @@ class PointFitter(CheckpointMixin):
             _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)
             losses["curvature"] = curvature_loss(lap)
         if w["residual"] > 0:
-            rough = [m.roughness() for m in self.model.modules() if hasattr(m, "roughness")]
+            rough = [m.roughness() for m in self.model.modules() if hasattr(m, "roughness") and m.is_on]
             if rough:  # the grid of offsets, smooth unless the data asks (sdfrecon/models/residual_grid.py)
                 losses["residual"] = sum(rough)
         if want_normals:

@@ -88,7 +88,9 @@ class ScanFitSettings:
     passing a surface no sensor saw is nearer to it than to any point, and the full bound pushes
     that surface off (a joint comes apart). The last three were measured on the dev shapes on
     2026-12-24 and left at their defaults (BENCHMARKS.md, the scans' dev table); ``carve_rays``:
-    voxels these segments cross are outside in the carving grid."""
+    voxels these segments cross are outside in the carving grid; ``residual``: a grid of offsets on
+    the SDF MLP (``model.sdf.residual_resolution``) moves, within ``task.train.residual_support``
+    cells of the data, on a scan only, and stays off elsewhere (clean samples: the MLP alone)."""
 
     orient_normals: bool = True
     normals_k: int = 16
@@ -103,6 +105,7 @@ class ScanFitSettings:
     behind_sign: str = "carving"
     ray_cap: float | None = None
     carve_rays: bool = True
+    residual: bool = True
 
     def __post_init__(self) -> None:
         p = "task.train.scan."
@@ -126,7 +129,7 @@ class ScanFitSettings:
         """A null node: the origins unused."""
         cfg = to_plain(cfg)
         if cfg is None:
-            return cls(orient_normals=False, ray_samples=0, behind_samples=0, carve_rays=False)
+            return cls(orient_normals=False, ray_samples=0, behind_samples=0, carve_rays=False, residual=False)
         return cls(**node_dict("task.train.scan", cfg, cls))
 
     @property

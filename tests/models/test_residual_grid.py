@@ -101,3 +101,38 @@ def test_bad_resolutions_name_the_key(value):
 def test_a_bad_rate_names_the_key():
     with pytest.raises(ConfigError, match="model.sdf.lr_factor"):
         SDFNet.from_config(GEOMETRIC | {"lr_factor": 0})
+
+
+def test_roughness_is_zero_for_a_constant_offset_and_counts_a_lump_over_the_moving_vertices():
+    g = ResidualGrid(9)  # cells of 0.25
+    with torch.no_grad():
+        g.values.fill_(0.3)
+    assert float(g.roughness()) == 0.0
+    with torch.no_grad():
+        g.values.zero_()
+        g.values[0, 0, 4, 4, 4] = 0.25  # one vertex one cell high: 6 edges of gradient 1 each
+    assert float(g.roughness()) == pytest.approx(6.0 / 9 ** 3)
+    g.set_support(torch.zeros(1, 3), cells=1)  # only the 27 vertices around the centre move
+    assert g.support_share() == pytest.approx(27 / 9 ** 3)
+    assert float(g.roughness()) == pytest.approx(6.0 / 27)
+    with torch.no_grad():
+        g.values[0, 0, 0, 0, 0] = 5.0  # a vertex that may not move neither counts nor shifts the field
+    assert float(g.roughness()) == pytest.approx(6.0 / 27)
+    assert float(g(torch.full((1, 3), -1.0)).detach()) == 0.0
+
+
+def test_a_grid_switched_off_reads_zero_and_a_checkpoint_keeps_it_off():
+    a = SDFNet.from_config(GEOMETRIC | {"residual_resolution": 6})
+    with torch.no_grad():
+        a.residual.values.normal_()
+    a.residual.switch_off()
+    x = torch.rand(40, 3) * 2 - 1
+    plain = SDFNet.from_config(GEOMETRIC)
+    plain.load_state_dict({k: v for k, v in a.state_dict().items() if not k.startswith("residual.")})
+    with torch.no_grad():
+        assert torch.equal(a(x), plain(x))
+    b = SDFNet.from_config(GEOMETRIC | {"residual_resolution": 6})
+    b.load_state_dict(a.state_dict())
+    assert not b.residual.is_on
+    b.residual.set_support(torch.zeros(1, 3), cells=0)  # set_support turns it on again
+    assert b.residual.is_on and b.residual.support_share() == pytest.approx(1 / 6 ** 3)

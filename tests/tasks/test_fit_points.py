@@ -53,7 +53,7 @@ def test_fitting_a_sphere_recovers_its_sdf(tmp_path):
     assert np.abs(radii - 1.5).mean() < 0.01
 
 
-@pytest.mark.parametrize("sdf", ["geometric", "assignment", "grid", "hashgrid"])
+@pytest.mark.parametrize("sdf", ["geometric_residual", "geometric", "assignment", "grid", "hashgrid"])
 def test_every_sdf_model_fits_points(tmp_path, sdf):
     """Any ``model/sdf`` trains in fit_points: the surface loss falls, grids get their own
     learning rate, coarse-to-fine levels follow the step, and the result meshes."""
@@ -63,7 +63,7 @@ def test_every_sdf_model_fits_points(tmp_path, sdf):
     cfg = cfg_for(sphere_file(tmp_path), f"model/sdf={sdf}", "task.train.steps=60", *over)
     torch.manual_seed(0)
     f = build_fitter(cfg, torch.device("cpu"))
-    if sdf in ("grid", "hashgrid"):
+    if sdf in ("grid", "hashgrid", "geometric_residual"):
         lrs = sorted(g["lr"] for g in f.opt.param_groups)
         assert len(lrs) == 2 and lrs[1] == pytest.approx(lrs[0] * float(cfg.model.sdf.lr_factor))
     f.pretrain_sphere()
@@ -73,6 +73,10 @@ def test_every_sdf_model_fits_points(tmp_path, sdf):
     assert last < first
     if sdf == "grid":
         assert f.model.active_levels() == [True, True]
+    if sdf == "geometric_residual":  # the default: the grid of offsets moves on a scan only (test_fit_points_scan)
+        assert not f.model.residual.is_on and "residual" not in f.last_losses
+        with torch.no_grad():
+            assert float(f.model.residual(torch.rand(100, 3) * 2 - 1).abs().max()) == 0.0
     mesh, m = f.evaluate(48, {"box": 1.0}, {"n_samples": 2000}, 2000)
     assert mesh is not None and m["held_out_distance_frac"] < 0.05
 
@@ -125,7 +129,9 @@ def test_carving_signs_the_free_space_term_outside(tmp_path):
 
 def test_the_final_resolution_rises_for_a_thin_part(tmp_path):
     """``task.mesh.cells_across``: points on both faces of a thin slab, fitted, probe as a thin
-    part and raise the final resolution above ``task.mesh.resolution``; a ball keeps it."""
+    part and raise the final resolution above ``task.mesh.resolution``; a ball keeps it. (The
+    slab's two faces lie within one cell of the default's grid of offsets: without
+    ``weights.residual`` the offsets make it uneven, its thinnest 5% 0.02 thick for 0.048.)"""
     rng = np.random.default_rng(0)
     slab = rng.uniform(-1, 1, size=(3000, 3)) * np.array([1.0, 1.0, 0.0])
     slab[:, 2] = 0.03 * np.sign(rng.normal(size=3000))  # two faces 0.06 apart (the slab 2 × 2)

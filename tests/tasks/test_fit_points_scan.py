@@ -42,6 +42,11 @@ def test_origins_orient_the_estimated_normals_and_give_the_ray_term(tmp_path):
     # the free voxels the segments cross were added to the carving grid
     crossed = f.rays.crossed(f.carving.resolution) & f.carving.free
     assert f.carving.grid[crossed].all()
+    # the grid of offsets moves on a scan, near the data only, and is kept smooth
+    grid = f.model.residual
+    assert grid.is_on and 0 < grid.support_share() < 0.2 and "residual" in losses
+    assert not build_fitter(cfg_for(half_sphere_scan(tmp_path), "task.train.scan.residual=false"),
+                            torch.device("cpu")).model.residual.is_on
 
 
 def test_only_normals_of_planar_neighbourhoods_facing_their_sensor_are_trusted(tmp_path):
@@ -97,7 +102,8 @@ def test_behind_sign_rays_signs_the_bound_behind_the_points_by_the_crossed_voxel
 
 def test_origins_unused_with_scan_null_and_unused_without_origins(tmp_path):
     f = build_fitter(cfg_for(half_sphere_scan(tmp_path), "task.train.scan=null"), torch.device("cpu"))
-    assert f.rays is None and f.normals is None and not {"rays", "behind"} & set(f.step())
+    assert f.rays is None and f.normals is None and not {"rays", "behind", "residual"} & set(f.step())
+    assert not f.model.residual.is_on  # off a scan the network is the MLP's alone
     bare = tmp_path / "bare.xyz"
     np.savetxt(bare, np.random.default_rng(1).normal(size=(500, 3)))
     g = build_fitter(cfg_for(bare), torch.device("cpu"))
