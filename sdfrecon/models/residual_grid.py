@@ -53,14 +53,21 @@ class ResidualGrid(nn.Module):
 
     @torch.no_grad()
     def switch_off(self) -> None:
-        """Zero the grid and stop reading it: the network is the MLP's alone (what task=fit_points
-        does off a scan, ``task.train.scan.residual``)."""
-        self.values.zero_()
-        self.support.zero_()
+        """Drop the grid and stop reading it: the network is the MLP's alone (what task=fit_points
+        does off a scan, ``task.train.scan.residual``). The offsets and the support become empty,
+        so neither a checkpoint nor the optimiser carries them; build the optimiser after this."""
+        self.values = nn.Parameter(self.values.new_zeros(0))
+        self.support = self.support.new_zeros(0)
         self.on.fill_(False)
         self._on = False
 
     def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs):
+        # a grid switched off was saved empty: become empty before loading it
+        values = state_dict.get(prefix + "values")
+        if values is not None and values.numel() == 0 and self.values.numel():
+            self.values = nn.Parameter(self.values.new_zeros(0))
+            self.support = self.support.new_zeros(0)
+        state_dict.setdefault(prefix + "on", torch.tensor(values is None or values.numel() > 0))
         super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
         self._on = bool(self.on)
 
@@ -71,6 +78,8 @@ class ResidualGrid(nn.Module):
         unseen surface smoothly, and no sample's eikonal or free-space term can raise a speck
         there. ``cells`` < 0: every vertex (the default)."""
         r = self.resolution
+        if self.values.numel() == 0:
+            raise RuntimeError("a residual grid switched off stays off (build a new network)")
         self.on.fill_(True)
         self._on = True
         if cells < 0:

@@ -131,8 +131,15 @@ def test_a_grid_switched_off_reads_zero_and_a_checkpoint_keeps_it_off():
     plain.load_state_dict({k: v for k, v in a.state_dict().items() if not k.startswith("residual.")})
     with torch.no_grad():
         assert torch.equal(a(x), plain(x))
+    # off, it is empty: a checkpoint carries no offsets, and loads into a network built from the config
+    assert a.residual.values.numel() == 0 and sum(v.numel() for k, v in a.state_dict().items() if "residual" in k) == 1
     b = SDFNet.from_config(GEOMETRIC | {"residual_resolution": 6})
     b.load_state_dict(a.state_dict())
     assert not b.residual.is_on
-    b.residual.set_support(torch.zeros(1, 3), cells=0)  # set_support turns it on again
-    assert b.residual.is_on and b.residual.support_share() == pytest.approx(1 / 6 ** 3)
+    with torch.no_grad():
+        assert torch.equal(b(x), plain(x))
+    with pytest.raises(RuntimeError, match="stays off"):
+        b.residual.set_support(torch.zeros(1, 3), cells=0)
+    c = SDFNet.from_config(GEOMETRIC | {"residual_resolution": 6})
+    c.residual.set_support(torch.zeros(1, 3), cells=0)
+    assert c.residual.is_on and c.residual.support_share() == pytest.approx(1 / 6 ** 3)

@@ -129,9 +129,7 @@ def test_carving_signs_the_free_space_term_outside(tmp_path):
 
 def test_the_final_resolution_rises_for_a_thin_part(tmp_path):
     """``task.mesh.cells_across``: points on both faces of a thin slab, fitted, probe as a thin
-    part and raise the final resolution above ``task.mesh.resolution``; a ball keeps it. (The
-    slab's two faces lie within one cell of the default's grid of offsets: without
-    ``weights.residual`` the offsets make it uneven, its thinnest 5% 0.02 thick for 0.048.)"""
+    part and raise the final resolution above ``task.mesh.resolution``; a ball keeps it."""
     rng = np.random.default_rng(0)
     slab = rng.uniform(-1, 1, size=(3000, 3)) * np.array([1.0, 1.0, 0.0])
     slab[:, 2] = 0.03 * np.sign(rng.normal(size=3000))  # two faces 0.06 apart (the slab 2 × 2)
