@@ -119,7 +119,9 @@ def _where(w: Where, a: _Args, picked: str | None = None) -> str:
         names = a.many(w.sweeps)
         parts.append(f"(r.sweep_id IN ({names}) OR r.sweep_name IN ({names}))")
     if w.q:
-        if len(w.q) >= 3:  # the trigram table finds substrings of three characters or more
+        if "\x00" in w.q:  # no run id holds a NUL, and FTS5 refuses one in a phrase
+            parts.append("0")
+        elif len(w.q) >= 3:  # the trigram table finds substrings of three characters or more
             phrase = a.add('"' + w.q.replace('"', '""') + '"')
             parts.append(f"r.rid IN (SELECT rowid FROM run_ids WHERE run_ids MATCH {phrase})")
         else:

@@ -53,6 +53,10 @@ def test_filters(client):
     assert ids(client.get("/api/runs?param=renderer.eps=1e-5&param=camera.n_views=4")) == [TORUS]
     assert ids(client.get("/api/runs?param=nope=1")) == []
     assert set(ids(client.get("/api/runs?task=render&scene=torus&q=torus--20260101"))) == {TORUS, RUNNING, STALE}
+    # a NUL in q (which FTS5 refuses in a phrase) matches no run id rather than failing (schemathesis found it)
+    for bad in ("00%00", "a%00", "%00torus"):
+        r = client.get(f"/api/runs?q={bad}")
+        assert r.status_code == 200 and r.json()["total"] == 0 and ids(r) == []
 
 
 def test_sort_by_summary_metric_with_missing_last(client):
