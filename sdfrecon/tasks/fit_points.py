@@ -118,7 +118,7 @@ class PointFitter(CheckpointMixin):
                 self.carving.grid |= crossed
             if sc.behind_sign == "rays":
                 self.behind_grid = torch.as_tensor(crossed, device=self.device)
-        # the grids' learning rate is this times lr (an MLP has no grids: 1)
+        # the grids' learning rate is this times lr (the dense grids, or an MLP's grid of offsets)
         lr_factor = sdf_settings(self.model_cfg).lr_factor
         # a residual grid (model.sdf.residual_resolution) moves only near the data, and only on a scan:
         # on clean samples the MLP alone is at the floor and the grid costs steps (README, The grid of offsets)
