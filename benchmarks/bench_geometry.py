@@ -242,13 +242,9 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    # the SDF MLP given 4 harmonic frequencies of the point (NeRF's positional encoding)
                    "pe4": ["model.sdf.n_frequencies=4"],
                    # the recipe before 2026-12-25: the SDF MLP alone (no grid of offsets) and every component kept
-                   "mlp": ["model.sdf.residual_resolution=0", "task.mesh.min_points=0"],
-                   # the grid of offsets without the speck filter; a 128³ grid
-                   "keep_specks": ["task.mesh.min_points=0"],
-                   "residual128": ["model.sdf.residual_resolution=128"]}.items():
+                   "mlp": ["model.sdf.residual_resolution=0", "task.mesh.min_points=0"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
-for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp",
-              "keep_specks", "residual128"):  # over the sphere too
+for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",
