@@ -41,8 +41,8 @@ runs are kept under ``--work``; ``geometry_scans.png`` shows each mesh beside it
     python benchmarks/bench_geometry.py --datasets scan:plane,scan:rods,scan:cow,scan:hex_nut --scan-settings default,bare
 
 The scan fit's defaults are tuned on other shapes: ``scan:<name>`` for the dev half of the robust
-benchmark's generated shapes (``SCAN_DEV``: thin rods, plates, knots, many parts; written once
-under ``runs/bench-geometry/dev-shapes``); the four meshes above are the test set.
+benchmark's generated shapes (``SCAN_DEV``: thin rods, plates, knots, many parts, a small body,
+a holed slab, a deep container; written once under ``runs/bench-geometry/dev-shapes``); the four meshes above are the test set.
 
     python benchmarks/bench_geometry.py --datasets scan:thin_rods_10,scan:thin_plates_20 --scan-settings hemisphere
 
@@ -107,7 +107,8 @@ SCANS = {
 }
 # the dev shapes the scan fit's defaults are tuned on (the robust benchmark's dev half, even seeds:
 # benchmarks/robust_shapes.py); the four above are the held-out test set, reported, never tuned on
-SCAN_DEV = ("thin_rods_10", "thin_rods_12", "thin_plates_20", "tubes_knots_30", "multi_part_40")
+SCAN_DEV = ("thin_rods_10", "thin_rods_12", "thin_plates_20", "tubes_knots_30", "multi_part_40", "small_offcentre_50",
+            "genus_60", "deep_concave_70")
 DEV_SHAPES = ROOT / "runs" / "bench-geometry" / "dev-shapes"
 for _n in SCAN_DEV:
     SCANS[f"scan:{_n}"] = [f"dataset.path={DEV_SHAPES / (_n + '.ply')}"]
@@ -242,9 +243,19 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    # the SDF MLP given 4 harmonic frequencies of the point (NeRF's positional encoding)
                    "pe4": ["model.sdf.n_frequencies=4"],
                    # the recipe before 2026-12-25: the SDF MLP alone (no grid of offsets) and every component kept
-                   "mlp": ["model.sdf.residual_resolution=0", "task.mesh.min_points=0"]}.items():
+                   "mlp": ["model.sdf.residual_resolution=0", "task.mesh.min_points=0"],
+                   # the carving's flood free to run into the voxels hidden from every sensor (the recipe until the evening of 2026-12-25)
+                   "no_block_hidden": ["task.train.scan.block_hidden=false"],
+                   # a sensor's missing returns unknown within 2 or 8 pixels of a return (default 4)
+                   "unknown2": ["task.train.scan.unknown_pixels=2"],
+                   "unknown8": ["task.train.scan.unknown_pixels=8"],
+                   # no free-space bound in the hidden voxels (the data's distance says nothing there)
+                   "hidden_unbound": ["task.train.scan.hidden_bound=false"],
+                   # the hidden voxels eroded by 2 voxels before they wall the flood
+                   "hidden_erode2": ["task.train.scan.hidden_erode=2"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
-for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp"):  # over the sphere too
+for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp",
+              "no_block_hidden"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

@@ -333,7 +333,13 @@ def geometry(data: dict) -> list[str]:
                 "`behind_unsigned=false`); `pe4`: the SDF MLP given 4 harmonic frequencies of the point "
                 "(`model.sdf.n_frequencies=4`; the default gives it the point alone); `mlp`: the recipe before "
                 "2026-12-25, the SDF MLP alone (no 64³ grid of offsets, `model.sdf.residual_resolution=0`) and every "
-                "component kept (`task.mesh.min_points=0`) (the other ablations measured before 2026-12-25 switch "
+                "component kept (`task.mesh.min_points=0`); `no_block_hidden`: the carving's flood free to enter the voxels "
+                "hidden from every sensor (`task.train.scan.block_hidden=false`, the recipe until the evening of "
+                "2026-12-25); `unknown2`, `unknown8`: a sensor's missing return unknown within 2 or 8 pixels of a "
+                "return (default 4); `hidden_unbound`: no free-space bound in the hidden voxels "
+                "(`hidden_bound=false`); `hidden_erode2`: the hidden voxels eroded by 2 voxels before they wall the "
+                "flood "
+                "(the other ablations measured before 2026-12-25 switch "
                 "their part off the `mlp` recipe: see each row's date); rows at 150 s are dev measurements run to the 1,200-step cap, the fit "
                 "the 60-s rows got on a faster hour of the machine; `hemisphere*`: the 6 sensors above "
                 "the horizon only. Plate thickness: the median over probe lines through the truth's plates "
@@ -346,7 +352,8 @@ def geometry(data: dict) -> list[str]:
         out += table([r for r in scans if r not in dev], scan=True)
         if dev:
             out += ["", "Dev shapes, which the scan fit's defaults were tuned on (the robust benchmark's dev "
-                        "half, `benchmarks/robust_shapes.py`: rods, plates, knots, many parts; the rows above "
+                        "half, `benchmarks/robust_shapes.py`: rods, plates, knots, many parts, a small body, a holed slab, "
+                        "a deep container; the rows above "
                         "were not tuned on):", ""]
             out += table(dev, scan=True)
         t = {k: v for k, v in data["meta"].get("targets", {}).items() if k.startswith("scan:")}

@@ -82,6 +82,17 @@ task:
       ray_cap: null           # the bound on the segments at most this × the same (null: uncapped; a segment
                               # passing an unseen surface is nearer to it than to any point)
       carve_rays: true        # free voxels the segments cross are outside in the carving grid
+      block_hidden: true      # the carving's flood does not enter voxels hidden from every sensor (in a shadow, on no
+                              # ray that went on to a point): a solid seen from one side is not hollowed out through its
+                              # unseen side (sdfrecon/geometry/visibility.py; at most 64 distinct origins). Dev shapes,
+                              # 1,200 steps: many parts over the sphere 0.182% -> 0.073% Chamfer-L1, a ball seen from
+                              # above 0.917% -> 0.519%; a container from above 0.329% -> 0.540% (README: What the sensors
+                              # could not see)
+      unknown_pixels: 4       # a sensor's pixel without a return: unknown within this many pixels of a return (a lost
+                              # grazing return), background beyond
+      hidden_bound: true      # the free-space bound in the hidden voxels too (false: none there)
+      hidden_erode: 0         # the hidden voxels eroded by this many voxels first (the flood enters a rim that thin;
+                              # 2 on the dev stool from above: 0.437% -> 0.463%, 4 components)
       residual: true          # the grid of offsets (model/sdf=geometric_residual) moves on a scan only; elsewhere it is
                               # off and the network is the MLP's (clean samples at 60 s: the cow 0.058% -> 0.075%, the
                               # nut 0.063% -> 0.098% with it on; a scan's stool of rods 2 -> 1 component)

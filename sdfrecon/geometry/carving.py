@@ -14,6 +14,9 @@ has a gap wider than about 2 × ``clearance``, through which the flood would lea
 leave gaps of a few spacings: the cow and the hex nut leak at 3 spacings, not at 5). A closed
 object's interior is free too but never reached, so it keeps no label. As a guard against leaks
 the clearance is raised (up to 3.4×) while a larger one finds an interior this one does not.
+A scan seen from one side leaks at any clearance (its unseen side is one gap); ``blocked`` (the
+voxels hidden from every sensor, :func:`sdfrecon.geometry.visibility.hidden_voxels`) are walls
+the flood does not pass.
 
 :meth:`OutsideCarving.outside` looks up samples (N, 3) in network coordinates; the free-space term
 then asks f ≥ δ − margin there (signed) instead of |f| ≥ δ − margin.
@@ -21,6 +24,7 @@ then asks f ≥ δ − margin there (signed) instead of |f| ≥ δ − margin.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -29,6 +33,7 @@ from scipy.spatial import cKDTree
 from torch import Tensor
 
 from sdfrecon.config.errors import ConfigError
+from sdfrecon.geometry.visibility import hidden_voxels, voxel_centres
 
 
 @dataclass
@@ -36,15 +41,18 @@ class OutsideCarving:
     """The outside voxels of a point cloud in the box [-1, 1]³ (network units).
 
     ``tree``: a k-d tree over the points (network units); ``clearance``: the free voxels' minimum
-    distance to the data (network units, > 0); ``resolution``: voxels per axis (≥ 8)."""
+    distance to the data (network units, > 0); ``resolution``: voxels per axis (≥ 8); ``blocked``:
+    (R, R, R) bool voxels the flood does not enter (None: none)."""
 
     tree: cKDTree
     clearance: float
     resolution: int = 64
+    blocked: np.ndarray | None = field(default=None, repr=False)  # (R, R, R) bool: voxels the flood may not enter
     clearance_used: float = field(init=False)              # the ladder's choice (see __post_init__)
     grid: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True outside
     free: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True beyond the clearance
     _grid_t: Tensor | None = field(init=False, default=None, repr=False)
+    _blocked_t: Tensor | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         if isinstance(self.resolution, bool) or not isinstance(self.resolution, int) or self.resolution < 8:
@@ -52,8 +60,9 @@ class OutsideCarving:
         if not (isinstance(self.clearance, (int, float)) and self.clearance > 0 and np.isfinite(self.clearance)):
             raise ConfigError("task.train.carve.clearance", f"must be a positive distance (network units), got {self.clearance!r}")
         r = self.resolution
-        c = (np.arange(r) + 0.5) * (2.0 / r) - 1.0
-        centres = np.stack(np.meshgrid(c, c, c, indexing="ij"), -1).reshape(-1, 3)
+        if self.blocked is not None and self.blocked.shape != (r, r, r):
+            raise ValueError(f"blocked voxels: shape {self.blocked.shape}, the grid is {(r, r, r)}")
+        centres = voxel_centres(r)
         # A leak shows as an interior that appears at a larger clearance but not at this one (the
         # interior can only shrink as the clearance grows): take the smallest clearance of the
         # ladder c·1.5^k whose enclosed volume no larger one exceeds.
@@ -72,7 +81,7 @@ class OutsideCarving:
         # only "within the clearance or not" matters: a bounded query stops early far from the data
         delta = self.tree.query(centres, distance_upper_bound=clearance, workers=-1)[0].reshape(r, r, r)
         free = ~np.isfinite(delta)
-        labels, _ = ndimage.label(free)
+        labels, _ = ndimage.label(free if self.blocked is None else free & ~self.blocked)
         faces = np.concatenate([labels[[0, -1]].ravel(), labels[:, [0, -1]].ravel(), labels[:, :, [0, -1]].ravel()])
         return free, np.isin(labels, np.unique(faces[faces > 0]))
 
@@ -86,6 +95,15 @@ class OutsideCarving:
     def outside_fraction(self) -> float:
         """The fraction of the box carved as outside."""
         return float(self.grid.mean())
+
+    def unknown(self, x: Tensor) -> Tensor:
+        """Whether each sample x (N, 3), network units, lies in a blocked voxel the grid does not
+        call outside (space no sensor saw): (N,) bool, all False without ``blocked``."""
+        if self.blocked is None:
+            return torch.zeros(len(x), dtype=torch.bool, device=x.device)
+        if self._blocked_t is None or self._blocked_t.device != x.device:
+            self._blocked_t = torch.as_tensor(self.blocked, device=x.device)
+        return in_voxels(self._blocked_t, x) & ~self.outside(x)
 
     def outside(self, x: Tensor) -> Tensor:
         """Whether each sample x (N, 3), network units, lies in an outside voxel: (N,) bool (points
@@ -103,3 +121,27 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
     inside_box = ((idx >= 0) & (idx < r)).all(-1)
     idx = idx.clamp(0, r - 1)
     return torch.where(inside_box, grid[idx[:, 0], idx[:, 1], idx[:, 2]], torch.ones_like(inside_box))
+
+
+def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
+                 *, block_hidden: bool = True, unknown_pixels: int = 4, hidden_erode: int = 0,
+                 carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
+    """The carving of a point cloud, with what a scan's view rays (``rays``: a
+    :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels
+    hidden from every sensor wall the flood (:func:`~sdfrecon.geometry.visibility.hidden_voxels`,
+    a centre hidden when more than half a voxel's diagonal and ``reach`` behind the seen depth;
+    eroded ``hidden_erode`` voxels first); with ``carve_rays``, the free voxels a segment crosses
+    are outside whether or not the flood reached them. Returns the carving and the free voxels
+    the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
+    ``want_crossed``). Distances in network units."""
+    walls = None
+    if rays is not None and block_hidden:
+        walls = hidden_voxels(rays.points, rays.origins, resolution, spacing, 3 ** 0.5 / resolution + reach,
+                              unknown_pixels=unknown_pixels)
+        if walls is not None and hidden_erode:
+            walls = ndimage.binary_erosion(walls, iterations=hidden_erode)
+    carving = OutsideCarving(tree, clearance, resolution, walls)
+    crossed = carving.free & rays.crossed(resolution) if rays is not None and (carve_rays or want_crossed) else None
+    if crossed is not None and carve_rays:
+        carving.grid |= crossed
+    return carving, crossed

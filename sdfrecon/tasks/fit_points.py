@@ -17,7 +17,8 @@ points scales the margins, normals are estimated and turned toward their sensor 
 and trusted only on planar neighbourhoods the ray meets squarely),
 samples on the view segments get the signed free-space bound, samples behind the points the bound
 signed where the carving says outside (the term ``behind``, weighted by ``weights.rays``); the
-carving grid takes the free voxels the segments cross as outside (``task.train.scan``).
+carving grid takes the free voxels the segments cross as outside, and its flood does not enter the
+voxels hidden from every sensor (:mod:`sdfrecon.geometry.visibility`) (``task.train.scan``).
 
 Outputs in the run directory: ``mesh.ply``, ``mesh_error.npy`` (each vertex's distance to the
 ground truth, a fraction of its diagonal), ``mesh_support.npy`` (each vertex's distance to the
@@ -44,7 +45,7 @@ from sdfrecon.data.points_settings import PointDatasetSettings
 from sdfrecon.evaluation.mesh_error import GroundTruth, save_npy
 from sdfrecon.evaluation.metrics import surface_metrics
 from sdfrecon.evaluation.thickness import PlateProbe
-from sdfrecon.geometry.carving import OutsideCarving, in_voxels
+from sdfrecon.geometry.carving import in_voxels, scan_carving
 from sdfrecon.geometry.mesh import Mesh
 from sdfrecon.geometry.mesh_clean import drop_unsupported_components
 from sdfrecon.geometry.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
@@ -107,17 +108,14 @@ class PointFitter(CheckpointMixin):
             self._use_origins(pts, sc)
         # occupancy carving: free space connected to the box's boundary is outside, where the
         # free-space term becomes signed (a raw scan's film between thin parts flips to outside)
-        carve = t.carve
-        self.carving = OutsideCarving(self.tree, carve.clearance * self.spacing, carve.resolution) \
-            if carve.clearance else None
-        self.behind_grid: Tensor | None = None  # what signs the bound behind the points (None: the carving)
-        if self.carving is not None and self.rays is not None and (sc.carve_rays or sc.behind_sign == "rays"):
-            crossed = self.carving.free & self.rays.crossed(carve.resolution)
-            if sc.carve_rays:
-                # free voxels a view segment crosses are outside, whether or not the flood reached them
-                self.carving.grid |= crossed
-            if sc.behind_sign == "rays":
-                self.behind_grid = torch.as_tensor(crossed, device=self.device)
+        c, rays_sign = t.carve, sc.behind_sign == "rays"
+        self.carving, crossed = scan_carving(
+            self.tree, c.clearance * self.spacing, c.resolution, self.rays, self.spacing, self.reach,
+            block_hidden=sc.block_hidden, unknown_pixels=sc.unknown_pixels, hidden_erode=sc.hidden_erode,
+            carve_rays=sc.carve_rays, want_crossed=rays_sign) if c.clearance else (None, None)
+        self.hidden = None if self.carving is None else self.carving.blocked  # voxels hidden from every sensor
+        # what signs the bound behind the points (None: the carving)
+        self.behind_grid = torch.as_tensor(crossed, device=self.device) if rays_sign and crossed is not None else None
         # the grids' learning rate is this times lr (the dense grids, or an MLP's grid of offsets)
         lr_factor = sdf_settings(self.model_cfg).lr_factor
         # a residual grid (model.sdf.residual_resolution) moves only near the data, and only on a scan:
@@ -154,14 +152,19 @@ class PointFitter(CheckpointMixin):
             self.trusted_share = float(trusted.mean())
             self.oriented = True
 
+    def _unbound(self, x: Tensor) -> Tensor | None:
+        """(N,) bool: samples x (N, 3) hidden from every sensor, left unbounded (``scan.hidden_bound`` false; else None)."""
+        return None if self.hidden is None or self.train.scan.hidden_bound else self.carving.unknown(x)
+
     def describe_scan(self) -> dict[str, float]:
         """What the fit read off a scan's points and origins (empty without them): the noise
         estimated across the surface and the point spacing (input units), the share of trusted
-        normals and of usable view segments."""
+        normals, of usable view segments and of the box hidden from every sensor (if computed)."""
         if self.rays is None:
             return {}
         return {"noise": self.noise / self.norm.scale, "spacing": self.spacing / self.norm.scale,
-                "normals_trusted": self.trusted_share, "rays_usable": self.rays.usable}
+                "normals_trusted": self.trusted_share, "rays_usable": self.rays.usable,
+                **({} if self.hidden is None else {"hidden_frac": float(self.hidden.mean())})}
 
     # -- initialisation ----------------------------------------------------------------------
     def pretrain_sphere(self) -> None:
@@ -227,7 +230,8 @@ class PointFitter(CheckpointMixin):
                                     device=self.device)
             if w["free_space"] > 0:
                 outside = None if self.carving is None else self.carving.outside(x_off)
-                losses["free_space"] = free_space_loss(d_off, delta, self.free_margin, outside)
+                losses["free_space"] = free_space_loss(d_off, delta, self.free_margin, outside,
+                                                       unknown=self._unbound(x_off))
             if w["unsigned"] > 0 and n_near:  # the near samples come first in d_off
                 losses["unsigned"] = unsigned_distance_loss(d_off[:n_near], delta[:n_near])
         n_rays = t.scan.ray_samples if self.rays is not None else 0
@@ -254,7 +258,7 @@ class PointFitter(CheckpointMixin):
                 self.carving.outside(x_b) if self.behind_grid is None else in_voxels(self.behind_grid, x_b)
             # behind_unsigned=false: no bound where nothing says outside
             losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b,
-                                               outside_only=not t.scan.behind_unsigned)
+                                               outside_only=not t.scan.behind_unsigned, unknown=self._unbound(x_b))
         if w["curvature"] > 0 and n_near:
             # mean |Δf| by central differences on the near samples: bumps cost, flat faces do not
             _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)

@@ -88,7 +88,15 @@ class ScanFitSettings:
     passing a surface no sensor saw is nearer to it than to any point, and the full bound pushes
     that surface off (a joint comes apart). The last three were measured on the dev shapes on
     2026-12-24 and left at their defaults (BENCHMARKS.md, the scans' dev table); ``carve_rays``:
-    voxels these segments cross are outside in the carving grid; ``residual``: a grid of offsets on
+    voxels these segments cross are outside in the carving grid; ``block_hidden``: the carving's flood
+does not enter the voxels hidden behind the seen surface from every sensor
+(:mod:`sdfrecon.geometry.visibility`: a solid seen from one side is not hollowed out through
+its unseen side; needs at most 64 distinct origins), a sensor's pixel without a return counting
+as unknown within ``unknown_pixels`` pixels of a return (a lost grazing return) and as
+background beyond; ``hidden_bound``: the free-space bound holds in those voxels too (false:
+none there, the data's distance saying nothing about a surface no sensor saw); ``hidden_erode``:
+the hidden voxels eroded by this many voxels first (the flood may enter a hidden rim that thin,
+as under a plate seen from one side); ``residual``: a grid of offsets on
     the SDF MLP (``model.sdf.residual_resolution``) moves, within ``task.train.residual_support``
     cells of the data, on a scan only, and stays off elsewhere (clean samples: the MLP alone)."""
 
@@ -105,6 +113,10 @@ class ScanFitSettings:
     behind_sign: str = "carving"
     ray_cap: float | None = None
     carve_rays: bool = True
+    block_hidden: bool = True
+    unknown_pixels: int = 4
+    hidden_bound: bool = True
+    hidden_erode: int = 0
     residual: bool = True
 
     def __post_init__(self) -> None:
@@ -115,6 +127,8 @@ class ScanFitSettings:
             set_frozen(self, name, require_number(p + name, getattr(self, name), 0.0, 1.0))
         require_int(p + "ray_samples", self.ray_samples, 0)
         require_int(p + "behind_samples", self.behind_samples, 0)
+        require_int(p + "unknown_pixels", self.unknown_pixels, 0)
+        require_int(p + "hidden_erode", self.hidden_erode, 0)
         set_frozen(self, "behind_depth", require_number(p + "behind_depth", self.behind_depth, open_low=True,
                                                         hint="noise or spacing multiples"))
         if self.behind_sign not in BEHIND_SIGNS:
@@ -129,13 +143,15 @@ class ScanFitSettings:
         """A null node: the origins unused."""
         cfg = to_plain(cfg)
         if cfg is None:
-            return cls(orient_normals=False, ray_samples=0, behind_samples=0, carve_rays=False, residual=False)
+            return cls(orient_normals=False, ray_samples=0, behind_samples=0, carve_rays=False, block_hidden=False,
+                       residual=False)
         return cls(**node_dict("task.train.scan", cfg, cls))
 
     @property
     def used(self) -> bool:
         """Whether any part of the origins is used."""
-        return self.orient_normals or self.ray_samples > 0 or self.behind_samples > 0 or self.carve_rays
+        return self.orient_normals or self.ray_samples > 0 or self.behind_samples > 0 or self.carve_rays \
+            or self.block_hidden
 
 
 @dataclass(frozen=True, kw_only=True)

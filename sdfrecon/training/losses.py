@@ -22,7 +22,7 @@ def off_surface_loss(d: Tensor, scale: float = 100.0) -> Tensor:
 
 
 def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Tensor | None = None, *,
-                    cap: float | None = None, outside_only: bool = False) -> Tensor:
+                    cap: float | None = None, outside_only: bool = False, unknown: Tensor | None = None) -> Tensor:
     """Mean relu(δ(x) − margin − |f(x)|) at points x with distance δ(x) to the nearest data point.
 
     The surface passes within about the sampling spacing of the data, so a point farther than
@@ -34,7 +34,9 @@ def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Te
     inside (a film between thin parts) is pushed to flip sign, which |f| cannot ask.
 
     ``cap``: the bound is at most this (δ − margin is too much where the nearest surface is one the
-    data missed); ``outside_only``: no bound where ``outside`` is False (the mean still over all N)."""
+    data missed); ``outside_only``: no bound where ``outside`` is False (the mean still over all N);
+    ``unknown`` (N,) bool: no bound there either (space no sensor saw, where the data's distance
+    says nothing about the surface's)."""
     bound = data_distance - margin
     if cap is not None:
         bound = bound.clamp_max(cap)
@@ -42,6 +44,8 @@ def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Te
     per = torch.relu(bound - f)
     if outside_only and outside is not None:
         per = per * outside
+    if unknown is not None:
+        per = per * ~unknown
     return per.mean()
 
 

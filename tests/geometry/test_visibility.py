@@ -1,0 +1,146 @@
+"""What a scan's sensors could not see (sdfrecon/geometry/visibility.py): shadows, rays seen
+through, grazing losses, the carving's walls, the moving sensor refused."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial import cKDTree
+
+from sdfrecon.geometry.carving import OutsideCarving, scan_carving
+from sdfrecon.geometry.view_rays import ViewRays
+from sdfrecon.geometry.visibility import MAX_SENSORS, hidden_voxels, sensors_of, voxel_centres
+
+R = 32
+
+
+def _scan(boxes: list[tuple[np.ndarray, np.ndarray]], sensor: np.ndarray, target: np.ndarray,
+          fov: float = 0.5, n: int = 160) -> tuple[np.ndarray, np.ndarray]:
+    """An exact depth scan of axis-aligned ``boxes`` (lo, hi) from ``sensor`` (3,) looking at
+    ``target`` (3,): the nearest hit of each of n × n pinhole rays over ``fov`` rad; returns the
+    points (M, 3) and their origins (M, 3)."""
+    f = target - sensor
+    f /= np.linalg.norm(f)
+    u = np.cross(f, [0.0, 0.0, 1.0] if abs(f[2]) < 0.9 else [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(f, u)
+    t = np.tan(np.linspace(-fov / 2, fov / 2, n))
+    d = f + t[:, None, None] * u + t[None, :, None] * v
+    d = (d / np.linalg.norm(d, axis=-1, keepdims=True)).reshape(-1, 3)
+    best = np.full(len(d), np.inf)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for lo, hi in boxes:
+            a, b = (lo - sensor) / d, (hi - sensor) / d
+            near = np.nanmax(np.minimum(a, b), axis=1)
+            far = np.nanmin(np.maximum(a, b), axis=1)
+            ok = (near <= far) & (near > 0)
+            best = np.where(ok & (near < best), near, best)
+    hit = np.isfinite(best)
+    p = sensor + d[hit] * best[hit, None]
+    return p, np.tile(sensor, (len(p), 1))
+
+
+def _scans(boxes, sensors, target=np.zeros(3)):
+    parts = [_scan(boxes, np.asarray(s, float), target) for s in sensors]
+    return np.concatenate([p for p, _ in parts]), np.concatenate([o for _, o in parts])
+
+
+def _at(grid: np.ndarray, x) -> np.ndarray:
+    """The grid's values at points x (M, 3) in [-1, 1]³."""
+    ijk = np.floor((np.asarray(x, float) + 1) * (grid.shape[0] / 2)).astype(int)
+    return grid[ijk[:, 0], ijk[:, 1], ijk[:, 2]]
+
+
+BLOCK = (np.array([-0.4, -0.4, -0.3]), np.array([0.4, 0.4, 0.2]))
+ABOVE = [(3.0 * np.cos(a) * np.cos(e), 3.0 * np.sin(a) * np.cos(e), 3.0 * np.sin(e))
+         for a, e in zip(np.radians([0, 72, 144, 216, 288]), np.radians([15, 40, 25, 60, 30]))]
+
+
+def _spacing(p: np.ndarray) -> float:
+    return float(np.median(cKDTree(p).query(p, k=2)[0][:, 1]))
+
+
+def test_a_solid_seen_from_above_has_its_interior_hidden_and_the_space_above_not():
+    p, o = _scans([BLOCK], ABOVE)
+    assert p[:, 2].min() > BLOCK[0][2] + 1e-6  # the bottom face is never seen
+    h = hidden_voxels(p, o, R, _spacing(p), margin=3 ** 0.5 / R)
+    assert h.shape == (R, R, R)
+    inner = [[0.0, 0.0, 0.0], [0.25, -0.2, -0.2], [-0.3, 0.3, 0.1]]
+    assert _at(h, inner).all()
+    assert not _at(h, [[0.0, 0.0, 0.6], [0.0, 0.8, 0.4], [0.8, 0.0, 0.0]]).any()  # above, beside
+
+
+def test_the_carvings_flood_leaks_through_the_unseen_side_unless_the_hidden_voxels_wall_it():
+    p, o = _scans([BLOCK], ABOVE)
+    tree, s = cKDTree(p), _spacing(p)
+    inner = torch.tensor([[0.0, 0.0, 0.0], [0.2, -0.2, -0.15]])
+    leaky = OutsideCarving(tree, clearance=5 * s, resolution=R)
+    assert leaky.outside(inner).all()  # the open bottom lets the flood into the solid
+    walled = OutsideCarving(tree, clearance=5 * s, resolution=R,
+                            blocked=hidden_voxels(p, o, R, s, margin=3 ** 0.5 / R))
+    assert not walled.outside(inner).any()
+    assert walled.outside(torch.tensor([[0.0, 0.0, 0.7], [0.9, 0.9, 0.9]])).all()
+
+
+def test_a_ray_that_went_on_to_a_point_clears_the_shadow_it_crossed():
+    """A table top seen from overhead shadows the space under it; a sensor at the height of that
+    space sees through it to a wall beyond, so it is not hidden."""
+    top = (np.array([-0.5, -0.5, 0.3]), np.array([0.5, 0.5, 0.35]))
+    wall = (np.array([0.6, -0.6, -0.6]), np.array([0.7, 0.6, 0.4]))
+    under = [[0.0, 0.0, 0.0], [-0.2, 0.1, -0.1]]
+    p, o = _scans([top, wall], [(0.0, 0.0, 3.0)])
+    m = 3 ** 0.5 / R
+    assert _at(hidden_voxels(p, o, R, _spacing(p), m), under).all()
+    p2, o2 = _scans([top, wall], [(0.0, 0.0, 3.0), (-3.0, 0.0, -0.05)], target=np.array([0.0, 0.0, -0.05]))
+    assert not _at(hidden_voxels(p2, o2, R, _spacing(p2), m), under).any()
+
+
+def test_a_lost_grazing_return_is_not_taken_for_background():
+    """A sensor 5° above the horizon loses its returns off the top face (85° from its normal,
+    as simulated scans do past 80°): it says nothing about what lies behind that band, and the
+    interior stays hidden; that sensor alone still hides what lies behind the side face it saw."""
+    low = np.array([3.0 * np.cos(np.radians(5)), 0.0, 3.0 * np.sin(np.radians(5))])
+    p, o = _scans([BLOCK], ABOVE + [tuple(low)])
+    m = 3 ** 0.5 / R
+    inner = [[0.0, 0.0, 0.0], [0.1, 0.1, 0.1], [-0.2, 0.2, 0.15]]
+    grazing = (o == low).all(1) & (p[:, 2] > 0.2 - 1e-6)
+    assert grazing.sum() > 50
+    assert _at(hidden_voxels(p[~grazing], o[~grazing], R, _spacing(p), m), inner).all()
+    only_low = (o == low).all(1) & ~grazing
+    h = hidden_voxels(p[only_low], o[only_low], R, _spacing(p), m)
+    assert _at(h, [[0.0, 0.0, -0.1]]).all()  # behind its side face
+
+
+def test_a_moving_sensor_gives_no_images():
+    p = np.random.default_rng(0).uniform(-0.5, 0.5, size=(MAX_SENSORS + 1, 3))
+    assert hidden_voxels(p, p * 3.0, R, 0.05, 0.05) is None
+    s, which = sensors_of(np.repeat(np.eye(3), 4, axis=0))
+    assert len(s) == 3 and which.shape == (12,)
+
+
+def test_voxel_centres_follow_the_ij_grid():
+    c = voxel_centres(4)
+    assert c.shape == (64, 3)
+    assert np.allclose(c[0], [-0.75, -0.75, -0.75]) and np.allclose(c[1], [-0.75, -0.75, -0.25])
+
+
+def test_blocked_of_the_wrong_shape_is_refused():
+    p, _ = _scans([BLOCK], ABOVE[:1])
+    with pytest.raises(ValueError, match="blocked voxels"):
+        OutsideCarving(cKDTree(p), clearance=0.1, resolution=R, blocked=np.zeros((8, 8, 8), bool))
+
+
+def test_scan_carving_walls_the_flood_and_adds_the_crossed_voxels_only_when_asked():
+    p, o = _scans([BLOCK], ABOVE)
+    s = _spacing(p)
+    rays = ViewRays(p, o, stop=3 * s)
+    inner = torch.tensor([[0.0, 0.0, 0.0]])
+    walled, crossed = scan_carving(cKDTree(p), 5 * s, R, rays, s, s)
+    assert walled.blocked is not None and not walled.outside(inner).any()
+    assert crossed is not None and walled.grid[crossed].all()
+    leaky, none = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=False, carve_rays=False)
+    assert leaky.blocked is None and none is None and leaky.outside(inner).all()
+    assert scan_carving(cKDTree(p), 5 * s, R, None, s, s)[1] is None
+    kept, asked = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, carve_rays=False, want_crossed=True)
+    assert asked is not None and asked.any() and (asked == crossed).all()
+    assert kept.unknown(inner).all() and not walled.unknown(torch.tensor([[0.0, 0.0, 0.8]])).any()
