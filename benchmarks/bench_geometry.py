@@ -244,18 +244,18 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "pe4": ["model.sdf.n_frequencies=4"],
                    # the recipe before 2026-12-25: the SDF MLP alone (no grid of offsets) and every component kept
                    "mlp": ["model.sdf.residual_resolution=0", "task.mesh.min_points=0"],
-                   # the carving's flood free to run into the voxels hidden from every sensor (the recipe until the evening of 2026-12-25)
-                   "no_block_hidden": ["task.train.scan.block_hidden=false"],
-                   # a sensor's missing returns unknown within 2 or 8 pixels of a return (default 4)
-                   "unknown2": ["task.train.scan.unknown_pixels=2"],
-                   "unknown8": ["task.train.scan.unknown_pixels=8"],
-                   # no free-space bound in the hidden voxels (the data's distance says nothing there)
-                   "hidden_unbound": ["task.train.scan.hidden_bound=false"],
-                   # the hidden voxels eroded by 2 voxels before they wall the flood
-                   "hidden_erode2": ["task.train.scan.hidden_erode=2"]}.items():
+                   # the voxels hidden from every sensor wall the carving's flood (task.train.scan.block_hidden)
+                   "block_hidden": ["task.train.scan.block_hidden=true"],
+                   # with the walls: a sensor's missing returns unknown within 2 or 8 pixels of a return (default 4)
+                   "block_hidden_unknown2": ["task.train.scan.block_hidden=true", "task.train.scan.unknown_pixels=2"],
+                   "block_hidden_unknown8": ["task.train.scan.block_hidden=true", "task.train.scan.unknown_pixels=8"],
+                   # with the walls: no free-space bound in the hidden voxels (the data's distance says nothing there)
+                   "block_hidden_unbound": ["task.train.scan.block_hidden=true", "task.train.scan.hidden_bound=false"],
+                   # with the walls: the hidden voxels eroded by 2 voxels before they wall the flood
+                   "block_hidden_erode2": ["task.train.scan.block_hidden=true", "task.train.scan.hidden_erode=2"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
 for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp",
-              "no_block_hidden"):  # over the sphere too
+              "block_hidden"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

@@ -82,13 +82,13 @@ task:
       ray_cap: null           # the bound on the segments at most this × the same (null: uncapped; a segment
                               # passing an unseen surface is nearer to it than to any point)
       carve_rays: true        # free voxels the segments cross are outside in the carving grid
-      block_hidden: true      # the carving's flood does not enter voxels hidden from every sensor (in a shadow, on no
+      block_hidden: false     # the carving's flood does not enter voxels hidden from every sensor (in a shadow, on no
                               # ray that went on to a point): a solid seen from one side is not hollowed out through its
-                              # unseen side (sdfrecon/geometry/visibility.py; at most 64 distinct origins). Dev shapes,
-                              # 1,200 steps: many parts over the sphere 0.182% -> 0.073% Chamfer-L1, a ball seen from
-                              # above 0.917% -> 0.519%; a container from above 0.329% -> 0.540% (README: What the sensors
-                              # could not see)
-      unknown_pixels: 4       # a sensor's pixel without a return: unknown within this many pixels of a return (a lost
+                              # unseen side (sdfrecon/geometry/visibility.py; at most 64 distinct origins). Off: a wash
+                              # on the dev shapes (1,200 steps, Chamfer-L1: many parts over the sphere 0.182% -> 0.073%,
+                              # a ball from above 0.917% -> 0.519%; a deep container 0.309% -> 0.613% over the sphere
+                              # and 0.329% -> 0.540% from above; README: What the sensors could not see)
+      unknown_pixels: 4       # with block_hidden: a sensor's pixel without a return: unknown within this many pixels of a return (a lost
                               # grazing return), background beyond
       hidden_bound: true      # the free-space bound in the hidden voxels too (false: none there)
       hidden_erode: 0         # the hidden voxels eroded by this many voxels first (the flood enters a rim that thin;

@@ -73,7 +73,9 @@ def hidden_voxels(points: np.ndarray, origins: np.ndarray, resolution: int, spac
     ``points`` (N, 3) and ``origins`` (N, 3): network units, each point's sensor position;
     ``spacing``: the points' spacing (network units, > 0) that sizes the pixels; ``margin``: how
     far behind a pixel's depth a voxel centre must lie to be hidden (network units: half a voxel's
-    diagonal and the noise, so a voxel the surface passes through is not hidden);
+    diagonal and the noise, so a voxel the surface passes through is not hidden); ``pixel_spacings``:
+    the pixel's width in point spacings at the median depth; ``unknown_pixels``: how far (pixels)
+    from a return a pixel without one says nothing (0: every such pixel is background);
     ``centres``: the voxel centres, if already at hand (:func:`voxel_centres`)."""
     r = int(resolution)
     pts = np.asarray(points, np.float64)
@@ -107,9 +109,10 @@ def hidden_voxels(points: np.ndarray, origins: np.ndarray, resolution: int, spac
         hit = np.isfinite(depth)
         hit = ndimage.binary_closing(hit, structure=np.ones((3, 3), bool), border_value=0) | hit
         # no return near a return is unknown (a grazing loss, a silhouette's edge); farther, background
-        unknown = ndimage.binary_dilation(hit, structure=np.ones((3, 3), bool), iterations=unknown_pixels) & ~hit
+        unknown = ndimage.binary_dilation(hit, structure=np.ones((3, 3), bool), iterations=unknown_pixels) & ~hit \
+            if unknown_pixels > 0 else np.zeros_like(hit)  # (scipy dilates to a fixed point at 0 iterations)
         near = ndimage.minimum_filter(depth, size=3, mode="constant", cval=np.inf)
-        # the voxels on this sensor's hit pixels (a full turn away is behind it)
+        # the voxels this sensor's image frames (a full turn away is behind it)
         xr = x - o
         qx = _project(xr, axis, u, v)
         cij = np.floor((qx - lo) / pix).astype(np.int64)

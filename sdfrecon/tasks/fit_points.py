@@ -17,8 +17,8 @@ points scales the margins, normals are estimated and turned toward their sensor 
 and trusted only on planar neighbourhoods the ray meets squarely),
 samples on the view segments get the signed free-space bound, samples behind the points the bound
 signed where the carving says outside (the term ``behind``, weighted by ``weights.rays``); the
-carving grid takes the free voxels the segments cross as outside, and its flood does not enter the
-voxels hidden from every sensor (:mod:`sdfrecon.geometry.visibility`) (``task.train.scan``).
+carving grid takes the free voxels the segments cross as outside, and with ``block_hidden`` its flood
+does not enter the voxels hidden from every sensor (:mod:`sdfrecon.geometry.visibility`) (``task.train.scan``).
 
 Outputs in the run directory: ``mesh.ply``, ``mesh_error.npy`` (each vertex's distance to the
 ground truth, a fraction of its diagonal), ``mesh_support.npy`` (each vertex's distance to the

@@ -144,3 +144,17 @@ def test_scan_carving_walls_the_flood_and_adds_the_crossed_voxels_only_when_aske
     kept, asked = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, carve_rays=False, want_crossed=True)
     assert asked is not None and asked.any() and (asked == crossed).all()
     assert kept.unknown(inner).all() and not walled.unknown(torch.tensor([[0.0, 0.0, 0.8]])).any()
+
+
+def test_with_no_unknown_band_every_missing_return_is_background():
+    """unknown_pixels=0: the pixels the low sensor lost off the top face count as background, so
+    the interior they look into is seen and no longer hidden (scipy's 0 iterations would dilate
+    the whole image instead)."""
+    low = np.array([3.0 * np.cos(np.radians(5)), 0.0, 3.0 * np.sin(np.radians(5))])
+    p, o = _scans([BLOCK], ABOVE + [tuple(low)])
+    keep = ~((o == low).all(1) & (p[:, 2] > 0.2 - 1e-6))
+    m = 3 ** 0.5 / R
+    banded = hidden_voxels(p[keep], o[keep], R, _spacing(p), m)
+    bare = hidden_voxels(p[keep], o[keep], R, _spacing(p), m, unknown_pixels=0)
+    assert bare.sum() < banded.sum()
+    assert not bare[banded].all()
