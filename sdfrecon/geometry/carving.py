@@ -124,7 +124,7 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
 
 
 def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
-                 *, block_hidden: bool = True, unknown_pixels: int = 4, hidden_erode: int = 0,
+                 *, block_hidden: bool = False, unknown_pixels: int = 4, hidden_erode: int = 0,
                  carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
     """The carving of a point cloud, with what a scan's view rays (``rays``: a
     :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels

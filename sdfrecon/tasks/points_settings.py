@@ -88,16 +88,15 @@ class ScanFitSettings:
     passing a surface no sensor saw is nearer to it than to any point, and the full bound pushes
     that surface off (a joint comes apart). The last three were measured on the dev shapes on
     2026-12-24 and left at their defaults (BENCHMARKS.md, the scans' dev table); ``carve_rays``:
-    voxels these segments cross are outside in the carving grid; ``block_hidden`` (off: a wash on the
-dev shapes, README): the carving's flood does not enter the voxels hidden behind the seen surface
-from every sensor
-(:mod:`sdfrecon.geometry.visibility`: a solid seen from one side is not hollowed out through
-its unseen side; needs at most 64 distinct origins), a sensor's pixel without a return counting
-as unknown within ``unknown_pixels`` pixels of a return (a lost grazing return) and as
-background beyond; ``hidden_bound``: the free-space bound holds in those voxels too (false:
-none there, the data's distance saying nothing about a surface no sensor saw); ``hidden_erode``:
-the hidden voxels eroded by this many voxels first (the flood may enter a hidden rim that thin,
-as under a plate seen from one side); ``residual``: a grid of offsets on
+    voxels these segments cross are outside in the carving grid; ``block_hidden`` (off: a wash on
+    the dev shapes, README): the carving's flood does not enter the voxels hidden behind the seen
+    surface from every sensor (:mod:`sdfrecon.geometry.visibility`: a solid seen from one side is
+    not hollowed out through its unseen side; needs at most 64 distinct origins), a sensor's pixel
+    without a return counting as unknown within ``unknown_pixels`` pixels of a return (a lost
+    grazing return) and as background beyond; ``hidden_bound``: the free-space bound holds in
+    those voxels too (false: none there, the data's distance saying nothing about a surface no
+    sensor saw); ``hidden_erode``: the hidden voxels eroded by this many voxels first (the flood
+    may enter a hidden rim that thin); ``residual``: a grid of offsets on
     the SDF MLP (``model.sdf.residual_resolution``) moves, within ``task.train.residual_support``
     cells of the data, on a scan only, and stays off elsewhere (clean samples: the MLP alone)."""
 

@@ -135,13 +135,13 @@ def test_scan_carving_walls_the_flood_and_adds_the_crossed_voxels_only_when_aske
     s = _spacing(p)
     rays = ViewRays(p, o, stop=3 * s)
     inner = torch.tensor([[0.0, 0.0, 0.0]])
-    walled, crossed = scan_carving(cKDTree(p), 5 * s, R, rays, s, s)
+    walled, crossed = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True)
     assert walled.blocked is not None and not walled.outside(inner).any()
     assert crossed is not None and walled.grid[crossed].all()
-    leaky, none = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=False, carve_rays=False)
+    leaky, none = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, carve_rays=False)  # the default: no walls
     assert leaky.blocked is None and none is None and leaky.outside(inner).all()
     assert scan_carving(cKDTree(p), 5 * s, R, None, s, s)[1] is None
-    kept, asked = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, carve_rays=False, want_crossed=True)
+    kept, asked = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, carve_rays=False, want_crossed=True)
     assert asked is not None and asked.any() and (asked == crossed).all()
     assert kept.unknown(inner).all() and not walled.unknown(torch.tensor([[0.0, 0.0, 0.8]])).any()
 
