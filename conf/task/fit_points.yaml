@@ -93,6 +93,9 @@ task:
       hidden_bound: true      # the free-space bound in the hidden voxels too (false: none there)
       hidden_erode: 0         # the hidden voxels eroded by this many voxels first (the flood enters a rim that thin;
                               # 2 on the dev stool from above: 0.437% -> 0.463%, 4 components)
+      hidden_enclosed: 0.5    # a hidden voxel walls the flood only where this share of its 26 rays meets the data through
+                              # hidden space (0: every hidden voxel): a solid's unseen inside is enclosed from above and
+                              # around, a plate's unseen shadow from above alone (sdfrecon/geometry/visibility.py)
       residual: true          # the grid of offsets (model/sdf=geometric_residual) moves on a scan only; elsewhere it is
                               # off and the network is the MLP's (clean samples at 60 s: the cow 0.058% -> 0.075%, the
                               # nut 0.063% -> 0.098% with it on; a scan's stool of rods 2 -> 1 component)

@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 from torch import Tensor
 
 from sdfrecon.config.errors import ConfigError
-from sdfrecon.geometry.visibility import hidden_voxels, voxel_centres
+from sdfrecon.geometry.visibility import enclosure, hidden_voxels, voxel_centres
 
 
 @dataclass
@@ -125,19 +125,27 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
 
 def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
                  *, block_hidden: bool = False, unknown_pixels: int = 4, hidden_erode: int = 0,
-                 carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
+                 hidden_enclosed: float = 0.0, carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
     """The carving of a point cloud, with what a scan's view rays (``rays``: a
     :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels
     hidden from every sensor wall the flood (:func:`~sdfrecon.geometry.visibility.hidden_voxels`,
     a centre hidden when more than half a voxel's diagonal and ``reach`` behind the seen depth;
-    eroded ``hidden_erode`` voxels first); with ``carve_rays``, the free voxels a segment crosses
+    kept where at least ``hidden_enclosed`` of its rays meet the voxels within ``clearance`` (at
+    least a voxel) of the data through hidden ones, :func:`~sdfrecon.geometry.visibility.enclosure`;
+    then eroded ``hidden_erode`` voxels); with ``carve_rays``, the free voxels a segment crosses
     are outside whether or not the flood reached them. Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
     ``want_crossed``). Distances in network units."""
     walls = None
     if rays is not None and block_hidden:
+        centres = voxel_centres(resolution)
         walls = hidden_voxels(rays.points, rays.origins, resolution, spacing, 3 ** 0.5 / resolution + reach,
-                              unknown_pixels=unknown_pixels)
+                              unknown_pixels=unknown_pixels, centres=centres)
+        if walls is not None and hidden_enclosed > 0:
+            # a plate's shadow is enclosed from one side only: the flood may run under it
+            near = np.isfinite(tree.query(centres, distance_upper_bound=max(clearance, 2.0 / resolution),
+                                          workers=-1)[0]).reshape(walls.shape)
+            walls &= enclosure(near, walls & ~near) >= hidden_enclosed
         if walls is not None and hidden_erode:
             walls = ndimage.binary_erosion(walls, iterations=hidden_erode)
     carving = OutsideCarving(tree, clearance, resolution, walls)

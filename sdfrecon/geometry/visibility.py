@@ -126,3 +126,43 @@ def hidden_voxels(points: np.ndarray, origins: np.ndarray, resolution: int, spac
         shadowed[idx[d > dn + margin]] = True
         seen[idx[d < dn - margin]] = True                           # the ray went on to a point
     return (shadowed & ~seen).reshape(r, r, r)
+
+
+#: the 26 directions of a voxel's neighbourhood, the rays :func:`enclosure` casts
+DIRECTIONS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
+
+
+def enclosure(surface: np.ndarray, transparent: np.ndarray) -> np.ndarray:
+    """(R, R, R) float in [0, 1]: for each voxel, the share of the 26 rays it casts (one per
+    neighbour direction, in voxel steps) that meet a ``surface`` voxel having crossed only
+    ``transparent`` ones (a ray that leaves the box, or enters a voxel neither, is open).
+
+    ``surface``, ``transparent``: (R, R, R) bool, e.g. the voxels near the data and the voxels no
+    sensor saw. A solid seen from above encloses its interior from above and around (~2/3 of the
+    rays), while the space under a plate seen from above is enclosed from above alone (~1/3): the
+    share tells the unseen inside of a solid from the unseen shadow of a sheet."""
+    if surface.shape != transparent.shape or surface.ndim != 3:
+        raise ValueError(f"surface {surface.shape} and transparent {transparent.shape}: want the same (R, R, R)")
+    total = np.zeros(surface.shape, np.float32)
+    for d in DIRECTIONS:
+        a = int(np.flatnonzero(d)[0])                 # sweep along the first axis the ray moves on
+        s = np.moveaxis(surface, a, 0)
+        t = np.moveaxis(transparent, a, 0)
+        step = int(d[a])
+        rest = [int(c) for i, c in enumerate(d) if i != a]
+        hit = np.zeros(s.shape, bool)
+        n = s.shape[0]
+        order = range(n - 2, -1, -1) if step > 0 else range(1, n)
+        for i in order:                               # hit[i] from the slice the ray steps into
+            nxt = s[i + step] | (t[i + step] & hit[i + step])
+            hit[i] = _shift2(nxt, rest[0], rest[1])
+        total += np.moveaxis(hit, 0, a)
+    return total / len(DIRECTIONS)
+
+
+def _shift2(m: np.ndarray, dj: int, dk: int) -> np.ndarray:
+    """out[j, k] = m[j + dj, k + dk] (False beyond the edge), for dj, dk in {-1, 0, 1}."""
+    out = np.zeros_like(m)
+    J, K = m.shape
+    out[max(0, -dj):J - max(0, dj), max(0, -dk):K - max(0, dk)] = m[max(0, dj):J - max(0, -dj), max(0, dk):K - max(0, -dk)]
+    return out

@@ -112,7 +112,7 @@ class PointFitter(CheckpointMixin):
         self.carving, crossed = scan_carving(
             self.tree, c.clearance * self.spacing, c.resolution, self.rays, self.spacing, self.reach,
             block_hidden=sc.block_hidden, unknown_pixels=sc.unknown_pixels, hidden_erode=sc.hidden_erode,
-            carve_rays=sc.carve_rays, want_crossed=rays_sign) if c.clearance else (None, None)
+            hidden_enclosed=sc.hidden_enclosed, carve_rays=sc.carve_rays, want_crossed=rays_sign) if c.clearance else (None, None)
         self.hidden = None if self.carving is None else self.carving.blocked  # voxels hidden from every sensor
         # what signs the bound behind the points (None: the carving)
         self.behind_grid = torch.as_tensor(crossed, device=self.device) if rays_sign and crossed is not None else None

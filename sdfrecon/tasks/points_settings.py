@@ -96,7 +96,10 @@ class ScanFitSettings:
     grazing return) and as background beyond; ``hidden_bound``: the free-space bound holds in
     those voxels too (false: none there, the data's distance saying nothing about a surface no
     sensor saw); ``hidden_erode``: the hidden voxels eroded by this many voxels first (the flood
-    may enter a hidden rim that thin); ``residual``: a grid of offsets on
+    may enter a hidden rim that thin); ``hidden_enclosed``: a hidden voxel walls the flood only where
+    at least this share of its 26 rays meets the data through hidden space
+    (:func:`~sdfrecon.geometry.visibility.enclosure`; 0: every hidden voxel): a solid's unseen
+    inside is enclosed from above and around, a plate's unseen shadow from above alone; ``residual``: a grid of offsets on
     the SDF MLP (``model.sdf.residual_resolution``) moves, within ``task.train.residual_support``
     cells of the data, on a scan only, and stays off elsewhere (clean samples: the MLP alone)."""
 
@@ -117,6 +120,7 @@ class ScanFitSettings:
     unknown_pixels: int = 4
     hidden_bound: bool = True
     hidden_erode: int = 0
+    hidden_enclosed: float = 0.5
     residual: bool = True
 
     def __post_init__(self) -> None:
@@ -129,6 +133,7 @@ class ScanFitSettings:
         require_int(p + "behind_samples", self.behind_samples, 0)
         require_int(p + "unknown_pixels", self.unknown_pixels, 0)
         require_int(p + "hidden_erode", self.hidden_erode, 0)
+        set_frozen(self, "hidden_enclosed", require_number(p + "hidden_enclosed", self.hidden_enclosed, 0.0, 1.0))
         set_frozen(self, "behind_depth", require_number(p + "behind_depth", self.behind_depth, open_low=True,
                                                         hint="noise or spacing multiples"))
         if self.behind_sign not in BEHIND_SIGNS:
