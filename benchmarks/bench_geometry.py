@@ -251,6 +251,9 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    # ... where 40% or 60% of them do
                    "block_hidden_enclosed0.4": ["task.train.scan.block_hidden=true", "task.train.scan.hidden_enclosed=0.4"],
                    "block_hidden_enclosed0.6": ["task.train.scan.block_hidden=true", "task.train.scan.hidden_enclosed=0.6"],
+                   # with the enclosed walls: no free-space bound in them (the data's distance says nothing there)
+                   "block_hidden_enclosed_unbound": ["task.train.scan.block_hidden=true",
+                                                     "task.train.scan.hidden_bound=false"],
                    # every hidden voxel walls the flood (measured 2026-12-25, before hidden_enclosed)
                    "block_hidden_all": ["task.train.scan.block_hidden=true", "task.train.scan.hidden_enclosed=0"],
                    # with every hidden voxel a wall: a sensor's missing returns unknown within 2 or 8 pixels of a
@@ -261,7 +264,7 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "block_hidden_erode2": _ALL + ["task.train.scan.hidden_erode=2"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
 for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp",
-              "block_hidden", "block_hidden_all"):  # over the sphere too
+              "block_hidden", "block_hidden_all", "block_hidden_enclosed_unbound"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

@@ -1,5 +1,6 @@
 """What a scan's sensors could not see (sdfrecon/geometry/visibility.py): shadows, rays seen
-through, grazing losses, the carving's walls, the moving sensor refused."""
+through, grazing losses, the carving's walls, the moving sensor refused, the enclosure that tells
+a solid's unseen inside from a plate's unseen shadow."""
 from __future__ import annotations
 
 import numpy as np
@@ -9,7 +10,7 @@ from scipy.spatial import cKDTree
 
 from sdfrecon.geometry.carving import OutsideCarving, scan_carving
 from sdfrecon.geometry.view_rays import ViewRays
-from sdfrecon.geometry.visibility import MAX_SENSORS, hidden_voxels, sensors_of, voxel_centres
+from sdfrecon.geometry.visibility import DIRECTIONS, MAX_SENSORS, enclosure, hidden_voxels, sensors_of, voxel_centres
 
 R = 32
 
@@ -158,3 +159,66 @@ def test_with_no_unknown_band_every_missing_return_is_background():
     bare = hidden_voxels(p[keep], o[keep], R, _spacing(p), m, unknown_pixels=0)
     assert bare.sum() < banded.sum()
     assert not bare[banded].all()
+
+
+def _shell(lo: int, hi: int, bottom: bool = True) -> np.ndarray:
+    """The faces of the voxel box [lo, hi]³ of an R³ grid (without the bottom face z = lo if not ``bottom``)."""
+    s = np.zeros((R, R, R), bool)
+    s[lo:hi + 1, lo:hi + 1, lo:hi + 1] = True
+    s[lo + 1:hi, lo + 1:hi, lo + 1:hi] = False
+    if not bottom:
+        s[lo + 1:hi, lo + 1:hi, lo] = False
+    return s
+
+
+def test_enclosure_of_a_closed_box_an_open_dome_and_a_plates_shadow():
+    """Inside a closed shell every ray meets it; inside a dome open below most do (all but those
+    leaving through the opening); under a wide plate only the rays that climb (9 of 26) do, and
+    far from everything none."""
+    every = np.ones((R, R, R), bool)
+    assert DIRECTIONS.shape == (26, 3) and len({tuple(d) for d in DIRECTIONS}) == 26
+    box = enclosure(_shell(8, 23), every)
+    assert box[16, 16, 16] == 1.0 and box[12, 20, 9] == 1.0
+    dome = enclosure(_shell(8, 23, bottom=False), every)
+    assert 0.6 < dome[16, 16, 16] < 1.0
+    plate = np.zeros((R, R, R), bool)
+    plate[2:30, 2:30, 20] = True
+    under = enclosure(plate, every)
+    assert under[16, 16, 14] == pytest.approx(9 / 26)
+    assert under[16, 16, 26] == pytest.approx(9 / 26)  # above it: the rays that fall
+    assert enclosure(np.zeros((R, R, R), bool), every).max() == 0.0
+
+
+def test_a_ray_that_enters_a_seen_voxel_is_open():
+    """The rays meet the shell only through transparent (hidden) voxels: with the inside of the box
+    seen, a voxel next to a face is enclosed by that face alone."""
+    shell = _shell(8, 23)
+    hidden = np.zeros((R, R, R), bool)
+    e = enclosure(shell, hidden)
+    assert e[9, 16, 16] == pytest.approx(9 / 26)  # the 9 rays whose first step lands on the face x = 8
+    assert e[16, 16, 16] == 0.0
+    with pytest.raises(ValueError, match="same"):
+        enclosure(shell, hidden[:8])
+
+
+def test_the_shadow_of_a_plate_is_released_from_the_walls_but_not_a_solids_inside():
+    """A block and a wide thin plate scanned from above: every hidden voxel a wall
+    (hidden_enclosed=0) keeps the flood from the plate's shadow; at 0.5 the shadow is flooded,
+    the block's inside stays walled."""
+    plate = (np.array([-0.9, -0.9, 0.55]), np.array([0.9, -0.45, 0.6]))
+    block = (np.array([-0.4, 0.0, -0.3]), np.array([0.4, 0.8, 0.2]))
+    p, o = _scans([block, plate], ABOVE)
+    s = _spacing(p)
+    rays = ViewRays(p, o, stop=3 * s)
+    every, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, carve_rays=False)
+    enclosed, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, hidden_enclosed=0.5,
+                               carve_rays=False)
+    c = voxel_centres(R).reshape(R, R, R, 3)
+    shadow = (c[..., 1] < -0.5) & (c[..., 1] > -0.85) & (c[..., 2] < 0.5) & (np.abs(c[..., 0]) < 0.8)
+    inside = (np.abs(c[..., 0]) < 0.35) & (c[..., 1] > 0.05) & (c[..., 1] < 0.75) & (np.abs(c[..., 2] + 0.05) < 0.2)
+    walled = every.blocked & shadow
+    assert walled.sum() > 100 and not every.grid[walled].any()        # the low sensors see under its rim only
+    assert not (enclosed.blocked & shadow).any() and enclosed.grid[shadow].all()
+    assert every.blocked[inside].all() and enclosed.blocked[inside].all()
+    assert not every.grid[inside].any() and not enclosed.grid[inside].any()
+    assert enclosed.blocked.sum() < every.blocked.sum()
