@@ -42,17 +42,20 @@ class OutsideCarving:
 
     ``tree``: a k-d tree over the points (network units); ``clearance``: the free voxels' minimum
     distance to the data (network units, > 0); ``resolution``: voxels per axis (≥ 8); ``blocked``:
-    (R, R, R) bool voxels the flood does not enter (None: none)."""
+    (R, R, R) bool voxels the flood does not enter (None: none); ``unbounded``: (R, R, R) bool
+    voxels where the free-space term sets no bound unless the flood reached them (None: none)."""
 
     tree: cKDTree
     clearance: float
     resolution: int = 64
     blocked: np.ndarray | None = field(default=None, repr=False)  # (R, R, R) bool: voxels the flood may not enter
+    unbounded: np.ndarray | None = field(default=None, repr=False)  # (R, R, R) bool: where no free-space bound holds
     clearance_used: float = field(init=False)              # the ladder's choice (see __post_init__)
     grid: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True outside
     free: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True beyond the clearance
     _grid_t: Tensor | None = field(init=False, default=None, repr=False)
     _blocked_t: Tensor | None = field(init=False, default=None, repr=False)
+    _unbounded_t: Tensor | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         if isinstance(self.resolution, bool) or not isinstance(self.resolution, int) or self.resolution < 8:
@@ -105,6 +108,15 @@ class OutsideCarving:
             self._blocked_t = torch.as_tensor(self.blocked, device=x.device)
         return in_voxels(self._blocked_t, x) & ~self.outside(x)
 
+    def unbound(self, x: Tensor) -> Tensor:
+        """Whether each sample x (N, 3), network units, lies in an ``unbounded`` voxel the grid does
+        not call outside: (N,) bool, all False without ``unbounded``."""
+        if self.unbounded is None:
+            return torch.zeros(len(x), dtype=torch.bool, device=x.device)
+        if self._unbounded_t is None or self._unbounded_t.device != x.device:
+            self._unbounded_t = torch.as_tensor(self.unbounded, device=x.device)
+        return in_voxels(self._unbounded_t, x) & ~self.outside(x)
+
     def outside(self, x: Tensor) -> Tensor:
         """Whether each sample x (N, 3), network units, lies in an outside voxel: (N,) bool (points
         beyond the box count as outside)."""
@@ -125,30 +137,35 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
 
 def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
                  *, block_hidden: bool = False, unknown_pixels: int = 4, hidden_erode: int = 0,
-                 hidden_enclosed: float = 0.0, carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
+                 hidden_enclosed: float = 0.0, bound_enclosed: float = 0.0, carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
     """The carving of a point cloud, with what a scan's view rays (``rays``: a
     :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels
     hidden from every sensor wall the flood (:func:`~sdfrecon.geometry.visibility.hidden_voxels`,
     a centre hidden when more than half a voxel's diagonal and ``reach`` behind the seen depth;
     kept where at least ``hidden_enclosed`` of its rays meet the voxels within ``clearance`` (at
     least a voxel) of the data through hidden ones, :func:`~sdfrecon.geometry.visibility.enclosure`;
-    then eroded ``hidden_erode`` voxels); with ``carve_rays``, the free voxels a segment crosses
+    then eroded ``hidden_erode`` voxels; those of them enclosed less than ``bound_enclosed`` get no
+    free-space bound, :meth:`OutsideCarving.unbound`: 0 none of them, above 1 all); with ``carve_rays``, the free voxels a segment crosses
     are outside whether or not the flood reached them. Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
     ``want_crossed``). Distances in network units."""
-    walls = None
+    walls = unbounded = None
     if rays is not None and block_hidden:
         centres = voxel_centres(resolution)
         walls = hidden_voxels(rays.points, rays.origins, resolution, spacing, 3 ** 0.5 / resolution + reach,
                               unknown_pixels=unknown_pixels, centres=centres)
-        if walls is not None and hidden_enclosed > 0:
+        shut = None
+        if walls is not None and (hidden_enclosed > 0 or 0 < bound_enclosed <= 1):
             # a plate's shadow is enclosed from one side only: the flood may run under it
             near = np.isfinite(tree.query(centres, distance_upper_bound=max(clearance, 2.0 / resolution),
                                           workers=-1)[0]).reshape(walls.shape)
-            walls &= enclosure(near, walls & ~near) >= hidden_enclosed
+            shut = enclosure(near, walls & ~near)
+            walls &= shut >= hidden_enclosed
         if walls is not None and hidden_erode:
             walls = ndimage.binary_erosion(walls, iterations=hidden_erode)
-    carving = OutsideCarving(tree, clearance, resolution, walls)
+        if walls is not None and bound_enclosed > 0:
+            unbounded = walls.copy() if shut is None or bound_enclosed > 1 else walls & (shut < bound_enclosed)
+    carving = OutsideCarving(tree, clearance, resolution, walls, unbounded)
     crossed = carving.free & rays.crossed(resolution) if rays is not None and (carve_rays or want_crossed) else None
     if crossed is not None and carve_rays:
         carving.grid |= crossed

@@ -112,8 +112,8 @@ class PointFitter(CheckpointMixin):
         self.carving, crossed = scan_carving(
             self.tree, c.clearance * self.spacing, c.resolution, self.rays, self.spacing, self.reach,
             block_hidden=sc.block_hidden, unknown_pixels=sc.unknown_pixels, hidden_erode=sc.hidden_erode,
-            hidden_enclosed=sc.hidden_enclosed, carve_rays=sc.carve_rays, want_crossed=rays_sign) if c.clearance else (None, None)
-        self.hidden = None if self.carving is None else self.carving.blocked  # voxels hidden from every sensor
+            hidden_enclosed=sc.hidden_enclosed, bound_enclosed=sc.bound_enclosed if sc.hidden_bound else 2.0,
+            carve_rays=sc.carve_rays, want_crossed=rays_sign) if c.clearance else (None, None)
         # what signs the bound behind the points (None: the carving)
         self.behind_grid = torch.as_tensor(crossed, device=self.device) if rays_sign and crossed is not None else None
         # the grids' learning rate is this times lr (the dense grids, or an MLP's grid of offsets)
@@ -153,18 +153,18 @@ class PointFitter(CheckpointMixin):
             self.oriented = True
 
     def _unbound(self, x: Tensor) -> Tensor | None:
-        """(N,) bool: samples x (N, 3) hidden from every sensor, left unbounded (``scan.hidden_bound`` false; else None)."""
-        return None if self.hidden is None or self.train.scan.hidden_bound else self.carving.unknown(x)
+        """(N,) bool: samples x (N, 3) hidden and unbounded (``scan.hidden_bound``, ``bound_enclosed``), or None."""
+        return None if self.carving is None or self.carving.unbounded is None else self.carving.unbound(x)
 
     def describe_scan(self) -> dict[str, float]:
         """What the fit read off a scan's points and origins (empty without them): the noise
         estimated across the surface and the point spacing (input units), the share of trusted
         normals, of usable view segments and of the box hidden from every sensor (if computed)."""
-        if self.rays is None:
-            return {}
-        return {"noise": self.noise / self.norm.scale, "spacing": self.spacing / self.norm.scale,
-                "normals_trusted": self.trusted_share, "rays_usable": self.rays.usable,
-                **({} if self.hidden is None else {"hidden_frac": float(self.hidden.mean())})}
+        walls = None if self.carving is None or self.rays is None else self.carving.blocked
+        return {} if self.rays is None else {
+            "noise": self.noise / self.norm.scale, "spacing": self.spacing / self.norm.scale,
+            "normals_trusted": self.trusted_share, "rays_usable": self.rays.usable,
+            **({} if walls is None else {"hidden_frac": float(walls.mean())})}
 
     # -- initialisation ----------------------------------------------------------------------
     def pretrain_sphere(self) -> None:

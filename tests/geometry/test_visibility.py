@@ -222,3 +222,21 @@ def test_the_shadow_of_a_plate_is_released_from_the_walls_but_not_a_solids_insid
     assert every.blocked[inside].all() and enclosed.blocked[inside].all()
     assert not every.grid[inside].any() and not enclosed.grid[inside].any()
     assert enclosed.blocked.sum() < every.blocked.sum()
+
+
+def test_the_bound_is_lifted_only_in_walls_enclosed_less_than_bound_enclosed():
+    """bound_enclosed: 0 keeps the free-space bound in every wall, above 1 lifts it in all of them,
+    0.9 only where the walls are not enclosed all around (the block seen from above and below: its
+    deep inside keeps it)."""
+    p, o = _scans([BLOCK], ABOVE + [(x, y, -z) for x, y, z in ABOVE[:2]])
+    s = _spacing(p)
+    rays = ViewRays(p, o, stop=3 * s)
+    deep = torch.tensor([[0.0, 0.0, -0.05]])
+    kw = dict(block_hidden=True, hidden_enclosed=0.5, carve_rays=False)
+    bounded, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, **kw)
+    assert bounded.unbounded is None and not bounded.unbound(deep).any()
+    lifted, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, bound_enclosed=2.0, **kw)
+    assert (lifted.unbounded == lifted.blocked).all() and lifted.unbound(deep).all()
+    part, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, bound_enclosed=0.9, **kw)
+    assert not part.unbound(deep).any() and not (part.unbounded & ~part.blocked).any()
+    assert 0 < part.unbounded.sum() < part.blocked.sum()

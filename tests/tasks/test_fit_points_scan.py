@@ -58,12 +58,12 @@ def test_the_space_under_a_dome_seen_from_above_is_hidden_and_walls_the_carvings
     f = build_fitter(cfg_for(path, "task.train.scan.block_hidden=true"), torch.device("cpu"))
     under, above = f.norm.to_net(np.array([[0.0, 0.0, 0.6]])), f.norm.to_net(np.array([[0.0, 0.0, 1.6]]))
     x = torch.as_tensor(np.concatenate([under, above]), dtype=torch.float32)
-    assert f.hidden is not None and 0 < f.describe_scan()["hidden_frac"] < 0.5
-    assert in_voxels(torch.as_tensor(f.hidden), x).tolist() == [True, False]
+    assert f.carving.blocked is not None and 0 < f.describe_scan()["hidden_frac"] < 0.5
+    assert in_voxels(torch.as_tensor(f.carving.blocked), x).tolist() == [True, False]
     assert f.carving.outside(x).tolist() == [False, True]
     assert f._unbound(x) is None  # hidden_bound true: every sample bounded
     leaky = build_fitter(cfg_for(path), torch.device("cpu"))
-    assert leaky.hidden is None and "hidden_frac" not in leaky.describe_scan()
+    assert leaky.carving.blocked is None and "hidden_frac" not in leaky.describe_scan()
     assert leaky.carving.outside(x).tolist() == [True, True]  # the flood ran in under the dome
     g = build_fitter(cfg_for(path, "task.train.scan.block_hidden=true", "task.train.scan.hidden_bound=false"),
                      torch.device("cpu"))
