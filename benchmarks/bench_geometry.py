@@ -254,8 +254,8 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    # with the enclosed walls: no free-space bound in them (the data's distance says nothing there)
                    "block_hidden_enclosed_unbound": ["task.train.scan.block_hidden=true",
                                                      "task.train.scan.hidden_bound=false"],
-                   # with the enclosed walls: the bound only in those enclosed at least 0.9 (a solid's inside)
-                   "block_hidden_bound0.9": ["task.train.scan.block_hidden=true", "task.train.scan.bound_enclosed=0.9"],
+                   # with the enclosed walls: the bound only in those 12 spacings or more from the data (deep inside)
+                   "block_hidden_depth12": ["task.train.scan.block_hidden=true", "task.train.scan.bound_depth=12"],
                    # every hidden voxel walls the flood (measured 2026-12-25, before hidden_enclosed)
                    "block_hidden_all": ["task.train.scan.block_hidden=true", "task.train.scan.hidden_enclosed=0"],
                    # with every hidden voxel a wall: a sensor's missing returns unknown within 2 or 8 pixels of a

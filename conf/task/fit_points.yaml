@@ -96,7 +96,8 @@ task:
       hidden_enclosed: 0.5    # a hidden voxel walls the flood only where this share of its 26 rays meets the data through
                               # hidden space (0: every hidden voxel): a solid's unseen inside is enclosed from above and
                               # around, a plate's unseen shadow from above alone (sdfrecon/geometry/visibility.py)
-      bound_enclosed: 0.0     # with hidden_bound: the bound holds only in the walls enclosed at least this much (0: all)
+      bound_depth: 0.0        # with hidden_bound: the bound holds only in the walls farther than this many point spacings
+                              # from the data (0: in all of them)
       residual: true          # the grid of offsets (model/sdf=geometric_residual) moves on a scan only; elsewhere it is
                               # off and the network is the MLP's (clean samples at 60 s: the cow 0.058% -> 0.075%, the
                               # nut 0.063% -> 0.098% with it on; a scan's stool of rods 2 -> 1 component)

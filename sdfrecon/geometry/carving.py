@@ -137,15 +137,15 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
 
 def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
                  *, block_hidden: bool = False, unknown_pixels: int = 4, hidden_erode: int = 0,
-                 hidden_enclosed: float = 0.0, bound_enclosed: float = 0.0, carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
+                 hidden_enclosed: float = 0.0, bound_depth: float = 0.0, carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
     """The carving of a point cloud, with what a scan's view rays (``rays``: a
     :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels
     hidden from every sensor wall the flood (:func:`~sdfrecon.geometry.visibility.hidden_voxels`,
     a centre hidden when more than half a voxel's diagonal and ``reach`` behind the seen depth;
     kept where at least ``hidden_enclosed`` of its rays meet the voxels within ``clearance`` (at
     least a voxel) of the data through hidden ones, :func:`~sdfrecon.geometry.visibility.enclosure`;
-    then eroded ``hidden_erode`` voxels; those of them enclosed less than ``bound_enclosed`` get no
-    free-space bound, :meth:`OutsideCarving.unbound`: 0 none of them, above 1 all); with ``carve_rays``, the free voxels a segment crosses
+    then eroded ``hidden_erode`` voxels; those of them whose centre lies within ``bound_depth`` of
+    the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all); with ``carve_rays``, the free voxels a segment crosses
     are outside whether or not the flood reached them. Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
     ``want_crossed``). Distances in network units."""
@@ -154,17 +154,18 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
         centres = voxel_centres(resolution)
         walls = hidden_voxels(rays.points, rays.origins, resolution, spacing, 3 ** 0.5 / resolution + reach,
                               unknown_pixels=unknown_pixels, centres=centres)
-        shut = None
-        if walls is not None and (hidden_enclosed > 0 or 0 < bound_enclosed <= 1):
+        if walls is not None and hidden_enclosed > 0:
             # a plate's shadow is enclosed from one side only: the flood may run under it
             near = np.isfinite(tree.query(centres, distance_upper_bound=max(clearance, 2.0 / resolution),
                                           workers=-1)[0]).reshape(walls.shape)
-            shut = enclosure(near, walls & ~near)
-            walls &= shut >= hidden_enclosed
+            walls &= enclosure(near, walls & ~near) >= hidden_enclosed
         if walls is not None and hidden_erode:
             walls = ndimage.binary_erosion(walls, iterations=hidden_erode)
-        if walls is not None and bound_enclosed > 0:
-            unbounded = walls.copy() if shut is None or bound_enclosed > 1 else walls & (shut < bound_enclosed)
+        if walls is not None and bound_depth > 0:
+            # near the data a wall is the unseen side of a seen surface (a plate's underside): no bound
+            # says where it lies; deep inside, the bound keeps that side from caving in
+            unbounded = walls.copy() if not np.isfinite(bound_depth) else walls & np.isfinite(tree.query(
+                centres, distance_upper_bound=bound_depth, workers=-1)[0]).reshape(walls.shape)
     carving = OutsideCarving(tree, clearance, resolution, walls, unbounded)
     crossed = carving.free & rays.crossed(resolution) if rays is not None and (carve_rays or want_crossed) else None
     if crossed is not None and carve_rays:

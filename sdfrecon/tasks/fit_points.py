@@ -112,7 +112,7 @@ class PointFitter(CheckpointMixin):
         self.carving, crossed = scan_carving(
             self.tree, c.clearance * self.spacing, c.resolution, self.rays, self.spacing, self.reach,
             block_hidden=sc.block_hidden, unknown_pixels=sc.unknown_pixels, hidden_erode=sc.hidden_erode,
-            hidden_enclosed=sc.hidden_enclosed, bound_enclosed=sc.bound_enclosed if sc.hidden_bound else 2.0,
+            hidden_enclosed=sc.hidden_enclosed, bound_depth=sc.bound_depth * self.spacing if sc.hidden_bound else np.inf,
             carve_rays=sc.carve_rays, want_crossed=rays_sign) if c.clearance else (None, None)
         # what signs the bound behind the points (None: the carving)
         self.behind_grid = torch.as_tensor(crossed, device=self.device) if rays_sign and crossed is not None else None
@@ -153,7 +153,7 @@ class PointFitter(CheckpointMixin):
             self.oriented = True
 
     def _unbound(self, x: Tensor) -> Tensor | None:
-        """(N,) bool: samples x (N, 3) hidden and unbounded (``scan.hidden_bound``, ``bound_enclosed``), or None."""
+        """(N,) bool: samples x (N, 3) hidden and unbounded (``scan.hidden_bound``, ``bound_depth``), or None."""
         return None if self.carving is None or self.carving.unbounded is None else self.carving.unbound(x)
 
     def describe_scan(self) -> dict[str, float]:

@@ -100,8 +100,8 @@ class ScanFitSettings:
     at least this share of its 26 rays meets the data through hidden space
     (:func:`~sdfrecon.geometry.visibility.enclosure`; 0: every hidden voxel): a solid's unseen
     inside is enclosed from above and around, a plate's unseen shadow from above alone;
-    ``bound_enclosed``: with ``hidden_bound``, the bound holds only in the walls enclosed at least
-    this much (0: in all of them); ``residual``: a grid of offsets on
+    ``bound_depth``: with ``hidden_bound``, the bound holds only in the walls farther than this
+    many point spacings from the data (0: in all of them); ``residual``: a grid of offsets on
     the SDF MLP (``model.sdf.residual_resolution``) moves, within ``task.train.residual_support``
     cells of the data, on a scan only, and stays off elsewhere (clean samples: the MLP alone)."""
 
@@ -123,7 +123,7 @@ class ScanFitSettings:
     hidden_bound: bool = True
     hidden_erode: int = 0
     hidden_enclosed: float = 0.5
-    bound_enclosed: float = 0.0
+    bound_depth: float = 0.0
     residual: bool = True
 
     def __post_init__(self) -> None:
@@ -137,7 +137,8 @@ class ScanFitSettings:
         require_int(p + "unknown_pixels", self.unknown_pixels, 0)
         require_int(p + "hidden_erode", self.hidden_erode, 0)
         set_frozen(self, "hidden_enclosed", require_number(p + "hidden_enclosed", self.hidden_enclosed, 0.0, 1.0))
-        set_frozen(self, "bound_enclosed", require_number(p + "bound_enclosed", self.bound_enclosed, 0.0, 1.0))
+        set_frozen(self, "bound_depth", require_number(p + "bound_depth", self.bound_depth, 0.0,
+                                                       hint="point spacings"))
         set_frozen(self, "behind_depth", require_number(p + "behind_depth", self.behind_depth, open_low=True,
                                                         hint="noise or spacing multiples"))
         if self.behind_sign not in BEHIND_SIGNS:

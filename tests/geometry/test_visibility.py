@@ -224,19 +224,18 @@ def test_the_shadow_of_a_plate_is_released_from_the_walls_but_not_a_solids_insid
     assert enclosed.blocked.sum() < every.blocked.sum()
 
 
-def test_the_bound_is_lifted_only_in_walls_enclosed_less_than_bound_enclosed():
-    """bound_enclosed: 0 keeps the free-space bound in every wall, above 1 lifts it in all of them,
-    0.9 only where the walls are not enclosed all around (the block seen from above and below: its
-    deep inside keeps it)."""
-    p, o = _scans([BLOCK], ABOVE + [(x, y, -z) for x, y, z in ABOVE[:2]])
+def test_the_bound_is_lifted_only_in_walls_within_bound_depth_of_the_data():
+    """bound_depth: 0 keeps the free-space bound in every wall, inf lifts it in all of them, 0.15
+    only within 0.15 of the data (the block's deep inside keeps it, the rim under its faces not)."""
+    p, o = _scans([BLOCK], ABOVE)
     s = _spacing(p)
     rays = ViewRays(p, o, stop=3 * s)
-    deep = torch.tensor([[0.0, 0.0, -0.05]])
+    deep, rim = torch.tensor([[0.0, 0.0, -0.1]]), torch.tensor([[0.0, 0.0, 0.12]])
     kw = dict(block_hidden=True, hidden_enclosed=0.5, carve_rays=False)
     bounded, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, **kw)
     assert bounded.unbounded is None and not bounded.unbound(deep).any()
-    lifted, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, bound_enclosed=2.0, **kw)
-    assert (lifted.unbounded == lifted.blocked).all() and lifted.unbound(deep).all()
-    part, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, bound_enclosed=0.9, **kw)
-    assert not part.unbound(deep).any() and not (part.unbounded & ~part.blocked).any()
-    assert 0 < part.unbounded.sum() < part.blocked.sum()
+    lifted, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, bound_depth=np.inf, **kw)
+    assert (lifted.unbounded == lifted.blocked).all() and lifted.unbound(torch.cat([deep, rim])).all()
+    part, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, bound_depth=0.15, **kw)
+    assert part.unbound(rim).all() and not part.unbound(deep).any()
+    assert not (part.unbounded & ~part.blocked).any() and 0 < part.unbounded.sum() < part.blocked.sum()
