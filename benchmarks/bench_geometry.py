@@ -223,7 +223,7 @@ SCAN_SETTINGS = {
     "hemisphere_bare": ["dataset.camera.min_elevation_deg=0", "dataset.origins=false", "dataset.format=xyz"],
 }
 # the ablations, on the upper hemisphere (one-sided plates: where the origins matter)
-_ALL = ["task.train.scan.block_hidden=true", "task.train.scan.hidden_enclosed=0"]
+_ALL = ["task.train.scan.block_hidden=true", "task.train.scan.hidden_enclosed=0", "task.train.scan.bound_depth=0"]
 for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "no_rays": ["task.train.scan.ray_samples=0"],
                    "no_behind": ["task.train.scan.behind_samples=0"],
@@ -245,19 +245,15 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "pe4": ["model.sdf.n_frequencies=4"],
                    # the recipe before 2026-12-25: the SDF MLP alone (no grid of offsets) and every component kept
                    "mlp": ["model.sdf.residual_resolution=0", "task.mesh.min_points=0"],
-                   # the voxels hidden from every sensor wall the carving's flood (task.train.scan.block_hidden),
-                   # where at least half their rays meet the data through hidden space (hidden_enclosed=0.5)
-                   "block_hidden": ["task.train.scan.block_hidden=true"],
-                   # ... where 40% or 60% of them do
-                   "block_hidden_enclosed0.4": ["task.train.scan.block_hidden=true", "task.train.scan.hidden_enclosed=0.4"],
-                   "block_hidden_enclosed0.6": ["task.train.scan.block_hidden=true", "task.train.scan.hidden_enclosed=0.6"],
-                   # with the enclosed walls: no free-space bound in them (the data's distance says nothing there)
-                   "block_hidden_enclosed_unbound": ["task.train.scan.block_hidden=true",
-                                                     "task.train.scan.hidden_bound=false"],
-                   # with the enclosed walls: the bound only in those 12 spacings or more from the data (deep inside)
-                   "block_hidden_depth12": ["task.train.scan.block_hidden=true", "task.train.scan.bound_depth=12"],
-                   # every hidden voxel walls the flood (measured 2026-12-25, before hidden_enclosed)
-                   "block_hidden_all": ["task.train.scan.block_hidden=true", "task.train.scan.hidden_enclosed=0"],
+                   # the plain flood: no hidden voxel walls it (task.train.scan.block_hidden=false, the
+                   # default before 2026-12-25's enclosed walls)
+                   "flood": ["task.train.scan.block_hidden=false"],
+                   # the enclosed walls with the free-space bound in all of them (bound_depth=0)
+                   "block_hidden_bounded": ["task.train.scan.bound_depth=0"],
+                   # ... and in none of them (hidden_bound=false)
+                   "block_hidden_enclosed_unbound": ["task.train.scan.hidden_bound=false"],
+                   # every hidden voxel walls the flood, the bound in all of them (measured before hidden_enclosed)
+                   "block_hidden_all": _ALL,
                    # with every hidden voxel a wall: a sensor's missing returns unknown within 2 or 8 pixels of a
                    # return (default 4); no free-space bound in the hidden voxels; the hidden voxels eroded by 2
                    "block_hidden_unknown2": _ALL + ["task.train.scan.unknown_pixels=2"],
@@ -266,7 +262,7 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "block_hidden_erode2": _ALL + ["task.train.scan.hidden_erode=2"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
 for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp",
-              "block_hidden", "block_hidden_all", "block_hidden_enclosed_unbound"):  # over the sphere too
+              "flood", "block_hidden_bounded", "block_hidden_all", "block_hidden_enclosed_unbound"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

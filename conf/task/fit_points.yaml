@@ -82,12 +82,10 @@ task:
       ray_cap: null           # the bound on the segments at most this × the same (null: uncapped; a segment
                               # passing an unseen surface is nearer to it than to any point)
       carve_rays: true        # free voxels the segments cross are outside in the carving grid
-      block_hidden: false     # the carving's flood does not enter voxels hidden from every sensor (in a shadow, on no
-                              # ray that went on to a point): a solid seen from one side is not hollowed out through its
-                              # unseen side (sdfrecon/geometry/visibility.py; at most 64 distinct origins). Off: a wash
-                              # on the dev shapes (1,200 steps, Chamfer-L1: many parts over the sphere 0.182% -> 0.073%,
-                              # a ball from above 0.917% -> 0.519%; a deep container 0.309% -> 0.613% over the sphere
-                              # and 0.329% -> 0.540% from above; README: What the sensors could not see)
+      block_hidden: true      # the carving's flood does not enter voxels hidden from every sensor (in a shadow, on no
+                              # ray that went on to a point) and enclosed (hidden_enclosed): a solid seen from one side is not
+                              # hollowed out through its unseen side (sdfrecon/geometry/visibility.py; at most 64 distinct
+                              # origins; README: What the sensors could not see)
       unknown_pixels: 4       # with block_hidden: a sensor's pixel without a return: unknown within this many pixels of a return (a lost
                               # grazing return), background beyond
       hidden_bound: true      # the free-space bound in the hidden voxels too (false: none there)
@@ -96,8 +94,9 @@ task:
       hidden_enclosed: 0.5    # a hidden voxel walls the flood only where this share of its 26 rays meets the data through
                               # hidden space (0: every hidden voxel): a solid's unseen inside is enclosed from above and
                               # around, a plate's unseen shadow from above alone (sdfrecon/geometry/visibility.py)
-      bound_depth: 0.0        # with hidden_bound: the bound holds only in the walls farther than this many point spacings
-                              # from the data (0: in all of them)
+      bound_depth: 12.0       # with hidden_bound: the bound holds only in the walls farther than this many point spacings
+                              # from the data (0: in all of them): near the data a wall is the unseen side of a seen
+                              # surface (a plate's underside), deep inside the bound keeps that side from caving in
       residual: true          # the grid of offsets (model/sdf=geometric_residual) moves on a scan only; elsewhere it is
                               # off and the network is the MLP's (clean samples at 60 s: the cow 0.058% -> 0.075%, the
                               # nut 0.063% -> 0.098% with it on; a scan's stool of rods 2 -> 1 component)

@@ -136,8 +136,8 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
 
 
 def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
-                 *, block_hidden: bool = False, unknown_pixels: int = 4, hidden_erode: int = 0,
-                 hidden_enclosed: float = 0.0, bound_depth: float = 0.0, carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
+                 *, block_hidden: bool = True, unknown_pixels: int = 4, hidden_erode: int = 0,
+                 hidden_enclosed: float = 0.5, bound_depth: float = 0.0, carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
     """The carving of a point cloud, with what a scan's view rays (``rays``: a
     :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels
     hidden from every sensor wall the flood (:func:`~sdfrecon.geometry.visibility.hidden_voxels`,

@@ -88,8 +88,8 @@ class ScanFitSettings:
     passing a surface no sensor saw is nearer to it than to any point, and the full bound pushes
     that surface off (a joint comes apart). The last three were measured on the dev shapes on
     2026-12-24 and left at their defaults (BENCHMARKS.md, the scans' dev table); ``carve_rays``:
-    voxels these segments cross are outside in the carving grid; ``block_hidden`` (off: a wash on
-    the dev shapes, README): the carving's flood does not enter the voxels hidden behind the seen
+    voxels these segments cross are outside in the carving grid; ``block_hidden`` (on since
+    2026-12-25: the dev rows' mean Chamfer-L1 0.223% -> see README): the carving's flood does not enter the voxels hidden behind the seen
     surface from every sensor (:mod:`sdfrecon.geometry.visibility`: a solid seen from one side is
     not hollowed out through its unseen side; needs at most 64 distinct origins), a sensor's pixel
     without a return counting as unknown within ``unknown_pixels`` pixels of a return (a lost
@@ -118,12 +118,12 @@ class ScanFitSettings:
     behind_sign: str = "carving"
     ray_cap: float | None = None
     carve_rays: bool = True
-    block_hidden: bool = False
+    block_hidden: bool = True
     unknown_pixels: int = 4
     hidden_bound: bool = True
     hidden_erode: int = 0
     hidden_enclosed: float = 0.5
-    bound_depth: float = 0.0
+    bound_depth: float = 12.0
     residual: bool = True
 
     def __post_init__(self) -> None:

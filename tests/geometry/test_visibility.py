@@ -139,9 +139,10 @@ def test_scan_carving_walls_the_flood_and_adds_the_crossed_voxels_only_when_aske
     walled, crossed = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True)
     assert walled.blocked is not None and not walled.outside(inner).any()
     assert crossed is not None and walled.grid[crossed].all()
-    leaky, none = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, carve_rays=False)  # the default: no walls
+    leaky, none = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=False, carve_rays=False)
     assert leaky.blocked is None and none is None and leaky.outside(inner).all()
     assert scan_carving(cKDTree(p), 5 * s, R, None, s, s)[1] is None
+    assert scan_carving(cKDTree(p), 5 * s, R, rays, s, s)[0].blocked is not None  # walls by default
     kept, asked = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, carve_rays=False, want_crossed=True)
     assert asked is not None and asked.any() and (asked == crossed).all()
     assert kept.unknown(inner).all() and not walled.unknown(torch.tensor([[0.0, 0.0, 0.8]])).any()
@@ -210,7 +211,7 @@ def test_the_shadow_of_a_plate_is_released_from_the_walls_but_not_a_solids_insid
     p, o = _scans([block, plate], ABOVE)
     s = _spacing(p)
     rays = ViewRays(p, o, stop=3 * s)
-    every, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, carve_rays=False)
+    every, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, hidden_enclosed=0, carve_rays=False)
     enclosed, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, hidden_enclosed=0.5,
                                carve_rays=False)
     c = voxel_centres(R).reshape(R, R, R, 3)

@@ -51,24 +51,26 @@ def test_origins_orient_the_estimated_normals_and_give_the_ray_term(tmp_path):
 
 
 def test_the_space_under_a_dome_seen_from_above_is_hidden_and_walls_the_carvings_flood(tmp_path):
-    """One sensor above a dome: beneath it nothing was seen, so with block_hidden the flood from the
-    box's open underside is walled there instead of running up into the dome (the default, off);
-    with hidden_bound false the free-space bound leaves those voxels alone."""
+    """One sensor above a dome: beneath it nothing was seen, so with block_hidden (the default) the
+    flood from the box's open underside is walled there instead of running up into the dome; with
+    hidden_bound false the free-space bound leaves those voxels alone, and by default it does so
+    within bound_depth spacings of the data only."""
     path = half_sphere_scan(tmp_path)
-    f = build_fitter(cfg_for(path, "task.train.scan.block_hidden=true"), torch.device("cpu"))
+    f = build_fitter(cfg_for(path, "task.train.scan.bound_depth=0"), torch.device("cpu"))
     under, above = f.norm.to_net(np.array([[0.0, 0.0, 0.6]])), f.norm.to_net(np.array([[0.0, 0.0, 1.6]]))
     x = torch.as_tensor(np.concatenate([under, above]), dtype=torch.float32)
     assert f.carving.blocked is not None and 0 < f.describe_scan()["hidden_frac"] < 0.5
     assert in_voxels(torch.as_tensor(f.carving.blocked), x).tolist() == [True, False]
     assert f.carving.outside(x).tolist() == [False, True]
     assert f._unbound(x) is None  # hidden_bound true: every sample bounded
-    leaky = build_fitter(cfg_for(path), torch.device("cpu"))
+    leaky = build_fitter(cfg_for(path, "task.train.scan.block_hidden=false"), torch.device("cpu"))
     assert leaky.carving.blocked is None and "hidden_frac" not in leaky.describe_scan()
     assert leaky.carving.outside(x).tolist() == [True, True]  # the flood ran in under the dome
-    g = build_fitter(cfg_for(path, "task.train.scan.block_hidden=true", "task.train.scan.hidden_bound=false"),
-                     torch.device("cpu"))
+    g = build_fitter(cfg_for(path, "task.train.scan.hidden_bound=false"), torch.device("cpu"))
     assert g._unbound(x).tolist() == [True, False]
     assert np.isfinite(g.step()["free_space"])
+    d = build_fitter(cfg_for(path), torch.device("cpu"))  # the default: unbound near the data only
+    assert d.carving.unbounded is not None and 0 < d.carving.unbounded.sum() <= d.carving.blocked.sum()
 
 
 def test_only_normals_of_planar_neighbourhoods_facing_their_sensor_are_trusted(tmp_path):
