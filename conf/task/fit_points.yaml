@@ -85,7 +85,8 @@ task:
       block_hidden: true      # the carving's flood does not enter voxels hidden from every sensor (in a shadow, on no
                               # ray that went on to a point) and enclosed (hidden_enclosed): a solid seen from one side is not
                               # hollowed out through its unseen side (sdfrecon/geometry/visibility.py; at most 64 distinct
-                              # origins; README: What the sensors could not see)
+                              # origins; 14 dev rows' mean Chamfer-L1 0.223% -> 0.165%, the ball from above 0.917% -> 0.486%;
+                              # README: What the sensors could not see)
       unknown_pixels: 4       # with block_hidden: a sensor's pixel without a return: unknown within this many pixels of a return (a lost
                               # grazing return), background beyond
       hidden_bound: true      # the free-space bound in the hidden voxels too (false: none there)
@@ -93,10 +94,12 @@ task:
                               # 2 on the dev stool from above: 0.437% -> 0.463%, 4 components)
       hidden_enclosed: 0.5    # a hidden voxel walls the flood only where this share of its 26 rays meets the data through
                               # hidden space (0: every hidden voxel): a solid's unseen inside is enclosed from above and
-                              # around, a plate's unseen shadow from above alone (sdfrecon/geometry/visibility.py)
+                              # around, a plate's unseen shadow from above alone (sdfrecon/geometry/visibility.py; 0 with
+                              # bound_depth 0 on the dev rows: mean Chamfer-L1 0.222%)
       bound_depth: 12.0       # with hidden_bound: the bound holds only in the walls farther than this many point spacings
                               # from the data (0: in all of them): near the data a wall is the unseen side of a seen
-                              # surface (a plate's underside), deep inside the bound keeps that side from caving in
+                              # surface (a plate's underside), deep inside the bound keeps that side from caving in (0 on the
+                              # dev rows: 0.207%; the plates from above 0.235% -> 0.171%, the stool 0.401% -> 0.309%)
       residual: true          # the grid of offsets (model/sdf=geometric_residual) moves on a scan only; elsewhere it is
                               # off and the network is the MLP's (clean samples at 60 s: the cow 0.058% -> 0.075%, the
                               # nut 0.063% -> 0.098% with it on; a scan's stool of rods 2 -> 1 component)

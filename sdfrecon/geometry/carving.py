@@ -137,7 +137,8 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
 
 def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
                  *, block_hidden: bool = True, unknown_pixels: int = 4, hidden_erode: int = 0,
-                 hidden_enclosed: float = 0.5, bound_depth: float = 0.0, carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
+                 hidden_enclosed: float = 0.5, bound_depth: float = 0.0, carve_rays: bool = True,
+                 want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
     """The carving of a point cloud, with what a scan's view rays (``rays``: a
     :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels
     hidden from every sensor wall the flood (:func:`~sdfrecon.geometry.visibility.hidden_voxels`,
@@ -145,8 +146,9 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     kept where at least ``hidden_enclosed`` of its rays meet the voxels within ``clearance`` (at
     least a voxel) of the data through hidden ones, :func:`~sdfrecon.geometry.visibility.enclosure`;
     then eroded ``hidden_erode`` voxels; those of them whose centre lies within ``bound_depth`` of
-    the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all); with ``carve_rays``, the free voxels a segment crosses
-    are outside whether or not the flood reached them. Returns the carving and the free voxels
+    the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all); with
+    ``carve_rays``, the free voxels a segment crosses are outside whether or not the flood reached
+    them. Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
     ``want_crossed``). Distances in network units."""
     walls = unbounded = None

@@ -18,6 +18,13 @@ nothing: sensors lose grazing returns (a seat seen edge-on gives none), so "no r
 "free". The flood does not enter hidden voxels: a solid's interior stays enclosed, while the
 space under a belly that a low sensor looks through to the far legs is still reached.
 
+Not every hidden voxel is inside: the shadow under a plate seen from above is hidden too, and walled
+off it settles as a slab under the plate. :func:`enclosure` counts, for each voxel, the share of its
+26 rays (one per neighbour direction) that meet the data through hidden voxels only: a solid seen
+from above encloses its unseen inside from above and around (about 2/3 of the rays or more), a
+plate its shadow from above alone (9 of 26). The carving walls only the voxels enclosed enough
+(:func:`sdfrecon.geometry.carving.scan_carving`, ``hidden_enclosed``).
+
 This needs the sensors as a few discrete origins (a tripod scanner's stations, a depth camera's
 poses, :mod:`sdfrecon.data.scan_capture`'s cameras). A scan whose points each have their own
 origin (a moving sensor) gets ``None``: no image can be built from one point per origin.

@@ -88,10 +88,11 @@ class ScanFitSettings:
     passing a surface no sensor saw is nearer to it than to any point, and the full bound pushes
     that surface off (a joint comes apart). The last three were measured on the dev shapes on
     2026-12-24 and left at their defaults (BENCHMARKS.md, the scans' dev table); ``carve_rays``:
-    voxels these segments cross are outside in the carving grid; ``block_hidden`` (on since
-    2026-12-25: the dev rows' mean Chamfer-L1 0.223% -> see README): the carving's flood does not enter the voxels hidden behind the seen
-    surface from every sensor (:mod:`sdfrecon.geometry.visibility`: a solid seen from one side is
-    not hollowed out through its unseen side; needs at most 64 distinct origins), a sensor's pixel
+    voxels these segments cross are outside in the carving grid; ``block_hidden`` (on: over 14
+    dev rows the mean Chamfer-L1 is 0.223% with the plain flood, 0.165% with the enclosed walls,
+    README): the carving's flood does not enter the voxels hidden behind the seen surface from
+    every sensor (:mod:`sdfrecon.geometry.visibility`: a solid seen from one side is not hollowed
+    out through its unseen side; needs at most 64 distinct origins), a sensor's pixel
     without a return counting as unknown within ``unknown_pixels`` pixels of a return (a lost
     grazing return) and as background beyond; ``hidden_bound``: the free-space bound holds in
     those voxels too (false: none there, the data's distance saying nothing about a surface no
