@@ -54,7 +54,6 @@ class OutsideCarving:
     grid: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True outside
     free: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True beyond the clearance
     _grid_t: Tensor | None = field(init=False, default=None, repr=False)
-    _blocked_t: Tensor | None = field(init=False, default=None, repr=False)
     _unbounded_t: Tensor | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
@@ -98,15 +97,6 @@ class OutsideCarving:
     def outside_fraction(self) -> float:
         """The fraction of the box carved as outside."""
         return float(self.grid.mean())
-
-    def unknown(self, x: Tensor) -> Tensor:
-        """Whether each sample x (N, 3), network units, lies in a blocked voxel the grid does not
-        call outside (space no sensor saw): (N,) bool, all False without ``blocked``."""
-        if self.blocked is None:
-            return torch.zeros(len(x), dtype=torch.bool, device=x.device)
-        if self._blocked_t is None or self._blocked_t.device != x.device:
-            self._blocked_t = torch.as_tensor(self.blocked, device=x.device)
-        return in_voxels(self._blocked_t, x) & ~self.outside(x)
 
     def unbound(self, x: Tensor) -> Tensor:
         """Whether each sample x (N, 3), network units, lies in an ``unbounded`` voxel the grid does
@@ -156,18 +146,21 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
         centres = voxel_centres(resolution)
         walls = hidden_voxels(rays.points, rays.origins, resolution, spacing, 3 ** 0.5 / resolution + reach,
                               unknown_pixels=unknown_pixels, centres=centres)
+        near_r = max(clearance, 2.0 / resolution)
+        depth_r = bound_depth if 0 < bound_depth < np.inf else 0.0
+        if walls is not None and (hidden_enclosed > 0 or depth_r > 0):
+            # one bounded query serves both radii (inf beyond the larger)
+            dist = tree.query(centres, distance_upper_bound=max(near_r, depth_r), workers=-1)[0].reshape(walls.shape)
         if walls is not None and hidden_enclosed > 0:
             # a plate's shadow is enclosed from one side only: the flood may run under it
-            near = np.isfinite(tree.query(centres, distance_upper_bound=max(clearance, 2.0 / resolution),
-                                          workers=-1)[0]).reshape(walls.shape)
+            near = dist <= near_r
             walls &= enclosure(near, walls & ~near) >= hidden_enclosed
         if walls is not None and hidden_erode:
             walls = ndimage.binary_erosion(walls, iterations=hidden_erode)
         if walls is not None and bound_depth > 0:
             # near the data a wall is the unseen side of a seen surface (a plate's underside): no bound
             # says where it lies; deep inside, the bound keeps that side from caving in
-            unbounded = walls.copy() if not np.isfinite(bound_depth) else walls & np.isfinite(tree.query(
-                centres, distance_upper_bound=bound_depth, workers=-1)[0]).reshape(walls.shape)
+            unbounded = walls & (dist <= depth_r) if depth_r > 0 else walls.copy()
     carving = OutsideCarving(tree, clearance, resolution, walls, unbounded)
     crossed = carving.free & rays.crossed(resolution) if rays is not None and (carve_rays or want_crossed) else None
     if crossed is not None and carve_rays:

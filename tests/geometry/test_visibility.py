@@ -145,7 +145,9 @@ def test_scan_carving_walls_the_flood_and_adds_the_crossed_voxels_only_when_aske
     assert scan_carving(cKDTree(p), 5 * s, R, rays, s, s)[0].blocked is not None  # walls by default
     kept, asked = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, carve_rays=False, want_crossed=True)
     assert asked is not None and asked.any() and (asked == crossed).all()
-    assert kept.unknown(inner).all() and not walled.unknown(torch.tensor([[0.0, 0.0, 0.8]])).any()
+    above = torch.tensor([[0.0, 0.0, 0.8]])
+    assert _at(kept.blocked, inner.numpy()).all() and not kept.outside(inner).any()  # walled, not flooded
+    assert not _at(walled.blocked, above.numpy()).any() and walled.outside(above).all()
 
 
 def test_with_no_unknown_band_every_missing_return_is_background():
