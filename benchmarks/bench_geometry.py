@@ -42,7 +42,8 @@ runs are kept under ``--work``; ``geometry_scans.png`` shows each mesh beside it
 
 The scan fit's defaults are tuned on other shapes: ``scan:<name>`` for the dev half of the robust
 benchmark's generated shapes (``SCAN_DEV``: thin rods, plates, knots, many parts, a small body,
-a holed slab, a deep container; written once under ``runs/bench-geometry/dev-shapes``); the four meshes above are the test set.
+a holed slab, a deep container, and two bodies with plates cantilevered from them, ``winged_80/82``, made
+for the scan set alone; written once under ``runs/bench-geometry/dev-shapes``); the four meshes above are the test set.
 
     python benchmarks/bench_geometry.py --datasets scan:thin_rods_10,scan:thin_plates_20 --scan-settings hemisphere
 
@@ -105,10 +106,10 @@ SCANS = {
     "scan:plane": ["dataset.path=procedural:plane"],
     "scan:rods": ["dataset.path=procedural:rods"],
 }
-# the dev shapes the scan fit's defaults are tuned on (the robust benchmark's dev half, even seeds:
+# the dev shapes the scan fit's defaults are tuned on (the robust benchmark's dev half and its EXTRA_DEV, even seeds:
 # benchmarks/robust_shapes.py); the four above are the held-out test set, reported, never tuned on
 SCAN_DEV = ("thin_rods_10", "thin_rods_12", "thin_plates_20", "tubes_knots_30", "multi_part_40", "small_offcentre_50",
-            "genus_60", "deep_concave_70")
+            "genus_60", "deep_concave_70", "winged_80", "winged_82")
 DEV_SHAPES = ROOT / "runs" / "bench-geometry" / "dev-shapes"
 for _n in SCAN_DEV:
     SCANS[f"scan:{_n}"] = [f"dataset.path={DEV_SHAPES / (_n + '.ply')}"]
@@ -250,6 +251,8 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "flood": ["task.train.scan.block_hidden=false"],
                    # the enclosed walls with the free-space bound in all of them (bound_depth=0)
                    "block_hidden_bounded": ["task.train.scan.bound_depth=0"],
+                   # the bound kept in the walls within the clearance of the data (lifted only beyond it)
+                   "bound_near": ["task.train.scan.bound_near=true"],
                    # ... and in none of them (hidden_bound=false)
                    "block_hidden_enclosed_unbound": ["task.train.scan.hidden_bound=false"],
                    # every hidden voxel walls the flood, the bound in all of them (measured before hidden_enclosed)
@@ -262,7 +265,7 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "block_hidden_erode2": _ALL + ["task.train.scan.hidden_erode=2"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
 for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp",
-              "flood", "block_hidden_bounded", "block_hidden_all", "block_hidden_enclosed_unbound"):  # over the sphere too
+              "flood", "block_hidden_bounded", "block_hidden_all", "block_hidden_enclosed_unbound", "bound_near"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

@@ -541,20 +541,72 @@ def deep_concave(seed: int, rng: np.random.Generator):
                "tilt_deg": math.degrees(tilt)}
 
 
+def winged(seed: int, rng: np.random.Generator):
+    """A body (a box, a cylinder lying down or a capsule) with 2–4 wide plates 1.5–3 px thick
+    cantilevered from its sides in turn, at different heights (wings, shelves, brackets), each plate within
+    20° of level; the whole turned about z at random and tilted up to 15°. Not in :data:`SHAPES`:
+    a dev shape of the scan benchmark only (:data:`EXTRA_DEV`), where the space under a plate meets
+    the body beside it, which no free-standing plate shows."""
+    t = _px(rng, 1.5, 3.0)
+    kind = str(rng.choice(["box", "cylinder", "capsule"]))
+    length = float(rng.uniform(0.9, 1.5))
+    r = float(rng.uniform(0.09, 0.16))
+    if kind == "box":
+        body = box([length, 2 * r, 2 * r * float(rng.uniform(0.8, 1.6))])
+    else:
+        body = _affine(_m3d().Manifold.cylinder(length, r, -1.0, 32, True), _z_to((1, 0, 0)))
+        if kind == "capsule":
+            body = union([body, ball((length / 2, 0, 0), r, 32), ball((-length / 2, 0, 0), r, 32)])
+    parts = [body]
+    n_plates = int(rng.integers(2, 5))
+    plates = []
+    first = 1.0 if rng.random() < 0.5 else -1.0
+    # along the body in turn, sides alternating: plates on one side are two slots apart
+    slots = np.linspace(-length / 2 + 0.18, length / 2 - 0.18, n_plates)
+    for k in range(n_plates):
+        side = first * (-1.0) ** k
+        chord = float(rng.uniform(0.15, 0.35))
+        span = float(rng.uniform(0.35, 0.75))
+        x0 = float(slots[k] + rng.uniform(-0.05, 0.05))
+        z0 = float(rng.uniform(-0.7, 0.7)) * r
+        sweep = float(rng.uniform(-0.3, 0.3)) * span
+        taper = float(rng.uniform(0.4, 1.0))
+        # the planform from inside the body (y = r/2) to the tip (y = r + span), t thick in z
+        plan = [(x0 - chord / 2, r / 2), (x0 + chord / 2, r / 2),
+                (x0 + sweep + taper * chord / 2, r + span), (x0 + sweep - taper * chord / 2, r + span)]
+        pts = np.array([[x, side * y, z0 + s * t / 2] for x, y in plan for s in (-1, 1)])
+        tilt = _axis_rotation((1, 0, 0), side * float(rng.uniform(-1, 1)) * math.radians(20))
+        pivot = np.array([x0, side * r, z0])
+        parts.append(_m3d().Manifold.hull_points((pts - pivot) @ tilt.T + pivot))
+        plates.append({"side": side, "span": span, "chord": chord, "x": x0, "z": z0})
+    yaw = _axis_rotation((0, 0, 1), float(rng.uniform(0, 2 * np.pi)))
+    axis = rng.normal(size=3) * np.array([1.0, 1.0, 0.0])
+    tilt = _axis_rotation(axis, float(rng.uniform(0, math.radians(15))))
+    m = _affine(union(parts), tilt @ yaw)
+    return m, {"thickness": t, "thickness_px": t / PX, "body": kind, "length": length, "body_radius": r,
+               "n_plates": n_plates, "plates": plates}
+
+
 GENERATORS: dict[str, Callable[[int, np.random.Generator], tuple[Any, dict]]] = {
     "thin_rods": thin_rods, "thin_plates": thin_plates, "tubes_knots": tubes_knots, "multi_part": multi_part,
     "small_offcentre": small_offcentre, "genus": genus, "deep_concave": deep_concave}
 assert tuple(GENERATORS) == FAMILIES
+#: generators of shapes outside the robust benchmark (dev shapes of the scan benchmark only)
+EXTRA_GENERATORS: dict[str, Callable[[int, np.random.Generator], tuple[Any, dict]]] = {"winged": winged}
+#: those shapes: dev seeds (even), so nothing is tuned on a test shape; :func:`build` knows them
+EXTRA_DEV: tuple[ShapeSpec, ...] = (ShapeSpec("winged", 80), ShapeSpec("winged", 82))
+_EXTRA_BY_NAME = {s.name: s for s in EXTRA_DEV}
 
 
 def build(spec: ShapeSpec | str) -> Shape:
     """Build a shape (a :class:`ShapeSpec` or its name): the family's generator with
     ``default_rng(seed)``; checked closed and inside :data:`MAX_RADIUS` (RuntimeError otherwise)."""
     if isinstance(spec, str):
-        if spec not in BY_NAME:
-            raise KeyError(f"unknown shape {spec!r}; expected one of {sorted(BY_NAME)}")
-        spec = BY_NAME[spec]
-    m, meta = GENERATORS[spec.family](spec.seed, np.random.default_rng(spec.seed))
+        known = {**BY_NAME, **_EXTRA_BY_NAME}
+        if spec not in known:
+            raise KeyError(f"unknown shape {spec!r}; expected one of {sorted(known)}")
+        spec = known[spec]
+    m, meta = {**GENERATORS, **EXTRA_GENERATORS}[spec.family](spec.seed, np.random.default_rng(spec.seed))
     mesh = to_mesh(m)
     if not is_watertight(mesh):
         raise RuntimeError(f"{spec.name}: the mesh is not closed")

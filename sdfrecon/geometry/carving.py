@@ -127,8 +127,8 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
 
 def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
                  *, block_hidden: bool = True, unknown_pixels: int = 4, hidden_erode: int = 0,
-                 hidden_enclosed: float = 0.5, bound_depth: float = 0.0, carve_rays: bool = True,
-                 want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
+                 hidden_enclosed: float = 0.5, bound_depth: float = 0.0, bound_near: bool = False,
+                 carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
     """The carving of a point cloud, with what a scan's view rays (``rays``: a
     :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels
     hidden from every sensor wall the flood (:func:`~sdfrecon.geometry.visibility.hidden_voxels`,
@@ -136,7 +136,8 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     kept where at least ``hidden_enclosed`` of its rays meet the voxels within ``clearance`` (at
     least a voxel) of the data through hidden ones, :func:`~sdfrecon.geometry.visibility.enclosure`;
     then eroded ``hidden_erode`` voxels; those of them whose centre lies within ``bound_depth`` of
-    the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all); with
+    the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all; with
+    ``bound_near``, not those within the clearance either, where a plate's unseen underside lies); with
     ``carve_rays``, the free voxels a segment crosses are outside whether or not the flood reached
     them. Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
@@ -148,7 +149,7 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
                               unknown_pixels=unknown_pixels, centres=centres)
         near_r = max(clearance, 2.0 / resolution)
         depth_r = bound_depth if 0 < bound_depth < np.inf else 0.0
-        if walls is not None and (hidden_enclosed > 0 or depth_r > 0):
+        if walls is not None and (hidden_enclosed > 0 or depth_r > 0 or bound_near):
             # one bounded query serves both radii (inf beyond the larger)
             dist = tree.query(centres, distance_upper_bound=max(near_r, depth_r), workers=-1)[0].reshape(walls.shape)
         if walls is not None and hidden_enclosed > 0:
@@ -161,6 +162,10 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
             # near the data a wall is the unseen side of a seen surface (a plate's underside): no bound
             # says where it lies; deep inside, the bound keeps that side from caving in
             unbounded = walls & (dist <= depth_r) if depth_r > 0 else walls.copy()
+            if bound_near:
+                # within the clearance the unsigned bound only asks the surface to stay near the
+                # data: lifted there, a plate's underside may sit anywhere in the band (a slab)
+                unbounded &= dist > near_r
     carving = OutsideCarving(tree, clearance, resolution, walls, unbounded)
     crossed = carving.free & rays.crossed(resolution) if rays is not None and (carve_rays or want_crossed) else None
     if crossed is not None and carve_rays:

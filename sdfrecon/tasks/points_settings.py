@@ -102,7 +102,8 @@ class ScanFitSettings:
     (:func:`~sdfrecon.geometry.visibility.enclosure`; 0: every hidden voxel): a solid's unseen
     inside is enclosed from above and around, a plate's unseen shadow from above alone;
     ``bound_depth``: with ``hidden_bound``, the bound holds only in the walls farther than this
-    many point spacings from the data (0: in all of them); ``residual``: a grid of offsets on
+    many point spacings from the data (0: in all of them); ``bound_near``: it holds in the walls
+    within the carving's clearance of the data too (a plate's underside lies there); ``residual``: a grid of offsets on
     the SDF MLP (``model.sdf.residual_resolution``) moves, within ``task.train.residual_support``
     cells of the data, on a scan only, and stays off elsewhere (clean samples: the MLP alone)."""
 
@@ -125,6 +126,7 @@ class ScanFitSettings:
     hidden_erode: int = 0
     hidden_enclosed: float = 0.5
     bound_depth: float = 12.0
+    bound_near: bool = False
     residual: bool = True
 
     def __post_init__(self) -> None:
