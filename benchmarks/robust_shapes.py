@@ -542,12 +542,13 @@ def deep_concave(seed: int, rng: np.random.Generator):
 
 
 def winged(seed: int, rng: np.random.Generator):
-    """A body (a box, a cylinder lying down or a capsule) with 2–4 wide plates 1.5–3 px thick
-    cantilevered from its sides in turn, at different heights (wings, shelves, brackets), each plate within
-    20° of level; the whole turned about z at random and tilted up to 15°. Not in :data:`SHAPES`:
-    a dev shape of the scan benchmark only (:data:`EXTRA_DEV`), where the space under a plate meets
-    the body beside it, which no free-standing plate shows."""
-    t = _px(rng, 1.5, 3.0)
+    """A body (a box, a cylinder lying down or a capsule) with 2–4 wide plates 0.3–1.0 px thick
+    (about 0.4–1.2% of the diagonal: as thin as a scan resolves) cantilevered from its sides in
+    turn, at different heights (wings, shelves, brackets), each within 20° of level; the whole
+    turned about z at random and tilted up to 15°. Not in :data:`SHAPES`: a dev shape of the scan
+    benchmark only (:data:`EXTRA_DEV`), where the space under a plate meets the body beside it,
+    which no free-standing plate shows."""
+    t = _px(rng, 0.3, 1.0)
     kind = str(rng.choice(["box", "cylinder", "capsule"]))
     length = float(rng.uniform(0.9, 1.5))
     r = float(rng.uniform(0.09, 0.16))

@@ -36,6 +36,10 @@ from sdfrecon.config.errors import ConfigError
 from sdfrecon.geometry.visibility import enclosure, hidden_voxels, voxel_centres
 
 
+#: what becomes of the free-space bound in the walls within the clearance (:func:`scan_carving`)
+NEAR_WALLS = ("lifted", "bounded", "shadow")
+
+
 @dataclass
 class OutsideCarving:
     """The outside voxels of a point cloud in the box [-1, 1]³ (network units).
@@ -127,7 +131,7 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
 
 def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
                  *, block_hidden: bool = True, unknown_pixels: int = 4, hidden_erode: int = 0,
-                 hidden_enclosed: float = 0.5, bound_depth: float = 0.0, bound_near: bool = False,
+                 hidden_enclosed: float = 0.5, bound_depth: float = 0.0, near_walls: str = "lifted",
                  carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
     """The carving of a point cloud, with what a scan's view rays (``rays``: a
     :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels
@@ -136,8 +140,11 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     kept where at least ``hidden_enclosed`` of its rays meet the voxels within ``clearance`` (at
     least a voxel) of the data through hidden ones, :func:`~sdfrecon.geometry.visibility.enclosure`;
     then eroded ``hidden_erode`` voxels; those of them whose centre lies within ``bound_depth`` of
-    the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all; with
-    ``bound_near``, not those within the clearance either, where a plate's unseen underside lies); with
+    the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all; of the
+    walls within the clearance, where a plate's unseen underside lies, ``near_walls``: ``lifted``
+    all of them too, ``bounded`` none, ``shadow`` only those next to a *deep* wall, one beyond
+    the clearance and not next to the outside (6-neighbours), the deep walls alone beyond the
+    clearance: a solid's inside, not the thin layer over a plate's open shadow); with
     ``carve_rays``, the free voxels a segment crosses are outside whether or not the flood reached
     them. Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
@@ -149,25 +156,31 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
                               unknown_pixels=unknown_pixels, centres=centres)
         near_r = max(clearance, 2.0 / resolution)
         depth_r = bound_depth if 0 < bound_depth < np.inf else 0.0
-        if walls is not None and (hidden_enclosed > 0 or depth_r > 0 or bound_near):
+        if walls is not None and (hidden_enclosed > 0 or depth_r > 0 or near_walls != "lifted"):
             # one bounded query serves both radii (inf beyond the larger)
             dist = tree.query(centres, distance_upper_bound=max(near_r, depth_r), workers=-1)[0].reshape(walls.shape)
         if walls is not None and hidden_enclosed > 0:
             # a plate's shadow is enclosed from one side only: the flood may run under it
-            near = dist <= near_r
-            walls &= enclosure(near, walls & ~near) >= hidden_enclosed
+            walls &= enclosure(dist <= near_r, walls & (dist > near_r)) >= hidden_enclosed
         if walls is not None and hidden_erode:
             walls = ndimage.binary_erosion(walls, iterations=hidden_erode)
         if walls is not None and bound_depth > 0:
             # near the data a wall is the unseen side of a seen surface (a plate's underside): no bound
             # says where it lies; deep inside, the bound keeps that side from caving in
             unbounded = walls & (dist <= depth_r) if depth_r > 0 else walls.copy()
-            if bound_near:
-                # within the clearance the unsigned bound only asks the surface to stay near the
-                # data: lifted there, a plate's underside may sit anywhere in the band (a slab)
+            if near_walls == "bounded":
+                # within the clearance the unsigned bound keeps the surface near the data: lifted,
+                # a plate's underside may sit anywhere in the band (a slab)
                 unbounded &= dist > near_r
     carving = OutsideCarving(tree, clearance, resolution, walls, unbounded)
     crossed = carving.free & rays.crossed(resolution) if rays is not None and (carve_rays or want_crossed) else None
     if crossed is not None and carve_rays:
         carving.grid |= crossed
+    if unbounded is not None and near_walls == "shadow":
+        # one voxel under a seen face a plate and a solid look alike, and the layer of walls under a
+        # wide plate sees the plate's band sideways; a solid's inside has walls not next to the
+        # outside: lifted there, and in the band next to them
+        band = dist <= near_r
+        deep = walls & ~band & ~ndimage.binary_dilation(carving.grid)
+        carving.unbounded = unbounded & (deep | (band & ndimage.binary_dilation(deep)))
     return carving, crossed

@@ -113,7 +113,7 @@ class PointFitter(CheckpointMixin):
             self.tree, c.clearance * self.spacing, c.resolution, self.rays, self.spacing, self.reach,
             block_hidden=sc.block_hidden, unknown_pixels=sc.unknown_pixels, hidden_erode=sc.hidden_erode,
             hidden_enclosed=sc.hidden_enclosed, bound_depth=sc.bound_depth * self.spacing if sc.hidden_bound else np.inf,
-            bound_near=sc.bound_near, carve_rays=sc.carve_rays, want_crossed=rays_sign) if c.clearance else (None, None)
+            near_walls=sc.near_walls, carve_rays=sc.carve_rays, want_crossed=rays_sign) if c.clearance else (None, None)
         # what signs the bound behind the points (None: the carving)
         self.behind_grid = torch.as_tensor(crossed, device=self.device) if rays_sign and crossed is not None else None
         # the grids' learning rate is this times lr (the dense grids, or an MLP's grid of offsets)

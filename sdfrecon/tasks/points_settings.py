@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 from sdfrecon.config.errors import ConfigError, require_flags, require_int, set_frozen
 from sdfrecon.config.root import to_plain
 from sdfrecon.config.settings_base import node_dict, require_number
+from sdfrecon.geometry.carving import NEAR_WALLS
 from sdfrecon.tasks.fit_settings import (EvalSettings, MarchingCubesSettings, MetricsSettings, TaskSettings,
                                          TrainSettings, TurntableSettings, Weights, nested, step_ramp)
 
@@ -102,8 +103,10 @@ class ScanFitSettings:
     (:func:`~sdfrecon.geometry.visibility.enclosure`; 0: every hidden voxel): a solid's unseen
     inside is enclosed from above and around, a plate's unseen shadow from above alone;
     ``bound_depth``: with ``hidden_bound``, the bound holds only in the walls farther than this
-    many point spacings from the data (0: in all of them); ``bound_near``: it holds in the walls
-    within the carving's clearance of the data too (a plate's underside lies there); ``residual``: a grid of offsets on
+    many point spacings from the data (0: in all of them); ``near_walls``: in the walls within the
+    carving's clearance of the data (where a plate's unseen underside lies) the bound is
+    ``lifted`` too, ``bounded``, or (``shadow``) lifted only there and beyond next to or in a wall
+    not next to the outside (a solid's inside, not the layer over a plate's open shadow); ``residual``: a grid of offsets on
     the SDF MLP (``model.sdf.residual_resolution``) moves, within ``task.train.residual_support``
     cells of the data, on a scan only, and stays off elsewhere (clean samples: the MLP alone)."""
 
@@ -126,7 +129,7 @@ class ScanFitSettings:
     hidden_erode: int = 0
     hidden_enclosed: float = 0.5
     bound_depth: float = 12.0
-    bound_near: bool = False
+    near_walls: str = "lifted"
     residual: bool = True
 
     def __post_init__(self) -> None:
@@ -144,6 +147,8 @@ class ScanFitSettings:
                                                        hint="point spacings"))
         set_frozen(self, "behind_depth", require_number(p + "behind_depth", self.behind_depth, open_low=True,
                                                         hint="noise or spacing multiples"))
+        if self.near_walls not in NEAR_WALLS:
+            raise ConfigError(p + "near_walls", f"must be one of {', '.join(NEAR_WALLS)}, got {self.near_walls!r}")
         if self.behind_sign not in BEHIND_SIGNS:
             raise ConfigError(p + "behind_sign", f"must be one of {', '.join(BEHIND_SIGNS)}, got {self.behind_sign!r}")
         set_frozen(self, "ray_cap", require_number(p + "ray_cap", self.ray_cap, open_low=True, nullable=True,

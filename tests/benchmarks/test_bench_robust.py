@@ -77,6 +77,29 @@ def test_the_split_is_by_seed_half_and_half_every_family_in_both():
         rs.shapes_of("test", ["no_such_shape"])
 
 
+def test_the_scan_sets_extra_dev_shapes_are_dev_closed_plates_on_a_body():
+    """EXTRA_DEV (winged: plates cantilevered from a body) is dev by seed, not in the robust
+    benchmark's list, built by name, closed, in one piece, its plates 0.3–1.0 px thick and level
+    within 35° (20° of pitch, 15° of tilt)."""
+    assert rs.EXTRA_DEV and all(s.split == "dev" for s in rs.EXTRA_DEV)
+    assert not {s.name for s in rs.EXTRA_DEV} & set(rs.BY_NAME)
+    for spec in rs.EXTRA_DEV:
+        sh = rs.build(spec.name)
+        m = sh.mesh
+        assert rs.is_watertight(m) and m.n_components() == 1 and rs.genus_of(m) == 0, spec.name
+        assert np.linalg.norm(m.vertices, axis=1).max() <= rs.MAX_RADIUS
+        assert 0.3 <= sh.meta["thickness_px"] <= 1.0 and 2 <= sh.meta["n_plates"] <= 4
+        assert 0.003 < sh.meta["thickness"] / np.linalg.norm(np.ptp(m.vertices, axis=0)) < 0.02
+        # the plates' faces dominate the area and face up or down
+        v, f = m.vertices, m.faces
+        n = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+        area = np.linalg.norm(n, axis=1)
+        level = np.abs(n[:, 2]) / np.maximum(area, 1e-12) > math.cos(math.radians(35))
+        assert area[level].sum() > 0.5 * area.sum(), spec.name
+    with pytest.raises(KeyError, match="winged_80"):
+        rs.build("winged_81")
+
+
 def _slice_points(mesh, point, normal):
     """Where the mesh's edges cross the plane through ``point`` with ``normal``."""
     s = (mesh.vertices - point) @ normal

@@ -242,3 +242,47 @@ def test_the_bound_is_lifted_only_in_walls_within_bound_depth_of_the_data():
     part, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, bound_depth=0.15, **kw)
     assert part.unbound(rim).all() and not part.unbound(deep).any()
     assert not (part.unbounded & ~part.blocked).any() and 0 < part.unbounded.sum() < part.blocked.sum()
+
+
+def test_near_walls_bounded_keeps_the_bound_in_the_walls_within_the_clearance():
+    """near_walls=bounded: the walls within the clearance of the data (where a plate's unseen
+    underside lies) keep the bound; those between it and bound_depth are still lifted, and the
+    walls and the flood are the same."""
+    p, o = _scans([BLOCK], ABOVE)
+    s = _spacing(p)
+    rays = ViewRays(p, o, stop=3 * s)
+    kw = dict(block_hidden=True, hidden_enclosed=0.5, carve_rays=False, bound_depth=0.15)
+    part, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, **kw)
+    near, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, near_walls="bounded", **kw)
+    assert (near.blocked == part.blocked).all() and (near.grid == part.grid).all()
+    dist = cKDTree(p).query(voxel_centres(R))[0].reshape(R, R, R)
+    band = dist <= max(5 * s, 2.0 / R)
+    assert (part.unbounded & band).sum() > 10                 # lifted there by default (lifted)
+    assert not (near.unbounded & band).any()
+    assert (near.unbounded == (part.unbounded & ~band)).all() and near.unbounded.any()
+    for x in np.argwhere(part.unbounded & band)[:3]:
+        xt = torch.as_tensor(voxel_centres(R).reshape(R, R, R, 3)[tuple(x)][None], dtype=torch.float32)
+        assert part.unbound(xt).all() and not near.unbound(xt).any()
+
+
+def test_near_walls_shadow_lifts_the_bound_over_a_solids_inside_not_under_a_plate():
+    """near_walls=shadow: a block and a plate seen from above; the band under the block's top
+    borders its walled inside and stays lifted, the band under the plate (its open shadow
+    below) keeps the bound."""
+    plate = (np.array([-0.9, -0.9, 0.55]), np.array([0.9, -0.45, 0.6]))
+    block = (np.array([-0.4, 0.0, -0.3]), np.array([0.4, 0.8, 0.2]))
+    p, o = _scans([block, plate], ABOVE)
+    s = _spacing(p)
+    rays = ViewRays(p, o, stop=3 * s)
+    kw = dict(block_hidden=True, hidden_enclosed=0.5, carve_rays=False, bound_depth=0.15)
+    lifted, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, **kw)
+    shadow, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, near_walls="shadow", **kw)
+    assert (shadow.blocked == lifted.blocked).all() and (shadow.grid == lifted.grid).all()
+    c = voxel_centres(R).reshape(R, R, R, 3)
+    band = cKDTree(p).query(voxel_centres(R))[0].reshape(R, R, R) <= max(5 * s, 2.0 / R)
+    under_plate = band & (c[..., 1] < -0.5) & (c[..., 1] > -0.85) & (c[..., 2] < 0.55) & (np.abs(c[..., 0]) < 0.8)
+    under_top = band & (np.abs(c[..., 0]) < 0.3) & (c[..., 1] > 0.1) & (c[..., 1] < 0.7) & (c[..., 2] < 0.2)
+    assert (lifted.unbounded & under_plate).sum() >= 3 and not (shadow.unbounded & under_plate).any()
+    assert (lifted.unbounded & under_top).sum() > 5
+    assert (shadow.unbounded & under_top).sum() == (lifted.unbounded & under_top).sum()
+    assert not (shadow.unbounded & ~lifted.unbounded).any()

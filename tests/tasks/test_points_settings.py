@@ -118,7 +118,7 @@ BAD = [  # (key under task., a bad value) per family of settings
     ("train.scan.unknown_pixels", -1), ("train.scan.unknown_pixels", 2.5), ("train.scan.block_hidden", "yes"),
     ("train.scan.hidden_enclosed", -0.1), ("train.scan.hidden_enclosed", 1.5), ("train.scan.hidden_enclosed", "half"),
     ("train.scan.bound_depth", -1),
-    ("train.scan.hidden_bound", 1),
+    ("train.scan.hidden_bound", 1), ("train.scan.near_walls", "yes"), ("train.scan.near_walls", True),
     ("train.weights.residual", -1), ("train.scan.residual", "yes"),
     ("eval.every_steps", 1.5), ("eval.at_seconds", [-1]), ("eval.at_seconds", 10), ("eval.resolution", 4),
     ("eval.n_samples", 0),
