@@ -142,9 +142,9 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     then eroded ``hidden_erode`` voxels; those of them whose centre lies within ``bound_depth`` of
     the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all; of the
     walls within the clearance, where a plate's unseen underside lies, ``near_walls``: ``lifted``
-    all of them too, ``bounded`` none, ``shadow`` only those next to a *deep* wall, one beyond
-    the clearance and not next to the outside (6-neighbours), the deep walls alone beyond the
-    clearance: a solid's inside, not the thin layer over a plate's open shadow); with
+    all of them too, ``bounded`` none, ``shadow`` only those next to a wall beyond the clearance
+    that is not in the *layer* over a plate's open shadow (walls next to the outside, within a
+    voxel of the clearance; 6-neighbours), and that layer keeps the bound too); with
     ``carve_rays``, the free voxels a segment crosses are outside whether or not the flood reached
     them. Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
@@ -177,10 +177,11 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     if crossed is not None and carve_rays:
         carving.grid |= crossed
     if unbounded is not None and near_walls == "shadow":
-        # one voxel under a seen face a plate and a solid look alike, and the layer of walls under a
-        # wide plate sees the plate's band sideways; a solid's inside has walls not next to the
-        # outside: lifted there, and in the band next to them
+        # one voxel under a seen face a plate and a solid look alike, and the layer of walls just
+        # under a wide plate sees the plate's band sideways: that layer (next to the outside, within
+        # a voxel of the band) keeps the bound, and the band keeps it except next to the other walls
         band = dist <= near_r
-        deep = walls & ~band & ~ndimage.binary_dilation(carving.grid)
-        carving.unbounded = unbounded & (deep | (band & ndimage.binary_dilation(deep)))
+        layer = walls & ~band & (dist <= near_r + 2.0 / resolution) & ndimage.binary_dilation(carving.grid)
+        deep = walls & ~band & ~layer
+        carving.unbounded = unbounded & ~layer & (~band | ndimage.binary_dilation(deep))
     return carving, crossed
