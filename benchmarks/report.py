@@ -348,7 +348,7 @@ def geometry(data: dict) -> list[str]:
                 "`near_shadow`: lifted only in and next to walls not next to the outside (`near_walls=shadow`; "
                 "default `lifted`: in every wall within 12 spacings); `winged_80`, `winged_82`: dev shapes of "
                 "this benchmark alone, plates 0.3–1 px thick cantilevered from a body "
-                "(`robust_shapes.EXTRA_DEV`) (the other ablations switch their part off the recipe of their day: off the `mlp` recipe "
+                "(`robust_shapes.EXTRA_DEV`); `*_seed1`: the same setting with `seed=1` (the rest are seed 0) (the other ablations switch their part off the recipe of their day: off the `mlp` recipe "
                 "if measured before 2026-12-25, see each row's date, and off the plain flood if their overrides "
                 "carry `block_hidden=false`); rows at 150 s are dev measurements run to the 1,200-step cap, the fit "
                 "the 60-s rows got on a faster hour of the machine; `hemisphere*`: the 6 sensors above "
