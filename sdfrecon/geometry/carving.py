@@ -33,11 +33,11 @@ from scipy.spatial import cKDTree
 from torch import Tensor
 
 from sdfrecon.config.errors import ConfigError
-from sdfrecon.geometry.visibility import enclosure, hidden_voxels, sheet_voxels, voxel_centres
+from sdfrecon.geometry.visibility import enclosure, hidden_voxels, voxel_centres
 
 
 #: what becomes of the free-space bound in the walls within the clearance (:func:`scan_carving`)
-NEAR_WALLS = ("lifted", "bounded", "shadow", "sheet")
+NEAR_WALLS = ("lifted", "bounded", "shadow")
 
 
 @dataclass
@@ -144,10 +144,7 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     walls within the clearance, where a plate's unseen underside lies, ``near_walls``: ``lifted``
     all of them too, ``bounded`` none, ``shadow`` only those next to a wall beyond the clearance
     that is not in the *layer* over a plate's open shadow (walls next to the outside, within a
-    voxel of the clearance; 6-neighbours), and that layer keeps the bound too; ``sheet`` the same
-    with the layer the walls some sensor sees just behind a seen surface (within a voxel of the
-    clearance) with the outside one voxel farther along its ray,
-    :func:`~sdfrecon.geometry.visibility.sheet_voxels`); with
+    voxel of the clearance; 6-neighbours), and that layer keeps the bound too); with
     ``carve_rays``, the free voxels a segment crosses are outside whether or not the flood reached
     them. Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
@@ -155,9 +152,8 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     walls = unbounded = None
     if rays is not None and block_hidden:
         centres = voxel_centres(resolution)
-        margin = 3 ** 0.5 / resolution + reach
-        walls = hidden_voxels(rays.points, rays.origins, resolution, spacing, margin, unknown_pixels=unknown_pixels,
-                              centres=centres)
+        walls = hidden_voxels(rays.points, rays.origins, resolution, spacing, 3 ** 0.5 / resolution + reach,
+                              unknown_pixels=unknown_pixels, centres=centres)
         near_r = max(clearance, 2.0 / resolution)
         depth_r = bound_depth if 0 < bound_depth < np.inf else 0.0
         if walls is not None and (hidden_enclosed > 0 or depth_r > 0 or near_walls != "lifted"):
@@ -180,19 +176,12 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     crossed = carving.free & rays.crossed(resolution) if rays is not None and (carve_rays or want_crossed) else None
     if crossed is not None and carve_rays:
         carving.grid |= crossed
-    if unbounded is not None and near_walls in ("shadow", "sheet"):
+    if unbounded is not None and near_walls == "shadow":
         # one voxel under a seen face a plate and a solid look alike, and the layer of walls just
-        # under a wide plate sees the plate's band sideways: that layer keeps the bound, and the
-        # band keeps it except next to the other walls. shadow: the layer is the walls next to the
-        # outside within a voxel of the band; sheet: those a sensor sees just behind a seen surface
-        # with the outside one voxel beyond along its ray (a solid's unseen face is no sheet)
+        # under a wide plate sees the plate's band sideways: that layer (next to the outside, within
+        # a voxel of the band) keeps the bound, and the band keeps it except next to the other walls
         band = dist <= near_r
-        if near_walls == "shadow":
-            layer = walls & ~band & (dist <= near_r + 2.0 / resolution) & ndimage.binary_dilation(carving.grid)
-        else:
-            layer = walls & ~band & sheet_voxels(rays.points, rays.origins, carving.grid, spacing, margin,
-                                                 near_r + 2.0 / resolution, unknown_pixels=unknown_pixels,
-                                                 centres=centres)
+        layer = walls & ~band & (dist <= near_r + 2.0 / resolution) & ndimage.binary_dilation(carving.grid)
         deep = walls & ~band & ~layer
         carving.unbounded = unbounded & ~layer & (~band | ndimage.binary_dilation(deep))
     return carving, crossed

@@ -70,18 +70,28 @@ def _project(rel: np.ndarray, axis: np.ndarray, u: np.ndarray, v: np.ndarray) ->
     return np.stack([theta * np.cos(phi), theta * np.sin(phi)], 1)
 
 
-def _sensor_images(points: np.ndarray, origins: np.ndarray, spacing: float, pixel_spacings: float,
-                   unknown_pixels: int):
-    """Each sensor's depth image (see the module's docstring), as ``(origin, project, hit,
-    unknown, near)``: ``project(x)`` maps voxel centres (M, 3) to their pixels (M, 2) int and whether
-    the image frames them (M,) bool; ``hit``, ``unknown``: (H, W) bool pixels with a return and
-    without one near a return; ``near``: (H, W) each pixel's least depth over its 3 × 3
-    neighbourhood (inf: none). None where the origins are more than :data:`MAX_SENSORS` sensors."""
+def hidden_voxels(points: np.ndarray, origins: np.ndarray, resolution: int, spacing: float, margin: float,
+                  pixel_spacings: float = 2.0, unknown_pixels: int = 4,
+                  centres: np.ndarray | None = None) -> np.ndarray | None:
+    """(R, R, R) bool: the voxels of a ``resolution``³ grid over [-1, 1]³ in some sensor's shadow
+    and on no sensor's seen ray (see the module's docstring), or None where the origins are not a few
+    sensors (more than :data:`MAX_SENSORS` distinct ones).
+
+    ``points`` (N, 3) and ``origins`` (N, 3): network units, each point's sensor position;
+    ``spacing``: the points' spacing (network units, > 0) that sizes the pixels; ``margin``: how
+    far behind a pixel's depth a voxel centre must lie to be hidden (network units: half a voxel's
+    diagonal and the noise, so a voxel the surface passes through is not hidden); ``pixel_spacings``:
+    the pixel's width in point spacings at the median depth; ``unknown_pixels``: how far (pixels)
+    from a return a pixel without one says nothing (0: every such pixel is background);
+    ``centres``: the voxel centres, if already at hand (:func:`voxel_centres`)."""
+    r = int(resolution)
     pts = np.asarray(points, np.float64)
     sensors, which = sensors_of(origins)
     if len(sensors) > MAX_SENSORS:
         return None
-    out = []
+    x = voxel_centres(r) if centres is None else centres
+    shadowed = np.zeros(len(x), dtype=bool)
+    seen = np.zeros(len(x), dtype=bool)
     for s, o in enumerate(sensors):
         rel = pts[which == s] - o
         if len(rel) < 16:
@@ -109,80 +119,20 @@ def _sensor_images(points: np.ndarray, origins: np.ndarray, spacing: float, pixe
         unknown = ndimage.binary_dilation(hit, structure=np.ones((3, 3), bool), iterations=unknown_pixels) & ~hit \
             if unknown_pixels > 0 else np.zeros_like(hit)  # (scipy dilates to a fixed point at 0 iterations)
         near = ndimage.minimum_filter(depth, size=3, mode="constant", cval=np.inf)
-
-        def project(x, o=o, axis=axis, u=u, v=v, lo=lo, pix=pix, size=size):
-            qx = _project(x - o, axis, u, v)
-            cij = np.floor((qx - lo) / pix).astype(np.int64)
-            # the voxels this sensor's image frames (a full turn away is behind it)
-            return cij, ((cij >= 0) & (cij < size)).all(1) & (np.linalg.norm(qx, axis=1) < 0.95 * np.pi)
-
-        out.append((o, project, hit, unknown, near))
-    return out
-
-
-def hidden_voxels(points: np.ndarray, origins: np.ndarray, resolution: int, spacing: float, margin: float,
-                  pixel_spacings: float = 2.0, unknown_pixels: int = 4,
-                  centres: np.ndarray | None = None) -> np.ndarray | None:
-    """(R, R, R) bool: the voxels of a ``resolution``³ grid over [-1, 1]³ in some sensor's shadow
-    and on no sensor's seen ray (see the module's docstring), or None where the origins are not a few
-    sensors (more than :data:`MAX_SENSORS` distinct ones).
-
-    ``points`` (N, 3) and ``origins`` (N, 3): network units, each point's sensor position;
-    ``spacing``: the points' spacing (network units, > 0) that sizes the pixels; ``margin``: how
-    far behind a pixel's depth a voxel centre must lie to be hidden (network units: half a voxel's
-    diagonal and the noise, so a voxel the surface passes through is not hidden); ``pixel_spacings``:
-    the pixel's width in point spacings at the median depth; ``unknown_pixels``: how far (pixels)
-    from a return a pixel without one says nothing (0: every such pixel is background);
-    ``centres``: the voxel centres, if already at hand (:func:`voxel_centres`)."""
-    r = int(resolution)
-    images = _sensor_images(points, origins, spacing, pixel_spacings, unknown_pixels)
-    if images is None:
-        return None
-    x = voxel_centres(r) if centres is None else centres
-    shadowed = np.zeros(len(x), dtype=bool)
-    seen = np.zeros(len(x), dtype=bool)
-    for o, project, hit, unknown, near in images:
-        cij, on = project(x)
+        # the voxels this sensor's image frames (a full turn away is behind it)
+        xr = x - o
+        qx = _project(xr, axis, u, v)
+        cij = np.floor((qx - lo) / pix).astype(np.int64)
+        on = ((cij >= 0) & (cij < size)).all(1) & (np.linalg.norm(qx, axis=1) < 0.95 * np.pi)
         idx = np.flatnonzero(on)
         ci, cj = cij[idx, 0], cij[idx, 1]
         seen[idx[~hit[ci, cj] & ~unknown[ci, cj]]] = True         # the ray saw the background
         idx = idx[hit[ci, cj]]
-        d = np.linalg.norm(x[idx] - o, axis=1)
+        d = np.linalg.norm(xr[idx], axis=1)
         dn = near[cij[idx, 0], cij[idx, 1]]
         shadowed[idx[d > dn + margin]] = True
         seen[idx[d < dn - margin]] = True                           # the ray went on to a point
     return (shadowed & ~seen).reshape(r, r, r)
-
-
-def sheet_voxels(points: np.ndarray, origins: np.ndarray, outside: np.ndarray, spacing: float, margin: float,
-                 thin: float, pixel_spacings: float = 2.0, unknown_pixels: int = 4,
-                 centres: np.ndarray | None = None) -> np.ndarray | None:
-    """(R, R, R) bool: the voxels just behind a seen surface with ``outside`` right beyond them —
-    for some sensor the centre lies between ``margin`` and ``thin`` behind its pixel's depth, and
-    one voxel farther along that sensor's ray lies in an ``outside`` voxel (or leaves the box): the
-    layer a sheet (a plate seen from one side) may fill, where a solid's unseen inside goes on
-    deeper. ``outside``: (R, R, R) bool, e.g. the carving's flood; distances in network units;
-    the other arguments as :func:`hidden_voxels` (None where it gives None)."""
-    r = outside.shape[0]
-    images = _sensor_images(points, origins, spacing, pixel_spacings, unknown_pixels)
-    if images is None:
-        return None
-    x = voxel_centres(r) if centres is None else centres
-    sheet = np.zeros(len(x), dtype=bool)
-    for o, project, hit, _, near in images:
-        cij, on = project(x)
-        idx = np.flatnonzero(on)
-        idx = idx[hit[cij[idx, 0], cij[idx, 1]]]
-        rel = x[idx] - o
-        d = np.linalg.norm(rel, axis=1)
-        dn = near[cij[idx, 0], cij[idx, 1]]
-        layer = (d > dn + margin) & (d <= dn + thin)
-        idx, rel, d = idx[layer], rel[layer], d[layer]
-        beyond = np.floor((x[idx] + rel / d[:, None] * (2.0 / r) + 1.0) * (r / 2.0)).astype(np.int64)
-        inbox = ((beyond >= 0) & (beyond < r)).all(1)
-        b = beyond.clip(0, r - 1)
-        sheet[idx[~inbox | outside[b[:, 0], b[:, 1], b[:, 2]]]] = True
-    return sheet.reshape(r, r, r)
 
 
 #: the 26 directions of a voxel's neighbourhood, the rays :func:`enclosure` casts
