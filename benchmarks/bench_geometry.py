@@ -255,6 +255,8 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    # or kept there except next to a wall beyond the clearance (a solid's inside)
                    "near_bounded": ["task.train.scan.near_walls=bounded"],
                    "near_shadow": ["task.train.scan.near_walls=shadow"],
+                   # ... or only that layer of walls over an open shadow keeps it (the band lifted)
+                   "near_layer": ["task.train.scan.near_walls=layer"],
                    # ... and in none of them (hidden_bound=false)
                    "block_hidden_enclosed_unbound": ["task.train.scan.hidden_bound=false"],
                    # every hidden voxel walls the flood, the bound in all of them (measured before hidden_enclosed)
@@ -267,7 +269,7 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "block_hidden_erode2": _ALL + ["task.train.scan.hidden_erode=2"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
 for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp",
-              "flood", "block_hidden_bounded", "block_hidden_all", "block_hidden_enclosed_unbound", "near_bounded", "near_shadow"):  # over the sphere too
+              "flood", "block_hidden_bounded", "block_hidden_all", "block_hidden_enclosed_unbound", "near_bounded", "near_shadow", "near_layer"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

@@ -102,7 +102,8 @@ task:
                               # dev rows: 0.207%; the plates from above 0.235% -> 0.171%, the stool 0.401% -> 0.309%)
       near_walls: lifted      # with bound_depth, the bound in the walls within the carving's clearance of the data (a plate's
                               # unseen underside lies there): lifted | bounded | shadow (lifted only next to a solid's inside, not
-                              # next to the layer of walls over a plate's open shadow, which keeps the bound too)
+                              # next to the layer of walls over a plate's open shadow, which keeps the bound too) | layer (lifted
+                              # but in that layer)
       residual: true          # the grid of offsets (model/sdf=geometric_residual) moves on a scan only; elsewhere it is
                               # off and the network is the MLP's (clean samples at 60 s: the cow 0.058% -> 0.075%, the
                               # nut 0.063% -> 0.098% with it on; a scan's stool of rods 2 -> 1 component)

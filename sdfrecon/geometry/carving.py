@@ -37,7 +37,7 @@ from sdfrecon.geometry.visibility import enclosure, hidden_voxels, voxel_centres
 
 
 #: what becomes of the free-space bound in the walls within the clearance (:func:`scan_carving`)
-NEAR_WALLS = ("lifted", "bounded", "shadow")
+NEAR_WALLS = ("lifted", "bounded", "shadow", "layer")
 
 
 @dataclass
@@ -144,7 +144,8 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     walls within the clearance, where a plate's unseen underside lies, ``near_walls``: ``lifted``
     all of them too, ``bounded`` none, ``shadow`` only those next to a wall beyond the clearance
     that is not in the *layer* over a plate's open shadow (walls next to the outside, within a
-    voxel of the clearance; 6-neighbours), and that layer keeps the bound too); with
+    voxel of the clearance; 6-neighbours), and that layer keeps the bound too; ``layer``: lifted
+    in all of them, only that layer keeps the bound); with
     ``carve_rays``, the free voxels a segment crosses are outside whether or not the flood reached
     them. Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
@@ -176,12 +177,14 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     crossed = carving.free & rays.crossed(resolution) if rays is not None and (carve_rays or want_crossed) else None
     if crossed is not None and carve_rays:
         carving.grid |= crossed
-    if unbounded is not None and near_walls == "shadow":
+    if unbounded is not None and near_walls in ("shadow", "layer"):
         # one voxel under a seen face a plate and a solid look alike, and the layer of walls just
         # under a wide plate sees the plate's band sideways: that layer (next to the outside, within
         # a voxel of the band) keeps the bound, and the band keeps it except next to the other walls
         band = dist <= near_r
         layer = walls & ~band & (dist <= near_r + 2.0 / resolution) & ndimage.binary_dilation(carving.grid)
         deep = walls & ~band & ~layer
-        carving.unbounded = unbounded & ~layer & (~band | ndimage.binary_dilation(deep))
+        carving.unbounded = unbounded & ~layer
+        if near_walls == "shadow":
+            carving.unbounded &= ~band | ndimage.binary_dilation(deep)
     return carving, crossed

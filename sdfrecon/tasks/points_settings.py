@@ -106,8 +106,8 @@ class ScanFitSettings:
     many point spacings from the data (0: in all of them); ``near_walls``: in the walls within the
     carving's clearance of the data (where a plate's unseen underside lies) the bound is
     ``lifted`` too, ``bounded``, or (``shadow``) lifted only next to a solid's inside, not next
-    to the layer of walls over a plate's open shadow, which keeps the bound too
-    (:func:`~sdfrecon.geometry.carving.scan_carving`); ``residual``: a grid of offsets on the SDF
+    to the layer of walls over a plate's open shadow, which keeps the bound too, or (``layer``)
+    lifted but in that layer (:func:`~sdfrecon.geometry.carving.scan_carving`); ``residual``: a grid of offsets on the SDF
     MLP (``model.sdf.residual_resolution``) moves, within ``task.train.residual_support`` cells of
     the data, on a scan only, and stays off elsewhere (clean samples: the MLP alone)."""
 

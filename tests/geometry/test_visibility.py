@@ -286,3 +286,25 @@ def test_near_walls_shadow_lifts_the_bound_over_a_solids_inside_not_under_a_plat
     assert (lifted.unbounded & under_top).sum() > 5
     assert (shadow.unbounded & under_top).sum() == (lifted.unbounded & under_top).sum()
     assert not (shadow.unbounded & ~lifted.unbounded).any()
+
+
+def test_near_walls_layer_bounds_only_the_layer_over_a_plates_open_shadow():
+    """near_walls=layer: under a plate seen from above, the layer of walls just beyond the band
+    (next to the flooded shadow) keeps the bound; the band itself and the block's inside stay
+    lifted as by default."""
+    plate = (np.array([-0.9, -0.9, 0.55]), np.array([0.9, -0.45, 0.6]))
+    block = (np.array([-0.4, 0.0, -0.3]), np.array([0.4, 0.8, 0.2]))
+    p, o = _scans([block, plate], ABOVE)
+    s = _spacing(p)
+    rays = ViewRays(p, o, stop=3 * s)
+    kw = dict(block_hidden=True, hidden_enclosed=0.5, carve_rays=False, bound_depth=0.15)
+    lifted, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, **kw)
+    layer, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, near_walls="layer", **kw)
+    c = voxel_centres(R).reshape(R, R, R, 3)
+    band = cKDTree(p).query(voxel_centres(R))[0].reshape(R, R, R) <= max(5 * s, 2.0 / R)
+    under = (c[..., 1] < -0.5) & (c[..., 1] > -0.85) & (c[..., 2] < 0.55) & (np.abs(c[..., 0]) < 0.8)
+    assert (lifted.unbounded & under & ~band).sum() > 10 and not (layer.unbounded & under & ~band).any()
+    assert ((layer.unbounded & band) == (lifted.unbounded & band)).all()
+    inside = (np.abs(c[..., 0]) < 0.3) & (c[..., 1] > 0.1) & (c[..., 1] < 0.7) & (c[..., 2] < 0.2)
+    kept = (layer.unbounded & inside).sum()                  # the block's layer at its faces is bounded too
+    assert not (layer.unbounded & ~lifted.unbounded).any() and kept >= 0.6 * (lifted.unbounded & inside).sum() > 0
