@@ -180,7 +180,8 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     if unbounded is not None and near_walls in ("shadow", "layer"):
         # one voxel under a seen face a plate and a solid look alike, and the layer of walls just
         # under a wide plate sees the plate's band sideways: that layer (next to the outside, within
-        # a voxel of the band) keeps the bound, and the band keeps it except next to the other walls
+        # a voxel of the band) keeps the bound; with shadow the band keeps it too, except next to the
+        # other walls
         band = dist <= near_r
         layer = walls & ~band & (dist <= near_r + 2.0 / resolution) & ndimage.binary_dilation(carving.grid)
         deep = walls & ~band & ~layer
