@@ -184,8 +184,7 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
         # other walls
         band = dist <= near_r
         layer = walls & ~band & (dist <= near_r + 2.0 / resolution) & ndimage.binary_dilation(carving.grid)
-        deep = walls & ~band & ~layer
         carving.unbounded = unbounded & ~layer
         if near_walls == "shadow":
-            carving.unbounded &= ~band | ndimage.binary_dilation(deep)
+            carving.unbounded &= ~band | ndimage.binary_dilation(walls & ~band & ~layer)
     return carving, crossed

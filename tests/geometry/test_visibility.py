@@ -204,15 +204,31 @@ def test_a_ray_that_enters_a_seen_voxel_is_open():
         enclosure(shell, hidden[:8])
 
 
-def test_the_shadow_of_a_plate_is_released_from_the_walls_but_not_a_solids_inside():
-    """A block and a wide thin plate scanned from above: every hidden voxel a wall
-    (hidden_enclosed=0) keeps the flood from the plate's shadow; at 0.5 the shadow is flooded,
-    the block's inside stays walled."""
+def _block_and_plate() -> tuple[np.ndarray, float, ViewRays]:
+    """A block and a wide thin plate beside it, scanned from above: the points, their spacing, the rays."""
     plate = (np.array([-0.9, -0.9, 0.55]), np.array([0.9, -0.45, 0.6]))
     block = (np.array([-0.4, 0.0, -0.3]), np.array([0.4, 0.8, 0.2]))
     p, o = _scans([block, plate], ABOVE)
     s = _spacing(p)
-    rays = ViewRays(p, o, stop=3 * s)
+    return p, s, ViewRays(p, o, stop=3 * s)
+
+
+def _near_walls(p: np.ndarray, s: float, rays: ViewRays, mode: str):
+    """The scan's carving with enclosed walls, the bound lifted within 0.15, ``near_walls=mode``."""
+    return scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, hidden_enclosed=0.5, carve_rays=False,
+                        bound_depth=0.15, near_walls=mode)[0]
+
+
+def _band(p: np.ndarray, s: float) -> np.ndarray:
+    """(R, R, R) bool: the voxels within the carving's clearance (5 spacings, at least a voxel) of the data."""
+    return cKDTree(p).query(voxel_centres(R))[0].reshape(R, R, R) <= max(5 * s, 2.0 / R)
+
+
+def test_the_shadow_of_a_plate_is_released_from_the_walls_but_not_a_solids_inside():
+    """A block and a wide thin plate scanned from above: every hidden voxel a wall
+    (hidden_enclosed=0) keeps the flood from the plate's shadow; at 0.5 the shadow is flooded,
+    the block's inside stays walled."""
+    p, s, rays = _block_and_plate()
     every, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, hidden_enclosed=0, carve_rays=False)
     enclosed, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, block_hidden=True, hidden_enclosed=0.5,
                                carve_rays=False)
@@ -251,12 +267,9 @@ def test_near_walls_bounded_keeps_the_bound_in_the_walls_within_the_clearance():
     p, o = _scans([BLOCK], ABOVE)
     s = _spacing(p)
     rays = ViewRays(p, o, stop=3 * s)
-    kw = dict(block_hidden=True, hidden_enclosed=0.5, carve_rays=False, bound_depth=0.15)
-    part, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, **kw)
-    near, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, near_walls="bounded", **kw)
+    part, near = (_near_walls(p, s, rays, m) for m in ("lifted", "bounded"))
     assert (near.blocked == part.blocked).all() and (near.grid == part.grid).all()
-    dist = cKDTree(p).query(voxel_centres(R))[0].reshape(R, R, R)
-    band = dist <= max(5 * s, 2.0 / R)
+    band = _band(p, s)
     assert (part.unbounded & band).sum() > 10                 # lifted there by default (lifted)
     assert not (near.unbounded & band).any()
     assert (near.unbounded == (part.unbounded & ~band)).all() and near.unbounded.any()
@@ -269,17 +282,10 @@ def test_near_walls_shadow_lifts_the_bound_over_a_solids_inside_not_under_a_plat
     """near_walls=shadow: a block and a plate seen from above; the band under the block's top
     borders its walled inside and stays lifted, the band under the plate (its open shadow
     below) keeps the bound."""
-    plate = (np.array([-0.9, -0.9, 0.55]), np.array([0.9, -0.45, 0.6]))
-    block = (np.array([-0.4, 0.0, -0.3]), np.array([0.4, 0.8, 0.2]))
-    p, o = _scans([block, plate], ABOVE)
-    s = _spacing(p)
-    rays = ViewRays(p, o, stop=3 * s)
-    kw = dict(block_hidden=True, hidden_enclosed=0.5, carve_rays=False, bound_depth=0.15)
-    lifted, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, **kw)
-    shadow, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, near_walls="shadow", **kw)
+    p, s, rays = _block_and_plate()
+    lifted, shadow = (_near_walls(p, s, rays, m) for m in ("lifted", "shadow"))
     assert (shadow.blocked == lifted.blocked).all() and (shadow.grid == lifted.grid).all()
-    c = voxel_centres(R).reshape(R, R, R, 3)
-    band = cKDTree(p).query(voxel_centres(R))[0].reshape(R, R, R) <= max(5 * s, 2.0 / R)
+    c, band = voxel_centres(R).reshape(R, R, R, 3), _band(p, s)
     under_plate = band & (c[..., 1] < -0.5) & (c[..., 1] > -0.85) & (c[..., 2] < 0.55) & (np.abs(c[..., 0]) < 0.8)
     under_top = band & (np.abs(c[..., 0]) < 0.3) & (c[..., 1] > 0.1) & (c[..., 1] < 0.7) & (c[..., 2] < 0.2)
     assert (lifted.unbounded & under_plate).sum() >= 3 and not (shadow.unbounded & under_plate).any()
@@ -292,16 +298,9 @@ def test_near_walls_layer_bounds_only_the_layer_over_a_plates_open_shadow():
     """near_walls=layer: under a plate seen from above, the layer of walls just beyond the band
     (next to the flooded shadow) keeps the bound; the band itself and the block's inside stay
     lifted as by default."""
-    plate = (np.array([-0.9, -0.9, 0.55]), np.array([0.9, -0.45, 0.6]))
-    block = (np.array([-0.4, 0.0, -0.3]), np.array([0.4, 0.8, 0.2]))
-    p, o = _scans([block, plate], ABOVE)
-    s = _spacing(p)
-    rays = ViewRays(p, o, stop=3 * s)
-    kw = dict(block_hidden=True, hidden_enclosed=0.5, carve_rays=False, bound_depth=0.15)
-    lifted, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, **kw)
-    layer, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, near_walls="layer", **kw)
-    c = voxel_centres(R).reshape(R, R, R, 3)
-    band = cKDTree(p).query(voxel_centres(R))[0].reshape(R, R, R) <= max(5 * s, 2.0 / R)
+    p, s, rays = _block_and_plate()
+    lifted, layer = (_near_walls(p, s, rays, m) for m in ("lifted", "layer"))
+    c, band = voxel_centres(R).reshape(R, R, R, 3), _band(p, s)
     under = (c[..., 1] < -0.5) & (c[..., 1] > -0.85) & (c[..., 2] < 0.55) & (np.abs(c[..., 0]) < 0.8)
     assert (lifted.unbounded & under & ~band).sum() > 10 and not (layer.unbounded & under & ~band).any()
     assert ((layer.unbounded & band) == (lifted.unbounded & band)).all()
