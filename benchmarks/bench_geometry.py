@@ -257,6 +257,14 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "near_shadow": ["task.train.scan.near_walls=shadow"],
                    # ... or only that layer of walls over an open shadow keeps it (the band lifted)
                    "near_layer": ["task.train.scan.near_walls=layer"],
+                   # the enclosed walls kept to 0.6 of the 26 rays (default 0.5), or to the voxels that 2 of
+                   # their 13 lines meet both ways (a solid's seen sides face each other; a wedge beside a body not)
+                   "enclosed0.6": ["task.train.scan.hidden_enclosed=0.6"],
+                   "pairs2": ["task.train.scan.hidden_pairs=2"],
+                   # the bound in the hidden voxels left unwalled (a plate's open shadow) at most 4 reaches
+                   "cap4": ["task.train.scan.shadow_cap=4.0"],
+                   # the carving (walls, flood, band) on a 128³ grid instead of 64³
+                   "carve128": ["task.train.carve.resolution=128"],
                    # ... and in none of them (hidden_bound=false)
                    "block_hidden_enclosed_unbound": ["task.train.scan.hidden_bound=false"],
                    # every hidden voxel walls the flood, the bound in all of them (measured before hidden_enclosed)
@@ -269,7 +277,8 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "block_hidden_erode2": _ALL + ["task.train.scan.hidden_erode=2"]}.items():
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
 for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp",
-              "flood", "block_hidden_bounded", "block_hidden_all", "block_hidden_enclosed_unbound", "near_bounded", "near_shadow", "near_layer"):  # over the sphere too
+              "flood", "block_hidden_bounded", "block_hidden_all", "block_hidden_enclosed_unbound", "near_bounded", "near_shadow", "near_layer",
+              "enclosed0.6", "pairs2", "cap4", "carve128"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

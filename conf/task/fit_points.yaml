@@ -96,6 +96,11 @@ task:
                               # hidden space (0: every hidden voxel): a solid's unseen inside is enclosed from above and
                               # around, a plate's unseen shadow from above alone (sdfrecon/geometry/visibility.py; 0 with
                               # bound_depth 0 on the dev rows: mean Chamfer-L1 0.222%)
+      hidden_pairs: 0         # ... and where at least this many of its 13 lines (a direction and its opposite) meet the data
+                              # both ways (0: off): a solid's seen sides face each other across its inside, the wedge under
+                              # a sloping plate or beside a body is met one way only
+      shadow_cap: null        # in the hidden voxels that are not walls (a plate's open shadow) the free-space bound at most
+                              # this × the reach (null: uncapped): the nearest data may be far, an unseen surface near
       bound_depth: 12.0       # with hidden_bound: the bound holds only in the walls farther than this many point spacings
                               # from the data (0: in all of them): near the data a wall is the unseen side of a seen
                               # surface (a plate's underside), deep inside the bound keeps that side from caving in (0 on the

@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 from torch import Tensor
 
 from sdfrecon.config.errors import ConfigError
-from sdfrecon.geometry.visibility import enclosure, hidden_voxels, voxel_centres
+from sdfrecon.geometry.visibility import hidden_voxels, opposite_pairs, ray_hits, voxel_centres
 
 
 #: what becomes of the free-space bound in the walls within the clearance (:func:`scan_carving`)
@@ -47,18 +47,22 @@ class OutsideCarving:
     ``tree``: a k-d tree over the points (network units); ``clearance``: the free voxels' minimum
     distance to the data (network units, > 0); ``resolution``: voxels per axis (≥ 8); ``blocked``:
     (R, R, R) bool voxels the flood does not enter (None: none); ``unbounded``: (R, R, R) bool
-    voxels where the free-space term sets no bound unless the flood reached them (None: none)."""
+    voxels where the free-space term sets no bound unless the flood reached them (None: none);
+    ``shadow``: (R, R, R) bool hidden voxels that are not walls (None: none), the open shadow of a
+    plate, where the outside's bound may be capped (:meth:`in_shadow`)."""
 
     tree: cKDTree
     clearance: float
     resolution: int = 64
     blocked: np.ndarray | None = field(default=None, repr=False)  # (R, R, R) bool: voxels the flood may not enter
     unbounded: np.ndarray | None = field(default=None, repr=False)  # (R, R, R) bool: where no free-space bound holds
+    shadow: np.ndarray | None = field(default=None, repr=False)     # (R, R, R) bool: hidden, not walled
     clearance_used: float = field(init=False)              # the ladder's choice (see __post_init__)
     grid: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True outside
     free: np.ndarray = field(init=False, repr=False)      # (R, R, R) bool, True beyond the clearance
     _grid_t: Tensor | None = field(init=False, default=None, repr=False)
     _unbounded_t: Tensor | None = field(init=False, default=None, repr=False)
+    _shadow_t: Tensor | None = field(init=False, default=None, repr=False)
 
     def __post_init__(self) -> None:
         if isinstance(self.resolution, bool) or not isinstance(self.resolution, int) or self.resolution < 8:
@@ -111,6 +115,24 @@ class OutsideCarving:
             self._unbounded_t = torch.as_tensor(self.unbounded, device=x.device)
         return in_voxels(self._unbounded_t, x) & ~self.outside(x)
 
+    def hidden_terms(self, x: Tensor, shadow_cap: float | None) -> dict[str, Tensor | None]:
+        """The free-space term's ``unknown`` at samples x (N, 3) (:meth:`unbound`; None without
+        ``unbounded``) and its ``cap``: ``shadow_cap`` (network units) in the open shadow
+        (:meth:`in_shadow`), inf elsewhere (None: no cap)."""
+        return {"unknown": None if self.unbounded is None else self.unbound(x),
+                "cap": None if self.shadow is None or shadow_cap is None else
+                torch.where(self.in_shadow(x), shadow_cap, torch.inf)}
+
+    def in_shadow(self, x: Tensor) -> Tensor:
+        """Whether each sample x (N, 3), network units, lies in a ``shadow`` voxel: hidden from every
+        sensor but not walled (N,) bool, all False without ``shadow``. The nearest *data* there may
+        be far while an unseen surface is near (the fins under a flange): only the sign is sure."""
+        if self.shadow is None:
+            return torch.zeros(len(x), dtype=torch.bool, device=x.device)
+        if self._shadow_t is None or self._shadow_t.device != x.device:
+            self._shadow_t = torch.as_tensor(self.shadow, device=x.device)
+        return in_voxels(self._shadow_t, x) & ~((x.detach().abs() > 1).any(-1))
+
     def outside(self, x: Tensor) -> Tensor:
         """Whether each sample x (N, 3), network units, lies in an outside voxel: (N,) bool (points
         beyond the box count as outside)."""
@@ -131,23 +153,26 @@ def in_voxels(grid: Tensor, x: Tensor) -> Tensor:
 
 def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | None, spacing: float, reach: float,
                  *, block_hidden: bool = True, unknown_pixels: int = 4, hidden_erode: int = 0,
-                 hidden_enclosed: float = 0.5, bound_depth: float = 0.0, near_walls: str = "lifted",
+                 hidden_enclosed: float = 0.5, hidden_pairs: int = 0, bound_depth: float = 0.0,
+                 near_walls: str = "lifted",
                  carve_rays: bool = True, want_crossed: bool = False) -> tuple[OutsideCarving, np.ndarray | None]:
     """The carving of a point cloud, with what a scan's view rays (``rays``: a
     :class:`~sdfrecon.geometry.view_rays.ViewRays`, or None) add: with ``block_hidden``, the voxels
     hidden from every sensor wall the flood (:func:`~sdfrecon.geometry.visibility.hidden_voxels`,
     a centre hidden when more than half a voxel's diagonal and ``reach`` behind the seen depth;
     kept where at least ``hidden_enclosed`` of its rays meet the voxels within ``clearance`` (at
-    least a voxel) of the data through hidden ones, :func:`~sdfrecon.geometry.visibility.enclosure`;
-    then eroded ``hidden_erode`` voxels; those of them whose centre lies within ``bound_depth`` of
-    the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all; of the
+    least a voxel) of the data through hidden ones, :func:`~sdfrecon.geometry.visibility.enclosure`,
+    and where at least ``hidden_pairs`` of its 13 lines meet them both ways
+    (:func:`~sdfrecon.geometry.visibility.opposite_pairs`; 0: no such condition); then eroded
+    ``hidden_erode`` voxels; those of them whose centre lies within ``bound_depth`` of the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all; of the
     walls within the clearance, where a plate's unseen underside lies, ``near_walls``: ``lifted``
     all of them too, ``bounded`` none, ``shadow`` only those next to a wall beyond the clearance
     that is not in the *layer* over a plate's open shadow (walls next to the outside, within a
     voxel of the clearance; 6-neighbours), and that layer keeps the bound too; ``layer``: lifted
     in all of them, only that layer keeps the bound); with
     ``carve_rays``, the free voxels a segment crosses are outside whether or not the flood reached
-    them. Returns the carving and the free voxels
+    them. The carving's ``shadow`` holds the hidden voxels left unwalled (a plate's open shadow).
+    Returns the carving and the free voxels
     the segments cross (R, R, R) bool (None without rays, or neither ``carve_rays`` nor
     ``want_crossed``). Distances in network units."""
     walls = unbounded = None
@@ -155,14 +180,22 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
         centres = voxel_centres(resolution)
         walls = hidden_voxels(rays.points, rays.origins, resolution, spacing, 3 ** 0.5 / resolution + reach,
                               unknown_pixels=unknown_pixels, centres=centres)
+        hidden = None if walls is None else walls.copy()
         near_r = max(clearance, 2.0 / resolution)
         depth_r = bound_depth if 0 < bound_depth < np.inf else 0.0
-        if walls is not None and (hidden_enclosed > 0 or depth_r > 0 or near_walls != "lifted"):
+        enclose = hidden_enclosed > 0 or hidden_pairs > 0
+        if walls is not None and (enclose or depth_r > 0 or near_walls != "lifted"):
             # one bounded query serves both radii (inf beyond the larger)
             dist = tree.query(centres, distance_upper_bound=max(near_r, depth_r), workers=-1)[0].reshape(walls.shape)
-        if walls is not None and hidden_enclosed > 0:
+        if walls is not None and enclose:
             # a plate's shadow is enclosed from one side only: the flood may run under it
-            walls &= enclosure(dist <= near_r, walls & (dist > near_r)) >= hidden_enclosed
+            hits = ray_hits(dist <= near_r, walls & (dist > near_r))
+            if hidden_enclosed > 0:
+                walls &= hits.mean(0, dtype=np.float32) >= hidden_enclosed
+            if hidden_pairs > 0:
+                # a solid's seen sides face each other across its inside; the wedge under a sloping
+                # plate or beside a body is met from one side only
+                walls &= opposite_pairs(hits) >= hidden_pairs
         if walls is not None and hidden_erode:
             walls = ndimage.binary_erosion(walls, iterations=hidden_erode)
         if walls is not None and bound_depth > 0:
@@ -173,7 +206,8 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
                 # within the clearance the unsigned bound keeps the surface near the data: lifted,
                 # a plate's underside may sit anywhere in the band (a slab)
                 unbounded &= dist > near_r
-    carving = OutsideCarving(tree, clearance, resolution, walls, unbounded)
+    carving = OutsideCarving(tree, clearance, resolution, walls, unbounded,
+                             None if walls is None else hidden & ~walls)
     crossed = carving.free & rays.crossed(resolution) if rays is not None and (carve_rays or want_crossed) else None
     if crossed is not None and carve_rays:
         carving.grid |= crossed

@@ -23,7 +23,10 @@ off it settles as a slab under the plate. :func:`enclosure` counts, for each vox
 26 rays (one per neighbour direction) that meet the data through hidden voxels only: a solid seen
 from above encloses its unseen inside from above and around (about 2/3 of the rays or more), a
 plate its shadow from above alone (9 of 26). The carving walls only the voxels enclosed enough
-(:func:`sdfrecon.geometry.carving.scan_carving`, ``hidden_enclosed``).
+(:func:`sdfrecon.geometry.carving.scan_carving`, ``hidden_enclosed``), and optionally only those
+met both ways along a few lines (:func:`opposite_pairs`, ``hidden_pairs``): a solid's seen sides
+face each other across its inside, while under a sloping plate the ray down the slope meets the
+plate and the ray up the slope runs out of its shadow.
 
 This needs the sensors as a few discrete origins (a tripod scanner's stations, a depth camera's
 poses, :mod:`sdfrecon.data.scan_capture`'s cameras). A scan whose points each have their own
@@ -139,32 +142,46 @@ def hidden_voxels(points: np.ndarray, origins: np.ndarray, resolution: int, spac
 DIRECTIONS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) != (0, 0, 0)])
 
 
-def enclosure(surface: np.ndarray, transparent: np.ndarray) -> np.ndarray:
-    """(R, R, R) float in [0, 1]: for each voxel, the share of the 26 rays it casts (one per
-    neighbour direction, in voxel steps) that meet a ``surface`` voxel having crossed only
-    ``transparent`` ones (a ray that leaves the box, or enters a voxel neither, is open).
-
-    ``surface``, ``transparent``: (R, R, R) bool, e.g. the voxels near the data and the voxels no
-    sensor saw. A solid seen from above encloses its interior from above and around (~2/3 of the
-    rays), while the space under a plate seen from above is enclosed from above alone (~1/3): the
-    share tells the unseen inside of a solid from the unseen shadow of a sheet."""
+def ray_hits(surface: np.ndarray, transparent: np.ndarray) -> np.ndarray:
+    """(26, R, R, R) bool: for each of :data:`DIRECTIONS` and each voxel, whether the ray it casts
+    that way (in voxel steps) meets a ``surface`` voxel having crossed only ``transparent`` ones (a
+    ray that leaves the box, or enters a voxel neither, is open). ``surface``, ``transparent``:
+    (R, R, R) bool, e.g. the voxels near the data and the voxels no sensor saw."""
     if surface.shape != transparent.shape or surface.ndim != 3:
         raise ValueError(f"surface {surface.shape} and transparent {transparent.shape}: want the same (R, R, R)")
-    total = np.zeros(surface.shape, np.float32)
-    for d in DIRECTIONS:
+    out = np.zeros((len(DIRECTIONS),) + surface.shape, bool)
+    for n, d in enumerate(DIRECTIONS):
         a = int(np.flatnonzero(d)[0])                 # sweep along the first axis the ray moves on
         s = np.moveaxis(surface, a, 0)
         t = np.moveaxis(transparent, a, 0)
         step = int(d[a])
         rest = [int(c) for i, c in enumerate(d) if i != a]
-        hit = np.zeros(s.shape, bool)
-        n = s.shape[0]
-        order = range(n - 2, -1, -1) if step > 0 else range(1, n)
+        hit = np.moveaxis(out[n], a, 0)               # a view: filled in place
+        order = range(s.shape[0] - 2, -1, -1) if step > 0 else range(1, s.shape[0])
         for i in order:                               # hit[i] from the slice the ray steps into
             nxt = s[i + step] | (t[i + step] & hit[i + step])
             hit[i] = _shift2(nxt, rest[0], rest[1])
-        total += np.moveaxis(hit, 0, a)
-    return total / len(DIRECTIONS)
+    return out
+
+
+def enclosure(surface: np.ndarray, transparent: np.ndarray) -> np.ndarray:
+    """(R, R, R) float in [0, 1]: for each voxel, the share of the 26 rays it casts that meet the
+    ``surface`` through ``transparent`` voxels (:func:`ray_hits`).
+
+    A solid seen from above encloses its interior from above and around (~2/3 of the rays), while
+    the space under a plate seen from above is enclosed from above alone (~1/3): the share tells
+    the unseen inside of a solid from the unseen shadow of a sheet."""
+    return ray_hits(surface, transparent).mean(0, dtype=np.float32)
+
+
+def opposite_pairs(hits: np.ndarray) -> np.ndarray:
+    """(R, R, R) int in 0..13: of the 13 lines through each voxel (a direction and its opposite),
+    how many meet the surface both ways (``hits``: :func:`ray_hits`). A solid's unseen inside is
+    met both ways across (its seen sides face each other); the wedge under a sloping plate or
+    beside a body is met one way only, the other ray running out of the shadow."""
+    n = len(DIRECTIONS)
+    # DIRECTIONS is antisymmetric: entry n − 1 − i is −(entry i)
+    return (hits[: n // 2] & hits[::-1][: n // 2]).sum(0)
 
 
 def _shift2(m: np.ndarray, dj: int, dk: int) -> np.ndarray:

@@ -112,7 +112,7 @@ class PointFitter(CheckpointMixin):
         self.carving, crossed = scan_carving(
             self.tree, c.clearance * self.spacing, c.resolution, self.rays, self.spacing, self.reach,
             block_hidden=sc.block_hidden, unknown_pixels=sc.unknown_pixels, hidden_erode=sc.hidden_erode,
-            hidden_enclosed=sc.hidden_enclosed, bound_depth=sc.bound_depth * self.spacing if sc.hidden_bound else np.inf,
+            hidden_enclosed=sc.hidden_enclosed, hidden_pairs=sc.hidden_pairs, bound_depth=sc.bound_depth * self.spacing if sc.hidden_bound else np.inf,
             near_walls=sc.near_walls, carve_rays=sc.carve_rays, want_crossed=rays_sign) if c.clearance else (None, None)
         # what signs the bound behind the points (None: the carving)
         self.behind_grid = torch.as_tensor(crossed, device=self.device) if rays_sign and crossed is not None else None
@@ -152,9 +152,10 @@ class PointFitter(CheckpointMixin):
             self.trusted_share = float(trusted.mean())
             self.oriented = True
 
-    def _unbound(self, x: Tensor) -> Tensor | None:
-        """(N,) bool: samples x (N, 3) hidden and unbounded (``scan.hidden_bound``, ``bound_depth``), or None."""
-        return None if self.carving is None or self.carving.unbounded is None else self.carving.unbound(x)
+    def _hidden(self, x: Tensor) -> dict[str, Tensor | None]:
+        """The free-space term's ``unknown`` and ``cap`` at samples x (N, 3) (:meth:`OutsideCarving.hidden_terms`)."""
+        cap = self.train.scan.shadow_cap
+        return {} if self.carving is None else self.carving.hidden_terms(x, None if cap is None else cap * self.reach)
 
     def describe_scan(self) -> dict[str, float]:
         """What the fit read off a scan's points and origins (empty without them): the noise
@@ -229,9 +230,8 @@ class PointFitter(CheckpointMixin):
             delta = torch.as_tensor(self.tree.query(x_off.cpu().numpy(), workers=1)[0], dtype=torch.float32,
                                     device=self.device)
             if w["free_space"] > 0:
-                outside = None if self.carving is None else self.carving.outside(x_off)
-                losses["free_space"] = free_space_loss(d_off, delta, self.free_margin, outside,
-                                                       unknown=self._unbound(x_off))
+                losses["free_space"] = free_space_loss(d_off, delta, self.free_margin, None if self.carving is None
+                                                       else self.carving.outside(x_off), **self._hidden(x_off))
             if w["unsigned"] > 0 and n_near:  # the near samples come first in d_off
                 losses["unsigned"] = unsigned_distance_loss(d_off[:n_near], delta[:n_near])
         n_rays = t.scan.ray_samples if self.rays is not None else 0
@@ -258,7 +258,7 @@ class PointFitter(CheckpointMixin):
                 self.carving.outside(x_b) if self.behind_grid is None else in_voxels(self.behind_grid, x_b)
             # behind_unsigned=false: no bound where nothing says outside
             losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b,
-                                               outside_only=not t.scan.behind_unsigned, unknown=self._unbound(x_b))
+                                               outside_only=not t.scan.behind_unsigned, **self._hidden(x_b))
         if w["curvature"] > 0 and n_near:
             # mean |Δf| by central differences on the near samples: bumps cost, flat faces do not
             _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)

@@ -102,6 +102,12 @@ class ScanFitSettings:
     at least this share of its 26 rays meets the data through hidden space
     (:func:`~sdfrecon.geometry.visibility.enclosure`; 0: every hidden voxel): a solid's unseen
     inside is enclosed from above and around, a plate's unseen shadow from above alone;
+    ``hidden_pairs``: and only where at least this many of its 13 lines (a direction and its
+    opposite) meet the data both ways (:func:`~sdfrecon.geometry.visibility.opposite_pairs`; 0: off):
+    a solid's seen sides face each other, the wedge under a sloping plate is met one way;
+    ``shadow_cap``: in the hidden voxels that are not walls (a plate's open shadow) the free-space
+    bound is at most this × the reach (null: uncapped): the nearest data may be far where an
+    unseen surface is near;
     ``bound_depth``: with ``hidden_bound``, the bound holds only in the walls farther than this
     many point spacings from the data (0: in all of them); ``near_walls``: in the walls within the
     carving's clearance of the data (where a plate's unseen underside lies) the bound is
@@ -129,6 +135,8 @@ class ScanFitSettings:
     hidden_bound: bool = True
     hidden_erode: int = 0
     hidden_enclosed: float = 0.5
+    hidden_pairs: int = 0
+    shadow_cap: float | None = None
     bound_depth: float = 12.0
     near_walls: str = "lifted"
     residual: bool = True
@@ -143,6 +151,9 @@ class ScanFitSettings:
         require_int(p + "behind_samples", self.behind_samples, 0)
         require_int(p + "unknown_pixels", self.unknown_pixels, 0)
         require_int(p + "hidden_erode", self.hidden_erode, 0)
+        require_int(p + "hidden_pairs", self.hidden_pairs, 0)
+        if self.hidden_pairs > 13:
+            raise ConfigError(p + "hidden_pairs", f"counts of the 13 lines through a voxel: 0..13, got {self.hidden_pairs!r}")
         set_frozen(self, "hidden_enclosed", require_number(p + "hidden_enclosed", self.hidden_enclosed, 0.0, 1.0))
         set_frozen(self, "bound_depth", require_number(p + "bound_depth", self.bound_depth, 0.0,
                                                        hint="point spacings"))
@@ -154,6 +165,8 @@ class ScanFitSettings:
             raise ConfigError(p + "behind_sign", f"must be one of {', '.join(BEHIND_SIGNS)}, got {self.behind_sign!r}")
         set_frozen(self, "ray_cap", require_number(p + "ray_cap", self.ray_cap, open_low=True, nullable=True,
                                                    hint="noise or spacing multiples; null: uncapped"))
+        set_frozen(self, "shadow_cap", require_number(p + "shadow_cap", self.shadow_cap, open_low=True, nullable=True,
+                                                      hint="noise or spacing multiples; null: uncapped"))
         set_frozen(self, "ray_stop", require_number(p + "ray_stop", self.ray_stop, open_low=True,
                                                     hint="noise or spacing multiples"))
 

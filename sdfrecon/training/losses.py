@@ -22,7 +22,7 @@ def off_surface_loss(d: Tensor, scale: float = 100.0) -> Tensor:
 
 
 def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Tensor | None = None, *,
-                    cap: float | None = None, outside_only: bool = False, unknown: Tensor | None = None) -> Tensor:
+                    cap: float | Tensor | None = None, outside_only: bool = False, unknown: Tensor | None = None) -> Tensor:
     """Mean relu(δ(x) − margin − |f(x)|) at points x with distance δ(x) to the nearest data point.
 
     The surface passes within about the sampling spacing of the data, so a point farther than
@@ -34,11 +34,13 @@ def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Te
     inside (a film between thin parts) is pushed to flip sign, which |f| cannot ask.
 
     ``cap``: the bound is at most this (δ − margin is too much where the nearest surface is one the
-    data missed); ``outside_only``: no bound where ``outside`` is False (the mean still over all N);
+    data missed), a number or one per point (N,) (inf: uncapped there); ``outside_only``: no bound where ``outside`` is False (the mean still over all N);
     ``unknown`` (N,) bool: no bound there either (space no sensor saw, where the data's distance
     says nothing about the surface's)."""
     bound = data_distance - margin
-    if cap is not None:
+    if isinstance(cap, Tensor):
+        bound = torch.minimum(bound, cap)
+    elif cap is not None:
         bound = bound.clamp_max(cap)
     f = d.abs() if outside is None else torch.where(outside, d, d.abs())
     per = torch.relu(bound - f)

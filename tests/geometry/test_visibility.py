@@ -10,7 +10,8 @@ from scipy.spatial import cKDTree
 
 from sdfrecon.geometry.carving import OutsideCarving, scan_carving
 from sdfrecon.geometry.view_rays import ViewRays
-from sdfrecon.geometry.visibility import DIRECTIONS, MAX_SENSORS, enclosure, hidden_voxels, sensors_of, voxel_centres
+from sdfrecon.geometry.visibility import (DIRECTIONS, MAX_SENSORS, enclosure, hidden_voxels, opposite_pairs, ray_hits,
+                                          sensors_of, voxel_centres)
 
 R = 32
 
@@ -192,6 +193,25 @@ def test_enclosure_of_a_closed_box_an_open_dome_and_a_plates_shadow():
     assert enclosure(np.zeros((R, R, R), bool), every).max() == 0.0
 
 
+def test_opposite_pairs_tell_a_solids_inside_from_the_wedge_under_a_plate_beside_a_wall():
+    """Inside a closed shell all 13 lines meet it both ways, inside a dome open below 12 (not the
+    vertical); under a plate none. Under a plate beside a wall (the root of a wing on a body) 15
+    of the 26 rays meet a face, more than half, but only the 3 lines slanting down to the wall
+    meet faces both ways."""
+    every = np.ones((R, R, R), bool)
+    assert opposite_pairs(ray_hits(_shell(8, 23), every))[16, 16, 16] == 13
+    assert opposite_pairs(ray_hits(_shell(8, 23, bottom=False), every))[16, 16, 16] == 12
+    plate = np.zeros((R, R, R), bool)
+    plate[2:30, 2:30, 20] = True
+    assert opposite_pairs(ray_hits(plate, every))[16, 16, 14] == 0
+    wedge = plate.copy()
+    wedge[8, 2:30, 2:21] = True
+    hits = ray_hits(wedge, every)
+    assert hits.shape == (26, R, R, R) and hits.mean(0)[16, 16, 14] == pytest.approx(15 / 26)
+    assert opposite_pairs(hits)[16, 16, 14] == 3 and opposite_pairs(hits)[10, 16, 17] == 3
+    assert np.allclose(enclosure(wedge, every), hits.mean(0))
+
+
 def test_a_ray_that_enters_a_seen_voxel_is_open():
     """The rays meet the shell only through transparent (hidden) voxels: with the inside of the box
     seen, a voxel next to a face is enclosed by that face alone."""
@@ -241,6 +261,29 @@ def test_the_shadow_of_a_plate_is_released_from_the_walls_but_not_a_solids_insid
     assert every.blocked[inside].all() and enclosed.blocked[inside].all()
     assert not every.grid[inside].any() and not enclosed.grid[inside].any()
     assert enclosed.blocked.sum() < every.blocked.sum()
+
+
+def test_the_open_shadow_is_the_hidden_space_left_unwalled_and_caps_the_bound_there():
+    """A block and a plate seen from above: the open shadow is exactly the hidden voxels the
+    enclosure released from the walls, under the plate and not in the block's walled inside;
+    hidden_terms caps the bound there alone (inf elsewhere), says nothing is unbounded without
+    bound_depth, and a carving without sensors has no shadow."""
+    p, s, rays = _block_and_plate()
+    kw = dict(block_hidden=True, carve_rays=False)
+    every, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, hidden_enclosed=0, **kw)
+    carving, _ = scan_carving(cKDTree(p), 5 * s, R, rays, s, s, hidden_enclosed=0.5, **kw)
+    assert (carving.shadow == (every.blocked & ~carving.blocked)).all() and (every.shadow == 0).all()
+    c = voxel_centres(R).reshape(R, R, R, 3)
+    under = (c[..., 1] < -0.45) & (c[..., 2] < 0.55) & (np.abs(c[..., 0]) < 0.9)
+    inside = (np.abs(c[..., 0]) < 0.35) & (c[..., 1] > 0.05) & (c[..., 1] < 0.75) & (np.abs(c[..., 2] + 0.05) < 0.2)
+    assert (carving.shadow & under).sum() > 100 and not carving.shadow[inside].any()
+    x_shadow = c[tuple(np.argwhere(carving.shadow & under)[0])]
+    x = torch.tensor(np.stack([x_shadow, [0.0, 0.4, -0.05], [0.0, -0.7, 0.9], [0.0, 0.0, 1.5]]), dtype=torch.float32)
+    assert carving.in_shadow(x).tolist() == [True, False, False, False]  # under the plate, in the block, above, beyond
+    terms = carving.hidden_terms(x, 0.02)
+    assert terms["unknown"] is None and terms["cap"].tolist() == [pytest.approx(0.02)] + [float("inf")] * 3
+    assert carving.hidden_terms(x, None)["cap"] is None
+    assert OutsideCarving(cKDTree(p), 5 * s, R).in_shadow(x).tolist() == [False] * 4
 
 
 def test_the_bound_is_lifted_only_in_walls_within_bound_depth_of_the_data():

@@ -62,12 +62,12 @@ def test_the_space_under_a_dome_seen_from_above_is_hidden_and_walls_the_carvings
     assert f.carving.blocked is not None and 0 < f.describe_scan()["hidden_frac"] < 0.5
     assert in_voxels(torch.as_tensor(f.carving.blocked), x).tolist() == [True, False]
     assert f.carving.outside(x).tolist() == [False, True]
-    assert f._unbound(x) is None  # hidden_bound true: every sample bounded
+    assert f._hidden(x)["unknown"] is None  # hidden_bound true: every sample bounded
     leaky = build_fitter(cfg_for(path, "task.train.scan.block_hidden=false"), torch.device("cpu"))
     assert leaky.carving.blocked is None and "hidden_frac" not in leaky.describe_scan()
     assert leaky.carving.outside(x).tolist() == [True, True]  # the flood ran in under the dome
     g = build_fitter(cfg_for(path, "task.train.scan.hidden_bound=false"), torch.device("cpu"))
-    assert g._unbound(x).tolist() == [True, False]
+    assert g._hidden(x)["unknown"].tolist() == [True, False]
     assert np.isfinite(g.step()["free_space"])
     d = build_fitter(cfg_for(path), torch.device("cpu"))  # the default: unbound near the data only
     assert d.carving.unbounded is not None and 0 < d.carving.unbounded.sum() <= d.carving.blocked.sum()

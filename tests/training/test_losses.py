@@ -82,6 +82,9 @@ def test_free_space_cap_bounds_what_it_asks_and_outside_only_leaves_the_rest_fre
     assert float(free_space_loss(true_f, delta, margin)) == pytest.approx(0.4)
     assert float(free_space_loss(true_f, delta, margin, cap=0.05)) == 0.0
     assert float(free_space_loss(torch.zeros(4), delta, margin, cap=0.05)) == pytest.approx(0.05)
+    # one cap per sample (a scan's open shadow capped, elsewhere inf): the capped half asks 0.05
+    per = torch.tensor([0.05, 0.05, float("inf"), float("inf")])
+    assert float(free_space_loss(torch.zeros(4), delta, margin, cap=per)) == pytest.approx((0.05 * 2 + 0.5 * 2) / 4)
     outside = torch.tensor([True, True, False, False])
     d = torch.tensor([-0.2, 0.0, -0.2, 0.0])
     full = free_space_loss(d, delta, margin, outside)      # signed on the first two, |f| on the rest
