@@ -263,6 +263,8 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
                    "pairs2": ["task.train.scan.hidden_pairs=2"],
                    # the bound in the hidden voxels left unwalled (a plate's open shadow) at most 4 reaches
                    "cap4": ["task.train.scan.shadow_cap=4.0"],
+                   # a plate's thickness read off its rim and the space past it outside (the term rim)
+                   "rim": ["task.train.scan.rim_thickness=true"],
                    # the carving (walls, flood, band) on a 128³ grid instead of 64³
                    "carve128": ["task.train.carve.resolution=128"],
                    # ... and in none of them (hidden_bound=false)
@@ -278,7 +280,7 @@ for _name, _ov in {"no_orient": ["task.train.scan.orient_normals=false"],
     SCAN_SETTINGS[f"hemisphere_{_name}"] = SCAN_SETTINGS["hemisphere"] + _ov
 for _name in ("all_normals", "ray_cap2", "ray_cap4", "hold_eikonal", "trust_all_normals", "pe4", "mlp",
               "flood", "block_hidden_bounded", "block_hidden_all", "block_hidden_enclosed_unbound", "near_bounded", "near_shadow", "near_layer",
-              "enclosed0.6", "pairs2", "cap4", "carve128"):  # over the sphere too
+              "enclosed0.6", "pairs2", "cap4", "carve128", "rim"):  # over the sphere too
     SCAN_SETTINGS[_name] = SCAN_SETTINGS[f"hemisphere_{_name}"][1:]
 TARGETS = {
     "cow": "at 600 s: Chamfer-L1 ≤ 0.4% of the diagonal, F@1% ≥ 0.90, NC ≥ 0.97, 1 component",

@@ -351,7 +351,7 @@ def geometry(data: dict) -> list[str]:
                 "where 0.6 of its 26 rays meet the data (default 0.5); `pairs2`: and only where 2 of its 13 lines "
                 "(a direction and its opposite) meet it both ways (`hidden_pairs=2`); `cap4`: in the hidden voxels "
                 "left unwalled (a plate's open shadow) the free-space bound at most 4 × max(noise, spacing) "
-                "(`shadow_cap=4`); `carve128`: the carving on a 128³ grid (default 64³); `winged_80`, `winged_82`: dev shapes of "
+                "(`shadow_cap=4`); `carve128`: the carving on a 128³ grid (default 64³); `rim`: a plate's thickness read off its rim and the space past it along −normal outside (`rim_thickness=true`, `sdfrecon/geometry/rim_thickness.py`); `winged_80`, `winged_82`: dev shapes of "
                 "this benchmark alone, plates 0.3–1 px thick cantilevered from a body "
                 "(`robust_shapes.EXTRA_DEV`); `*_seed1`: the same setting with `seed=1` (the rest are seed 0) (the other ablations switch their part off the recipe of their day: off the `mlp` recipe "
                 "if measured before 2026-12-25, see each row's date, and off the plain flood if their overrides "

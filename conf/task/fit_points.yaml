@@ -101,6 +101,9 @@ task:
                               # a sloping plate or beside a body is met one way only
       shadow_cap: null        # in the hidden voxels that are not walls (a plate's open shadow) the free-space bound at most
                               # this × the reach (null: uncapped): the nearest data may be far, an unseen surface near
+      rim_thickness: false    # a plate's thickness read off its rim (the edge face low sensors see), and the space past it
+                              # along -normal outside (sdfrecon/geometry/rim_thickness.py; the term rim, weights.rays)
+      rim_samples: 512        # ... samples a step past the thickness (0: off)
       bound_depth: 12.0       # with hidden_bound: the bound holds only in the walls farther than this many point spacings
                               # from the data (0: in all of them): near the data a wall is the unseen side of a seen
                               # surface (a plate's underside), deep inside the bound keeps that side from caving in (0 on the

@@ -16,15 +16,15 @@ Points with sensor origins (a scan, :mod:`sdfrecon.geometry.view_rays`): the noi
 points scales the margins, normals are estimated and turned toward their sensor (then oriented,
 and trusted only on planar neighbourhoods the ray meets squarely),
 samples on the view segments get the signed free-space bound, samples behind the points the bound
-signed where the carving says outside (the term ``behind``, weighted by ``weights.rays``); the
-carving grid takes the free voxels the segments cross as outside, and with ``block_hidden`` its flood
-does not enter the voxels hidden from every sensor (:mod:`sdfrecon.geometry.visibility`) (``task.train.scan``).
+signed where the carving says outside (the term ``behind``, weighted by ``weights.rays``), and with
+``rim_thickness`` the space past a plate's thickness read off its rim is outside (the term ``rim``,
+:mod:`sdfrecon.geometry.rim_thickness`); the carving grid takes the free voxels the segments cross as
+outside, and with ``block_hidden`` its flood skips the voxels no sensor saw (``task.train.scan``).
 
 Outputs in the run directory: ``mesh.ply``, ``mesh_error.npy`` (each vertex's distance to the
 ground truth, a fraction of its diagonal), ``mesh_support.npy`` (each vertex's distance to the
 nearest input point, input units: where the fit closed unseen surface) and ``gt_mesh.ply`` (for the viewer's error colours and
-overlay), ``turntable.gif`` (mesh), ``points.gif`` (input), ``checkpoint.pt``; evaluation rows in
-``metrics.jsonl``; final metrics in the summary.
+overlay), ``turntable.gif`` (mesh), ``points.gif`` (input), ``checkpoint.pt``; ``metrics.jsonl``; the summary.
 """
 from __future__ import annotations
 
@@ -49,6 +49,7 @@ from sdfrecon.geometry.carving import in_voxels, scan_carving
 from sdfrecon.geometry.mesh import Mesh
 from sdfrecon.geometry.mesh_clean import drop_unsupported_components
 from sdfrecon.geometry.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
+from sdfrecon.geometry.rim_thickness import behind_plate_loss, rim_thickness
 from sdfrecon.geometry.view_rays import ViewRays, estimate_noise
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
 from sdfrecon.models.settings import sdf_settings
@@ -99,7 +100,7 @@ class PointFitter(CheckpointMixin):
         sub = pts[np.random.default_rng(0).permutation(len(pts))[:4096]]
         self.spacing = float(np.median(self.tree.query(sub, k=2)[0][:, 1]))
         self.free_margin = t.free_space_margin * self.spacing
-        self.noise = self.rays = self.normal_weight = None
+        self.noise = self.rays = self.normal_weight = self.rim = None
         self.trusted_share = 1.0  # the share of the points whose normal the normal term uses (read once: no sync a step)
         self.reach = self.spacing
         self._plates: PlateProbe | None = None
@@ -133,10 +134,8 @@ class PointFitter(CheckpointMixin):
         self.specks_dropped = 0  # components the last mesh lost to drop_unsupported_components
 
     def _use_origins(self, pts: np.ndarray, sc: Any) -> None:
-        """A scan with sensor origins: the noise estimated from the points scales the margins;
-        normals estimated and turned toward their sensor (then oriented; trusted only where planar
-        and met squarely by their ray); the view segments,
-        stopped short of their points by the noise's reach, for free-space samples."""
+        """A scan with sensor origins: the noise estimated from the points scales the margins; normals estimated,
+        turned toward their sensor, trusted where planar and met squarely; the view segments (short of their points)."""
         self.noise = estimate_noise(pts, sc.normals_k)
         self.reach = reach = max(self.noise, self.spacing)
         self.free_margin = self.train.free_space_margin * reach
@@ -144,13 +143,15 @@ class PointFitter(CheckpointMixin):
         if self.normals is None and sc.orient_normals:
             n, planar = estimate_normals_and_planarity(pts, sc.normals_k)
             n = self.rays.orient(n)
-            # the normal term only where the estimate means something: a planar neighbourhood the
-            # ray meets squarely (a rod's line of points, a grazing return: left to the other terms)
+            # the normal term only where planar and met squarely (a rod's line, a grazing return: the other terms)
             trusted = (planar >= sc.normals_min_planarity) & (self.rays.facing(n) >= sc.normals_min_cos)
             self.normals = torch.as_tensor(n, dtype=torch.float32, device=self.device)
             self.normal_weight = torch.as_tensor(trusted, dtype=torch.float32, device=self.device)
             self.trusted_share = float(trusted.mean())
             self.oriented = True
+            if sc.rim_thickness:  # the thickness behind each point, from the nearest closed rim (inf: none)
+                h = rim_thickness(pts, n, trusted, self.noise, self.spacing)
+                self.rim = [torch.as_tensor(a[np.isfinite(h)], dtype=torch.float32, device=self.device) for a in (pts, n, h)]
 
     def _hidden(self, x: Tensor) -> dict[str, Tensor | None]:
         """The free-space term's ``unknown`` and ``cap`` at samples x (N, 3) (:meth:`OutsideCarving.hidden_terms`)."""
@@ -158,14 +159,14 @@ class PointFitter(CheckpointMixin):
         return {} if self.carving is None else self.carving.hidden_terms(x, None if cap is None else cap * self.reach)
 
     def describe_scan(self) -> dict[str, float]:
-        """What the fit read off a scan's points and origins (empty without them): the noise
-        estimated across the surface and the point spacing (input units), the share of trusted
-        normals, of usable view segments and of the box hidden from every sensor (if computed)."""
+        """What the fit read off a scan (empty without origins): the noise and point spacing (input units), the shares
+        of trusted normals, of usable view segments, of the box hidden from every sensor and of rim-measured points."""
         walls = None if self.carving is None or self.rays is None else self.carving.blocked
         return {} if self.rays is None else {
             "noise": self.noise / self.norm.scale, "spacing": self.spacing / self.norm.scale,
             "normals_trusted": self.trusted_share, "rays_usable": self.rays.usable,
-            **({} if walls is None else {"hidden_frac": float(walls.mean())})}
+            **({} if walls is None else {"hidden_frac": float(walls.mean())}),
+            **({} if self.rim is None else {"rim_frac": len(self.rim[0]) / len(self.points)})}
 
     # -- initialisation ----------------------------------------------------------------------
     def pretrain_sphere(self) -> None:
@@ -259,6 +260,8 @@ class PointFitter(CheckpointMixin):
             # behind_unsigned=false: no bound where nothing says outside
             losses["behind"] = free_space_loss(d_b, delta_b, self.free_margin, outside_b,
                                                outside_only=not t.scan.behind_unsigned, **self._hidden(x_b))
+        if self.rim is not None and len(self.rim[0]) and t.scan.rim_samples and w["rays"] > 0:
+            losses["rim"] = behind_plate_loss(self.model, *self.rim, self.reach, t.scan.rim_samples)
         if w["curvature"] > 0 and n_near:
             # mean |Δf| by central differences on the near samples: bumps cost, flat faces do not
             _, lap = finite_differences(self.model, off[0], t.curvature_step, laplacian=True)
@@ -270,7 +273,7 @@ class PointFitter(CheckpointMixin):
         if want_normals:
             losses["normal"] = normal_loss(g_s, self.normals[idx], oriented=self.oriented,
                                            weight=None if self.normal_weight is None else self.normal_weight[idx])
-        total = sum(w["rays" if k == "behind" else k] * v for k, v in losses.items())
+        total = sum(w["rays" if k in ("behind", "rim") else k] * v for k, v in losses.items())
         self.opt.zero_grad(set_to_none=True)
         total.backward()
         if self.guard.check(total.detach(), self.model, self.step_count):
@@ -281,11 +284,9 @@ class PointFitter(CheckpointMixin):
         return self.last_losses
 
     def eikonal_factor(self) -> float:
-        """The eikonal weight's factor at this step. Data with oriented normals and the normal term
-        on: 1 (the normal term holds the gradient; a scan's estimated normals only when at least
-        ``scan.hold_eikonal_share`` of them are trusted). A raw scan: ``eikonal_raw`` = [a, b, f], 1 until step a, then linear
-        to f at step b (steps of the schedule, :meth:`TrainSettings.schedule_step`): a strong eikonal first shapes a clean global SDF, a weak one later lets
-        the surface sharpen into thin parts that (‖∇f‖ − 1)² would smooth into a balloon."""
+        """The eikonal weight's factor at this step: 1 with oriented normals and the normal term on (a scan's only when
+        ``scan.hold_eikonal_share`` of them are trusted); else ``eikonal_raw`` = [a, b, f]: 1 until schedule step a, then
+        linear to f at b (a strong eikonal shapes a clean SDF, a weak one lets thin parts sharpen, not balloon)."""
         sched = self.train.eikonal_raw
         # (the share is 1 where the normals are the data's own: held whatever the threshold)
         held = self.oriented and self.train.weights.normal > 0 and self.trusted_share >= self.train.scan.hold_eikonal_share

@@ -107,7 +107,9 @@ class ScanFitSettings:
     a solid's seen sides face each other, the wedge under a sloping plate is met one way;
     ``shadow_cap``: in the hidden voxels that are not walls (a plate's open shadow) the free-space
     bound is at most this × the reach (null: uncapped): the nearest data may be far where an
-    unseen surface is near;
+    unseen surface is near; ``rim_thickness``: each trusted point's thickness behind it read off the
+    nearest closed rim (with the normals estimated from a scan) (:mod:`sdfrecon.geometry.rim_thickness`), and ``rim_samples`` samples a step
+    past it along −normal get the bound of the outside (the term ``rim``, weighted by ``weights.rays``);
     ``bound_depth``: with ``hidden_bound``, the bound holds only in the walls farther than this
     many point spacings from the data (0: in all of them); ``near_walls``: in the walls within the
     carving's clearance of the data (where a plate's unseen underside lies) the bound is
@@ -137,6 +139,8 @@ class ScanFitSettings:
     hidden_enclosed: float = 0.5
     hidden_pairs: int = 0
     shadow_cap: float | None = None
+    rim_thickness: bool = False
+    rim_samples: int = 512
     bound_depth: float = 12.0
     near_walls: str = "lifted"
     residual: bool = True
@@ -152,6 +156,7 @@ class ScanFitSettings:
         require_int(p + "unknown_pixels", self.unknown_pixels, 0)
         require_int(p + "hidden_erode", self.hidden_erode, 0)
         require_int(p + "hidden_pairs", self.hidden_pairs, 0)
+        require_int(p + "rim_samples", self.rim_samples, 0)
         if self.hidden_pairs > 13:
             raise ConfigError(p + "hidden_pairs", f"counts of the 13 lines through a voxel: 0..13, got {self.hidden_pairs!r}")
         set_frozen(self, "hidden_enclosed", require_number(p + "hidden_enclosed", self.hidden_enclosed, 0.0, 1.0))

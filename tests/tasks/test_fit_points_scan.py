@@ -163,3 +163,25 @@ def test_scan_settings_refuse_bad_values(node, field):
         PointTrainSettings.from_config({"scan": node}) if hasattr(PointTrainSettings, "from_config") \
             else PointTrainSettings(scan=node)
     assert e.value.field == field
+
+
+def test_rim_thickness_measures_a_plates_rim_and_adds_its_term(tmp_path):
+    """A plate and a block scanned from above (tests/geometry/test_rim_thickness.py): with
+    rim_thickness the fit keeps the trusted points a closed rim measured, reports their share and
+    adds the term rim; by default neither."""
+    from tests.geometry.test_rim_thickness import BLOCK
+    from tests.geometry.test_visibility import ABOVE, _scans
+
+    plate = (np.array([-0.8, -0.8, 0.40]), np.array([0.0, -0.1, 0.43]))  # ~4 spacings of the 12,000 points
+    p, o = _scans([plate, BLOCK], ABOVE)
+    keep = np.random.default_rng(0).permutation(len(p))[:12000]
+    path = tmp_path / "plate.ply"
+    write_scan(path, p[keep], origins=o[keep])
+    f = build_fitter(cfg_for(path, "task.train.scan.rim_thickness=true"), torch.device("cpu"))
+    pts, normals, h = f.rim
+    assert len(pts) > 20 and torch.isfinite(h).all() and (h > 0).all()
+    assert 0 < f.describe_scan()["rim_frac"] < 0.5
+    assert torch.allclose(normals.norm(dim=1), torch.ones(len(normals)), atol=1e-4)
+    assert np.isfinite(f.step()["rim"])
+    plain = build_fitter(cfg_for(path), torch.device("cpu"))
+    assert plain.rim is None and "rim_frac" not in plain.describe_scan() and "rim" not in plain.step()

@@ -119,6 +119,7 @@ BAD = [  # (key under task., a bad value) per family of settings
     ("train.scan.hidden_enclosed", -0.1), ("train.scan.hidden_enclosed", 1.5), ("train.scan.hidden_enclosed", "half"),
     ("train.scan.bound_depth", -1), ("train.scan.hidden_pairs", -1), ("train.scan.hidden_pairs", 14),
     ("train.scan.hidden_pairs", 1.5), ("train.scan.shadow_cap", 0), ("train.scan.shadow_cap", "far"),
+    ("train.scan.rim_thickness", "yes"), ("train.scan.rim_samples", -1), ("train.scan.rim_samples", 2.5),
     ("train.scan.hidden_bound", 1), ("train.scan.near_walls", "yes"), ("train.scan.near_walls", True),
     ("train.weights.residual", -1), ("train.scan.residual", "yes"),
     ("eval.every_steps", 1.5), ("eval.at_seconds", [-1]), ("eval.at_seconds", 10), ("eval.resolution", 4),
