@@ -164,7 +164,8 @@ def scan_carving(tree: cKDTree, clearance: float, resolution: int, rays: Any | N
     least a voxel) of the data through hidden ones, :func:`~sdfrecon.geometry.visibility.enclosure`,
     and where at least ``hidden_pairs`` of its 13 lines meet them both ways
     (:func:`~sdfrecon.geometry.visibility.opposite_pairs`; 0: no such condition); then eroded
-    ``hidden_erode`` voxels; those of them whose centre lies within ``bound_depth`` of the data get no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all; of the
+    ``hidden_erode`` voxels; those of them whose centre lies within ``bound_depth`` of the data get
+    no free-space bound, :meth:`OutsideCarving.unbound`: 0 none, inf all; of the
     walls within the clearance, where a plate's unseen underside lies, ``near_walls``: ``lifted``
     all of them too, ``bounded`` none, ``shadow`` only those next to a wall beyond the clearance
     that is not in the *layer* over a plate's open shadow (walls next to the outside, within a

@@ -12,16 +12,13 @@ and that lie more than 3 noise below i's plane are the edge face under i's rim: 
 (p_i − p_j)·n_i run from 0 to the thickness h at a plate's rim. At a solid's edge the side runs on:
 the rim is *open* when the depths reach most of the radius, or when a ball 2.5 times as large finds
 points farther below, under the rim. Every trusted point then takes the estimate of the nearest rim
-point with a like normal (cos > 0.95) within ``spread``; an open rim gives none (inf).
+point with a like normal (cos > 0.95) within ``spread``; an open rim gives none (inf). The fit's
+term past the thickness is :func:`sdfrecon.training.losses.behind_plate_loss`.
 """
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
-import torch
 from scipy.spatial import cKDTree
-from torch import Tensor
 
 
 def rim_thickness(points: np.ndarray, normals: np.ndarray, trusted: np.ndarray, noise: float, spacing: float,
@@ -76,14 +73,3 @@ def rim_thickness(points: np.ndarray, normals: np.ndarray, trusted: np.ndarray, 
                 break
     return est
 
-
-def behind_plate_loss(model: Callable[[Tensor], Tensor], points: Tensor, normals: Tensor, thickness: Tensor, reach: float, n: int) -> Tensor:
-    """Mean relu((t − h)/2 − f(p − n·t)) over ``n`` samples behind random points p of known
-    thickness h (``points`` (M, 3), ``normals`` (M, 3), ``thickness`` (M,): network units, finite),
-    t uniform in h + [0, 4·reach): beyond a plate's underside along −n lies the outside, and the
-    SDF there must rise with the depth past it (at half the rate the eikonal gives, so the noise in h
-    costs little)."""
-    k = torch.randint(0, len(points), (n,), device=points.device)
-    h = thickness[k]
-    t = h + torch.rand_like(h) * 4.0 * reach
-    return torch.relu(0.5 * (t - h) - model(points[k] - normals[k] * t[:, None])).mean()

@@ -49,7 +49,7 @@ from sdfrecon.geometry.carving import in_voxels, scan_carving
 from sdfrecon.geometry.mesh import Mesh
 from sdfrecon.geometry.mesh_clean import drop_unsupported_components
 from sdfrecon.geometry.meshing import MeshingError, extract_mesh, part_thickness, resolution_for
-from sdfrecon.geometry.rim_thickness import behind_plate_loss, rim_thickness
+from sdfrecon.geometry.rim_thickness import rim_thickness
 from sdfrecon.geometry.view_rays import ViewRays, estimate_noise
 from sdfrecon.models.sdf import param_groups, sdf_from_config, set_step
 from sdfrecon.models.settings import sdf_settings
@@ -59,8 +59,8 @@ from sdfrecon.tasks.fit_settings import MetricsSettings
 from sdfrecon.tasks.points_settings import MeshSettings, PointTaskSettings, PointTrainSettings
 from sdfrecon.training.checkpoint import CheckpointMixin
 from sdfrecon.training.loop import NanGuard
-from sdfrecon.training.losses import (curvature_loss, eikonal_loss, finite_differences, free_space_loss, normal_loss,
-                                      off_surface_loss, surface_loss, unsigned_distance_loss)
+from sdfrecon.training.losses import (behind_plate_loss, curvature_loss, eikonal_loss, finite_differences, free_space_loss,
+                                      normal_loss, off_surface_loss, surface_loss, unsigned_distance_loss)
 from sdfrecon.training.optim import make_optimizer, make_scheduler, ramp
 
 

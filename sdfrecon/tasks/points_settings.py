@@ -108,8 +108,8 @@ class ScanFitSettings:
     ``shadow_cap``: in the hidden voxels that are not walls (a plate's open shadow) the free-space
     bound is at most this × the reach (null: uncapped): the nearest data may be far where an
     unseen surface is near; ``rim_thickness``: each trusted point's thickness behind it read off the
-    nearest closed rim (with the normals estimated from a scan) (:mod:`sdfrecon.geometry.rim_thickness`), and ``rim_samples`` samples a step
-    past it along −normal get the bound of the outside (the term ``rim``, weighted by ``weights.rays``);
+    nearest closed rim (with the normals estimated from a scan; :mod:`sdfrecon.geometry.rim_thickness`),
+    and ``rim_samples`` samples a step past it along −normal get the bound of the outside (the term ``rim``, weighted by ``weights.rays``);
     ``bound_depth``: with ``hidden_bound``, the bound holds only in the walls farther than this
     many point spacings from the data (0: in all of them); ``near_walls``: in the walls within the
     carving's clearance of the data (where a plate's unseen underside lies) the bound is

@@ -1,6 +1,8 @@
 """Losses for fitting SDFs. Each returns a scalar tensor (mean over its points)."""
 from __future__ import annotations
 
+from typing import Callable
+
 import torch
 from torch import Tensor
 
@@ -34,7 +36,8 @@ def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Te
     inside (a film between thin parts) is pushed to flip sign, which |f| cannot ask.
 
     ``cap``: the bound is at most this (δ − margin is too much where the nearest surface is one the
-    data missed), a number or one per point (N,) (inf: uncapped there); ``outside_only``: no bound where ``outside`` is False (the mean still over all N);
+    data missed), a number or one per point (N,) (inf: uncapped there); ``outside_only``: no bound
+    where ``outside`` is False (the mean still over all N);
     ``unknown`` (N,) bool: no bound there either (space no sensor saw, where the data's distance
     says nothing about the surface's)."""
     bound = data_distance - margin
@@ -50,6 +53,20 @@ def free_space_loss(d: Tensor, data_distance: Tensor, margin: float, outside: Te
         per = per * ~unknown
     return per.mean()
 
+
+
+def behind_plate_loss(model: Callable[[Tensor], Tensor], points: Tensor, normals: Tensor, thickness: Tensor,
+                      reach: float, n: int) -> Tensor:
+    """The outside's free-space bound (:func:`free_space_loss`, signed, no margin) on ``n`` samples
+    p − n·t behind random points p of known thickness h (``points`` (M, 3), ``normals`` (M, 3),
+    ``thickness`` (M,): network units, finite; :mod:`sdfrecon.geometry.rim_thickness`), t uniform
+    in h + [0, 4·reach): past a plate's underside along −n lies the outside, and the SDF there must
+    rise with the depth past it, at half the eikonal's rate so the noise in h costs little."""
+    k = torch.randint(0, len(points), (n,), device=points.device)
+    h = thickness[k]
+    t = h + torch.rand_like(h) * 4.0 * reach
+    d = model(points[k] - normals[k] * t[:, None])
+    return free_space_loss(d, 0.5 * (t - h), 0.0, torch.ones_like(h, dtype=torch.bool))
 
 def unsigned_distance_loss(d: Tensor, data_distance: Tensor) -> Tensor:
     """Mean | |f(x)| − δ(x) | at points near the data, δ their distance to the nearest data point:

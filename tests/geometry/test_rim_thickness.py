@@ -1,13 +1,12 @@
 """A plate's thickness read off its rim (sdfrecon/geometry/rim_thickness.py): a plate and a block
-scanned from above, the estimate against the true thickness, none on the block; the term past it."""
+scanned from above, the estimate against the true thickness, none on the block."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 from scipy.spatial import cKDTree
 
-from sdfrecon.geometry.rim_thickness import behind_plate_loss, rim_thickness
+from sdfrecon.geometry.rim_thickness import rim_thickness
 from sdfrecon.geometry.view_rays import ViewRays
 from sdfrecon.data.points import estimate_normals_and_planarity
 from tests.geometry.test_visibility import ABOVE, _scans
@@ -48,19 +47,3 @@ def test_no_trusted_point_or_no_rim_gives_none():
     assert np.isinf(rim_thickness(p, n, np.zeros(200, bool), 1e-3, 0.01)).all()
     flat = np.column_stack([p[:, :2], np.zeros(200)])                   # one face, no edge face anywhere
     assert np.isinf(rim_thickness(flat, n, np.ones(200, bool), 1e-3, 0.05)).all()
-
-
-def test_behind_plate_loss_is_zero_for_the_plates_sdf_and_positive_for_a_slab():
-    """A plate z in [0, 0.04] seen from above: its SDF rises past the underside and costs nothing;
-    a slab twice as thick is inside where the term asks for outside."""
-    top = torch.tensor([[0.0, 0.0, 0.04], [0.1, 0.0, 0.04]])
-    normals = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
-    h = torch.full((2,), 0.04)
-
-    def plate(x, lo=0.0):
-        return torch.maximum(x[:, 2] - 0.04, lo - x[:, 2])
-
-    torch.manual_seed(0)
-    assert float(behind_plate_loss(plate, top, normals, h, reach=0.01, n=256)) == 0.0
-    slab = float(behind_plate_loss(lambda x: plate(x, lo=-0.04), top, normals, h, reach=0.01, n=256))
-    assert slab > 0.005

@@ -4,7 +4,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from sdfrecon.training.losses import curvature_loss, eikonal_loss, finite_differences, free_space_loss, normal_loss
+from sdfrecon.training.losses import (behind_plate_loss, curvature_loss, eikonal_loss, finite_differences, free_space_loss,
+                                      normal_loss)
 
 
 def sphere(r: float):
@@ -107,3 +108,19 @@ def test_normal_loss_weights_leave_out_the_points_they_zero():
     w = torch.tensor([1.0, 0.0, 1.0])
     assert float(normal_loss(grad, n, weight=w)) == pytest.approx(0.5)   # (0 + 1) / 2: the flipped one left out
     assert float(normal_loss(grad, n, weight=torch.zeros(3))) == 0.0       # no trusted normal: no term
+
+
+def test_behind_plate_loss_is_zero_for_the_plates_sdf_and_positive_for_a_slab():
+    """A plate z in [0, 0.04] seen from above: its SDF rises past the underside and costs nothing;
+    a slab twice as thick is inside where the term asks for outside."""
+    top = torch.tensor([[0.0, 0.0, 0.04], [0.1, 0.0, 0.04]])
+    normals = torch.tensor([[0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    h = torch.full((2,), 0.04)
+
+    def plate(x, lo=0.0):
+        return torch.maximum(x[:, 2] - 0.04, lo - x[:, 2])
+
+    torch.manual_seed(0)
+    assert float(behind_plate_loss(plate, top, normals, h, reach=0.01, n=256)) == 0.0
+    slab = float(behind_plate_loss(lambda x: plate(x, lo=-0.04), top, normals, h, reach=0.01, n=256))
+    assert slab > 0.005
